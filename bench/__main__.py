@@ -1,0 +1,27 @@
+"""`make bench`: run every benchmark module and print its figures.
+
+Each benchmark measures its baseline in the same run and prints the ratio.
+"""
+
+from __future__ import annotations
+
+import importlib
+import platform
+import sys
+
+import numpy as np
+
+MODULES = ["bench.bench_kinematics"]
+
+
+def main() -> int:
+    print(f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, "
+          f"python {platform.python_version()}, numpy {np.__version__}")
+    for name in MODULES:
+        print(f"\n== {name}")
+        importlib.import_module(name).main()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,231 @@
+"""The Avatar's settings: a TOML text file read at start (paper section 2.4).
+
+The file holds the limb's segment lengths, the joints with their limits and speeds, the mode
+(``virtual``: a PyBullet model; ``robot``: Dynamixel servos) and, for the robot, the servo bus.
+All quantities are SI: metres, radians, seconds, hertz. See ``config/virtual.toml`` and
+``config/poppy-torso.toml`` for annotated examples.
+
+:func:`load_settings` turns every problem with a file into one :class:`SettingsError` whose
+message names the file, the key and the reason.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from protocol.errors import SettingsError
+from protocol.kinematics import JOINT_NAMES, Limb
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_SETTINGS = REPO_ROOT / "config" / "virtual.toml"
+SETTINGS_ENV = "AVATAR_SETTINGS"
+
+PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class LimbSettings(_Strict):
+    """Segment lengths, m."""
+
+    upper_arm_m: PositiveFloat
+    forearm_m: PositiveFloat
+    foil_m: PositiveFloat
+
+
+class ServoSettings(_Strict):
+    """One Dynamixel servo driving a joint.
+
+    The joint angle q (the paper's φ, θ or α) and the servo's own angle s (0 at its centre
+    position) are related by ``s = direction · (q − zero_offset_rad)``.
+    """
+
+    id: Annotated[int, Field(ge=0, le=252)]
+    model: Literal["MX-28", "AX-12", "XM430-W350"]
+    zero_offset_rad: FiniteFloat = 0.0
+    direction: Literal[1, -1] = 1
+
+
+class JointSettings(_Strict):
+    limits_rad: tuple[FiniteFloat, FiniteFloat]
+    max_speed_rad_s: PositiveFloat
+    home_rad: FiniteFloat | None = None
+    servo: ServoSettings | None = None
+
+    @model_validator(mode="after")
+    def _ordered(self) -> JointSettings:
+        lo, hi = self.limits_rad
+        if not lo < hi:
+            raise ValueError(f"limits_rad: lower limit {lo} must be below upper limit {hi}")
+        if hi - lo > 2 * math.pi + 1e-12:
+            raise ValueError(f"limits_rad: span {hi - lo:.4f} rad exceeds one turn (2π)")
+        if self.home_rad is not None and not lo <= self.home_rad <= hi:
+            raise ValueError(f"home_rad: {self.home_rad} lies outside limits_rad [{lo}, {hi}]")
+        return self
+
+
+class JointsSettings(_Strict):
+    shoulder: JointSettings
+    elbow: JointSettings
+    wrist: JointSettings
+
+    @model_validator(mode="after")
+    def _ranges(self) -> JointsSettings:
+        lo, hi = self.elbow.limits_rad
+        if lo < 0 or hi > math.pi + 1e-12:
+            raise ValueError(
+                f"elbow.limits_rad: [{lo}, {hi}] must lie within [0, π]: θ is the interior "
+                "angle of the elbow (π = straight arm)"
+            )
+        lo, hi = self.wrist.limits_rad
+        if lo <= -math.pi or hi >= math.pi:
+            raise ValueError(f"wrist.limits_rad: [{lo}, {hi}] must lie within (−π, π)")
+        return self
+
+    def items(self) -> list[tuple[str, JointSettings]]:
+        return [(name, getattr(self, name)) for name in JOINT_NAMES]
+
+
+class BusSettings(_Strict):
+    """The serial bus of the servos (robot mode)."""
+
+    port: str = Field(min_length=1)
+    baud_rate: Literal[9600, 57600, 115200, 1000000, 2000000, 3000000, 4000000] = 1000000
+    protocol: float = 1.0
+    timeout_ms: PositiveFloat = 34.0
+    retries: Annotated[int, Field(ge=0, le=10)] = 2
+
+    @model_validator(mode="after")
+    def _known_protocol(self) -> BusSettings:
+        if self.protocol not in (1.0, 2.0):
+            raise ValueError(f"protocol: must be 1.0 or 2.0, got {self.protocol}")
+        return self
+
+
+class AvatarSettings(_Strict):
+    mode: Literal["virtual", "robot"]
+    control_rate_hz: Annotated[float, Field(gt=0, le=2000, allow_inf_nan=False)] = 100.0
+    telemetry_rate_hz: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)] = 50.0
+    realtime: bool = True
+    gui: bool = False
+    watchdog_timeout_s: PositiveFloat = 0.25
+    shoulder_height_m: PositiveFloat = 1.4
+
+
+class ServerSettings(_Strict):
+    host: str = "127.0.0.1"
+    port: Annotated[int, Field(ge=0, le=65535)] = 8000
+    token_env: str = "AVATAR_TOKEN"
+
+
+class MemorySettings(_Strict):
+    db_path: str = "out/memory.db"
+
+
+class Settings(_Strict):
+    avatar: AvatarSettings
+    limb: LimbSettings
+    joints: JointsSettings
+    bus: BusSettings | None = None
+    server: ServerSettings = ServerSettings()
+    memory: MemorySettings = MemorySettings()
+
+    @model_validator(mode="after")
+    def _robot_needs_bus(self) -> Settings:
+        if self.avatar.mode == "robot":
+            if self.bus is None:
+                raise ValueError("bus: a [bus] table is required in robot mode")
+            missing = [name for name, j in self.joints.items() if j.servo is None]
+            if missing:
+                raise ValueError(
+                    "joints: robot mode needs a [joints.NAME.servo] table for "
+                    + ", ".join(missing)
+                )
+            ids = [j.servo.id for _, j in self.joints.items() if j.servo is not None]
+            if len(set(ids)) != len(ids):
+                raise ValueError(f"joints: servo ids must be distinct, got {ids}")
+        return self
+
+    def limb_model(self) -> Limb:
+        """The :class:`~protocol.kinematics.Limb` these settings describe."""
+        j = self.joints
+        return Limb(
+            upper_arm=self.limb.upper_arm_m,
+            forearm=self.limb.forearm_m,
+            foil=self.limb.foil_m,
+            limits=(j.shoulder.limits_rad, j.elbow.limits_rad, j.wrist.limits_rad),
+        )
+
+    def home(self) -> tuple[float, float, float]:
+        """Start configuration (φ, θ, α): each joint's ``home_rad``, else its mid-range."""
+        out = []
+        for _, j in self.joints.items():
+            lo, hi = j.limits_rad
+            out.append(j.home_rad if j.home_rad is not None else (lo + hi) / 2)
+        return (out[0], out[1], out[2])
+
+
+def format_validation_error(source: str, err: ValidationError) -> str:
+    """One message naming the source, each key and its reason."""
+    lines = []
+    for e in err.errors():
+        key = ".".join(str(p) for p in e["loc"]) or "(top level)"
+        kind = e["type"]
+        if kind == "missing":
+            reason = "missing required key"
+        elif kind == "extra_forbidden":
+            reason = "unknown key (check its spelling)"
+        else:
+            reason = e["msg"].removeprefix("Value error, ")
+            if kind != "value_error" and "input" in e:
+                reason += f" (got {e['input']!r})"
+        lines.append(f"{source}: {key}: {reason}")
+    return "\n".join(lines)
+
+
+def parse_settings(data: dict[str, Any], source: str = "<settings>") -> Settings:
+    try:
+        return Settings.model_validate(data)
+    except ValidationError as err:
+        raise SettingsError(format_validation_error(source, err)) from None
+
+
+def load_settings(path: str | os.PathLike[str]) -> Settings:
+    """Read and validate a TOML settings file.
+
+    Raises:
+        SettingsError: the file is missing, is not TOML, or fails validation; the message
+            names the file, the key and the reason.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SettingsError(f"{p}: no such settings file") from None
+    except OSError as err:
+        raise SettingsError(f"{p}: cannot read: {err.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise SettingsError(f"{p}: not valid TOML: {err}") from None
+    return parse_settings(data, str(p))
+
+
+def resolve_settings_path(option: str | os.PathLike[str] | None = None) -> Path:
+    """Where the settings come from: the ``--settings`` option, else ``$AVATAR_SETTINGS``,
+    else ``config/virtual.toml`` of this repository."""
+    if option:
+        return Path(option)
+    env = os.environ.get(SETTINGS_ENV)
+    if env:
+        return Path(env)
+    return DEFAULT_SETTINGS
