@@ -1,0 +1,348 @@
+"""Messages on the Avatar's wire: the REST bodies and the WebSocket frames (SPEC section 10).
+
+This module is the contract between the Avatar (``server/``) and its clients (the brain): both
+import it, neither imports the other. Units are SI and every field states its unit in its name
+(``_m``, ``_rad``, ``_s``, ``_rad_s``, ``_hz``) or its description. Points of the plane P are
+``(x1, x2)`` in metres relative to the shoulder: x1 towards the opponent, x2 up.
+
+Input models refuse NaN and infinity and unknown keys, so that a typo is a 422 naming the field
+rather than a silently ignored option.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+PointM = tuple[Finite, Finite]
+
+API_PREFIX = "/v1"
+# The most points one trajectory request may hold: 100 s at 100 Hz. Longer motions stream
+# over /v1/ws/trajectory.
+MAX_TRAJECTORY_POINTS = 10_000
+
+TrajectoryState = Literal["running", "done", "aborted", "failed"]
+ContactKind = Literal["attack", "defence", "hit", "block"]
+
+
+class _Input(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class _Output(BaseModel):
+    model_config = ConfigDict(frozen=True)
+
+
+# ------------------------------------------------------------------------------------- errors
+
+
+class ErrorItem(_Output):
+    field: str = Field(description="the offending input, e.g. 'points[3].t_s' or 'shoulder'")
+    reason: str
+
+
+class ErrorBody(_Output):
+    """The body of every 4xx/5xx answer: one line for people, the items for programs."""
+
+    message: str = Field(description="'field: reason' of the first item, for people")
+    detail: list[ErrorItem]
+
+
+# ------------------------------------------------------------------------------- robot, joints
+
+
+class Health(_Output):
+    status: Literal["ok", "stopped", "fault"] = Field(
+        description="ok; stopped while the emergency stop is engaged; fault when a joint reports "
+        "one")
+    mode: Literal["virtual", "robot"]
+    uptime_s: float
+    control_time_s: float = Field(description="time of the control loop's clock, s")
+    control_steps: int
+    estopped: bool
+
+
+class JointInfo(_Output):
+    name: str
+    index: int
+    lower_rad: float
+    upper_rad: float
+    max_speed_rad_s: float
+    home_rad: float
+
+
+class LimbInfo(_Output):
+    upper_arm_m: float
+    forearm_m: float
+    foil_m: float
+    reach_min_m: float
+    reach_max_m: float
+
+
+class RobotInfo(_Output):
+    mode: Literal["virtual", "robot"]
+    limb: LimbInfo
+    joints: list[JointInfo]
+    control_rate_hz: float
+    telemetry_rate_hz: float
+    realtime: bool
+    watchdog_timeout_s: float
+    shoulder_height_m: float
+    max_trajectory_points: int = MAX_TRAJECTORY_POINTS
+
+
+class JointState(_Output):
+    """One joint as last read by the control loop. Servo-only fields are None in virtual mode."""
+
+    name: str
+    position_rad: float
+    velocity_rad_s: float
+    goal_rad: float = Field(description="the position the control loop commands now, rad")
+    torque_enabled: bool
+    moving: bool = Field(description="a low-level rotation or a trajectory drives this joint")
+    load: float | None = Field(
+        default=None, description="servo load, fraction of the maximum torque")
+    voltage_v: float | None = None
+    temperature_c: float | None = None
+    error: str | None = Field(default=None, description="the servo's error bits, decoded")
+    fault: str | None = Field(
+        default=None, description="why the joint refuses commands, if it does")
+
+
+class JointCommand(_Input):
+    """Low level: rotate one joint to ``position_rad``, either within ``duration_s`` or at
+    ``speed_rad_s``; with neither, at the joint's maximum speed."""
+
+    position_rad: Finite
+    duration_s: Positive | None = None
+    speed_rad_s: Positive | None = None
+
+    @model_validator(mode="after")
+    def _one_timing(self) -> JointCommand:
+        if self.duration_s is not None and self.speed_rad_s is not None:
+            raise ValueError("give duration_s or speed_rad_s, not both")
+        return self
+
+
+class TorqueCommand(_Input):
+    enabled: bool
+
+
+class MotionAccepted(_Output):
+    """Answer to a low-level rotation: where the joint goes and when it will be there."""
+
+    name: str
+    start_rad: float
+    target_rad: float
+    duration_s: float
+    speed_rad_s: float
+
+
+# ----------------------------------------------------------------------------------- the arm
+
+
+class IKRequest(_Input):
+    hand_m: PointM = Field(description="hand position xh = (x1, x2), m")
+    alpha_rad: Finite = Field(description="wrist angle α, rad, clockwise positive")
+
+
+class FKRequest(_Input):
+    joints_rad: dict[str, Finite] = Field(description="shoulder φ, elbow θ, wrist α, rad")
+
+
+class LimbPoints(_Output):
+    """The limb in the plane P (eq 3's shrinkage is (hand_m, alpha_rad))."""
+
+    joints_rad: dict[str, float]
+    elbow_m: tuple[float, float]
+    hand_m: tuple[float, float]
+    tip_m: tuple[float, float]
+    alpha_rad: float
+    within_limits: bool
+
+
+class ArmState(_Output):
+    t_s: float = Field(description="control clock, s")
+    joints_rad: dict[str, float]
+    hand_m: tuple[float, float]
+    tip_m: tuple[float, float]
+    alpha_rad: float
+    source: str = Field(description="where hand_m and tip_m come from (the simulator's link "
+                        "state in virtual mode, forward kinematics on a robot)")
+
+
+class PoseCommand(_Input):
+    """High level: move hand and wrist to (hand_m, alpha_rad), in ``duration_s`` (default: as
+    fast as the joints' speed limits allow)."""
+
+    hand_m: PointM
+    alpha_rad: Finite
+    duration_s: Positive | None = None
+    start_with_scene: bool = False
+
+
+class TrajectoryPoint(_Input):
+    """One point of a trajectory: a hand-space point (``hand_m`` and ``alpha_rad``) or a
+    joint-space one (``joints_rad``, every joint by name)."""
+
+    t_s: NonNegative = Field(description="time from the trajectory's start, s")
+    hand_m: PointM | None = Field(default=None, description="hand position xh = (x1, x2), m")
+    alpha_rad: Finite | None = Field(default=None, description="wrist angle α, rad")
+    joints_rad: dict[str, Finite] | None = Field(
+        default=None, description="joint angles by name, rad")
+
+    @model_validator(mode="after")
+    def _one_space(self) -> TrajectoryPoint:
+        hand = self.hand_m is not None or self.alpha_rad is not None
+        if hand and self.joints_rad is not None:
+            raise ValueError("give hand_m with alpha_rad, or joints_rad, not both")
+        if not hand and self.joints_rad is None:
+            raise ValueError("give hand_m with alpha_rad, or joints_rad")
+        if hand and (self.hand_m is None or self.alpha_rad is None):
+            raise ValueError("hand_m and alpha_rad go together")
+        return self
+
+
+class TrajectoryCreate(_Input):
+    """A hand-space trajectory (t, xh, α), solved by eq 16 in the server, or a joint-space one.
+
+    The arm starts where it is at t = 0 and moves through the points, linearly interpolated in
+    joint space at the control rate; it holds the last point at the end. A first point at
+    ``t_s = 0`` must be where the arm already is (within 0.02 rad); every segment, the one from
+    the current position to the first point included, must respect the joints' speed limits.
+    """
+
+    space: Literal["hand", "joint"]
+    points: Annotated[list[TrajectoryPoint],
+                      Field(min_length=1, max_length=MAX_TRAJECTORY_POINTS)]
+    start_with_scene: bool = Field(
+        default=False, description="start the scene's clock at this trajectory's t = 0 (the shared "
+        "scene clock); needs a scene (PUT /v1/scene)")
+
+
+class TrajectoryStatus(_Output):
+    id: str
+    kind: Literal["trajectory", "pose", "stream"]
+    space: Literal["hand", "joint"]
+    state: TrajectoryState
+    n_points: int
+    duration_s: float = Field(description="time of the last point, s")
+    elapsed_s: float = Field(description="control-clock time since t = 0, s")
+    progress: float = Field(description="elapsed / duration, 0..1")
+    tracking_error_m: float = Field(description="now: hand measured vs reference, m")
+    max_tracking_error_m: float
+    rms_tracking_error_m: float
+    max_joint_error_rad: float = Field(description="largest |measured − reference| joint, rad")
+    final_error_rad: float | None = Field(
+        default=None, description="at the end, largest joint error "
+                                          "from the last point, rad")
+    start_with_scene: bool = False
+    reason: str | None = Field(default=None, description="why it was aborted or failed")
+
+
+# ----------------------------------------------------------------------------------- streams
+
+
+class StreamFrame(_Input):
+    """A frame a client sends on /v1/ws/trajectory.
+
+    ``{"type": "start", "space": "hand"|"joint", "start_with_scene": false}`` opens the
+    stream (optional: by default the space follows the first point); ``{"type": "point",
+    "t_s": ..., "hand_m": ..., "alpha_rad": ...}`` (or ``joints_rad``) adds a point, t_s
+    counted on the control clock from the stream's first point; ``{"type": "keepalive"}``
+    only feeds the watchdog; ``{"type": "end"}`` closes the stream, and the arm finishes the
+    points it has. Any frame resets the watchdog.
+    """
+
+    type: Literal["start", "point", "keepalive", "end"] = "point"
+    space: Literal["hand", "joint"] | None = None
+    start_with_scene: bool = False
+    t_s: NonNegative | None = None
+    hand_m: PointM | None = None
+    alpha_rad: Finite | None = None
+    joints_rad: dict[str, Finite] | None = None
+
+    def point(self) -> TrajectoryPoint:
+        """The frame as a :class:`TrajectoryPoint` (raises pydantic's ValidationError)."""
+        return TrajectoryPoint.model_validate(
+            {"t_s": self.t_s, "hand_m": self.hand_m, "alpha_rad": self.alpha_rad,
+             "joints_rad": self.joints_rad})
+
+
+class StreamAck(_Output):
+    """The server's answer to each frame on /v1/ws/trajectory."""
+
+    type: Literal["ack", "error", "aborted", "done"]
+    index: int | None = Field(default=None, description="the point's index in the stream")
+    trajectory_id: str | None = None
+    accepted: bool = True
+    message: str | None = None
+    detail: list[ErrorItem] = []
+
+
+class ContactEvent(_Output):
+    """One contact episode between the subject's limb and an object of the scene (SPEC
+    section 4), reported once, when it begins."""
+
+    seq: int
+    kind: ContactKind
+    t_s: float = Field(description="scene clock at the contact, s")
+    control_time_s: float
+    link: Literal["upper_arm", "forearm", "foil"]
+    object: str = Field(description="'body', 'blade' or 'obstacles[i]'")
+    point_m: tuple[float, float] = Field(description="contact point in P, m")
+    height_m: float = Field(description="x2 of the contact point, m above the shoulder")
+    height_fraction: float | None = Field(default=None, description="on the body: 0 feet, 1 top of "
+                                          "the head")
+    lethality: float | None = Field(default=None, description="attack: L at the touched height")
+    foil_fraction: float | None = Field(
+        default=None, description="where on the foil, 0 hand, 1 tip")
+    trajectory_id: str | None = None
+
+
+class TelemetryJoint(_Output):
+    name: str
+    position_rad: float
+    velocity_rad_s: float
+    load: float | None = None
+    voltage_v: float | None = None
+    temperature_c: float | None = None
+    error: str | None = None
+
+
+class Telemetry(_Output):
+    """A frame of /v1/ws/telemetry, sent at ``telemetry_rate_hz``."""
+
+    type: Literal["telemetry"] = "telemetry"
+    t_s: float = Field(description="control clock, s")
+    wall_time_s: float = Field(description="server's Unix time when the state was read, s")
+    step: int
+    joints: list[TelemetryJoint]
+    hand_m: tuple[float, float]
+    tip_m: tuple[float, float]
+    scene_t_s: float | None = None
+    trajectory_id: str | None = None
+    estopped: bool = False
+    events: list[ContactEvent] = Field(default=[], description="events since the previous frame")
+
+
+class SceneStatus(_Output):
+    loaded: bool
+    name: str | None = None
+    running: bool = False
+    t_s: float = Field(default=0.0, description="scene clock, s")
+    horizon_s: float | None = None
+    parry_time_s: float | None = None
+    body_m: tuple[float, float, float, float] | None = Field(
+        default=None, description="(x front, x back, feet, top) now, m")
+    blade_m: list[tuple[float, float]] | None = Field(
+        default=None, description="blade points now, m; None when out of P")
+
+
+class StopStatus(_Output):
+    estopped: bool
+    aborted: list[str] = Field(default=[], description="ids of the trajectories the stop aborted")

@@ -1,0 +1,1 @@
+"""The Avatar's routers, one per concern, all under ``/v1``."""

@@ -1,0 +1,49 @@
+"""``GET /v1/health`` and ``GET /v1/robot``: is it alive, and what is it."""
+
+from __future__ import annotations
+
+import time
+from typing import Literal
+
+from fastapi import APIRouter
+
+from protocol.kinematics import JOINT_NAMES
+from protocol.messages import Health, JointInfo, LimbInfo, RobotInfo
+from server.api.deps import ControllerDep, SettingsDep
+
+router = APIRouter(tags=["health"])
+
+
+@router.get("/health", response_model=Health)
+async def health(controller: ControllerDep, settings: SettingsDep) -> Health:
+    """Status, mode and uptime."""
+    status: Literal["ok", "stopped", "fault"] = "ok"
+    if controller.faults:
+        status = "fault"
+    elif controller.estopped:
+        status = "stopped"
+    return Health(status=status, mode=settings.avatar.mode,
+                  uptime_s=time.time() - controller.start_wall_s,
+                  control_time_s=controller.t_s, control_steps=controller.step,
+                  estopped=controller.estopped)
+
+
+@router.get("/robot", response_model=RobotInfo)
+async def robot(settings: SettingsDep) -> RobotInfo:
+    """Limb geometry, joints with their limits and speeds, mode and rates (SI units)."""
+    limb = settings.limb_model()
+    home = settings.home()
+    joints = [
+        JointInfo(name=name, index=i, lower_rad=j.limits_rad[0], upper_rad=j.limits_rad[1],
+                  max_speed_rad_s=j.max_speed_rad_s, home_rad=home[i])
+        for i, (name, j) in enumerate(settings.joints.items())
+    ]
+    assert [j.name for j in joints] == list(JOINT_NAMES)
+    a = settings.avatar
+    return RobotInfo(
+        mode=a.mode,
+        limb=LimbInfo(upper_arm_m=limb.upper_arm, forearm_m=limb.forearm, foil_m=limb.foil,
+                      reach_min_m=limb.reach_min, reach_max_m=limb.reach_max),
+        joints=joints, control_rate_hz=a.control_rate_hz, telemetry_rate_hz=a.telemetry_rate_hz,
+        realtime=a.realtime, watchdog_timeout_s=a.watchdog_timeout_s,
+        shoulder_height_m=a.shoulder_height_m)

@@ -1,0 +1,187 @@
+"""WebSocket streams: ``/v1/ws/telemetry`` (state out) and ``/v1/ws/trajectory`` (points in).
+
+Frames are JSON text: :class:`protocol.messages.Telemetry` out on the first; on the second,
+:class:`protocol.messages.StreamFrame` in and :class:`protocol.messages.StreamAck` out.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+from typing import Any, Literal
+
+from fastapi import APIRouter, WebSocket, WebSocketDisconnect
+from pydantic import ValidationError
+
+from protocol.errors import KinematicsError
+from protocol.messages import ErrorItem, StreamAck, StreamFrame
+from server.api.deps import ws_controller
+from server.backends.base import JointFault
+from server.controller import Controller, Trajectory
+from server.errors import ApiError, validation_items
+
+router = APIRouter(tags=["streams"])
+log = logging.getLogger("avatar.streams")
+
+# Close codes: 1000 normal; 4000 the stream was aborted (watchdog, stop); 4009 a conflict
+# when opening (emergency stop, a trajectory running).
+CLOSE_ABORTED = 4000
+CLOSE_CONFLICT = 4009
+
+
+async def _until_disconnect(websocket: WebSocket) -> None:
+    while True:
+        message = await websocket.receive()
+        if message["type"] == "websocket.disconnect":
+            return
+
+
+@router.websocket("/ws/telemetry")
+async def telemetry(websocket: WebSocket) -> None:
+    """State at ``telemetry_rate_hz``: time, joints, hand and tip, and the contact events
+    since the previous frame. Optional query ``rate_hz`` asks for a lower rate."""
+    controller = ws_controller(websocket)
+    rate = controller.settings.avatar.telemetry_rate_hz
+    asked = websocket.query_params.get("rate_hz")
+    await websocket.accept()
+    with contextlib.suppress(ValueError, TypeError):
+        if asked is not None and 0 < float(asked) < rate:
+            rate = float(asked)
+    period = 1.0 / rate
+    cursor = max((e.seq for e in controller.event_list()), default=0)
+    loop = asyncio.get_running_loop()
+
+    async def send() -> None:
+        nonlocal cursor
+        deadline = loop.time()
+        while True:
+            frame, cursor = controller.telemetry(cursor)
+            await websocket.send_text(frame.model_dump_json())
+            deadline += period
+            delay = deadline - loop.time()
+            if delay < -period:  # a slow client: skip frames rather than burst
+                deadline = loop.time()
+            await asyncio.sleep(max(delay, 0.0))
+
+    sender = asyncio.ensure_future(send())
+    closer = asyncio.ensure_future(_until_disconnect(websocket))
+    try:
+        await asyncio.wait({sender, closer}, return_when=asyncio.FIRST_COMPLETED)
+    finally:
+        for task in (sender, closer):
+            task.cancel()
+        for task in (sender, closer):
+            with contextlib.suppress(asyncio.CancelledError, WebSocketDisconnect, OSError,
+                                     RuntimeError):
+                await task
+
+
+def _error_ack(index: int | None, traj: Trajectory | None, items: list[ErrorItem]) -> StreamAck:
+    first = items[0]
+    return StreamAck(type="error", index=index, trajectory_id=traj.id if traj else None,
+                     accepted=False, message=f"{first.field}: {first.reason}", detail=items)
+
+
+@router.websocket("/ws/trajectory")
+async def trajectory(websocket: WebSocket) -> None:
+    """Points streamed by a client, each acknowledged (``ack`` with its index, or ``error``
+    naming the field; a refused point is dropped and the stream goes on).
+
+    The stream opens on a ``start`` frame or on the first point; its t = 0 is that moment. A
+    client silent for longer than ``watchdog_timeout_s`` makes the arm halt: the server sends
+    ``aborted`` and closes with code 4000. ``end`` lets the arm finish its points; the server
+    sends ``done`` when it has."""
+    controller: Controller = ws_controller(websocket)
+    await websocket.accept()
+    loop = asyncio.get_running_loop()
+    finished: asyncio.Future[Trajectory] = loop.create_future()
+    traj: Trajectory | None = None
+
+    def on_finish(t: Trajectory) -> None:  # called on the control thread
+        def resolve() -> None:
+            if not finished.done():
+                finished.set_result(t)
+        loop.call_soon_threadsafe(resolve)
+
+    async def send(ack: StreamAck) -> None:
+        await websocket.send_text(ack.model_dump_json(exclude_none=True))
+
+    async def receive_frames() -> None:
+        nonlocal traj
+        while True:
+            text = await websocket.receive_text()
+            try:
+                data: Any = json.loads(text)
+                frame = StreamFrame.model_validate(data)
+            except json.JSONDecodeError as err:
+                if traj is not None:
+                    controller.stream_frame(traj)
+                await send(_error_ack(None, traj, [ErrorItem(field="frame",
+                                                             reason=f"not JSON: {err}")]))
+                continue
+            except ValidationError as err:
+                if traj is not None:
+                    controller.stream_frame(traj)
+                await send(_error_ack(None, traj, validation_items(err.errors())))
+                continue
+            try:
+                if traj is None and frame.type in ("start", "point"):
+                    space = frame.space or ("joint" if frame.joints_rad is not None else "hand")
+                    traj = controller.open_stream(space, frame.start_with_scene)
+                    traj.listeners.append(on_finish)
+                    if frame.type == "start":
+                        await send(StreamAck(type="ack", trajectory_id=traj.id))
+                        continue
+                if traj is None:
+                    if frame.type == "end":
+                        return
+                    continue  # a keepalive before anything started
+                if frame.type == "point":
+                    index = controller.stream_point(traj, frame.point())
+                    await send(StreamAck(type="ack", index=index, trajectory_id=traj.id))
+                elif frame.type == "end":
+                    controller.end_stream(traj)
+                    await send(StreamAck(type="ack", trajectory_id=traj.id, message="end"))
+                else:
+                    controller.stream_frame(traj)
+            except ValidationError as err:
+                await send(_error_ack(traj.n_points if traj else None, traj,
+                                      validation_items(err.errors())))
+            except (ApiError, KinematicsError) as err:
+                field = getattr(err, "field", "frame")
+                reason = getattr(err, "reason", str(err))
+                await send(_error_ack(traj.n_points if traj else None, traj,
+                                      [ErrorItem(field=field, reason=reason)]))
+                if traj is None and isinstance(err, ApiError) and err.status == 409:
+                    await websocket.close(code=CLOSE_CONFLICT, reason=reason[:120])
+                    return
+            except JointFault as err:
+                await send(_error_ack(None, traj, [ErrorItem(field=err.joint,
+                                                             reason=err.reason)]))
+
+    receiver = asyncio.ensure_future(receive_frames())
+    try:
+        waiting: set[asyncio.Future[Any]] = {receiver, finished}
+        done, _ = await asyncio.wait(waiting, return_when=asyncio.FIRST_COMPLETED)
+        if finished in done:
+            t = finished.result()
+            status = t.status()
+            kind: Literal["done", "aborted"] = "done" if status.state == "done" else "aborted"
+            with contextlib.suppress(WebSocketDisconnect, OSError, RuntimeError):
+                await send(StreamAck(type=kind, trajectory_id=t.id, accepted=kind == "done",
+                                     message=status.reason))
+                await websocket.close(code=1000 if kind == "done" else CLOSE_ABORTED)
+        else:
+            exc = receiver.exception()
+            if exc is not None and not isinstance(exc, WebSocketDisconnect | OSError |
+                                                  RuntimeError):
+                log.error("trajectory stream failed: %r", exc)
+    finally:
+        receiver.cancel()
+        with contextlib.suppress(asyncio.CancelledError, WebSocketDisconnect, OSError,
+                                 RuntimeError):
+            await receiver
+        if traj is not None:
+            controller.drop_stream(traj, "the streaming client disconnected")

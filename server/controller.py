@@ -1,0 +1,652 @@
+"""The control loop and the thread-safe controller that the routes talk to.
+
+One thread, the *control loop*, owns the backend (and so PyBullet): it is the only code that
+calls it. Each tick, at ``control_rate_hz``, it
+
+1. computes the joint goals from what is active — low-level joint rotations, or one trajectory
+   (a request, a pose or a stream) — at the end of the tick,
+2. clamps them: inside the joint limits, and no faster than the speed limits from the current
+   goal (the safety clamp: nothing a client sends moves a joint past its limits),
+3. writes them to the backend, poses the scene at the scene clock, steps the backend,
+4. reads the joints, the hand and tip, the contacts; updates tracking errors and events.
+
+With ``realtime = true`` ticks are paced by the wall clock; with ``false`` they run back to
+back while something moves (tests, fast simulation) and at the control rate when idle. The
+*control clock* (``t_s`` everywhere) is ticks × period, so trajectories and the scene run on the
+same clock in both cases.
+
+The routes call :class:`Controller` methods from the asyncio thread. They take a lock, check and
+change the controller's state, and return at once; they never touch the backend. What must
+run on the backend (the camera, the scene's bodies) is submitted to the loop as a callable
+and awaited as a future.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import itertools
+import logging
+import math
+import threading
+import time
+from collections import OrderedDict, deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Literal, TypeVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from protocol.kinematics import JOINT_NAMES, forward
+from protocol.messages import (
+    ContactEvent,
+    JointState,
+    Telemetry,
+    TelemetryJoint,
+    TrajectoryPoint,
+    TrajectoryStatus,
+)
+from protocol.settings import Settings
+from server.backends.base import Backend, JointFault, JointReading, LinkPoints
+from server.errors import Conflict, NotFound, Unavailable
+from server.planning import (
+    JointMove,
+    Plan,
+    check_segment_speeds,
+    joint_index,
+    plan_joint_move,
+    plan_pose,
+    plan_trajectory,
+    points_to_joints,
+)
+
+log = logging.getLogger("avatar.control")
+T = TypeVar("T")
+FloatArray = NDArray[np.float64]
+
+# A finished trajectory is done once every joint is this close to its last point (rad) ...
+SETTLE_TOLERANCE_RAD = 2e-3
+# ... or this long after its last point (s of control time), whichever comes first.
+SETTLE_TIMEOUT_S = 0.5
+# How many finished trajectories and contact events are kept for GET.
+KEEP_TRAJECTORIES = 200
+KEEP_EVENTS = 10_000
+# A joint counts as moving above this speed (rad/s), for ``JointState.moving``.
+MOVING_SPEED_RAD_S = 1e-3
+
+
+@dataclass
+class Snapshot:
+    """The state read at the end of one tick."""
+
+    step: int
+    t_s: float
+    wall_time_s: float
+    readings: dict[str, JointReading]
+    goals: FloatArray
+    links: LinkPoints
+    scene_t_s: float | None = None
+
+
+@dataclass
+class Trajectory:
+    """An executing or finished motion of the whole arm."""
+
+    id: str
+    kind: Literal["trajectory", "pose", "stream"]
+    space: Literal["hand", "joint"]
+    plan: Plan
+    n_points: int
+    t0_s: float
+    start_with_scene: bool = False
+    state: Literal["running", "done", "aborted", "failed"] = "running"
+    reason: str | None = None
+    elapsed_s: float = 0.0
+    err_now_m: float = 0.0
+    err_max_m: float = 0.0
+    err_sq_sum: float = 0.0
+    err_count: int = 0
+    joint_err_max_rad: float = 0.0
+    final_error_rad: float | None = None
+    # streams
+    stream_open: bool = False
+    last_frame_wall_s: float = 0.0
+    ended_wall_s: float | None = None
+    listeners: list[Callable[[Trajectory], None]] = field(default_factory=list)
+
+    def status(self) -> TrajectoryStatus:
+        duration = self.plan.duration_s
+        progress = 1.0 if duration <= 0 else min(1.0, self.elapsed_s / duration)
+        if self.state == "done":
+            progress = 1.0
+        rms = math.sqrt(self.err_sq_sum / self.err_count) if self.err_count else 0.0
+        return TrajectoryStatus(
+            id=self.id, kind=self.kind, space=self.space, state=self.state,
+            n_points=self.n_points, duration_s=duration, elapsed_s=self.elapsed_s,
+            progress=progress, tracking_error_m=self.err_now_m,
+            max_tracking_error_m=self.err_max_m, rms_tracking_error_m=rms,
+            max_joint_error_rad=self.joint_err_max_rad, final_error_rad=self.final_error_rad,
+            start_with_scene=self.start_with_scene, reason=self.reason)
+
+
+class Controller:
+    """The robot as the API sees it; see the module docstring."""
+
+    def __init__(self, settings: Settings, backend_factory: Callable[[Settings], Backend]) -> None:
+        self.settings = settings
+        self.limb = settings.limb_model()
+        self.dt_s = 1.0 / settings.avatar.control_rate_hz
+        self.realtime = settings.avatar.realtime
+        self.watchdog_s = settings.avatar.watchdog_timeout_s
+        self.max_speed = np.array([j.max_speed_rad_s for _, j in settings.joints.items()])
+        self.lower = self.limb.limits_array()[:, 0]
+        self.upper = self.limb.limits_array()[:, 1]
+        self._factory = backend_factory
+        self._backend: Backend | None = None
+        self._lock = threading.RLock()
+        self._wake = threading.Condition(self._lock)
+        self._calls: deque[tuple[Callable[[Backend], Any], concurrent.futures.Future[Any]]] = (
+            deque())
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._started = threading.Event()
+        self._start_error: BaseException | None = None
+        self._ids = itertools.count(1)
+        self._event_seq = itertools.count(1)
+        self.start_wall_s = time.time()
+        self.step = 0
+        self.t_s = 0.0
+        self.goal = np.array(settings.home(), dtype=np.float64)
+        self.moves: dict[int, JointMove] = {}
+        self.active: Trajectory | None = None
+        self.trajectories: OrderedDict[str, Trajectory] = OrderedDict()
+        self.estopped = False
+        self.events: deque[ContactEvent] = deque(maxlen=KEEP_EVENTS)
+        self.snapshot: Snapshot | None = None
+        self.tick_periods: deque[float] = deque(maxlen=100_000)
+        self.torque = dict.fromkeys(JOINT_NAMES, True)
+        self.faults: dict[str, str] = {}
+        # the scene (virtual mode); set by server.scene_control
+        self.scene: Any = None
+
+    # ------------------------------------------------------------------------ lifecycle
+
+    def start(self) -> None:
+        """Start the loop thread, which creates the backend; raise what creation raised."""
+        self._thread = threading.Thread(target=self._run, name="avatar-control", daemon=True)
+        self._thread.start()
+        self._started.wait()
+        if self._start_error is not None:
+            self._thread.join()
+            raise self._start_error
+
+    def stop(self) -> None:
+        self._stop.set()
+        with self._wake:
+            self._wake.notify_all()
+        if self._thread is not None:
+            self._thread.join(timeout=10)
+
+    def call(self, fn: Callable[[Backend], T]) -> concurrent.futures.Future[T]:
+        """Run ``fn(backend)`` on the loop thread at the start of the next tick."""
+        future: concurrent.futures.Future[T] = concurrent.futures.Future()
+        with self._wake:
+            if self._stop.is_set():
+                future.set_exception(Unavailable("backend", "the control loop has stopped"))
+                return future
+            self._calls.append((fn, future))
+            self._wake.notify_all()
+        return future
+
+    # ------------------------------------------------------------------------ queries
+
+    def wait_snapshot(self) -> Snapshot:
+        snap = self.snapshot
+        if snap is None:  # pragma: no cover - start() waits for the first tick
+            raise Unavailable("backend", "no reading yet")
+        return snap
+
+    def joint_states(self) -> list[JointState]:
+        with self._lock:
+            snap = self.wait_snapshot()
+            moving = self._moving_joints()
+            return [self._joint_state(i, name, snap, moving) for i, name in enumerate(JOINT_NAMES)]
+
+    def joint_state(self, name: str) -> JointState:
+        i = joint_index(name)
+        with self._lock:
+            snap = self.wait_snapshot()
+            return self._joint_state(i, name, snap, self._moving_joints())
+
+    def _joint_state(self, i: int, name: str, snap: Snapshot, moving: set[int]) -> JointState:
+        r = snap.readings[name]
+        return JointState(name=name, position_rad=r.position_rad, velocity_rad_s=r.velocity_rad_s,
+                          goal_rad=float(snap.goals[i]), torque_enabled=r.torque_enabled,
+                          moving=i in moving, load=r.load, voltage_v=r.voltage_v,
+                          temperature_c=r.temperature_c, error=r.error, fault=r.fault)
+
+    def _moving_joints(self) -> set[int]:
+        if self.active is not None and self.active.state == "running":
+            return {0, 1, 2}
+        return set(self.moves)
+
+    def telemetry(self, since_seq: int) -> tuple[Telemetry, int]:
+        """A telemetry frame with the events after ``since_seq``, and the new cursor."""
+        with self._lock:
+            snap = self.wait_snapshot()
+            events = [e for e in self.events if e.seq > since_seq]
+            cursor = events[-1].seq if events else since_seq
+            active = self.active.id if self.active is not None else None
+            estopped = self.estopped
+        joints = [TelemetryJoint(name=n, position_rad=r.position_rad,
+                                 velocity_rad_s=r.velocity_rad_s, load=r.load,
+                                 voltage_v=r.voltage_v, temperature_c=r.temperature_c,
+                                 error=r.error)
+                  for n, r in snap.readings.items()]
+        return Telemetry(t_s=snap.t_s, wall_time_s=snap.wall_time_s, step=snap.step,
+                         joints=joints, hand_m=snap.links.hand_m, tip_m=snap.links.tip_m,
+                         scene_t_s=snap.scene_t_s, trajectory_id=active, estopped=estopped,
+                         events=events), cursor
+
+    def trajectory_status(self, traj_id: str) -> TrajectoryStatus:
+        with self._lock:
+            traj = self.trajectories.get(traj_id)
+            if traj is None:
+                raise NotFound("id", f"no trajectory {traj_id!r}")
+            return traj.status()
+
+    def trajectory_list(self) -> list[TrajectoryStatus]:
+        with self._lock:
+            return [t.status() for t in self.trajectories.values()]
+
+    def event_list(self, since_seq: int = 0, kind: str | None = None) -> list[ContactEvent]:
+        with self._lock:
+            return [e for e in self.events
+                    if e.seq > since_seq and (kind is None or e.kind == kind)]
+
+    # ------------------------------------------------------------------------ commands
+
+    def _check_can_move(self, joints: list[int]) -> None:
+        if self.estopped:
+            raise Conflict("stop", "the emergency stop is engaged: DELETE /v1/stop releases it")
+        for i in joints:
+            name = JOINT_NAMES[i]
+            if name in self.faults:
+                raise JointFault(name, self.faults[name])
+            if not self.torque[name]:
+                raise Conflict(name, f"torque is off: PUT /v1/joints/{name}/torque "
+                               "{\"enabled\": true} first")
+
+    def _check_no_trajectory(self) -> None:
+        if self.active is not None and self.active.state == "running":
+            raise Conflict("trajectory", f"trajectory {self.active.id} is running: wait for it "
+                           f"or DELETE /v1/arm/trajectories/{self.active.id}")
+
+    def move_joint(self, name: str, position: float, duration: float | None,
+                   speed: float | None) -> JointMove:
+        i = joint_index(name)
+        with self._wake:
+            self._check_can_move([i])
+            self._check_no_trajectory()
+            move = plan_joint_move(self.limb, self.max_speed, name, float(self.goal[i]),
+                                   position, duration, speed, self.t_s, self.dt_s)
+            self.moves[i] = move
+            self._wake.notify_all()
+            return move
+
+    def set_torque(self, name: str, enabled: bool) -> concurrent.futures.Future[None]:
+        """Switch a joint's torque; the future completes once the backend has done it.
+
+        Torque off aborts what drives the joint; torque on holds the joint where it is."""
+        i = joint_index(name)
+
+        def apply(backend: Backend) -> None:
+            backend.set_torque(name, enabled)
+            if enabled:
+                position = backend.read()[name].position_rad
+                with self._lock:
+                    self.goal[i] = position
+
+        with self._wake:
+            if name in self.faults and enabled:
+                raise JointFault(name, self.faults[name])
+            self.torque[name] = enabled
+            if not enabled:
+                self.moves.pop(i, None)
+                if self.active is not None and self.active.state == "running":
+                    self._finish(self.active, "aborted", f"torque off on the {name}")
+            return self.call(apply)
+
+    def start_trajectory(self, space: Literal["hand", "joint"],
+                         points: list[TrajectoryPoint], start_with_scene: bool,
+                         kind: Literal["trajectory", "pose"] = "trajectory") -> TrajectoryStatus:
+        with self._wake:
+            self._check_can_move([0, 1, 2])
+            self._check_no_trajectory()
+            if start_with_scene:
+                self._check_scene_startable()
+            plan = plan_trajectory(self.limb, self.max_speed, space, points, self.goal.copy())
+            traj = self._install(kind, space, plan, len(points), start_with_scene)
+            return traj.status()
+
+    def start_pose(self, hand: tuple[float, float], alpha: float, duration: float | None,
+                   start_with_scene: bool) -> TrajectoryStatus:
+        with self._wake:
+            self._check_can_move([0, 1, 2])
+            self._check_no_trajectory()
+            if start_with_scene:
+                self._check_scene_startable()
+            plan = plan_pose(self.limb, self.max_speed, hand, alpha, duration, self.goal.copy(),
+                             self.dt_s)
+            traj = self._install("pose", "hand", plan, 1, start_with_scene)
+            return traj.status()
+
+    def _install(self, kind: Literal["trajectory", "pose", "stream"],
+                 space: Literal["hand", "joint"], plan: Plan, n_points: int,
+                 start_with_scene: bool) -> Trajectory:
+        traj_id = f"t{next(self._ids)}"
+        traj = Trajectory(id=traj_id, kind=kind, space=space, plan=plan, n_points=n_points,
+                          t0_s=self.t_s, start_with_scene=start_with_scene)
+        self.moves.clear()
+        self.active = traj
+        self.trajectories[traj_id] = traj
+        while len(self.trajectories) > KEEP_TRAJECTORIES:
+            self.trajectories.popitem(last=False)
+        if start_with_scene and self.scene is not None:
+            self.scene.start_clock(self.t_s, traj_id)
+        self._wake.notify_all()
+        return traj
+
+    def _check_scene_startable(self) -> None:
+        if self.scene is None or not self.scene.loaded():
+            raise Conflict("start_with_scene", "no scene is loaded: PUT /v1/scene first")
+
+    def abort(self, traj_id: str, reason: str = "aborted by the client") -> TrajectoryStatus:
+        with self._wake:
+            traj = self.trajectories.get(traj_id)
+            if traj is None:
+                raise NotFound("id", f"no trajectory {traj_id!r}")
+            if traj.state != "running":
+                raise Conflict("id", f"trajectory {traj_id} is already {traj.state}")
+            self._finish(traj, "aborted", reason)
+            return traj.status()
+
+    def emergency_stop(self) -> list[str]:
+        """Abort everything and hold the arm where it is until :meth:`release_stop`."""
+        with self._wake:
+            self.estopped = True
+            aborted = []
+            if self.active is not None and self.active.state == "running":
+                aborted.append(self.active.id)
+                self._finish(self.active, "aborted", "emergency stop")
+            self.moves.clear()
+            self._halt()
+            self._wake.notify_all()
+            return aborted
+
+    def release_stop(self) -> None:
+        with self._lock:
+            self.estopped = False
+
+    def _halt(self) -> None:
+        """Goals := where the joints are now (the lock is held)."""
+        snap = self.snapshot
+        if snap is not None:
+            self.goal = np.array([snap.readings[n].position_rad for n in JOINT_NAMES])
+        self.moves.clear()
+
+    def _finish(self, traj: Trajectory, state: Literal["done", "aborted", "failed"],
+                reason: str | None) -> None:
+        """End a trajectory (the lock is held); an aborted or failed one halts the arm."""
+        if traj.state != "running":
+            return
+        traj.state = state
+        traj.reason = reason
+        traj.stream_open = False
+        if self.active is traj:
+            self.active = None
+        if state != "done":
+            self._halt()
+            log.info("trajectory %s %s: %s", traj.id, state, reason)
+        for listener in traj.listeners:
+            listener(traj)
+
+    # ------------------------------------------------------------------------ streams
+
+    def open_stream(self, space: Literal["hand", "joint"], start_with_scene: bool) -> Trajectory:
+        """A streamed trajectory, empty until its first point: the arm holds where it is."""
+        with self._wake:
+            self._check_can_move([0, 1, 2])
+            self._check_no_trajectory()
+            if start_with_scene:
+                self._check_scene_startable()
+            plan = Plan(np.array([0.0]), self.goal.copy()[None, :])
+            traj = self._install("stream", space, plan, 0, start_with_scene)
+            traj.stream_open = True
+            traj.last_frame_wall_s = time.monotonic()
+            return traj
+
+    def stream_frame(self, traj: Trajectory) -> None:
+        """Any frame from the client: feed the watchdog."""
+        with self._lock:
+            traj.last_frame_wall_s = time.monotonic()
+
+    def stream_point(self, traj: Trajectory, point: TrajectoryPoint) -> int:
+        """Validate and append one point; return its index. Raises like a trajectory request.
+
+        The stream's t = 0 is the moment it opened; a point whose time is already past makes the
+        arm go there at its speed limit (the safety clamp), not jump."""
+        with self._wake:
+            traj.last_frame_wall_s = time.monotonic()
+            if traj.state != "running":
+                raise Conflict("stream", f"the stream is {traj.state}: {traj.reason}")
+            index = traj.n_points
+            t_prev = float(traj.plan.times[-1]) if index else None
+            times, q = points_to_joints(self.limb, traj.space, [point], offset=index,
+                                        t_before=t_prev)
+            check_segment_speeds(times, q, float(traj.plan.times[-1]), traj.plan.q[-1],
+                                 self.max_speed, traj.space, offset=index)
+            if index == 0 and times[0] <= 0:
+                traj.plan = Plan(times.copy(), q.copy())
+            else:
+                traj.plan.append(float(times[0]), q[0])
+            traj.n_points += 1
+            self._wake.notify_all()
+            return index
+
+    def end_stream(self, traj: Trajectory) -> None:
+        with self._lock:
+            traj.stream_open = False
+            traj.ended_wall_s = time.monotonic()
+
+    def drop_stream(self, traj: Trajectory, reason: str) -> None:
+        with self._lock:
+            if traj.state == "running" and traj.stream_open:
+                self._finish(traj, "aborted", reason)
+
+    # ------------------------------------------------------------------------ the loop
+
+    def _run(self) -> None:
+        try:
+            self._backend = self._factory(self.settings)
+            self._read_state(self._backend)
+        except BaseException as err:  # report it to start() and end the thread
+            self._start_error = err
+            self._started.set()
+            return
+        self._started.set()
+        backend = self._backend
+        next_tick = time.perf_counter()
+        last_tick = next_tick
+        try:
+            while not self._stop.is_set():
+                self._run_calls(backend)
+                self._tick(backend)
+                now = time.perf_counter()
+                self.tick_periods.append(now - last_tick)
+                last_tick = now
+                if self.realtime:
+                    next_tick += self.dt_s
+                    delay = next_tick - time.perf_counter()
+                    if delay > 0:
+                        self._sleep(delay)
+                    elif delay < -0.25:  # far behind (a debugger, a stall): do not catch up
+                        next_tick = time.perf_counter()
+                elif self._idle():
+                    self._sleep(self.dt_s)
+        except Exception:  # pragma: no cover - a bug: say so and halt
+            log.exception("control loop failed; the arm is no longer controlled")
+        finally:
+            self._fail_calls()
+            backend.close()
+
+    def _sleep(self, seconds: float) -> None:
+        with self._wake:
+            if self._calls or self._stop.is_set():
+                return
+            if not self.realtime:
+                self._wake.wait(seconds)  # woken early by a command
+                return
+        time.sleep(seconds)
+
+    def _idle(self) -> bool:
+        with self._lock:
+            if self.moves or (self.active is not None and self.active.state == "running"):
+                return False
+            if self.scene is not None and self.scene.running():
+                return False
+            snap = self.snapshot
+            if snap is None:
+                return False
+            return all(abs(r.velocity_rad_s) < MOVING_SPEED_RAD_S
+                       for r in snap.readings.values())
+
+    def _run_calls(self, backend: Backend) -> None:
+        while True:
+            with self._lock:
+                if not self._calls:
+                    return
+                fn, future = self._calls.popleft()
+            if not future.set_running_or_notify_cancel():
+                continue
+            try:
+                future.set_result(fn(backend))
+            except BaseException as err:
+                future.set_exception(err)
+
+    def _fail_calls(self) -> None:
+        with self._lock:
+            while self._calls:
+                _, future = self._calls.popleft()
+                if future.set_running_or_notify_cancel():
+                    future.set_exception(Unavailable("backend", "the control loop has stopped"))
+
+    def _tick(self, backend: Backend) -> None:
+        dt = self.dt_s
+        t_next = self.t_s + dt
+        with self._lock:
+            self._watchdog()
+            target = self._reference(t_next)
+            # the safety clamp: within the limits, and within the speed limits of the goal
+            step = self.max_speed * dt
+            goal = np.clip(target, self.goal - step, self.goal + step)
+            goal = np.clip(goal, self.lower, self.upper)
+            self.goal = goal
+            goals = {n: float(goal[i]) for i, n in enumerate(JOINT_NAMES) if self.torque[n]}
+            speeds = dict(zip(JOINT_NAMES, self.max_speed.tolist(), strict=True))
+            scene = self.scene
+        backend.write_goals(goals, speeds)
+        if scene is not None:
+            scene.before_step(backend, t_next)
+        backend.step()
+        with self._lock:
+            self.step += 1
+            self.t_s = self.step * dt
+        snap = self._read_state(backend)
+        contacts = scene.after_step(backend, snap) if scene is not None else []
+        with self._lock:
+            self._track(snap, target)
+            self._end_moves()
+            for event in contacts:
+                self._add_event(event)
+
+    def _reference(self, t: float) -> FloatArray:
+        """The goal that what is active asks for at control time t (the lock is held)."""
+        q = self.goal.copy()
+        traj = self.active
+        if traj is not None and traj.state == "running":
+            return traj.plan.at(t - traj.t0_s)
+        for i, move in self.moves.items():
+            q[i] = move.at(t)
+        return q
+
+    def _end_moves(self) -> None:
+        for i in [i for i, m in self.moves.items() if self.t_s >= m.t0_s + m.duration_s]:
+            del self.moves[i]
+
+    def _read_state(self, backend: Backend) -> Snapshot:
+        readings = backend.read()
+        links = backend.link_points()
+        if links is None:
+            q = [readings[n].position_rad for n in JOINT_NAMES]
+            pose = forward(self.limb, q)
+            links = LinkPoints(hand_m=(float(pose.hand[0]), float(pose.hand[1])),
+                               tip_m=(float(pose.tip[0]), float(pose.tip[1])),
+                               source="forward kinematics of the joint readings")
+        with self._lock:
+            scene_t = self.scene.clock(self.t_s) if self.scene is not None else None
+            snap = Snapshot(step=self.step, t_s=self.t_s, wall_time_s=time.time(),
+                            readings=readings, goals=self.goal.copy(), links=links,
+                            scene_t_s=scene_t)
+            self.snapshot = snap
+            self._faults(readings)
+        return snap
+
+    def _faults(self, readings: dict[str, JointReading]) -> None:
+        faults = {n: r.fault for n, r in readings.items() if r.fault}
+        for name, reason in faults.items():
+            if name not in self.faults:
+                log.warning("joint %s fault: %s", name, reason)
+                i = JOINT_NAMES.index(name)
+                self.moves.pop(i, None)
+                if self.active is not None and self.active.state == "running":
+                    self._finish(self.active, "failed", f"{name}: joint fault: {reason}")
+        self.faults = faults
+
+    def _track(self, snap: Snapshot, target: FloatArray) -> None:
+        traj = self.active
+        if traj is None or traj.state != "running":
+            return
+        q = np.array([snap.readings[n].position_rad for n in JOINT_NAMES])
+        traj.elapsed_s = self.t_s - traj.t0_s
+        ref_hand = forward(self.limb, target).hand
+        err = float(np.hypot(snap.links.hand_m[0] - ref_hand[0],
+                             snap.links.hand_m[1] - ref_hand[1]))
+        traj.err_now_m = err
+        traj.err_max_m = max(traj.err_max_m, err)
+        traj.err_sq_sum += err * err
+        traj.err_count += 1
+        traj.joint_err_max_rad = max(traj.joint_err_max_rad, float(np.abs(q - target).max()))
+        if traj.stream_open or traj.elapsed_s < traj.plan.duration_s:
+            return
+        final = float(np.abs(q - traj.plan.q[-1]).max())
+        settled = final < SETTLE_TOLERANCE_RAD
+        if settled or traj.elapsed_s >= traj.plan.duration_s + SETTLE_TIMEOUT_S:
+            traj.final_error_rad = final
+            self._finish(traj, "done", None)
+
+    def _watchdog(self) -> None:
+        traj = self.active
+        if traj is None or traj.state != "running" or not traj.stream_open:
+            return
+        silent = time.monotonic() - traj.last_frame_wall_s
+        if silent > self.watchdog_s:
+            self._finish(traj, "aborted", f"watchdog: no frame from the streaming client for "
+                         f"{silent:.3f} s (watchdog_timeout_s = {self.watchdog_s} s)")
+
+    def _add_event(self, event: ContactEvent) -> None:
+        traj = self.active
+        self.events.append(event.model_copy(update={
+            "seq": next(self._event_seq),
+            "trajectory_id": traj.id if traj is not None else None}))
+

@@ -1,0 +1,122 @@
+"""Errors the API turns into 4xx/5xx answers, and the handlers that do it.
+
+Every error body is a :class:`protocol.messages.ErrorBody`: ``message`` ("field: reason") and
+``detail``, a list of ``{"field", "reason"}``. Field paths are written the way a client would
+write them in its own code: ``points[3].t_s``, ``joints_rad.elbow``.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+
+from protocol.errors import KinematicsError
+from protocol.messages import ErrorBody, ErrorItem
+from server.backends.base import BackendError, JointFault
+
+log = logging.getLogger("avatar")
+
+
+class ApiError(Exception):
+    """An answer other than success: the status, the field and the reason."""
+
+    status = 400
+
+    def __init__(self, field: str, reason: str) -> None:
+        self.field = field
+        self.reason = reason
+        super().__init__(f"{field}: {reason}")
+
+
+class FieldError(ApiError):
+    """Input that is well formed but cannot be executed (a time not increasing, a speed beyond
+    its limit): 422."""
+
+    status = 422
+
+
+class NotFound(ApiError):
+    status = 404
+
+
+class Conflict(ApiError):
+    """The request is valid but the robot's state forbids it now (emergency stop engaged, a
+    trajectory already running, torque off): 409."""
+
+    status = 409
+
+
+class Unavailable(ApiError):
+    """The hardware cannot do it (a faulted joint, no scene in robot mode): 503."""
+
+    status = 503
+
+
+def field_path(loc: Sequence[str | int]) -> str:
+    """``("body", "points", 3, "t_s")`` → ``"points[3].t_s"``; the request part is dropped."""
+    parts = list(loc)
+    if parts and parts[0] in ("body", "query", "path", "header"):
+        parts = parts[1:]
+    out = ""
+    for p in parts:
+        if isinstance(p, int):
+            out += f"[{p}]"
+        else:
+            out += ("." if out else "") + str(p)
+    return out or "body"
+
+
+def _reason(err: dict[str, Any]) -> str:
+    msg = str(err.get("msg", "invalid")).removeprefix("Value error, ")
+    kind = err.get("type")
+    if kind == "missing":
+        return "missing required field"
+    if kind == "extra_forbidden":
+        return "unknown field (check its spelling)"
+    if kind == "finite_number":
+        return f"must be a finite number, got {err.get('input')!r}"
+    if kind not in ("value_error", "json_invalid") and "input" in err:
+        shown = repr(err["input"])
+        if len(shown) <= 60:
+            msg += f" (got {shown})"
+    return msg
+
+
+def validation_items(errors: Sequence[Any]) -> list[ErrorItem]:
+    return [ErrorItem(field=field_path(e.get("loc", ())), reason=_reason(e)) for e in errors]
+
+
+def error_body(items: list[ErrorItem]) -> dict[str, Any]:
+    first = items[0] if items else ErrorItem(field="body", reason="invalid request")
+    return ErrorBody(message=f"{first.field}: {first.reason}", detail=items).model_dump()
+
+
+def _answer(status: int, items: list[ErrorItem]) -> JSONResponse:
+    return JSONResponse(error_body(items), status_code=status)
+
+
+def install_handlers(app: FastAPI) -> None:
+    @app.exception_handler(RequestValidationError)
+    async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:
+        return _answer(422, validation_items(exc.errors()))
+
+    @app.exception_handler(ApiError)
+    async def _api(request: Request, exc: ApiError) -> JSONResponse:
+        return _answer(exc.status, [ErrorItem(field=exc.field, reason=exc.reason)])
+
+    @app.exception_handler(KinematicsError)
+    async def _kinematics(request: Request, exc: KinematicsError) -> JSONResponse:
+        return _answer(422, [ErrorItem(field=exc.field, reason=exc.reason)])
+
+    @app.exception_handler(JointFault)
+    async def _fault(request: Request, exc: JointFault) -> JSONResponse:
+        return _answer(503, [ErrorItem(field=exc.joint, reason=f"joint fault: {exc.reason}")])
+
+    @app.exception_handler(BackendError)
+    async def _backend(request: Request, exc: BackendError) -> JSONResponse:
+        return _answer(503, [ErrorItem(field="backend", reason=str(exc))])
