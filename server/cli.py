@@ -1,23 +1,39 @@
-"""``avatar-server``: run the Avatar with a settings file."""
+"""``avatar-server``: run the Avatar (REST and WebSocket API, SPEC section 10).
+
+    avatar-server [--settings FILE] [--host H] [--port P] [--check]
+
+The settings come from ``--settings``, else ``$AVATAR_SETTINGS``, else ``config/virtual.toml``.
+A bad settings file prints one message and exits with status 2.
+"""
 
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from collections.abc import Sequence
 
 from protocol.errors import SettingsError
 from protocol.settings import load_settings, resolve_settings_path
 
+# uvicorn's sans-I/O WebSocket implementation: the current websockets API, no deprecated
+# legacy module.
+WS_IMPL = "websockets-sansio"
+
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="avatar-server", description=__doc__)
+    parser = argparse.ArgumentParser(prog="avatar-server", description=__doc__.split("\n")[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--settings", help="settings file (default: $AVATAR_SETTINGS, then "
                         "config/virtual.toml)")
-    parser.add_argument("--host", help="interface to listen on (default: from the settings)")
-    parser.add_argument("--port", type=int, help="TCP port (default: from the settings)")
+    parser.add_argument("--host", help="interface to listen on (default: server.host of the "
+                        "settings)")
+    parser.add_argument("--port", type=int, help="TCP port (default: server.port of the "
+                        "settings)")
     parser.add_argument("--check", action="store_true",
                         help="validate the settings, print a summary and exit")
+    parser.add_argument("--log-level", default="info",
+                        choices=["critical", "error", "warning", "info", "debug"])
     return parser
 
 
@@ -30,13 +46,36 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"avatar-server: error: {err}", file=sys.stderr)
         return 2
     limb = settings.limb_model()
-    print(f"avatar-server: settings {path}: mode {settings.avatar.mode}, limb "
-          f"{limb.upper_arm}/{limb.forearm}/{limb.foil} m")
+    host = args.host or settings.server.host
+    port = settings.server.port if args.port is None else args.port
+    if not 0 <= port <= 65535:
+        print(f"avatar-server: error: --port: {port} is not a TCP port (0..65535)",
+              file=sys.stderr)
+        return 2
+    a = settings.avatar
+    print(f"avatar-server: settings {path}: mode {a.mode}, limb "
+          f"{limb.upper_arm}/{limb.forearm}/{limb.foil} m, control {a.control_rate_hz:g} Hz"
+          f"{'' if a.realtime else ' (as fast as possible)'}, telemetry "
+          f"{a.telemetry_rate_hz:g} Hz", flush=True)
     if args.check:
         return 0
-    print("avatar-server: error: the HTTP server is not built yet; only --check works",
-          file=sys.stderr)
-    return 2
+
+    import uvicorn
+
+    from server.backends import BackendError
+    from server.main import create_app
+
+    logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s %(name)s: %(message)s")
+    app = create_app(settings)
+    print(f"avatar-server: listening on http://{host}:{port} (API under /v1, docs at /docs)",
+          flush=True)
+    try:
+        uvicorn.run(app, host=host, port=port, ws=WS_IMPL, log_level=args.log_level,
+                    timeout_graceful_shutdown=2)
+    except BackendError as err:
+        print(f"avatar-server: error: {err}", file=sys.stderr)
+        return 2
+    return 0
 
 
 if __name__ == "__main__":

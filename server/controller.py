@@ -111,7 +111,7 @@ class Trajectory:
     # streams
     stream_open: bool = False
     last_frame_wall_s: float = 0.0
-    ended_wall_s: float | None = None
+    ended_t_s: float | None = None  # control time at the stream's "end"
     listeners: list[Callable[[Trajectory], None]] = field(default_factory=list)
 
     def status(self) -> TrajectoryStatus:
@@ -158,6 +158,8 @@ class Controller:
         self.t_s = 0.0
         self.goal = np.array(settings.home(), dtype=np.float64)
         self.moves: dict[int, JointMove] = {}
+        # where a finished trajectory left the reference: the arm keeps going there
+        self.hold: FloatArray | None = None
         self.active: Trajectory | None = None
         self.trajectories: OrderedDict[str, Trajectory] = OrderedDict()
         self.estopped = False
@@ -290,6 +292,9 @@ class Controller:
             self._check_no_trajectory()
             move = plan_joint_move(self.limb, self.max_speed, name, float(self.goal[i]),
                                    position, duration, speed, self.t_s, self.dt_s)
+            if self.hold is not None:
+                # the other joints keep going to where the last trajectory left them
+                self.hold[i] = move.target_rad
             self.moves[i] = move
             self._wake.notify_all()
             return move
@@ -302,10 +307,12 @@ class Controller:
 
         def apply(backend: Backend) -> None:
             backend.set_torque(name, enabled)
+            snap = self._read_state(backend)  # so that the answer shows the new state
             if enabled:
-                position = backend.read()[name].position_rad
                 with self._lock:
-                    self.goal[i] = position
+                    self.goal[i] = snap.readings[name].position_rad
+                    if self.hold is not None:
+                        self.hold[i] = self.goal[i]
 
         with self._wake:
             if name in self.faults and enabled:
@@ -348,6 +355,7 @@ class Controller:
         traj = Trajectory(id=traj_id, kind=kind, space=space, plan=plan, n_points=n_points,
                           t0_s=self.t_s, start_with_scene=start_with_scene)
         self.moves.clear()
+        self.hold = None
         self.active = traj
         self.trajectories[traj_id] = traj
         while len(self.trajectories) > KEEP_TRAJECTORIES:
@@ -394,6 +402,7 @@ class Controller:
         if snap is not None:
             self.goal = np.array([snap.readings[n].position_rad for n in JOINT_NAMES])
         self.moves.clear()
+        self.hold = None
 
     def _finish(self, traj: Trajectory, state: Literal["done", "aborted", "failed"],
                 reason: str | None) -> None:
@@ -405,6 +414,7 @@ class Controller:
         traj.stream_open = False
         if self.active is traj:
             self.active = None
+            self.hold = traj.plan.q[-1].copy() if state == "done" else None
         if state != "done":
             self._halt()
             log.info("trajectory %s %s: %s", traj.id, state, reason)
@@ -457,7 +467,7 @@ class Controller:
     def end_stream(self, traj: Trajectory) -> None:
         with self._lock:
             traj.stream_open = False
-            traj.ended_wall_s = time.monotonic()
+            traj.ended_t_s = self.t_s
 
     def drop_stream(self, traj: Trajectory, reason: str) -> None:
         with self._lock:
@@ -572,7 +582,7 @@ class Controller:
 
     def _reference(self, t: float) -> FloatArray:
         """The goal that what is active asks for at control time t (the lock is held)."""
-        q = self.goal.copy()
+        q = self.goal.copy() if self.hold is None else self.hold.copy()
         traj = self.active
         if traj is not None and traj.state == "running":
             return traj.plan.at(t - traj.t0_s)
@@ -631,7 +641,11 @@ class Controller:
             return
         final = float(np.abs(q - traj.plan.q[-1]).max())
         settled = final < SETTLE_TOLERANCE_RAD
-        if settled or traj.elapsed_s >= traj.plan.duration_s + SETTLE_TIMEOUT_S:
+        # a stream that ended late settles from its end, not from its last point's time
+        ended = traj.plan.duration_s
+        if traj.ended_t_s is not None:
+            ended = max(ended, traj.ended_t_s - traj.t0_s)
+        if settled or traj.elapsed_s >= ended + SETTLE_TIMEOUT_S:
             traj.final_error_rad = final
             self._finish(traj, "done", None)
 

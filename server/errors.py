@@ -88,7 +88,18 @@ def _reason(err: dict[str, Any]) -> str:
 
 
 def validation_items(errors: Sequence[Any]) -> list[ErrorItem]:
-    return [ErrorItem(field=field_path(e.get("loc", ())), reason=_reason(e)) for e in errors]
+    items = []
+    for e in errors:
+        if e.get("type") == "json_invalid":
+            # loc is ("body", character offset)
+            where = e.get("loc", ())[-1:]
+            at = f" at character {where[0]}" if where and isinstance(where[0], int) else ""
+            cause = (e.get("ctx") or {}).get("error", "")
+            items.append(ErrorItem(field="body", reason=f"not valid JSON{at}"
+                                   + (f": {cause}" if cause else "")))
+        else:
+            items.append(ErrorItem(field=field_path(e.get("loc", ())), reason=_reason(e)))
+    return items
 
 
 def error_body(items: list[ErrorItem]) -> dict[str, Any]:

@@ -11,9 +11,11 @@ from typing import Any
 import httpx
 import pytest
 import uvicorn
+from fastapi import FastAPI
 
 from protocol.settings import Settings
 from server.backends import Backend, create_backend
+from server.controller import Controller
 from server.main import create_app
 
 # uvicorn's WebSocket implementation: the sans-I/O one uses websockets' current API (the
@@ -26,11 +28,22 @@ def with_avatar(settings: Settings, **avatar: Any) -> Settings:
     return settings.model_copy(update={"avatar": settings.avatar.model_copy(update=avatar)})
 
 
+class Avatar(str):
+    """The base URL of a running Avatar (``http://127.0.0.1:PORT``), carrying its app so that a
+    test can check the simulator itself (through ``app.state.controller.call``)."""
+
+    app: FastAPI
+
+    def controller(self) -> Controller:
+        controller: Controller = self.app.state.controller
+        return controller
+
+
 @contextmanager
 def run_avatar(settings: Settings,
-               backend_factory: Callable[[Settings], Backend] = create_backend) -> Iterator[str]:
-    """Serve ``create_app(settings)`` on 127.0.0.1 with an ephemeral port; yield the base URL
-    (``http://127.0.0.1:PORT``)."""
+               backend_factory: Callable[[Settings], Backend] = create_backend) -> Iterator[Avatar]:
+    """Serve ``create_app(settings)`` on 127.0.0.1 with an ephemeral port; yield its
+    :class:`Avatar` (the base URL)."""
     app = create_app(settings, backend_factory)
     config = uvicorn.Config(app, host="127.0.0.1", port=0, ws=WS_IMPL, log_level="warning",
                             lifespan="on", timeout_graceful_shutdown=2)
@@ -43,8 +56,10 @@ def run_avatar(settings: Settings,
             raise RuntimeError("uvicorn did not start")
         time.sleep(0.01)
     port = server.servers[0].sockets[0].getsockname()[1]
+    avatar = Avatar(f"http://127.0.0.1:{port}")
+    avatar.app = app
     try:
-        yield f"http://127.0.0.1:{port}"
+        yield avatar
     finally:
         server.should_exit = True
         thread.join(timeout=20)
@@ -57,14 +72,14 @@ def fast_settings(virtual_settings: Settings) -> Settings:
 
 
 @pytest.fixture
-def virtual_avatar(fast_settings: Settings) -> Iterator[str]:
+def virtual_avatar(fast_settings: Settings) -> Iterator[Avatar]:
     """The base URL of a virtual Avatar whose control loop runs as fast as it can."""
     with run_avatar(fast_settings) as url:
         yield url
 
 
 @pytest.fixture
-def realtime_avatar(virtual_settings: Settings) -> Iterator[str]:
+def realtime_avatar(virtual_settings: Settings) -> Iterator[Avatar]:
     """The base URL of a virtual Avatar running in real time (for timing: the watchdog)."""
     with run_avatar(virtual_settings) as url:
         yield url
