@@ -24,13 +24,14 @@ and awaited as a future.
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import itertools
 import logging
 import math
 import threading
 import time
 from collections import OrderedDict, deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, Literal, TypeVar
 
@@ -144,6 +145,8 @@ class Controller:
         self._factory = backend_factory
         self._backend: Backend | None = None
         self._lock = threading.RLock()
+        self._wanting = 0
+        self._wanting_lock = threading.Lock()
         self._wake = threading.Condition(self._lock)
         self._calls: deque[tuple[Callable[[Backend], Any], concurrent.futures.Future[Any]]] = (
             deque())
@@ -189,6 +192,19 @@ class Controller:
         if self._thread is not None:
             self._thread.join(timeout=10)
 
+    @contextlib.contextmanager
+    def _api(self) -> Iterator[None]:
+        """The lock, for callers outside the loop. When the loop runs flat out (``realtime =
+        false``) it would win the lock again and again; it steps aside while someone waits."""
+        with self._wanting_lock:
+            self._wanting += 1
+        try:
+            with self._wake:
+                yield
+        finally:
+            with self._wanting_lock:
+                self._wanting -= 1
+
     def call(self, fn: Callable[[Backend], T]) -> concurrent.futures.Future[T]:
         """Run ``fn(backend)`` on the loop thread at the start of the next tick."""
         future: concurrent.futures.Future[T] = concurrent.futures.Future()
@@ -209,14 +225,14 @@ class Controller:
         return snap
 
     def joint_states(self) -> list[JointState]:
-        with self._lock:
+        with self._api():
             snap = self.wait_snapshot()
             moving = self._moving_joints()
             return [self._joint_state(i, name, snap, moving) for i, name in enumerate(JOINT_NAMES)]
 
     def joint_state(self, name: str) -> JointState:
         i = joint_index(name)
-        with self._lock:
+        with self._api():
             snap = self.wait_snapshot()
             return self._joint_state(i, name, snap, self._moving_joints())
 
@@ -234,7 +250,7 @@ class Controller:
 
     def telemetry(self, since_seq: int) -> tuple[Telemetry, int]:
         """A telemetry frame with the events after ``since_seq``, and the new cursor."""
-        with self._lock:
+        with self._api():
             snap = self.wait_snapshot()
             events = [e for e in self.events if e.seq > since_seq]
             cursor = events[-1].seq if events else since_seq
@@ -251,18 +267,18 @@ class Controller:
                          events=events), cursor
 
     def trajectory_status(self, traj_id: str) -> TrajectoryStatus:
-        with self._lock:
+        with self._api():
             traj = self.trajectories.get(traj_id)
             if traj is None:
                 raise NotFound("id", f"no trajectory {traj_id!r}")
             return traj.status()
 
     def trajectory_list(self) -> list[TrajectoryStatus]:
-        with self._lock:
+        with self._api():
             return [t.status() for t in self.trajectories.values()]
 
     def event_list(self, since_seq: int = 0, kind: str | None = None) -> list[ContactEvent]:
-        with self._lock:
+        with self._api():
             return [e for e in self.events
                     if e.seq > since_seq and (kind is None or e.kind == kind)]
 
@@ -287,7 +303,7 @@ class Controller:
     def move_joint(self, name: str, position: float, duration: float | None,
                    speed: float | None) -> JointMove:
         i = joint_index(name)
-        with self._wake:
+        with self._api():
             self._check_can_move([i])
             self._check_no_trajectory()
             move = plan_joint_move(self.limb, self.max_speed, name, float(self.goal[i]),
@@ -314,7 +330,7 @@ class Controller:
                     if self.hold is not None:
                         self.hold[i] = self.goal[i]
 
-        with self._wake:
+        with self._api():
             if name in self.faults and enabled:
                 raise JointFault(name, self.faults[name])
             self.torque[name] = enabled
@@ -327,7 +343,7 @@ class Controller:
     def start_trajectory(self, space: Literal["hand", "joint"],
                          points: list[TrajectoryPoint], start_with_scene: bool,
                          kind: Literal["trajectory", "pose"] = "trajectory") -> TrajectoryStatus:
-        with self._wake:
+        with self._api():
             self._check_can_move([0, 1, 2])
             self._check_no_trajectory()
             if start_with_scene:
@@ -338,7 +354,7 @@ class Controller:
 
     def start_pose(self, hand: tuple[float, float], alpha: float, duration: float | None,
                    start_with_scene: bool) -> TrajectoryStatus:
-        with self._wake:
+        with self._api():
             self._check_can_move([0, 1, 2])
             self._check_no_trajectory()
             if start_with_scene:
@@ -370,7 +386,7 @@ class Controller:
             raise Conflict("start_with_scene", "no scene is loaded: PUT /v1/scene first")
 
     def abort(self, traj_id: str, reason: str = "aborted by the client") -> TrajectoryStatus:
-        with self._wake:
+        with self._api():
             traj = self.trajectories.get(traj_id)
             if traj is None:
                 raise NotFound("id", f"no trajectory {traj_id!r}")
@@ -381,7 +397,7 @@ class Controller:
 
     def emergency_stop(self) -> list[str]:
         """Abort everything and hold the arm where it is until :meth:`release_stop`."""
-        with self._wake:
+        with self._api():
             self.estopped = True
             aborted = []
             if self.active is not None and self.active.state == "running":
@@ -393,7 +409,7 @@ class Controller:
             return aborted
 
     def release_stop(self) -> None:
-        with self._lock:
+        with self._api():
             self.estopped = False
 
     def _halt(self) -> None:
@@ -425,7 +441,7 @@ class Controller:
 
     def open_stream(self, space: Literal["hand", "joint"], start_with_scene: bool) -> Trajectory:
         """A streamed trajectory, empty until its first point: the arm holds where it is."""
-        with self._wake:
+        with self._api():
             self._check_can_move([0, 1, 2])
             self._check_no_trajectory()
             if start_with_scene:
@@ -438,7 +454,7 @@ class Controller:
 
     def stream_frame(self, traj: Trajectory) -> None:
         """Any frame from the client: feed the watchdog."""
-        with self._lock:
+        with self._api():
             traj.last_frame_wall_s = time.monotonic()
 
     def stream_point(self, traj: Trajectory, point: TrajectoryPoint) -> int:
@@ -446,7 +462,7 @@ class Controller:
 
         The stream's t = 0 is the moment it opened; a point whose time is already past makes the
         arm go there at its speed limit (the safety clamp), not jump."""
-        with self._wake:
+        with self._api():
             traj.last_frame_wall_s = time.monotonic()
             if traj.state != "running":
                 raise Conflict("stream", f"the stream is {traj.state}: {traj.reason}")
@@ -465,12 +481,12 @@ class Controller:
             return index
 
     def end_stream(self, traj: Trajectory) -> None:
-        with self._lock:
+        with self._api():
             traj.stream_open = False
             traj.ended_t_s = self.t_s
 
     def drop_stream(self, traj: Trajectory, reason: str) -> None:
-        with self._lock:
+        with self._api():
             if traj.state == "running" and traj.stream_open:
                 self._finish(traj, "aborted", reason)
 
@@ -490,6 +506,8 @@ class Controller:
         last_tick = next_tick
         try:
             while not self._stop.is_set():
+                if not self.realtime:
+                    self._step_aside()
                 self._run_calls(backend)
                 self._tick(backend)
                 now = time.perf_counter()
@@ -509,6 +527,15 @@ class Controller:
         finally:
             self._fail_calls()
             backend.close()
+
+    def _step_aside(self) -> None:
+        """Let the API threads in: give up the GIL, and wait (up to ~10 ms) while one of them
+        waits for the lock."""
+        time.sleep(0)
+        for _ in range(100):
+            if not self._wanting:
+                return
+            time.sleep(0.0001)
 
     def _sleep(self, seconds: float) -> None:
         with self._wake:
