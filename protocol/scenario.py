@@ -1,0 +1,429 @@
+"""Scenarios: the dynamic situations the brain plans in and the Avatar plays (SPEC section 5).
+
+A scenario file (YAML or JSON) holds the subject's limb, its start configuration and speeds,
+the lattice, a horizon, and the objects of the plane P:
+
+* ``body`` — the opponent's body, a rectangle (the target), with a lethality profile L over its
+  height (piecewise linear; by default 0 at the feet, 1 at the neck, 0.4 at the top of the
+  head, paper section 3.2.3);
+* ``blade`` — the opponent's foil where it crosses P: a point or a segment (the threat), present
+  only during a time window;
+* ``obstacles`` — static points, segments or rectangles;
+* ``after_parry`` — how the opponent reacts once parried, times relative to the parry instant.
+
+Every object's geometry is given at rest, in metres relative to the subject's shoulder (x1
+towards the opponent, x2 up), and moved by a rigid *motion*: ``keyframes`` (offset and angle,
+interpolated linearly, held before the first and after the last) or an ``arc`` (rotation about a
+pivot at constant angular velocity, the paper's "circular displacement").
+
+:func:`scene_at` evaluates where everything is at a time t, with or without a parry; both the
+brain and the Avatar use it, so the opponent moves on the same script on both sides.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from protocol.errors import SettingsError
+from protocol.kinematics import Limb
+from protocol.settings import DEFAULT_SETTINGS, format_validation_error, load_settings
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Point = tuple[Finite, Finite]
+
+MAX_KEYFRAMES = 1000
+MAX_OBSTACLES = 64
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+# ---------------------------------------------------------------------------------- motions
+
+
+class Keyframe(_Strict):
+    t_s: NonNegative
+    offset_m: Point = (0.0, 0.0)
+    angle_rad: Finite = 0.0
+
+
+class Keyframes(_Strict):
+    """Piecewise-linear rigid motion: offset (m) and rotation about the geometry's ``pivot_m``."""
+
+    kind: Literal["keyframes"] = "keyframes"
+    pivot_m: Point = (0.0, 0.0)
+    frames: Annotated[list[Keyframe], Field(min_length=1, max_length=MAX_KEYFRAMES)]
+
+    @model_validator(mode="after")
+    def _increasing(self) -> Keyframes:
+        for i in range(1, len(self.frames)):
+            if not self.frames[i].t_s > self.frames[i - 1].t_s:
+                raise ValueError(
+                    f"frames[{i}].t_s: {self.frames[i].t_s} s must be greater than "
+                    f"frames[{i - 1}].t_s = {self.frames[i - 1].t_s} s"
+                )
+        return self
+
+    def pose(self, t: float) -> tuple[float, float, float]:
+        ts = [f.t_s for f in self.frames]
+        dx = float(np.interp(t, ts, [f.offset_m[0] for f in self.frames]))
+        dy = float(np.interp(t, ts, [f.offset_m[1] for f in self.frames]))
+        a = float(np.interp(t, ts, [f.angle_rad for f in self.frames]))
+        return dx, dy, a
+
+    def max_speed(self, reach: float) -> float:
+        """Upper bound of the speed (m/s) of a point within ``reach`` m of the pivot."""
+        best = 0.0
+        for f0, f1 in zip(self.frames, self.frames[1:], strict=False):
+            dt = f1.t_s - f0.t_s
+            lin = math.hypot(f1.offset_m[0] - f0.offset_m[0], f1.offset_m[1] - f0.offset_m[1])
+            ang = abs(f1.angle_rad - f0.angle_rad)
+            best = max(best, (lin + ang * reach) / dt)
+        return best
+
+
+class Arc(_Strict):
+    """Rotation about ``pivot_m`` at constant angular velocity (counter-clockwise positive)
+    between ``start_s`` and ``end_s``; the geometry is at rest before and frozen after."""
+
+    kind: Literal["arc"] = "arc"
+    pivot_m: Point
+    angular_velocity_rad_s: Finite
+    start_s: NonNegative = 0.0
+    end_s: Positive | None = None
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Arc:
+        if self.end_s is not None and not self.end_s > self.start_s:
+            raise ValueError(f"end_s: {self.end_s} s must be after start_s = {self.start_s} s")
+        return self
+
+    def pose(self, t: float) -> tuple[float, float, float]:
+        end = math.inf if self.end_s is None else self.end_s
+        tau = min(max(t, self.start_s), end) - self.start_s
+        return 0.0, 0.0, self.angular_velocity_rad_s * tau
+
+    def max_speed(self, reach: float) -> float:
+        return abs(self.angular_velocity_rad_s) * reach
+
+
+Motion = Annotated[Keyframes | Arc, Field(discriminator="kind")]
+
+
+def _apply(motion: Keyframes | Arc | None, t: float, pts: np.ndarray) -> np.ndarray:
+    """Points ``(n, 2)`` at rest moved by ``motion`` at time t: rotate about the pivot, then
+    translate by the offset."""
+    if motion is None:
+        return pts.copy()
+    dx, dy, a = motion.pose(t)
+    c, s = math.cos(a), math.sin(a)
+    p = np.asarray(motion.pivot_m, dtype=float)
+    rel = pts - p
+    rot = np.stack([c * rel[:, 0] - s * rel[:, 1], s * rel[:, 0] + c * rel[:, 1]], axis=-1)
+    return rot + p + np.array([dx, dy])
+
+
+# ---------------------------------------------------------------------------------- objects
+
+
+def _default_lethality() -> list[tuple[float, float]]:
+    # height as a fraction of the body (0 feet, 1 top of the head) → lethality L
+    return [(0.0, 0.0), (0.85, 1.0), (1.0, 0.4)]
+
+
+class Body(_Strict):
+    """The opponent's body: an axis-aligned rectangle at rest, moved by translation only."""
+
+    x_m: tuple[Finite, Finite] = Field(description="front and back of the body along x1, m")
+    y_m: tuple[Finite, Finite] = Field(description="feet and top of the head along x2, m")
+    lethality: Annotated[list[tuple[Finite, Finite]], Field(min_length=2)] = Field(
+        default_factory=_default_lethality,
+        description="(height fraction 0..1 from the feet, L 0..1), piecewise linear",
+    )
+    motion: Keyframes | None = None
+
+    @model_validator(mode="after")
+    def _check(self) -> Body:
+        for name in ("x_m", "y_m"):
+            lo, hi = getattr(self, name)
+            if not lo < hi:
+                raise ValueError(f"{name}: {lo} must be less than {hi}")
+        hs = [h for h, _ in self.lethality]
+        for i, (h, v) in enumerate(self.lethality):
+            if not (0.0 <= h <= 1.0 and 0.0 <= v <= 1.0):
+                raise ValueError(f"lethality[{i}]: ({h}, {v}) must lie in [0, 1] × [0, 1]")
+            if i and not h > hs[i - 1]:
+                raise ValueError(f"lethality[{i}]: height fraction {h} must increase")
+        if hs[0] != 0.0 or hs[-1] != 1.0:
+            raise ValueError("lethality: the profile must start at height 0 and end at 1")
+        if self.motion is not None and any(f.angle_rad != 0 for f in self.motion.frames):
+            raise ValueError("motion: the body translates only (angle_rad must be 0)")
+        return self
+
+    def lethality_at(self, fraction: float | np.ndarray) -> float | np.ndarray:
+        """L at a height fraction (0 feet, 1 top of the head), eq 23's operator."""
+        hs = [h for h, _ in self.lethality]
+        vs = [v for _, v in self.lethality]
+        return np.interp(fraction, hs, vs)
+
+
+class Blade(_Strict):
+    """The opponent's foil where it crosses P: a point or a segment, present in
+    ``window_s``."""
+
+    shape: Literal["point", "segment"] = "segment"
+    points_m: Annotated[list[Point], Field(min_length=1, max_length=2)]
+    window_s: tuple[NonNegative, NonNegative]
+    motion: Motion | None = None
+
+    @model_validator(mode="after")
+    def _check(self) -> Blade:
+        want = 1 if self.shape == "point" else 2
+        if len(self.points_m) != want:
+            raise ValueError(f"points_m: a {self.shape} needs {want} point(s), "
+                             f"got {len(self.points_m)}")
+        if self.shape == "segment" and self.points_m[0] == self.points_m[1]:
+            raise ValueError("points_m: the segment's two ends coincide")
+        lo, hi = self.window_s
+        if not lo < hi:
+            raise ValueError(f"window_s: the blade enters at {lo} s and must leave after it, "
+                             f"not at {hi} s")
+        return self
+
+
+class Obstacle(_Strict):
+    """A static object: point, segment or axis-aligned rectangle (``points_m`` two corners)."""
+
+    shape: Literal["point", "segment", "rect"]
+    points_m: Annotated[list[Point], Field(min_length=1, max_length=2)]
+
+    @model_validator(mode="after")
+    def _check(self) -> Obstacle:
+        want = 1 if self.shape == "point" else 2
+        if len(self.points_m) != want:
+            raise ValueError(f"points_m: a {self.shape} needs {want} point(s)")
+        return self
+
+
+class Objects(_Strict):
+    body: Body | None = None
+    blade: Blade | None = None
+    obstacles: Annotated[list[Obstacle], Field(max_length=MAX_OBSTACLES)] = []
+
+
+class AfterParry(_Strict):
+    """The opponent's reaction to a parry at time t_p (times relative to t_p).
+
+    The blade leaves P ``blade_exit_s`` after the parry (deflected out of the plane); the body's
+    offset becomes its offset at t_p plus ``body_motion`` at t − t_p (e.g. a step back).
+    """
+
+    blade_exit_s: NonNegative = 0.0
+    body_motion: Keyframes | None = None
+
+
+# ---------------------------------------------------------------------------------- scenario
+
+
+class LimbSpec(_Strict):
+    """The subject's limb: a settings file (relative to the scenario file) or inline values."""
+
+    settings: str | None = None
+    upper_arm_m: Positive | None = None
+    forearm_m: Positive | None = None
+    foil_m: Positive | None = None
+    limits_rad: dict[Literal["shoulder", "elbow", "wrist"], tuple[Finite, Finite]] | None = None
+
+    @model_validator(mode="after")
+    def _one_way(self) -> LimbSpec:
+        inline = (self.upper_arm_m, self.forearm_m, self.foil_m)
+        if self.settings is not None and any(v is not None for v in inline):
+            raise ValueError("give either settings or the inline lengths, not both")
+        if self.settings is None and any(v is None for v in inline):
+            raise ValueError("inline limb needs upper_arm_m, forearm_m and foil_m")
+        if self.limits_rad is not None and set(self.limits_rad) != {"shoulder", "elbow", "wrist"}:
+            raise ValueError("limits_rad: give shoulder, elbow and wrist")
+        return self
+
+
+class Start(_Strict):
+    """The subject's start configuration: joint angles, or a hand point and a wrist angle."""
+
+    joints_rad: tuple[Finite, Finite, Finite] | None = None
+    hand_m: Point | None = None
+    alpha_rad: Finite | None = None
+
+    @model_validator(mode="after")
+    def _one_way(self) -> Start:
+        if (self.joints_rad is None) == (self.hand_m is None):
+            raise ValueError("give either joints_rad or hand_m (with alpha_rad)")
+        if self.hand_m is not None and self.alpha_rad is None:
+            raise ValueError("alpha_rad: required with hand_m")
+        return self
+
+
+class Speeds(_Strict):
+    """The subject's maximum hand speed and wrist speed (SPEC section 6)."""
+
+    hand_m_s: Positive
+    wrist_rad_s: Positive
+
+
+class LatticeSpec(_Strict):
+    r: Annotated[int, Field(ge=4, le=128)] = 32
+    k: Annotated[int, Field(ge=4, le=128)] = 32
+
+
+class Scenario(_Strict):
+    name: str = Field(min_length=1, max_length=200)
+    description: str = ""
+    limb: LimbSpec = LimbSpec(settings=None, upper_arm_m=0.15, forearm_m=0.15, foil_m=0.45)
+    start: Start
+    speeds: Speeds
+    lattice: LatticeSpec = LatticeSpec()
+    horizon_s: Positive
+    objects: Objects = Objects()
+    after_parry: AfterParry = AfterParry()
+
+    def limb_model(self, base_dir: Path | None = None) -> Limb:
+        """The subject's limb; a ``settings`` reference is read relative to ``base_dir``."""
+        spec = self.limb
+        if spec.settings is not None:
+            path = Path(spec.settings)
+            if not path.is_absolute():
+                path = (base_dir or Path.cwd()) / path
+            limb = load_settings(path).limb_model()
+        else:
+            assert spec.upper_arm_m and spec.forearm_m and spec.foil_m
+            limb = Limb(spec.upper_arm_m, spec.forearm_m, spec.foil_m,
+                        limits=load_settings(DEFAULT_SETTINGS).limb_model().limits)
+        if spec.limits_rad is not None:
+            lim = spec.limits_rad
+            limb = Limb(limb.upper_arm, limb.forearm, limb.foil,
+                        limits=(lim["shoulder"], lim["elbow"], lim["wrist"]))
+        return limb
+
+    def resolved(self, base_dir: Path | None = None) -> Scenario:
+        """The same scenario with an inline limb, so that it can travel over the wire."""
+        limb = self.limb_model(base_dir)
+        spec = LimbSpec(upper_arm_m=limb.upper_arm, forearm_m=limb.forearm, foil_m=limb.foil,
+                        limits_rad={"shoulder": limb.limits[0], "elbow": limb.limits[1],
+                                    "wrist": limb.limits[2]})
+        return self.model_copy(update={"limb": spec})
+
+    def max_object_speed(self) -> float:
+        """Upper bound of the speed of any point of any object, m/s (for tunnelling bounds)."""
+        best = 0.0
+        objs = self.objects
+        if objs.blade is not None and objs.blade.motion is not None:
+            pivot = np.asarray(objs.blade.motion.pivot_m)
+            reach = max(float(np.hypot(*(np.asarray(p) - pivot))) for p in objs.blade.points_m)
+            best = max(best, objs.blade.motion.max_speed(reach))
+        for motion in (objs.body.motion if objs.body else None, self.after_parry.body_motion):
+            if motion is not None:
+                best = max(best, motion.max_speed(0.0))
+        return best
+
+
+def parse_scenario(data: Any, source: str = "<scenario>") -> Scenario:
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as err:
+        raise SettingsError(format_validation_error(source, err)) from None
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read a scenario from YAML (``.yaml``/``.yml``) or JSON, with its limb resolved inline.
+
+    Raises:
+        SettingsError: missing file, bad syntax, or a field that fails validation; the message
+            names the file, the field and the reason.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SettingsError(f"{p}: no such scenario file") from None
+    except OSError as err:
+        raise SettingsError(f"{p}: cannot read: {err.strerror}") from None
+    try:
+        data = json.loads(text) if p.suffix == ".json" else yaml.safe_load(text)
+    except (json.JSONDecodeError, yaml.YAMLError) as err:
+        raise SettingsError(f"{p}: not valid {'JSON' if p.suffix == '.json' else 'YAML'}: "
+                            f"{err}") from None
+    if not isinstance(data, dict):
+        raise SettingsError(f"{p}: a scenario must be a mapping of keys, got "
+                            f"{type(data).__name__}")
+    scenario = parse_scenario(data, str(p))
+    try:
+        # a settings reference is relative to the scenario file: resolve it here, once
+        return scenario.resolved(p.parent)
+    except SettingsError as err:
+        raise SettingsError(f"{p}: limb.settings: {err}") from None
+
+
+# ---------------------------------------------------------------------------------- playback
+
+
+@dataclass(frozen=True)
+class SceneState:
+    """Where the objects are at one instant, m, relative to the shoulder.
+
+    Attributes:
+        body: ``(x_front, x_back, y_feet, y_top)`` or None.
+        blade: ``(n, 2)`` points (1 for a point, 2 for a segment), or None when out of P.
+        obstacles: list of ``(shape, (n, 2) points)``.
+    """
+
+    t: float
+    body: tuple[float, float, float, float] | None
+    blade: np.ndarray | None
+    obstacles: list[tuple[str, np.ndarray]]
+
+
+def _body_offset(scenario: Scenario, t: float, parry_time: float | None) -> tuple[float, float]:
+    body = scenario.objects.body
+    assert body is not None
+    def base(tt: float) -> tuple[float, float]:
+        if body.motion is None:
+            return (0.0, 0.0)
+        dx, dy, _ = body.motion.pose(tt)
+        return (dx, dy)
+    react = scenario.after_parry.body_motion
+    if parry_time is None or t < parry_time or react is None:
+        return base(t)
+    bx, by = base(parry_time)
+    dx, dy, _ = react.pose(t - parry_time)
+    return (bx + dx, by + dy)
+
+
+def scene_at(scenario: Scenario, t: float, parry_time: float | None = None) -> SceneState:
+    """The scene at time t (s), optionally after a parry at ``parry_time`` (s)."""
+    objs = scenario.objects
+    body = None
+    if objs.body is not None:
+        dx, dy = _body_offset(scenario, t, parry_time)
+        body = (objs.body.x_m[0] + dx, objs.body.x_m[1] + dx,
+                objs.body.y_m[0] + dy, objs.body.y_m[1] + dy)
+    blade = None
+    if objs.blade is not None:
+        lo, hi = objs.blade.window_s
+        if parry_time is not None:
+            hi = min(hi, parry_time + scenario.after_parry.blade_exit_s)
+        if lo <= t <= hi:
+            blade = _apply(objs.blade.motion, t, np.asarray(objs.blade.points_m, dtype=float))
+    obstacles: list[tuple[str, np.ndarray]] = [
+        (str(o.shape), np.asarray(o.points_m, dtype=float)) for o in objs.obstacles
+    ]
+    return SceneState(t=t, body=body, blade=blade, obstacles=obstacles)

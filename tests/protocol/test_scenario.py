@@ -1,0 +1,99 @@
+"""Scenario files: the examples load, the script plays as written, mistakes name the field."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from protocol.errors import SettingsError
+from protocol.scenario import load_scenario, scene_at
+from tests.conftest import CONFIG
+
+SCENARIOS = sorted((CONFIG / "scenarios").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
+def test_every_example_loads_with_an_inline_limb(path: Path) -> None:
+    s = load_scenario(path)
+    assert s.limb.settings is None and s.limb.forearm_m == 0.15
+    assert s.limb_model().rho == pytest.approx(1.0)
+
+
+def test_json_and_yaml_are_the_same_scenario(tmp_path: Path) -> None:
+    src = CONFIG / "scenarios" / "parry-riposte.yaml"
+    data = yaml.safe_load(src.read_text())
+    data["limb"] = {"settings": str(CONFIG / "virtual.toml")}
+    p = tmp_path / "pr.json"
+    p.write_text(json.dumps(data))
+    assert load_scenario(p) == load_scenario(src)
+
+
+def test_parry_riposte_script_plays_as_written() -> None:
+    s = load_scenario(CONFIG / "scenarios" / "parry-riposte.yaml")
+    assert scene_at(s, 0.1).blade is None  # before the window
+    # the body steps forward 6 cm in 0.3 s
+    assert scene_at(s, 0.15).body[0] == pytest.approx(0.68 - 0.03)  # type: ignore[index]
+    # the blade swings about the opponent's hand at 2 rad/s: after 0.3 s, 0.6 rad
+    blade = scene_at(s, 0.5).blade
+    assert blade is not None
+    np.testing.assert_allclose(blade[0], [0.62, 0.15])
+    rest = np.array([0.22 - 0.62, 0.45 - 0.15])
+    c, sn = np.cos(0.6), np.sin(0.6)
+    np.testing.assert_allclose(blade[1] - blade[0], [c * rest[0] - sn * rest[1],
+                                                     sn * rest[0] + c * rest[1]], atol=1e-12)
+    # parried at 0.5 s: the blade leaves at once and the body steps back 5 cm in 0.3 s
+    after = scene_at(s, 0.95, parry_time=0.5)
+    assert after.blade is None
+    assert after.body[0] == pytest.approx(0.62 + 0.05)  # type: ignore[index]
+    assert s.max_object_speed() == pytest.approx(2.0 * 0.5)
+
+
+def _bad(tmp_path: Path, mutate: object) -> str:
+    data = yaml.safe_load((CONFIG / "scenarios" / "parry-riposte.yaml").read_text())
+    data["limb"] = {"settings": str(CONFIG / "virtual.toml")}
+    mutate(data)  # type: ignore[operator]
+    p = tmp_path / "bad.yaml"
+    p.write_text(yaml.safe_dump(data))
+    with pytest.raises(SettingsError) as info:
+        load_scenario(p)
+    return str(info.value).removeprefix(f"{p}: ")
+
+
+def test_malformed_scenarios_name_the_field(tmp_path: Path) -> None:
+    def no_speeds(d: dict) -> None:  # type: ignore[type-arg]
+        del d["speeds"]
+
+    def reversed_window(d: dict) -> None:  # type: ignore[type-arg]
+        d["objects"]["blade"]["window_s"] = [0.8, 0.2]
+
+    def frames_back_in_time(d: dict) -> None:  # type: ignore[type-arg]
+        d["objects"]["body"]["motion"]["frames"][1]["t_s"] = 0.0
+
+    def negative_speed(d: dict) -> None:  # type: ignore[type-arg]
+        d["speeds"]["hand_m_s"] = -1
+
+    def unknown_motion(d: dict) -> None:  # type: ignore[type-arg]
+        d["objects"]["blade"]["motion"]["kind"] = "spiral"
+
+    assert _bad(tmp_path, no_speeds) == "speeds: missing required key"
+    assert _bad(tmp_path, reversed_window) == (
+        "objects.blade: window_s: the blade enters at 0.8 s and must leave after it, not at 0.2 s")
+    assert _bad(tmp_path, frames_back_in_time) == (
+        "objects.body.motion: frames[1].t_s: 0.0 s must be greater than frames[0].t_s = 0.0 s")
+    assert _bad(tmp_path, negative_speed) == (
+        "speeds.hand_m_s: Input should be greater than 0 (got -1)")
+    assert _bad(tmp_path, unknown_motion).startswith("objects.blade.motion: Input tag 'spiral'")
+
+
+def test_not_yaml_and_not_a_mapping(tmp_path: Path) -> None:
+    p = tmp_path / "x.yaml"
+    p.write_text("- just\n- a list\n")
+    with pytest.raises(SettingsError, match="a scenario must be a mapping of keys, got list"):
+        load_scenario(p)
+    p.write_text("name: [unclosed\n")
+    with pytest.raises(SettingsError, match="not valid YAML"):
+        load_scenario(p)
