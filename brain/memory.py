@@ -1,0 +1,285 @@
+"""Semantic memory: learned situations, their maps and motifs, in SQLite (section 3.3.2).
+
+What the brain learns about a situation is stored as plain records: the situation (its name and
+the scenario, canonical JSON, with its hash), a summary of each map, every motif of D1 with its
+fitness and attributes, and for each combination of attributes the best chain with its joined
+trajectory, ready to execute. Recall asks for "an imminent and versatile parry for this
+situation" (``attributes="IV"``) and gets that chain back.
+
+The database is an embedded SQLite file: WAL journal (a reader in another process does not
+block a writer), a versioned schema (``PRAGMA user_version``), and one transaction per learned
+situation, so that a process killed mid-learn leaves every committed situation intact and no
+half-written one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sqlite3
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+SCHEMA_VERSION = 1
+
+_SCHEMA = """
+CREATE TABLE situations (
+    id INTEGER PRIMARY KEY,
+    name TEXT NOT NULL,
+    scenario_hash TEXT NOT NULL UNIQUE,
+    scenario_json TEXT NOT NULL,
+    learned_at REAL NOT NULL,
+    settings_json TEXT NOT NULL
+);
+CREATE TABLE maps (
+    id INTEGER PRIMARY KEY,
+    situation_id INTEGER NOT NULL REFERENCES situations(id) ON DELETE CASCADE,
+    role TEXT NOT NULL,              -- "M1", or "M2" for a second-order map
+    start_cell TEXT NOT NULL,        -- JSON [a, b, k]
+    t0_s REAL NOT NULL,
+    summary_json TEXT NOT NULL
+);
+CREATE TABLE motifs (
+    id INTEGER PRIMARY KEY,
+    situation_id INTEGER NOT NULL REFERENCES situations(id) ON DELETE CASCADE,
+    kind TEXT NOT NULL,              -- "defence" (a parry of D1)
+    cell TEXT NOT NULL,              -- JSON [a, b, k]
+    time_s REAL NOT NULL,            -- G_λ0(λ1)
+    imminence REAL NOT NULL,
+    lethality REAL NOT NULL,
+    versatility REAL NOT NULL,
+    attributes TEXT NOT NULL,        -- "", "I", "IV", ...
+    n_attacks INTEGER NOT NULL
+);
+CREATE INDEX motifs_by_situation ON motifs(situation_id, attributes);
+CREATE TABLE chains (
+    id INTEGER PRIMARY KEY,
+    situation_id INTEGER NOT NULL REFERENCES situations(id) ON DELETE CASCADE,
+    attributes TEXT NOT NULL,        -- the query this chain answers best, e.g. "IV"
+    fitness REAL NOT NULL,
+    motifs_json TEXT NOT NULL,       -- [{kind, cell, time_s, ...}, ...]
+    trajectory_json TEXT NOT NULL,   -- {t_s: [...], joints_rad: [[...], ...], ...}
+    UNIQUE (situation_id, attributes)
+);
+"""
+
+
+def canonical_attributes(text: str) -> str:
+    """``"vi"`` → ``"IV"``; raises ValueError on letters other than I, L, V."""
+    letters = set(text.upper())
+    unknown = letters - set("ILV")
+    if unknown:
+        raise ValueError(f"attributes: {''.join(sorted(unknown))!r} is not one of I "
+                         "(imminence), L (lethality), V (versatility)")
+    return "".join(c for c in "ILV" if c in letters)
+
+
+def scenario_hash(scenario_json: dict[str, Any]) -> str:
+    """SHA-256 of the scenario's canonical JSON: the same situation, the same hash."""
+    text = json.dumps(scenario_json, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+@dataclass
+class MotifRecord:
+    kind: str
+    cell: tuple[int, int, int]
+    time_s: float
+    imminence: float
+    lethality: float
+    versatility: float
+    attributes: str
+    n_attacks: int
+
+
+@dataclass
+class MapRecord:
+    role: str
+    start_cell: tuple[int, int, int]
+    t0_s: float
+    summary: dict[str, Any]
+
+
+@dataclass
+class ChainRecord:
+    attributes: str
+    fitness: float
+    motifs: list[dict[str, Any]]
+    trajectory: dict[str, Any]
+
+
+@dataclass
+class SituationRecord:
+    name: str
+    scenario: dict[str, Any]
+    settings: dict[str, Any] = field(default_factory=dict)
+    maps: list[MapRecord] = field(default_factory=list)
+    motifs: list[MotifRecord] = field(default_factory=list)
+    chains: list[ChainRecord] = field(default_factory=list)
+
+
+@dataclass
+class Recalled:
+    """A chain recalled from memory, ready to execute."""
+
+    situation: str
+    attributes: str
+    fitness: float
+    motifs: list[dict[str, Any]]
+    trajectory: dict[str, Any]
+
+
+class MemoryDatabaseError(RuntimeError):
+    """A database that cannot be used (newer schema, not a memory file)."""
+
+
+class SemanticMemory:
+    """The semantic memory in one SQLite file. Use as a context manager."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._db = sqlite3.connect(self.path, timeout=30.0, isolation_level=None)
+        self._db.execute("PRAGMA foreign_keys = ON")
+        try:
+            mode = self._db.execute("PRAGMA journal_mode = WAL").fetchone()[0]
+        except sqlite3.DatabaseError as err:
+            self._db.close()
+            raise MemoryDatabaseError(
+                f"{self.path}: not a semantic-memory database ({err})"
+            ) from None
+        self.journal_mode = str(mode)
+        self._db.execute("PRAGMA synchronous = NORMAL")
+        self._migrate()
+
+    def _migrate(self) -> None:
+        version = self._db.execute("PRAGMA user_version").fetchone()[0]
+        if version > SCHEMA_VERSION:
+            self._db.close()
+            raise MemoryDatabaseError(f"{self.path}: schema version {version} is newer than this "
+                               f"program's {SCHEMA_VERSION}")
+        if version == 0:
+            with self._transaction():
+                for statement in filter(str.strip, _SCHEMA.split(";")):
+                    self._db.execute(statement)
+                self._db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+
+    @contextmanager
+    def _transaction(self) -> Iterator[sqlite3.Connection]:
+        self._db.execute("BEGIN IMMEDIATE")
+        try:
+            yield self._db
+        except BaseException:
+            self._db.execute("ROLLBACK")
+            raise
+        self._db.execute("COMMIT")
+
+    def close(self) -> None:
+        self._db.close()
+
+    def __enter__(self) -> SemanticMemory:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def schema_version(self) -> int:
+        return int(self._db.execute("PRAGMA user_version").fetchone()[0])
+
+    def learn(self, record: SituationRecord) -> int:
+        """Store one situation with everything learned about it, in one transaction.
+
+        Learning the same scenario again replaces what was stored for it. Returns its id.
+        """
+        digest = scenario_hash(record.scenario)
+        with self._transaction() as db:
+            db.execute("DELETE FROM situations WHERE scenario_hash = ?", (digest,))
+            cur = db.execute(
+                "INSERT INTO situations (name, scenario_hash, scenario_json, learned_at, "
+                "settings_json) VALUES (?, ?, ?, ?, ?)",
+                (record.name, digest, json.dumps(record.scenario, sort_keys=True), time.time(),
+                 json.dumps(record.settings, sort_keys=True)),
+            )
+            sid = int(cur.lastrowid or 0)
+            db.executemany(
+                "INSERT INTO maps (situation_id, role, start_cell, t0_s, summary_json) "
+                "VALUES (?, ?, ?, ?, ?)",
+                [(sid, m.role, json.dumps(list(m.start_cell)), m.t0_s, json.dumps(m.summary))
+                 for m in record.maps],
+            )
+            db.executemany(
+                "INSERT INTO motifs (situation_id, kind, cell, time_s, imminence, lethality, "
+                "versatility, attributes, n_attacks) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                [(sid, m.kind, json.dumps(list(m.cell)), m.time_s, m.imminence, m.lethality,
+                  m.versatility, m.attributes, m.n_attacks) for m in record.motifs],
+            )
+            db.executemany(
+                "INSERT INTO chains (situation_id, attributes, fitness, motifs_json, "
+                "trajectory_json) VALUES (?, ?, ?, ?, ?)",
+                [(sid, canonical_attributes(c.attributes), c.fitness, json.dumps(c.motifs),
+                  json.dumps(c.trajectory)) for c in record.chains],
+            )
+        return sid
+
+    def situations(self) -> list[dict[str, Any]]:
+        rows = self._db.execute(
+            "SELECT s.id, s.name, s.scenario_hash, s.learned_at, "
+            "(SELECT COUNT(*) FROM motifs m WHERE m.situation_id = s.id), "
+            "(SELECT COUNT(*) FROM chains c WHERE c.situation_id = s.id) "
+            "FROM situations s ORDER BY s.id").fetchall()
+        return [dict(id=r[0], name=r[1], hash=r[2], learned_at=r[3], motifs=r[4], chains=r[5])
+                for r in rows]
+
+    def _situation_id(self, situation: str | dict[str, Any]) -> tuple[int, str] | None:
+        if isinstance(situation, dict):
+            row = self._db.execute("SELECT id, name FROM situations WHERE scenario_hash = ?",
+                                   (scenario_hash(situation),)).fetchone()
+        else:
+            row = self._db.execute("SELECT id, name FROM situations WHERE name = ? "
+                                   "ORDER BY id DESC LIMIT 1", (situation,)).fetchone()
+        return None if row is None else (int(row[0]), str(row[1]))
+
+    def motifs(self, situation: str | dict[str, Any]) -> list[MotifRecord]:
+        found = self._situation_id(situation)
+        if found is None:
+            return []
+        rows = self._db.execute(
+            "SELECT kind, cell, time_s, imminence, lethality, versatility, attributes, "
+            "n_attacks FROM motifs WHERE situation_id = ? ORDER BY id", (found[0],)).fetchall()
+        return [MotifRecord(r[0], tuple(json.loads(r[1])), r[2], r[3], r[4], r[5], r[6], r[7])
+                for r in rows]
+
+    def recall(self, situation: str | dict[str, Any], attributes: str) -> Recalled:
+        """The stored chain that best answers ``attributes`` for a situation.
+
+        Args:
+            situation: the situation's name, or its scenario as JSON data.
+            attributes: letters among I, L, V (e.g. ``"IV"``).
+
+        Raises:
+            LookupError: the situation was never learned, or no motif has those attributes;
+                the message says which.
+        """
+        wanted = canonical_attributes(attributes)
+        found = self._situation_id(situation)
+        name = situation if isinstance(situation, str) else "the given scenario"
+        if found is None:
+            known = ", ".join(s["name"] for s in self.situations()) or "none"
+            raise LookupError(f"situation {name!r} has not been learned (learned: {known})")
+        sid, sname = found
+        row = self._db.execute(
+            "SELECT attributes, fitness, motifs_json, trajectory_json FROM chains "
+            "WHERE situation_id = ? AND attributes = ?", (sid, wanted)).fetchone()
+        if row is None:
+            have = [r[0] for r in self._db.execute(
+                "SELECT attributes FROM chains WHERE situation_id = ? ORDER BY attributes",
+                (sid,)).fetchall()]
+            raise LookupError(f"situation {sname!r}: no motif has the attributes "
+                              f"{wanted or '(none)'}; stored: {', '.join(have) or 'none'}")
+        return Recalled(situation=sname, attributes=row[0], fitness=row[1],
+                        motifs=json.loads(row[2]), trajectory=json.loads(row[3]))
