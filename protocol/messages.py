@@ -294,7 +294,7 @@ class ContactEvent(_Output):
     control_time_s: float
     link: Literal["upper_arm", "forearm", "foil"]
     object: str = Field(description="'body', 'blade' or 'obstacles[i]'")
-    point_m: tuple[float, float] = Field(description="contact point in P, m")
+    point_m: tuple[float, float] = Field(description="the touched point on the object, in P, m")
     height_m: float = Field(description="x2 of the contact point, m above the shoulder")
     height_fraction: float | None = Field(default=None, description="on the body: 0 feet, 1 top of "
                                           "the head")

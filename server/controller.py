@@ -42,11 +42,13 @@ from protocol.kinematics import JOINT_NAMES, forward
 from protocol.messages import (
     ContactEvent,
     JointState,
+    SceneStatus,
     Telemetry,
     TelemetryJoint,
     TrajectoryPoint,
     TrajectoryStatus,
 )
+from protocol.scenario import Scenario
 from protocol.settings import Settings
 from server.backends.base import Backend, JointFault, JointReading, LinkPoints
 from server.errors import Conflict, NotFound, Unavailable
@@ -60,6 +62,7 @@ from server.planning import (
     plan_trajectory,
     points_to_joints,
 )
+from server.scene import SceneRunner
 
 log = logging.getLogger("avatar.control")
 T = TypeVar("T")
@@ -171,8 +174,8 @@ class Controller:
         self.tick_periods: deque[float] = deque(maxlen=100_000)
         self.torque = dict.fromkeys(JOINT_NAMES, True)
         self.faults: dict[str, str] = {}
-        # the scene (virtual mode); set by server.scene_control
-        self.scene: Any = None
+        # the scene clock and contacts (virtual mode), set once the backend exists
+        self.scene: SceneRunner | None = None
 
     # ------------------------------------------------------------------------ lifecycle
 
@@ -377,6 +380,7 @@ class Controller:
         while len(self.trajectories) > KEEP_TRAJECTORIES:
             self.trajectories.popitem(last=False)
         if start_with_scene and self.scene is not None:
+            # the shared scene clock: the scene's t = 0 is this trajectory's t = 0
             self.scene.start_clock(self.t_s, traj_id)
         self._wake.notify_all()
         return traj
@@ -437,6 +441,51 @@ class Controller:
         for listener in traj.listeners:
             listener(traj)
 
+    # ------------------------------------------------------------------------ the scene
+
+    def _runner(self) -> SceneRunner:
+        if self.scene is None:
+            raise Unavailable("scene", f"there is no virtual scene in "
+                              f"{self.settings.avatar.mode} mode")
+        return self.scene
+
+    def load_scene(self, scenario: Scenario | None) -> concurrent.futures.Future[SceneStatus]:
+        """Replace the scene (None clears it); the future completes once its bodies exist."""
+        runner = self._runner()
+        with self._api():
+            if (self.active is not None and self.active.state == "running"
+                    and self.active.start_with_scene):
+                raise Conflict("scene", f"trajectory {self.active.id} runs on the scene's "
+                               "clock: wait for it or abort it first")
+
+        def build(backend: Backend) -> SceneStatus:
+            host = backend.scene_host()
+            assert host is not None
+            if scenario is None:
+                host.clear()
+            else:
+                host.load(scenario)
+            runner.use(scenario)
+            state = runner.state_at(self.t_s)
+            if state is not None:
+                host.pose(state)
+            return runner.status(self.t_s)
+
+        return self.call(build)
+
+    def start_scene(self) -> SceneStatus:
+        """Start the scene clock now (t = 0), without a trajectory."""
+        runner = self._runner()
+        with self._api():
+            if not runner.loaded():
+                raise Conflict("scene", "no scene is loaded: PUT /v1/scene first")
+            runner.start_clock(self.t_s, None)
+            self._wake.notify_all()
+            return runner.status(self.t_s)
+
+    def scene_status(self) -> SceneStatus:
+        return self._runner().status(self.t_s)
+
     # ------------------------------------------------------------------------ streams
 
     def open_stream(self, space: Literal["hand", "joint"], start_with_scene: bool) -> Trajectory:
@@ -495,6 +544,8 @@ class Controller:
     def _run(self) -> None:
         try:
             self._backend = self._factory(self.settings)
+            if self._backend.scene_host() is not None:
+                self.scene = SceneRunner()
             self._read_state(self._backend)
         except BaseException as err:  # report it to start() and end the thread
             self._start_error = err
@@ -550,7 +601,7 @@ class Controller:
         with self._lock:
             if self.moves or (self.active is not None and self.active.state == "running"):
                 return False
-            if self.scene is not None and self.scene.running():
+            if self.scene is not None and self.scene.running(self.t_s):
                 return False
             snap = self.snapshot
             if snap is None:
@@ -593,18 +644,24 @@ class Controller:
             speeds = dict(zip(JOINT_NAMES, self.max_speed.tolist(), strict=True))
             scene = self.scene
         backend.write_goals(goals, speeds)
-        if scene is not None:
-            scene.before_step(backend, t_next)
+        host = backend.scene_host() if scene is not None else None
+        if scene is not None and host is not None:
+            state = scene.state_at(t_next)
+            if state is not None:
+                host.pose(state)
         backend.step()
         with self._lock:
             self.step += 1
             self.t_s = self.step * dt
         snap = self._read_state(backend)
-        contacts = scene.after_step(backend, snap) if scene is not None else []
+        events: list[ContactEvent] = []
+        if scene is not None and host is not None and scene.loaded():
+            events = scene.classify(host.contacts(), snap.t_s, snap.links.tip_m,
+                                    snap.links.hand_m)
         with self._lock:
             self._track(snap, target)
             self._end_moves()
-            for event in contacts:
+            for event in events:
                 self._add_event(event)
 
     def _reference(self, t: float) -> FloatArray:

@@ -64,17 +64,29 @@ def _revolute(name: str, parent: str, child: str, xyz: float, rpy_y: float, axis
 
 
 def limb_urdf(limb: Limb, max_speeds: tuple[float, float, float] = (6.0, 6.0, 8.0),
-              name: str = "fencer") -> str:
+              name: str = "fencer", tip_zone: float | None = None) -> str:
     """URDF text of the limb: base, three revolute joints, the foil and its tip.
 
     Args:
         limb: geometry (m) and joint limits (rad).
         max_speeds: joint speed limits (rad/s), in the order of :data:`JOINT_NAMES`.
+        tip_zone: if given, the fraction of the foil at its end that the ``tip`` link covers
+            with a collision cylinder (the foil's radius), so that contact queries on the tip
+            link tell a touch with the point from one with the side of the foil.
     """
     lengths = {"upper_arm": limb.upper_arm, "forearm": limb.forearm, "foil": limb.foil}
     colours = {"upper_arm": "0.2 0.3 0.8 1", "forearm": "0.2 0.3 0.8 1",
                "foil": "0.1 0.8 0.9 1"}
     links = "".join(_segment_link(n, lengths[n], colours[n]) for n in LINK_NAMES[:3])
+    tip = ""
+    if tip_zone is not None:
+        if not 0 < tip_zone <= 1:
+            raise ValueError(f"tip_zone: {tip_zone} must be a fraction in (0, 1]")
+        zone = tip_zone * limb.foil
+        r = SEGMENT_RADIUS_M["foil"]
+        tip = (f'\n    <collision><origin xyz="{-zone / 2:.9f} 0 0" rpy="0 {math.pi / 2:.9f} 0"/>'
+               f'<geometry><cylinder radius="{r:.6f}" length="{zone:.9f}"/></geometry>'
+               '</collision>')
     joints = (
         _revolute(JOINT_NAMES[0], "base", "upper_arm", 0.0, 0.0, -1, limb.limits[0],
                   max_speeds[0])
@@ -93,7 +105,7 @@ def limb_urdf(limb: Limb, max_speeds: tuple[float, float, float] = (6.0, 6.0, 8.
   </link>{links}
   <link name="tip">
     <inertial><mass value="0.001"/>
-      <inertia ixx="1e-9" iyy="1e-9" izz="1e-9" ixy="0" ixz="0" iyz="0"/></inertial>
+      <inertia ixx="1e-9" iyy="1e-9" izz="1e-9" ixy="0" ixz="0" iyz="0"/></inertial>{tip}
   </link>{joints}
   <joint name="tip_joint" type="fixed">
     <parent link="foil"/>

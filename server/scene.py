@@ -1,42 +1,368 @@
-"""The virtual scene: the opponent's bodies in PyBullet, their contacts with the limb, the camera.
+"""The virtual scene: the scenario's opponent in PyBullet, its contacts with the limb, the camera.
 
-Filled in by the scene work (a scenario's body, blade and obstacles as PyBullet bodies).
+Two parts:
+
+* :class:`BulletScene` — PyBullet bodies for the opponent's body (a box), blade (a thin
+  capsule) and the static obstacles, in the plane P (y = 0; scenario coordinates (x1, x2) m
+  relative to the shoulder → world (x, z + shoulder height)). It is used by the control-loop
+  thread only. The bodies are *kinematic ghosts*: placed at their scripted pose every tick
+  (``resetBasePositionAndOrientation``) with collision response switched off against the limb,
+  so that the opponent follows its script (a parry changes it through ``after_parry``, not
+  through impulses) and the limb is not thrown about by an object of infinite mass. Contacts
+  come from PyBullet's own query ``getClosestPoints`` at distance 0.
+* :class:`SceneRunner` — the scene clock, the parry, the contact episodes and their
+  classification (SPEC section 4). Thread-safe: the API starts the clock, the loop steps it.
+
+Contact classes (the tip zone is the foil's last :data:`TIP_FRACTION`, a collision cylinder on
+the ``tip`` link):
+
+| contact | class |
+| --- | --- |
+| tip zone on the body | attack — the touched height and its lethality (the paper's balloon) |
+| foil (any part) on the blade | defence, a parry: the scene switches to ``after_parry`` |
+| blade on upper arm or forearm | hit on the subject |
+| anything else (foil side or arm on the body, anything on an obstacle) | block |
+
+One event per contact episode: an episode begins when a (class, link, object) contact appears
+and ends once it has been absent for :data:`EPISODE_GAP_S` (control clock). Events carry the
+scene time.
 """
 
 from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass, field
 
 import numpy as np
 import pybullet
 
 from protocol.kinematics import Limb
+from protocol.messages import ContactEvent, ContactKind, SceneStatus
+from protocol.scenario import Scenario, SceneState, scene_at
 
 # The camera looks at the plane P from the side (−y), centred ahead of the shoulder.
-CAMERA_DISTANCE_M = 1.6
-CAMERA_TARGET_X_M = 0.35
+CAMERA_DISTANCE_M = 2.2
+CAMERA_TARGET_X_M = 0.45
+
+TIP_FRACTION = 0.05
+"""The tip zone: the last 5 % of the foil (the brain's ``brain.contact.TIP_FRACTION``)."""
+BLADE_RADIUS_M = 0.004
+POINT_BLADE_LENGTH_M = 0.1  # a point blade: the opponent's foil crossing P, along y
+BODY_DEPTH_M = 0.3  # the body's thickness across P
+OBSTACLE_RADIUS_M = 0.01
+EPISODE_GAP_S = 0.05
+# Where an object out of P waits: far from everything.
+PARKED = (0.0, 50.0, -50.0)
+
+# PyBullet link indices of the limb (server/robot_model.py)
+UPPER_ARM, FOREARM, FOIL, TIP = 0, 1, 2, 3
+LINK_NAMES = {UPPER_ARM: "upper_arm", FOREARM: "forearm", FOIL: "foil", TIP: "foil"}
+KINDS: dict[str, ContactKind] = {"attack": "attack", "defence": "defence", "hit": "hit",
+                                 "block": "block"}
+
+
+@dataclass(frozen=True)
+class RawContact:
+    """A contact PyBullet reported at one tick: the limb's link, the object, and the points in
+    P (m) on the object's surface and on the limb (the deepest point of the overlap)."""
+
+    link: int
+    obj: str
+    point_m: tuple[float, float]
+    on_limb_m: tuple[float, float]
 
 
 class BulletScene:
-    """What the virtual backend offers beyond the Backend interface (the ``SceneHost``)."""
+    """The PyBullet side of the scene (loop thread only); see the module docstring."""
 
     def __init__(self, client: int, robot: int, shoulder_height_m: float, limb: Limb) -> None:
         self.client = client
         self.robot = robot
         self.z0 = shoulder_height_m
         self.limb = limb
+        self.bodies: dict[str, int] = {}
+        self.blade_shape: str | None = None
+
+    # -- bodies ----------------------------------------------------------------------------
+
+    def load(self, scenario: Scenario) -> None:
+        """Create the scenario's bodies (removing the previous scene's)."""
+        self.clear()
+        objs = scenario.objects
+        c = self.client
+        if objs.body is not None:
+            b = objs.body
+            half = [(b.x_m[1] - b.x_m[0]) / 2, BODY_DEPTH_M / 2, (b.y_m[1] - b.y_m[0]) / 2]
+            self.bodies["body"] = self._ghost(
+                pybullet.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half,
+                                              physicsClientId=c),
+                pybullet.createVisualShape(pybullet.GEOM_BOX, halfExtents=half,
+                                           rgbaColor=[0.9, 0.5, 0.6, 1], physicsClientId=c))
+        if objs.blade is not None:
+            pts = np.asarray(objs.blade.points_m, dtype=float)
+            length = (POINT_BLADE_LENGTH_M if len(pts) == 1
+                      else float(np.hypot(*(pts[1] - pts[0]))))
+            self.blade_shape = "point" if len(pts) == 1 else "segment"
+            self.bodies["blade"] = self._ghost(*self._capsule(length, [0.2, 0.8, 0.3, 1]))
+        for i, o in enumerate(objs.obstacles):
+            pts = np.asarray(o.points_m, dtype=float)
+            name = f"obstacles[{i}]"
+            if o.shape == "point":
+                col = pybullet.createCollisionShape(pybullet.GEOM_SPHERE,
+                                                    radius=OBSTACLE_RADIUS_M, physicsClientId=c)
+                vis = pybullet.createVisualShape(pybullet.GEOM_SPHERE, radius=OBSTACLE_RADIUS_M,
+                                                 rgbaColor=[0.5, 0.5, 0.5, 1], physicsClientId=c)
+                self.bodies[name] = self._ghost(col, vis)
+                self._place(name, pts[0], 0.0)
+            elif o.shape == "segment":
+                length = float(np.hypot(*(pts[1] - pts[0])))
+                self.bodies[name] = self._ghost(*self._capsule(length, [0.5, 0.5, 0.5, 1]))
+                self._place_segment(name, pts)
+            else:
+                lo, hi = pts.min(axis=0), pts.max(axis=0)
+                half = [(hi[0] - lo[0]) / 2, BODY_DEPTH_M / 2, (hi[1] - lo[1]) / 2]
+                col = pybullet.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half,
+                                                    physicsClientId=c)
+                vis = pybullet.createVisualShape(pybullet.GEOM_BOX, halfExtents=half,
+                                                 rgbaColor=[0.5, 0.5, 0.5, 1], physicsClientId=c)
+                self.bodies[name] = self._ghost(col, vis)
+                self._place(name, (lo + hi) / 2, 0.0)
+
+    def clear(self) -> None:
+        for body in self.bodies.values():
+            pybullet.removeBody(body, physicsClientId=self.client)
+        self.bodies.clear()
+        self.blade_shape = None
+
+    def pose(self, state: SceneState) -> None:
+        """Put the moving objects where the script has them (obstacles never move)."""
+        if "body" in self.bodies:
+            if state.body is None:
+                self._park("body")
+            else:
+                x0, x1, y0, y1 = state.body
+                self._place("body", np.array([(x0 + x1) / 2, (y0 + y1) / 2]), 0.0)
+        if "blade" in self.bodies:
+            if state.blade is None:
+                self._park("blade")
+            elif self.blade_shape == "point":
+                self._place("blade", state.blade[0], math.pi / 2, axis="x")
+            else:
+                self._place_segment("blade", state.blade)
+
+    def contacts(self) -> list[RawContact]:
+        """Every (limb link, object) pair in contact now, by ``getClosestPoints`` at 0 m."""
+        found = []
+        for name, body in self.bodies.items():
+            for link in (UPPER_ARM, FOREARM, FOIL, TIP):
+                points = pybullet.getClosestPoints(self.robot, body, 0.0, linkIndexA=link,
+                                                   physicsClientId=self.client)
+                if not points:
+                    continue
+                deepest = min(points, key=lambda p: p[8])  # p[8]: distance, < 0 inside
+                on_limb, on_object = deepest[5], deepest[6]
+                found.append(RawContact(
+                    link, name, (float(on_object[0]), float(on_object[2]) - self.z0),
+                    (float(on_limb[0]), float(on_limb[2]) - self.z0)))
+        return found
+
+    # -- camera ----------------------------------------------------------------------------
 
     def render(self, width: int, height: int) -> np.ndarray:
         """An RGB image ``(height, width, 3)`` uint8 of the scene, seen from the side."""
         c = self.client
         view = pybullet.computeViewMatrix(
-            cameraEyePosition=[CAMERA_TARGET_X_M, -CAMERA_DISTANCE_M, self.z0],
-            cameraTargetPosition=[CAMERA_TARGET_X_M, 0.0, self.z0],
+            cameraEyePosition=[CAMERA_TARGET_X_M, -CAMERA_DISTANCE_M, self.z0 - 0.1],
+            cameraTargetPosition=[CAMERA_TARGET_X_M, 0.0, self.z0 - 0.1],
             cameraUpVector=[0, 0, 1], physicsClientId=c)
         proj = pybullet.computeProjectionMatrixFOV(
-            fov=50.0, aspect=width / height, nearVal=0.05, farVal=10.0, physicsClientId=c)
+            fov=40.0, aspect=width / height, nearVal=0.05, farVal=10.0, physicsClientId=c)
         _, _, rgba, _, _ = pybullet.getCameraImage(
             width, height, viewMatrix=view, projectionMatrix=proj,
             renderer=pybullet.ER_TINY_RENDERER, physicsClientId=c)
         return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
 
+    # -- internals -------------------------------------------------------------------------
+
+    def _capsule(self, length: float, rgba: list[float]) -> tuple[int, int]:
+        c = self.client
+        col = pybullet.createCollisionShape(pybullet.GEOM_CAPSULE, radius=BLADE_RADIUS_M,
+                                            height=length, physicsClientId=c)
+        vis = pybullet.createVisualShape(pybullet.GEOM_CAPSULE, radius=BLADE_RADIUS_M,
+                                         length=length, rgbaColor=rgba, physicsClientId=c)
+        return col, vis
+
+    def _ghost(self, collision: int, visual: int) -> int:
+        c = self.client
+        body = pybullet.createMultiBody(0, collision, visual, basePosition=PARKED,
+                                        physicsClientId=c)
+        # no collision response with the limb: contacts are queried, not simulated
+        for link in range(-1, pybullet.getNumJoints(self.robot, physicsClientId=c)):
+            pybullet.setCollisionFilterPair(self.robot, body, link, -1, 0, physicsClientId=c)
+        return body
+
+    def _place(self, name: str, point: np.ndarray, angle: float, axis: str = "y") -> None:
+        euler = [angle, 0.0, 0.0] if axis == "x" else [0.0, angle, 0.0]
+        pybullet.resetBasePositionAndOrientation(
+            self.bodies[name], [float(point[0]), 0.0, float(point[1]) + self.z0],
+            pybullet.getQuaternionFromEuler(euler), physicsClientId=self.client)
+
+    def _place_segment(self, name: str, pts: np.ndarray) -> None:
+        d = pts[1] - pts[0]
+        # the capsule's axis is its local z; a rotation β about y takes z to (sin β, 0, cos β)
+        self._place(name, (pts[0] + pts[1]) / 2, math.atan2(d[0], d[1]))
+
+    def _park(self, name: str) -> None:
+        pybullet.resetBasePositionAndOrientation(self.bodies[name], PARKED, [0, 0, 0, 1],
+                                                 physicsClientId=self.client)
+
 
 SceneHost = BulletScene
+
+
+@dataclass
+class _Episode:
+    last_seen_s: float  # control clock
+
+
+@dataclass
+class SceneRunner:
+    """The scene clock, the parry and the contact episodes; see the module docstring.
+
+    The clock runs on the control clock: scene time = control time − ``t0_control_s``, frozen
+    at the scenario's horizon. It starts with a trajectory (``start_with_scene``) or on its
+    own (``POST /v1/scene/start``)."""
+
+    scenario: Scenario | None = None
+    t0_control_s: float | None = None
+    parry_time_s: float | None = None
+    started_by: str | None = None
+    episodes: dict[tuple[str, str, str], _Episode] = field(default_factory=dict)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    _last_state: SceneState | None = None
+
+    def loaded(self) -> bool:
+        return self.scenario is not None
+
+    def running(self, control_t_s: float) -> bool:
+        """Whether the clock runs (started, and short of the horizon)."""
+        with self.lock:
+            if self.scenario is None or self.t0_control_s is None:
+                return False
+            return control_t_s - self.t0_control_s < self.scenario.horizon_s
+
+    def use(self, scenario: Scenario | None) -> None:
+        with self.lock:
+            self.scenario = scenario
+            self.t0_control_s = None
+            self.parry_time_s = None
+            self.started_by = None
+            self.episodes.clear()
+            self._last_state = None if scenario is None else scene_at(scenario, 0.0)
+
+    def start_clock(self, control_t_s: float, by: str | None) -> None:
+        with self.lock:
+            self.t0_control_s = control_t_s
+            self.parry_time_s = None
+            self.started_by = by
+            self.episodes.clear()
+
+    def clock(self, control_t_s: float) -> float | None:
+        """Scene time at a control time; None without a scene, 0 before the clock starts."""
+        with self.lock:
+            return self._clock(control_t_s)
+
+    def _clock(self, control_t_s: float) -> float | None:
+        if self.scenario is None:
+            return None
+        if self.t0_control_s is None:
+            return 0.0
+        return min(max(control_t_s - self.t0_control_s, 0.0), self.scenario.horizon_s)
+
+    def state_at(self, control_t_s: float) -> SceneState | None:
+        with self.lock:
+            t = self._clock(control_t_s)
+            if self.scenario is None or t is None:
+                return None
+            state = scene_at(self.scenario, t, self.parry_time_s)
+            self._last_state = state
+            return state
+
+    def status(self, control_t_s: float) -> SceneStatus:
+        with self.lock:
+            if self.scenario is None:
+                return SceneStatus(loaded=False)
+            t = self._clock(control_t_s) or 0.0
+            state = scene_at(self.scenario, t, self.parry_time_s)
+            return SceneStatus(
+                loaded=True, name=self.scenario.name, running=self.t0_control_s is not None,
+                t_s=t, horizon_s=self.scenario.horizon_s, parry_time_s=self.parry_time_s,
+                body_m=state.body,
+                blade_m=None if state.blade is None else [(float(p[0]), float(p[1]))
+                                                          for p in state.blade])
+
+    def classify(self, contacts: list[RawContact], control_t_s: float,
+                 tip_m: tuple[float, float], hand_m: tuple[float, float]
+                 ) -> list[ContactEvent]:
+        """The events that begin at this tick (seq 0: the controller numbers them)."""
+        with self.lock:
+            if self.scenario is None:
+                return []
+            t = self._clock(control_t_s)
+            assert t is not None
+            current: dict[tuple[str, str, str], RawContact] = {}
+            tip_on = {c.obj for c in contacts if c.link == TIP}
+            for c in contacts:
+                kind = self._kind(c, tip_on)
+                if kind is None:
+                    continue
+                key: tuple[str, str, str] = (kind, LINK_NAMES[c.link], c.obj)
+                # the tip zone's contact stands for the foil's, and it is the one reported
+                if key not in current or c.link == TIP:
+                    current[key] = c
+            events = []
+            for key, c in current.items():
+                episode = self.episodes.get(key)
+                if episode is None or control_t_s - episode.last_seen_s > EPISODE_GAP_S:
+                    events.append(self._event(KINDS[key[0]], c, t, control_t_s, tip_m, hand_m))
+                self.episodes[key] = _Episode(last_seen_s=control_t_s)
+                if key[0] == "defence" and self.parry_time_s is None:
+                    # the parry: from now on the opponent follows after_parry
+                    self.parry_time_s = t
+            return events
+
+    def _kind(self, c: RawContact, tip_on: set[str]) -> ContactKind | None:
+        foil = c.link in (FOIL, TIP)
+        if c.obj == "blade":
+            return "defence" if foil else "hit"
+        if c.obj == "body":
+            if c.link == TIP:
+                return "attack"
+            if c.link == FOIL and "body" in tip_on:
+                return None  # the same touch as the tip's
+            return "block"
+        return "block"
+
+    def _event(self, kind: ContactKind, c: RawContact, t: float, control_t_s: float,
+               tip_m: tuple[float, float], hand_m: tuple[float, float]) -> ContactEvent:
+        assert self.scenario is not None
+        body = self.scenario.objects.body
+        fraction = lethality = None
+        state = self._last_state
+        if c.obj == "body" and body is not None and state is not None and state.body:
+            feet, top = state.body[2], state.body[3]
+            fraction = float(np.clip((c.point_m[1] - feet) / (top - feet), 0.0, 1.0))
+            if kind == "attack":
+                lethality = float(body.lethality_at(fraction))
+        foil_fraction = None
+        if c.link in (FOIL, TIP):
+            hand, tip = np.asarray(hand_m), np.asarray(tip_m)
+            d = tip - hand
+            s = float(np.dot(np.asarray(c.on_limb_m) - hand, d) / float(np.dot(d, d)))
+            foil_fraction = min(max(s, 0.0), 1.0)
+        return ContactEvent(seq=0, kind=kind, t_s=t, control_time_s=control_t_s,
+                            link=LINK_NAMES[c.link],  # type: ignore[arg-type]
+                            object=c.obj, point_m=c.point_m, height_m=c.point_m[1],
+                            height_fraction=fraction, lethality=lethality,
+                            foil_fraction=foil_fraction)

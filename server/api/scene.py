@@ -1,5 +1,4 @@
-"""The virtual scene: contact events and the camera (the scenario's opponent comes with the
-scene work)."""
+"""The virtual scene: the scenario's opponent, its contact events, and the camera."""
 
 from __future__ import annotations
 
@@ -11,12 +10,54 @@ from typing import Annotated
 import numpy as np
 from fastapi import APIRouter, Query, Response
 
-from protocol.messages import ContactEvent, ContactKind, ErrorBody
+from protocol.messages import ContactEvent, ContactKind, ErrorBody, SceneStatus
+from protocol.scenario import Scenario
 from server.api.deps import ControllerDep
 from server.backends.base import Backend
 from server.errors import Unavailable
 
 router = APIRouter(tags=["scene"])
+
+SCENE_ERRORS: dict[int | str, dict[str, object]] = {
+    409: {"model": ErrorBody, "description": "a trajectory runs on the scene's clock, or no "
+          "scene is loaded"},
+    422: {"model": ErrorBody, "description": "the scenario fails validation: the field and "
+          "the reason"},
+    503: {"model": ErrorBody, "description": "no virtual scene (robot mode)"},
+}
+
+
+@router.put("/scene", response_model=SceneStatus, responses=SCENE_ERRORS)
+async def put_scene(scenario: Scenario, controller: ControllerDep,
+                    start: Annotated[bool, Query(description="start the scene clock now")]
+                    = False) -> SceneStatus:
+    """Load a scenario (the brain's schema, ``protocol.scenario.Scenario``): the opponent's body,
+    blade and the obstacles become PyBullet bodies, posed at scene time 0. The clock starts
+    with a trajectory that has ``start_with_scene``, with ``POST /v1/scene/start``, or at once
+    with ``?start=true``. The scenario's ``limb``, ``start``, ``speeds`` and ``lattice`` are
+    the brain's business: the Avatar's limb is the one of its settings."""
+    status = await asyncio.wrap_future(controller.load_scene(scenario))
+    if start:
+        status = controller.start_scene()
+    return status
+
+
+@router.get("/scene", response_model=SceneStatus, responses=SCENE_ERRORS)
+async def get_scene(controller: ControllerDep) -> SceneStatus:
+    """The scene now: clock, parry time, where the body and blade are."""
+    return controller.scene_status()
+
+
+@router.delete("/scene", response_model=SceneStatus, responses=SCENE_ERRORS)
+async def delete_scene(controller: ControllerDep) -> SceneStatus:
+    """Remove the scene's bodies."""
+    return await asyncio.wrap_future(controller.load_scene(None))
+
+
+@router.post("/scene/start", response_model=SceneStatus, responses=SCENE_ERRORS)
+async def start_scene(controller: ControllerDep) -> SceneStatus:
+    """Start (or restart) the scene clock at t = 0 now."""
+    return controller.start_scene()
 
 
 @router.get("/events", response_model=list[ContactEvent])

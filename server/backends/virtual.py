@@ -23,7 +23,7 @@ from protocol.kinematics import JOINT_NAMES
 from protocol.settings import Settings
 from server.backends.base import Backend, BackendError, JointReading, LinkPoints
 from server.robot_model import limb_urdf
-from server.scene import BulletScene
+from server.scene import TIP_FRACTION, BulletScene
 
 # PyBullet's POSITION_CONTROL: target velocity = kp·(q* − q)/dt + kd·(v* − v), then clipped
 # to maxVelocity. kp = 0.5 closes most of the gap in a step: a stiff servo, like a Dynamixel's.
@@ -54,7 +54,8 @@ class VirtualBackend(Backend):
         pybullet.setTimeStep(self.dt_s, physicsClientId=c)
         speeds = tuple(j.max_speed_rad_s for _, j in settings.joints.items())
         self.max_speed = dict(zip(JOINT_NAMES, speeds, strict=True))
-        urdf = limb_urdf(self.limb, max_speeds=(speeds[0], speeds[1], speeds[2]))
+        urdf = limb_urdf(self.limb, max_speeds=(speeds[0], speeds[1], speeds[2]),
+                         tip_zone=TIP_FRACTION)
         # loadURDF wants a file; it is read at once and the file is removed
         with tempfile.TemporaryDirectory(prefix="avatar-") as tmp:
             path = Path(tmp) / "fencer.urdf"

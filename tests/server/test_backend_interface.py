@@ -100,3 +100,14 @@ def test_the_safety_clamp_holds_limits_and_speeds(fast_settings: Settings,
     assert np.all(sent >= lim[:, 0] - 1e-12) and np.all(sent <= lim[:, 1] + 1e-12)
     assert np.all(np.abs(np.diff(sent, axis=0)) <= vmax * dt * (1 + 1e-9))
     assert np.allclose(sent[-1], [-1.5708, 0.5236, 1.5708])
+
+
+def test_no_scene_without_a_simulator(fake: tuple[Avatar, list[FakeBackend]]) -> None:
+    url, _ = fake
+    with httpx.Client(base_url=url + "/v1") as c:
+        r = c.put("/scene", json={"name": "x", "start": {"joints_rad": [0, 2, 0]},
+                                  "speeds": {"hand_m_s": 1, "wrist_rad_s": 1},
+                                  "horizon_s": 1})
+        assert r.status_code == 503 and r.json()["detail"][0]["field"] == "scene"
+        assert c.get("/render.png").status_code == 503
+        assert c.get("/scene").status_code == 503
