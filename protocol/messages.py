@@ -64,6 +64,12 @@ class Health(_Output):
     control_time_s: float = Field(description="time of the control loop's clock, s")
     control_steps: int
     estopped: bool
+    control_period_target_s: float = Field(description="1 / control_rate_hz, s")
+    control_period_p50_s: float = Field(description="median wall-clock tick period over the "
+                                        "last ticks, s")
+    control_period_p99_s: float
+    control_period_max_s: float
+    control_period_ticks: int = Field(description="how many ticks these figures cover")
 
 
 class JointInfo(_Output):

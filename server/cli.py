@@ -19,6 +19,7 @@ from protocol.settings import load_settings, resolve_settings_path
 # uvicorn's sans-I/O WebSocket implementation: the current websockets API, no deprecated
 # legacy module.
 WS_IMPL = "websockets-sansio"
+SWITCH_INTERVAL_S = 0.0005
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -65,6 +66,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     from server.backends import BackendError
     from server.main import create_app
 
+    # the control thread shares the GIL with the web server's: hand it over sooner than the
+    # default 5 ms when the loop wakes for its tick (see the README's benchmark)
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s %(name)s: %(message)s")
     app = create_app(settings)
     print(f"avatar-server: listening on http://{host}:{port} (API under /v1, docs at /docs)",

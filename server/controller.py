@@ -75,6 +75,8 @@ SETTLE_TIMEOUT_S = 0.5
 # How many finished trajectories and contact events are kept for GET.
 KEEP_TRAJECTORIES = 200
 KEEP_EVENTS = 10_000
+# How many recent ticks the loop statistics of /v1/health cover.
+LOOP_STATS_TICKS = 1000
 # A joint counts as moving above this speed (rad/s), for ``JointState.moving``.
 MOVING_SPEED_RAD_S = 1e-3
 
@@ -171,7 +173,8 @@ class Controller:
         self.estopped = False
         self.events: deque[ContactEvent] = deque(maxlen=KEEP_EVENTS)
         self.snapshot: Snapshot | None = None
-        self.tick_periods: deque[float] = deque(maxlen=100_000)
+        # wall-clock periods of the last ticks, s (the loop's jitter in real time)
+        self.tick_periods: deque[float] = deque(maxlen=LOOP_STATS_TICKS)
         self.torque = dict.fromkeys(JOINT_NAMES, True)
         self.faults: dict[str, str] = {}
         # the scene clock and contacts (virtual mode), set once the backend exists
@@ -268,6 +271,16 @@ class Controller:
                          joints=joints, hand_m=snap.links.hand_m, tip_m=snap.links.tip_m,
                          scene_t_s=snap.scene_t_s, trajectory_id=active, estopped=estopped,
                          events=events), cursor
+
+    def loop_stats(self, ticks: int = LOOP_STATS_TICKS) -> tuple[int, float, float, float]:
+        """``(ticks, p50, p99, max)`` of the wall-clock tick periods (s) over the last
+        ``ticks`` ticks (at most :data:`LOOP_STATS_TICKS`)."""
+        with self._api():
+            periods = np.array(self.tick_periods)[-ticks:]
+        if not len(periods):
+            return 0, 0.0, 0.0, 0.0
+        p50, p99 = np.percentile(periods, [50, 99])
+        return len(periods), float(p50), float(p99), float(periods.max())
 
     def trajectory_status(self, traj_id: str) -> TrajectoryStatus:
         with self._api():
@@ -562,7 +575,8 @@ class Controller:
                 self._run_calls(backend)
                 self._tick(backend)
                 now = time.perf_counter()
-                self.tick_periods.append(now - last_tick)
+                with self._lock:
+                    self.tick_periods.append(now - last_tick)
                 last_tick = now
                 if self.realtime:
                     next_tick += self.dt_s

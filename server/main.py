@@ -13,7 +13,7 @@ from fastapi import FastAPI
 
 from protocol.messages import API_PREFIX
 from protocol.settings import Settings
-from server.api import arm, health, joints, scene, streams
+from server.api import arm, health, joints, page, scene, streams
 from server.backends import Backend, create_backend
 from server.controller import Controller
 from server.errors import install_handlers
@@ -45,4 +45,5 @@ def create_app(settings: Settings,
     install_handlers(app)
     for module in (health, joints, arm, scene, streams):
         app.include_router(module.router, prefix=API_PREFIX)
+    app.include_router(page.router)
     return app

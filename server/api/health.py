@@ -3,29 +3,37 @@
 from __future__ import annotations
 
 import time
-from typing import Literal
+from typing import Annotated, Literal
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Query
 
 from protocol.kinematics import JOINT_NAMES
 from protocol.messages import Health, JointInfo, LimbInfo, RobotInfo
 from server.api.deps import ControllerDep, SettingsDep
+from server.controller import LOOP_STATS_TICKS
 
 router = APIRouter(tags=["health"])
 
 
 @router.get("/health", response_model=Health)
-async def health(controller: ControllerDep, settings: SettingsDep) -> Health:
-    """Status, mode and uptime."""
+async def health(controller: ControllerDep, settings: SettingsDep,
+                 ticks: Annotated[int, Query(ge=1, le=LOOP_STATS_TICKS,
+                                             description="how many recent ticks the loop "
+                                             "figures cover")] = LOOP_STATS_TICKS) -> Health:
+    """Status, mode and uptime, and the control loop's tick periods (its jitter; with
+    ``realtime = false`` they are the time a tick takes)."""
     status: Literal["ok", "stopped", "fault"] = "ok"
     if controller.faults:
         status = "fault"
     elif controller.estopped:
         status = "stopped"
+    ticks, p50, p99, worst = controller.loop_stats(ticks)
     return Health(status=status, mode=settings.avatar.mode,
                   uptime_s=time.time() - controller.start_wall_s,
                   control_time_s=controller.t_s, control_steps=controller.step,
-                  estopped=controller.estopped)
+                  estopped=controller.estopped, control_period_target_s=controller.dt_s,
+                  control_period_p50_s=p50, control_period_p99_s=p99,
+                  control_period_max_s=worst, control_period_ticks=ticks)
 
 
 @router.get("/robot", response_model=RobotInfo)
