@@ -63,8 +63,14 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     import uvicorn
 
-    from server.backends import BackendError
+    from server.backends import BackendError, check_backend
     from server.main import create_app
+
+    try:
+        check_backend(settings)
+    except BackendError as err:
+        print(f"avatar-server: error: {err}", file=sys.stderr)
+        return 2
 
     # the control thread shares the GIL with the web server's: hand it over sooner than the
     # default 5 ms when the loop wakes for its tick (see the README's benchmark)
@@ -73,12 +79,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     app = create_app(settings)
     print(f"avatar-server: listening on http://{host}:{port} (API under /v1, docs at /docs)",
           flush=True)
-    try:
-        uvicorn.run(app, host=host, port=port, ws=WS_IMPL, log_level=args.log_level,
-                    timeout_graceful_shutdown=2)
-    except BackendError as err:
-        print(f"avatar-server: error: {err}", file=sys.stderr)
-        return 2
+    uvicorn.run(app, host=host, port=port, ws=WS_IMPL, log_level=args.log_level,
+                timeout_graceful_shutdown=2)
     return 0
 
 

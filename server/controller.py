@@ -258,7 +258,7 @@ class Controller:
         """A telemetry frame with the events after ``since_seq``, and the new cursor."""
         with self._api():
             snap = self.wait_snapshot()
-            events = [e for e in self.events if e.seq > since_seq]
+            events = self._events_after(since_seq)
             cursor = events[-1].seq if events else since_seq
             active = self.active.id if self.active is not None else None
             estopped = self.estopped
@@ -295,8 +295,18 @@ class Controller:
 
     def event_list(self, since_seq: int = 0, kind: str | None = None) -> list[ContactEvent]:
         with self._api():
-            return [e for e in self.events
-                    if e.seq > since_seq and (kind is None or e.kind == kind)]
+            return [e for e in self._events_after(since_seq) if kind is None or e.kind == kind]
+
+    def _events_after(self, seq: int) -> list[ContactEvent]:
+        """The events with a larger seq, oldest first, scanning from the newest (the lock is
+        held): a telemetry frame costs what it sends, not the length of the log."""
+        out = []
+        for event in reversed(self.events):
+            if event.seq <= seq:
+                break
+            out.append(event)
+        out.reverse()
+        return out
 
     # ------------------------------------------------------------------------ commands
 

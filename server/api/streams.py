@@ -111,7 +111,12 @@ async def trajectory(websocket: WebSocket) -> None:
     async def receive_frames() -> None:
         nonlocal traj
         while True:
-            text = await websocket.receive_text()
+            message = await websocket.receive()
+            if message["type"] == "websocket.disconnect":
+                return
+            text = message.get("text")
+            if text is None:
+                text = (message.get("bytes") or b"").decode("utf-8", errors="replace")
             try:
                 data: Any = json.loads(text)
                 frame = StreamFrame.model_validate(data)
@@ -174,6 +179,8 @@ async def trajectory(websocket: WebSocket) -> None:
                                      message=status.reason))
                 await websocket.close(code=1000 if kind == "done" else CLOSE_ABORTED)
         else:
+            with contextlib.suppress(WebSocketDisconnect, OSError, RuntimeError):
+                await websocket.close()  # an "end" before any point; a gone client: no-op
             exc = receiver.exception()
             if exc is not None and not isinstance(exc, WebSocketDisconnect | OSError |
                                                   RuntimeError):

@@ -8,7 +8,20 @@ from protocol.settings import Settings
 from server.backends.base import Backend, BackendError, JointFault, JointReading, LinkPoints
 
 __all__ = ["Backend", "BackendError", "JointFault", "JointReading", "LinkPoints",
-           "create_backend"]
+           "check_backend", "create_backend"]
+
+DYNAMIXEL_MODULE = "server.backends.dynamixel"
+
+
+def check_backend(settings: Settings) -> None:
+    """Raise :class:`BackendError` now if the settings' mode has no backend in this build (so
+    that the command line can say so before it starts serving)."""
+    if settings.avatar.mode == "robot":
+        try:
+            importlib.import_module(DYNAMIXEL_MODULE)
+        except ImportError as err:
+            raise BackendError(f"avatar.mode = 'robot': the Dynamixel backend is not "
+                               f"available ({err})") from None
 
 
 def create_backend(settings: Settings) -> Backend:
@@ -21,10 +34,7 @@ def create_backend(settings: Settings) -> Backend:
         from server.backends.virtual import VirtualBackend
 
         return VirtualBackend(settings)
-    try:
-        module = importlib.import_module("server.backends.dynamixel")
-    except ImportError as err:
-        raise BackendError(f"avatar.mode = 'robot': the Dynamixel backend is not available "
-                           f"({err})") from None
+    check_backend(settings)
+    module = importlib.import_module(DYNAMIXEL_MODULE)
     backend: Backend = module.DynamixelBackend(settings)
     return backend

@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import httpx
+import pytest
 
 from tests.conftest import CONFIG, REPO
 
@@ -58,3 +59,15 @@ def test_bad_port_is_a_message() -> None:
     res = subprocess.run([str(BIN / "avatar-server"), "--port", "70000"], capture_output=True,
                          text=True, cwd=REPO, timeout=60)
     assert res.returncode == 2 and "--port: 70000 is not a TCP port" in res.stderr
+
+
+def test_robot_mode_without_its_backend_is_a_message() -> None:
+    import importlib.util
+
+    if importlib.util.find_spec("server.backends.dynamixel") is not None:
+        pytest.skip("the Dynamixel backend is built: robot mode would try the serial port")
+    res = subprocess.run([str(BIN / "avatar-server"), "--settings",
+                          str(CONFIG / "poppy-torso.toml")], capture_output=True, text=True,
+                         cwd=REPO, timeout=60)
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert "the Dynamixel backend is not available" in res.stderr

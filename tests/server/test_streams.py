@@ -46,6 +46,13 @@ def test_streamed_hand_points_are_acknowledged_and_executed(realtime_avatar: Ava
         assert "beyond reach" in bad["message"]
         late = send(ws, {"t_s": 0.5, "hand_m": b.tolist(), "alpha_rad": 0.3})
         assert late["detail"][0]["field"] == "points[20].t_s"
+        ws.send(b"\xff not json")  # a binary frame that is not JSON: an error, not a crash
+        garbage = json.loads(ws.recv(timeout=5))
+        assert garbage["type"] == "error" and garbage["detail"][0]["field"] == "frame"
+        unknown = send(ws, {"type": "point", "t_s": 2.0, "hand_m": [0.2, 0.1],
+                            "alpha_rad": 0.3, "speed": 1})
+        assert unknown["detail"][0] == {"field": "speed",
+                                        "reason": "unknown field (check its spelling)"}
         ws.send(json.dumps({"type": "end"}))
         answers = [json.loads(ws.recv(timeout=10)) for _ in range(2)]
         assert answers[0]["message"] == "end"
