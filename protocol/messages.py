@@ -226,8 +226,8 @@ class TrajectoryCreate(_Input):
     points: Annotated[list[TrajectoryPoint],
                       Field(min_length=1, max_length=MAX_TRAJECTORY_POINTS)]
     start_with_scene: bool = Field(
-        default=False, description="start the scene's clock at this trajectory's t = 0 (the shared "
-        "scene clock); needs a scene (PUT /v1/scene)")
+        default=False, description="start the scene's clock at this trajectory's t = 0 (the "
+        "shared scene clock); needs a scene (PUT /v1/scene)")
 
 
 class TrajectoryStatus(_Output):
@@ -244,8 +244,7 @@ class TrajectoryStatus(_Output):
     rms_tracking_error_m: float
     max_joint_error_rad: float = Field(description="largest |measured − reference| joint, rad")
     final_error_rad: float | None = Field(
-        default=None, description="at the end, largest joint error "
-                                          "from the last point, rad")
+        default=None, description="at the end, the largest joint error from the last point, rad")
     start_with_scene: bool = False
     reason: str | None = Field(default=None, description="why it was aborted or failed")
 
