@@ -1,0 +1,1 @@
+"""Backends of the Avatar: ``virtual`` (PyBullet) and ``dynamixel`` (real servos)."""
