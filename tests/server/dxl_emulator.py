@@ -267,6 +267,8 @@ class EmulatorStats:
     bad_packets: int = 0
     replies: int = 0
     dropped_replies: int = 0
+    bytes_in: int = 0  # instruction bytes received
+    bytes_out: int = 0  # status bytes sent
     instructions: list[tuple[int, int]] = field(default_factory=list)  # (instr, id)
 
 
@@ -417,6 +419,7 @@ class DxlBusEmulator:
                         self.stats.dropped_replies += len(pending)
                         pending.clear()
                     buf.extend(chunk)
+                    self.stats.bytes_in += len(chunk)
                     for servo_id, instr, params, ok in self._packets(buf):
                         due = now
                         for delay, data in self._handle(servo_id, instr, params, ok):
@@ -432,6 +435,7 @@ class DxlBusEmulator:
                     pass
                 with self.lock:
                     self.stats.replies += 1
+                    self.stats.bytes_out += len(data)
 
     def _packets(self, buf: bytearray) -> list[tuple[int, int, bytes, bool]]:
         """Take the complete instruction packets out of ``buf``: (id, instr, params, ok)."""

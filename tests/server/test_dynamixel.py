@@ -320,3 +320,21 @@ def test_unplugged_adapter_faults_everything_then_reconnects(
     state = wait_for(dxl_bus, lambda st: all(s.fault is None for s in st.values()), 1.0)
     assert all(s.fault is None for s in state.values()), state
     dxl_bus.write_goals({"shoulder": 0.0})
+
+
+def test_halt_stops_every_joint_where_it_is(dxl_bus: DynamixelBus,
+                                            dxl_emulator: DxlBusEmulator) -> None:
+    for name in dxl_bus.joint_names:
+        dxl_bus.set_torque(name, True)
+    dxl_bus.write_goals({"shoulder": 1.5, "elbow": 1.0}, {"shoulder": 0.5, "elbow": 0.5})
+    time.sleep(0.03)
+    state = dxl_bus.halt()
+    settle(dxl_bus)
+    for name, sid in (("shoulder", SHOULDER), ("elbow", ELBOW)):
+        servo = dxl_emulator.servos[sid]
+        j = state[name]
+        assert j.position_rad is not None
+        assert goal_register(dxl_emulator, sid)[0] == expected_ticks(
+            j.position_rad, servo.table.model, math.pi if name == "elbow" else 0.0,
+            -1 if name == "elbow" else 1)
+    assert dxl_emulator.servos[SHOULDER].torque_enabled

@@ -231,6 +231,7 @@ class DynamixelBus:
         self._port: _PortHandler | None = None
         self._port_ok = False
         self._last_reconnect = -math.inf
+        self._last_readings: dict[str, _Reading] = {}
 
     # --- life cycle --------------------------------------------------------------------------
 
@@ -343,6 +344,7 @@ class DynamixelBus:
                 return {n: self._state(j, None, now) for n, j in self._joints.items()}
             try:
                 readings = self._read_all()
+                self._last_readings = readings
                 states, hold = self._evaluate(readings, now)
                 if hold:
                     self._hold(hold, readings)
@@ -485,6 +487,25 @@ class DynamixelBus:
         self._sync_write_goals(goals)
 
     # --- commands ----------------------------------------------------------------------------
+
+    def halt(self) -> dict[str, JointState]:
+        """Stop where the arm is (emergency stop): read every joint and give each servo that
+        answers its present position as goal. Torque stays on, so the arm does not drop.
+        Never raises for bus faults.
+
+        Returns:
+            the state read, as :meth:`read_state`.
+        """
+        with self._lock:
+            states = self.read_state()
+            if self._port_ok:
+                answered = [j for n, j in self._joints.items()
+                            if states[n].position_rad is not None]
+                try:
+                    self._hold(answered, self._last_readings)
+                except PORT_ERRORS as err:
+                    self._port_failed(err)
+            return states
 
     def write_goals(self, positions_rad: Mapping[str, float],
                     speeds_rad_s: Mapping[str, float] | None = None) -> None:
