@@ -635,7 +635,7 @@ class DynamixelBus:
 
     def _port_failed(self, err: BaseException) -> None:
         for j in self._joints.values():
-            j.fault = f"{j.label}: port {self.bus.port} failed ({err})"
+            j.fault = f"{j.label}: port {self.bus.port} failed ({_describe(err)})"
         self._port_ok = False
         if self._port is not None:
             _close_quietly(self._port)
@@ -652,10 +652,17 @@ class DynamixelBus:
                 return False
         except PORT_ERRORS as err:
             for j in self._joints.values():
-                j.fault = f"{j.label}: port {self.bus.port} unavailable ({err})"
+                j.fault = f"{j.label}: port {self.bus.port} unavailable ({_describe(err)})"
             return False
         self._port_ok = True
         return True
+
+
+def _describe(err: BaseException) -> str:
+    # termios.error carries (errno, text) without formatting it
+    if isinstance(err, termios.error) and len(err.args) == 2:
+        return f"[Errno {err.args[0]}] {err.args[1]}"
+    return str(err)
 
 
 def _close_quietly(port: _PortHandler) -> None:
