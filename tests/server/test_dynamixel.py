@@ -7,6 +7,7 @@ poppy-torso.toml) and protocol 2.0 (three XM430-W350).
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections.abc import Callable
 
@@ -17,6 +18,7 @@ from protocol.settings import Settings
 from server.backends.dynamixel.bus import (
     BusFaultError,
     DynamixelBus,
+    DynamixelError,
     JointState,
     ServosMissingError,
 )
@@ -99,7 +101,7 @@ def test_servo_of_another_model_is_named(dxl_emulator: DxlBusEmulator,
 
 def test_open_fails_clearly_without_a_port(dxl_protocol: float) -> None:
     bus = DynamixelBus(dxl_settings_for(dxl_protocol, "/nonexistent/ttyUSB9"))
-    with pytest.raises(Exception, match="bus.port: cannot open /nonexistent/ttyUSB9"):
+    with pytest.raises(DynamixelError, match="bus.port: cannot open /nonexistent/ttyUSB9"):
         bus.open()
 
 
@@ -154,12 +156,12 @@ def test_present_position_follows_the_goal(dxl_bus: DynamixelBus,
     time.sleep(0.05)
     assert dxl_bus.read_state()["shoulder"].position_rad == start["shoulder"].position_rad
 
-    dxl_bus.write_goals({"shoulder": -0.3, "elbow": 2.5}, {"shoulder": 2.0, "elbow": 2.0})
+    dxl_bus.write_goals({"shoulder": 0.6, "elbow": 3.0}, {"shoulder": 2.0, "elbow": 2.0})
     t0 = time.monotonic()
     time.sleep(0.06)
     mid = dxl_bus.read_state()
     elapsed = time.monotonic() - t0
-    for name, target in (("shoulder", -0.3), ("elbow", 2.5)):
+    for name, target in (("shoulder", 0.6), ("elbow", 3.0)):
         s, s0 = mid[name], start[name]
         assert s.position_rad is not None and s0.position_rad is not None
         moved = s.position_rad - s0.position_rad
@@ -170,8 +172,8 @@ def test_present_position_follows_the_goal(dxl_bus: DynamixelBus,
         assert s.velocity_rad_s == pytest.approx(2.0, rel=0.05)
     final = wait_for(dxl_bus, lambda st: st["shoulder"].velocity_rad_s == 0
                      and st["elbow"].velocity_rad_s == 0)
-    assert final["shoulder"].position_rad == pytest.approx(-0.3, abs=0.002)
-    assert final["elbow"].position_rad == pytest.approx(2.5, abs=0.002)
+    assert final["shoulder"].position_rad == pytest.approx(0.6, abs=0.002)
+    assert final["elbow"].position_rad == pytest.approx(3.0, abs=0.002)
     assert final["wrist"].position_rad == pytest.approx(start["wrist"].position_rad)
 
 
@@ -255,35 +257,42 @@ def test_silent_servo_faults_its_joint_halts_and_recovers(dxl_bus: DynamixelBus,
     dxl_bus.write_goals({"shoulder": 1.0})  # accepted again
 
 
+# the elbow is read in the group transaction (Sync/Bulk Read), the wrist on 1.0 singly (AX-12)
+@pytest.mark.parametrize(("joint", "servo_id"), [("elbow", ELBOW), ("wrist", WRIST)])
 def test_corrupted_status_packets_fault_and_recover(dxl_bus: DynamixelBus,
-                                                    dxl_emulator: DxlBusEmulator) -> None:
-    dxl_emulator.set_fault(WRIST, corrupt=True)
+                                                    dxl_emulator: DxlBusEmulator,
+                                                    joint: str, servo_id: int) -> None:
+    dxl_emulator.set_fault(servo_id, corrupt=True)
     state = dxl_bus.read_state()
-    assert state["wrist"].fault == "wrist (id 55): corrupted status packet"
-    assert state["shoulder"].fault is None and state["elbow"].fault is None
-    dxl_emulator.set_fault(WRIST, corrupt=False)
-    assert dxl_bus.read_state()["wrist"].fault is None
+    assert state[joint].fault == f"{joint} (id {servo_id}): corrupted status packet"
+    assert [n for n, s in state.items() if s.fault is not None] == [joint]
+    dxl_emulator.set_fault(servo_id, corrupt=False)
+    assert dxl_bus.read_state()[joint].fault is None
 
 
-@pytest.mark.parametrize(("errors", "message"), [
-    (("overheating",), "wrist (id 55): overheating"),
-    (("overload", "input_voltage"), "wrist (id 55): input_voltage, overload"),
+@pytest.mark.parametrize(("joint", "servo_id", "errors", "message"), [
+    ("wrist", WRIST, ("overheating",), "wrist (id 55): overheating"),
+    ("wrist", WRIST, ("overload", "input_voltage"), "wrist (id 55): input_voltage, overload"),
+    ("elbow", ELBOW, ("overload",), "elbow (id 54): overload"),
 ])
 def test_hardware_error_bits_name_the_fault(dxl_bus: DynamixelBus,
-                                            dxl_emulator: DxlBusEmulator,
-                                            errors: tuple[str, ...], message: str) -> None:
-    dxl_emulator.set_fault(WRIST, errors=errors)
+                                            dxl_emulator: DxlBusEmulator, joint: str,
+                                            servo_id: int, errors: tuple[str, ...],
+                                            message: str) -> None:
+    dxl_emulator.set_fault(servo_id, errors=errors)
     state = dxl_bus.read_state()
-    assert state["wrist"].fault == message
-    assert set(errors) <= set(state["wrist"].errors)
-    assert state["wrist"].position_rad is not None  # it still answers
+    assert state[joint].fault == message
+    assert set(errors) <= set(state[joint].errors)
+    assert state[joint].position_rad is not None  # it still answers
+    assert [n for n, s in state.items() if s.fault is not None] == [joint]
     with pytest.raises(BusFaultError, match="motion halted"):
-        dxl_bus.write_goals({"wrist": 0.0})
+        dxl_bus.write_goals({"shoulder": 0.0})
     with pytest.raises(BusFaultError, match="torque on refused"):
-        dxl_bus.set_torque("wrist", True)
-    dxl_emulator.set_fault(WRIST, errors=())
+        dxl_bus.set_torque(joint, True)
+    dxl_emulator.set_fault(servo_id, errors=())
     state = dxl_bus.read_state()
-    assert state["wrist"].fault is None and state["wrist"].errors == ()
+    assert state[joint].fault is None and state[joint].errors == ()
+    dxl_bus.write_goals({"shoulder": 0.0})
 
 
 def test_late_answers_within_the_timeout_are_fine(dxl_bus: DynamixelBus,
@@ -338,3 +347,28 @@ def test_halt_stops_every_joint_where_it_is(dxl_bus: DynamixelBus,
             j.position_rad, servo.table.model, math.pi if name == "elbow" else 0.0,
             -1 if name == "elbow" else 1)
     assert dxl_emulator.servos[SHOULDER].torque_enabled
+
+
+def test_concurrent_callers_share_the_bus_safely(dxl_bus: DynamixelBus) -> None:
+    """The SDK is not thread-safe (a second caller gets COMM_PORT_BUSY): the bus's lock must
+    serialise a control loop and a telemetry reader."""
+    problems: list[str] = []
+    stop = time.monotonic() + 0.4
+
+    def reader() -> None:
+        while time.monotonic() < stop:
+            problems.extend(s.fault for s in dxl_bus.read_state().values() if s.fault)
+
+    def writer() -> None:
+        i = 0
+        while time.monotonic() < stop:
+            dxl_bus.write_goals({"shoulder": -0.5 if i % 2 else -0.7})
+            problems.extend(s.fault for s in dxl_bus.read_state().values() if s.fault)
+            i += 1
+
+    threads = [threading.Thread(target=reader), threading.Thread(target=writer)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert problems == []
