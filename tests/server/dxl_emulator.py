@@ -55,7 +55,7 @@ INST_STATUS = 0x55
 BROADCAST = 0xFE
 # protocol 1.0 error bits / 2.0 error numbers the emulator answers with
 ERR1_CHECKSUM, ERR1_INSTRUCTION = 16, 64
-ERR2_INSTRUCTION, ERR2_CRC, ERR2_ACCESS = 2, 3, 7
+ERR2_INSTRUCTION, ERR2_CRC, ERR2_DATA_LENGTH = 2, 3, 5
 _BITS_1 = {name: bit for bit, name in ERROR_BITS_1.items()}
 _BITS_2 = {name: bit for bit, name in HARDWARE_ERROR_BITS_2.items()}
 
@@ -422,7 +422,12 @@ class DxlBusEmulator:
                     self.stats.bytes_in += len(chunk)
                     for servo_id, instr, params, ok in self._packets(buf):
                         due = now
-                        for delay, data in self._handle(servo_id, instr, params, ok):
+                        try:
+                            replies = self._handle(servo_id, instr, params, ok)
+                        except (IndexError, ValueError):  # parameters too short: ignore it
+                            self.stats.bad_packets += 1
+                            continue
+                        for delay, data in replies:
                             due = max(due, now + delay)
                             pending.append(_Pending(due, data))
                 if not chunk:
@@ -527,6 +532,11 @@ class DxlBusEmulator:
             return []
         if instr == INST_PING:
             return [self._ping(s)]
+        expected = {INST_READ: 2 if p1 else 4}.get(instr)
+        if expected is not None and len(params) != expected or \
+                instr == INST_WRITE and len(params) < (2 if p1 else 3):
+            self.stats.bad_packets += 1
+            return [] if p1 else [self._status(s, error=ERR2_DATA_LENGTH)]
         if instr == INST_READ:
             addr, size = (params[0], params[1]) if p1 else (
                 int.from_bytes(params[0:2], "little"), int.from_bytes(params[2:4], "little"))

@@ -104,3 +104,16 @@ def test_protocol1_ax12_ignores_bulk_read() -> None:
         _, result, _ = ph.readRx(port, 2, 2)
         assert result == sdk.COMM_RX_TIMEOUT
         port.closePort()
+
+
+def test_malformed_instruction_is_answered_with_a_length_error(
+        xm_emulator: DxlBusEmulator, sdk_port: sdk.PortHandler) -> None:
+    # a READ with one parameter byte instead of four
+    sdk_port.writePort(packet2(1, 0x02, bytes([132])))
+    sdk_port.setPacketTimeout(11)
+    ph = sdk.PacketHandler(2.0)
+    reply, result = ph.rxPacket(sdk_port, False)
+    assert result == sdk.COMM_SUCCESS and reply[8] == 5  # data length error
+    assert xm_emulator.stats.bad_packets == 1
+    model, result, _ = ph.ping(sdk_port, 1)
+    assert (model, result) == (1020, sdk.COMM_SUCCESS)
