@@ -1,4 +1,5 @@
-"""Backends behind the Avatar's API: ``virtual`` (PyBullet) and ``dynamixel`` (servos)."""
+"""Backends of the Avatar, behind one interface (``base.Backend``): ``virtual`` (PyBullet) and
+``dynamixel`` (real servos)."""
 
 from __future__ import annotations
 
@@ -18,10 +19,14 @@ def check_backend(settings: Settings) -> None:
     that the command line can say so before it starts serving)."""
     if settings.avatar.mode == "robot":
         try:
-            importlib.import_module(DYNAMIXEL_MODULE)
+            module = importlib.import_module(DYNAMIXEL_MODULE)
         except ImportError as err:
             raise BackendError(f"avatar.mode = 'robot': the Dynamixel backend is not "
                                f"available ({err})") from None
+        if not hasattr(module, "DynamixelBackend"):
+            raise BackendError(f"avatar.mode = 'robot': the Dynamixel backend is not available "
+                               f"({DYNAMIXEL_MODULE} has its bus driver but no "
+                               "DynamixelBackend behind the API yet)")
 
 
 def create_backend(settings: Settings) -> Backend:

@@ -62,9 +62,9 @@ def test_bad_port_is_a_message() -> None:
 
 
 def test_robot_mode_without_its_backend_is_a_message() -> None:
-    import importlib.util
+    import server.backends.dynamixel as dxl
 
-    if importlib.util.find_spec("server.backends.dynamixel") is not None:
+    if hasattr(dxl, "DynamixelBackend"):
         pytest.skip("the Dynamixel backend is built: robot mode would try the serial port")
     res = subprocess.run([str(BIN / "avatar-server"), "--settings",
                           str(CONFIG / "poppy-torso.toml")], capture_output=True, text=True,
