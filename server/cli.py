@@ -77,6 +77,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s %(name)s: %(message)s")
     app = create_app(settings)
+    env = settings.server.token_env
+    if app.state.token_required:
+        print(f"avatar-server: commands need the bearer token in ${env}", flush=True)
+    else:
+        loopback = host in ("127.0.0.1", "localhost", "::1")
+        print(f"avatar-server: ${env} is not set: commands need no token"
+              + ("" if loopback else f" and anyone who reaches {host}:{port} can move the arm"),
+              flush=True)
     print(f"avatar-server: listening on http://{host}:{port} (API under /v1, docs at /docs)",
           flush=True)
     uvicorn.run(app, host=host, port=port, ws=WS_IMPL, log_level=args.log_level,

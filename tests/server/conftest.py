@@ -102,10 +102,12 @@ class Avatar(str):
 
 @contextmanager
 def run_avatar(settings: Settings,
-               backend_factory: Callable[[Settings], Backend] = create_backend) -> Iterator[Avatar]:
+               backend_factory: Callable[[Settings], Backend] = create_backend,
+               token: str | None = None) -> Iterator[Avatar]:
     """Serve ``create_app(settings)`` on 127.0.0.1 with an ephemeral port; yield its
-    :class:`Avatar` (the base URL)."""
-    app = create_app(settings, backend_factory)
+    :class:`Avatar` (the base URL). No bearer token unless one is given, whatever the
+    environment holds."""
+    app = create_app(settings, backend_factory, token=token)
     config = uvicorn.Config(app, host="127.0.0.1", port=0, ws=WS_IMPL, log_level="warning",
                             lifespan="on", timeout_graceful_shutdown=2)
     server = uvicorn.Server(config)
