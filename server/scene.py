@@ -266,7 +266,7 @@ class SceneRunner:
             self.t0_control_s = control_t_s
             self.parry_time_s = None
             self.started_by = by
-            self.episodes.clear()
+            # contact episodes go on across a (re)start: one that is under way is not new
 
     def clock(self, control_t_s: float) -> float | None:
         """Scene time at a control time; None without a scene, 0 before the clock starts."""

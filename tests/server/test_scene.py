@@ -169,3 +169,23 @@ def test_runner_classifies_and_counts_one_event_per_episode() -> None:
         ("hit", "upper_arm", "blade"), ("defence", "foil", "blade")]
     assert runner.parry_time_s == pytest.approx(1.2)
     assert set(KINDS) == {"attack", "defence", "hit", "block"}
+
+
+def test_obstacles_of_every_shape_and_a_block(client: httpx.Client,
+                                              fast_settings: Settings) -> None:
+    limb = fast_settings.limb_model()
+    en_garde(c := client, limb)  # the foil lies along x2 = 0 from x1 = 0.15 to 0.60 m
+    obstacles = [{"shape": "rect", "points_m": [[0.30, -0.02], [0.34, 0.02]]},
+                 {"shape": "segment", "points_m": [[0.0, 0.5], [0.2, 0.6]]},
+                 {"shape": "point", "points_m": [[-0.3, -0.3]]}]
+    status = c.put("/scene", json=scenario(obstacles=obstacles))
+    assert status.status_code == 200, status.text
+    traj = c.post("/arm/trajectories", json=hold(limb, 0.2)).json()
+    assert wait_trajectory(c, traj["id"])["state"] == "done"
+    events = c.get("/events").json()
+    # one episode: it began when the scene appeared and went on when its clock started
+    assert [(e["kind"], e["link"], e["object"]) for e in events] == [
+        ("block", "foil", "obstacles[0]")]
+    assert 0.30 - 0.005 <= events[0]["point_m"][0] <= 0.34 + 0.005
+    assert c.get("/render.png", params={"width": 64, "height": 48}).status_code == 200
+    assert c.delete("/scene").json()["loaded"] is False
