@@ -60,9 +60,10 @@ class VirtualBackend(Backend):
         with tempfile.TemporaryDirectory(prefix="avatar-") as tmp:
             path = Path(tmp) / "fencer.urdf"
             path.write_text(urdf)
+            # implicit cylinders: exact contact geometry, not the default convex meshes
             self.body = pybullet.loadURDF(
                 str(path), basePosition=[0, 0, self.shoulder_height_m], useFixedBase=True,
-                physicsClientId=c)
+                flags=pybullet.URDF_USE_IMPLICIT_CYLINDER, physicsClientId=c)
         self.index = {name: i for i, name in enumerate(JOINT_NAMES)}
         home = settings.home()
         for i, q in enumerate(home):

@@ -48,3 +48,22 @@ def test_pybullet_link_frames_match_forward_kinematics(
         ours = forward(limb, q).points()  # shoulder, elbow, hand, tip
         theirs = world[:, [0, 2]]  # plane P is PyBullet's x–z plane
         np.testing.assert_allclose(theirs, ours, atol=1e-6)
+
+
+def test_tip_zone_is_a_collision_cylinder_over_the_foils_end(
+        virtual_settings: Settings, bullet: int, tmp_path: Path) -> None:
+    limb = virtual_settings.limb_model()
+    for zone, expected in ((None, 0), (0.05, 1)):
+        urdf = tmp_path / f"limb-{zone}.urdf"
+        urdf.write_text(limb_urdf(limb, tip_zone=zone))
+        body = pybullet.loadURDF(str(urdf), useFixedBase=True, physicsClientId=bullet,
+                                 flags=pybullet.URDF_USE_IMPLICIT_CYLINDER)
+        shapes = pybullet.getCollisionShapeData(body, 3, physicsClientId=bullet)
+        assert len(shapes) == expected
+        if zone is not None:
+            _, _, kind, dims, _, offset, _ = shapes[0]
+            assert kind == pybullet.GEOM_CYLINDER
+            assert dims[:2] == pytest.approx((zone * limb.foil, 0.005))  # length, radius
+            assert offset[0] == pytest.approx(-zone * limb.foil / 2)  # ends at the tip
+    with pytest.raises(ValueError, match="tip_zone"):
+        limb_urdf(limb, tip_zone=1.5)
