@@ -177,6 +177,7 @@ class Controller:
         self.tick_periods: deque[float] = deque(maxlen=LOOP_STATS_TICKS)
         self.torque = dict.fromkeys(JOINT_NAMES, True)
         self.faults: dict[str, str] = {}
+        self.loop_error: str | None = None
         # the scene clock and contacts (virtual mode), set once the backend exists
         self.scene: SceneRunner | None = None
 
@@ -311,6 +312,8 @@ class Controller:
     # ------------------------------------------------------------------------ commands
 
     def _check_can_move(self, joints: list[int]) -> None:
+        if self.loop_error is not None:
+            raise Unavailable("backend", self.loop_error)
         if self.estopped:
             raise Conflict("stop", "the emergency stop is engaged: DELETE /v1/stop releases it")
         for i in joints:
@@ -597,9 +600,17 @@ class Controller:
                         next_tick = time.perf_counter()
                 elif self._idle():
                     self._sleep(self.dt_s)
-        except Exception:  # pragma: no cover - a bug: say so and halt
+        except Exception as err:
+            # a backend that failed (the simulator died, the bus vanished) or a bug: say so,
+            # refuse commands from now on, keep answering reads
             log.exception("control loop failed; the arm is no longer controlled")
+            with self._lock:
+                self.loop_error = f"the control loop stopped: {err!r}"
+                if self.active is not None and self.active.state == "running":
+                    self._finish(self.active, "failed", self.loop_error)
         finally:
+            with self._lock:
+                self._stop.set()  # later calls fail at once instead of waiting for a tick
             self._fail_calls()
             backend.close()
 

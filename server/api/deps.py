@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+import asyncio
+import concurrent.futures
+from typing import Annotated, TypeVar
 
 from fastapi import Depends, Request, WebSocket
 
 from protocol.settings import Settings
 from server.controller import Controller
+from server.errors import Unavailable
+
+T = TypeVar("T")
+# How long a route waits for the control loop to run something for it, s.
+LOOP_CALL_TIMEOUT_S = 10.0
 
 
 def get_controller(request: Request) -> Controller:
@@ -27,3 +34,13 @@ def ws_controller(websocket: WebSocket) -> Controller:
 
 ControllerDep = Annotated[Controller, Depends(get_controller)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
+
+
+async def on_loop(future: concurrent.futures.Future[T], what: str) -> T:
+    """Await work submitted to the control loop (``Controller.call``); 503 if it does not
+    come within :data:`LOOP_CALL_TIMEOUT_S`."""
+    try:
+        return await asyncio.wait_for(asyncio.wrap_future(future), LOOP_CALL_TIMEOUT_S)
+    except TimeoutError:
+        raise Unavailable(what, f"the control loop did not answer within "
+                          f"{LOOP_CALL_TIMEOUT_S:g} s") from None

@@ -23,7 +23,7 @@ async def health(controller: ControllerDep, settings: SettingsDep,
     """Status, mode and uptime, and the control loop's tick periods (its jitter; with
     ``realtime = false`` they are the time a tick takes)."""
     status: Literal["ok", "stopped", "fault"] = "ok"
-    if controller.faults:
+    if controller.faults or controller.loop_error:
         status = "fault"
     elif controller.estopped:
         status = "stopped"

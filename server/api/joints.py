@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import asyncio
-
 from fastapi import APIRouter
 
 from protocol.messages import ErrorBody, JointCommand, JointState, MotionAccepted, TorqueCommand
-from server.api.deps import ControllerDep
+from server.api.deps import ControllerDep, on_loop
 
 router = APIRouter(prefix="/joints", tags=["joints"])
 
@@ -45,5 +43,5 @@ async def rotate_joint(name: str, command: JointCommand,
 @router.put("/{name}/torque", response_model=JointState, responses=ERRORS)
 async def set_torque(name: str, command: TorqueCommand, controller: ControllerDep) -> JointState:
     """Torque on (the joint holds where it is) or off (limp)."""
-    await asyncio.wrap_future(controller.set_torque(name, command.enabled))
+    await on_loop(controller.set_torque(name, command.enabled), name)
     return controller.joint_state(name)

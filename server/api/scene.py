@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import asyncio
 import struct
 import zlib
 from typing import Annotated
@@ -12,7 +11,7 @@ from fastapi import APIRouter, Query, Response
 
 from protocol.messages import ContactEvent, ContactKind, ErrorBody, SceneStatus
 from protocol.scenario import Scenario
-from server.api.deps import ControllerDep
+from server.api.deps import ControllerDep, on_loop
 from server.backends.base import Backend
 from server.errors import Unavailable
 
@@ -36,7 +35,7 @@ async def put_scene(scenario: Scenario, controller: ControllerDep,
     with a trajectory that has ``start_with_scene``, with ``POST /v1/scene/start``, or at once
     with ``?start=true``. The scenario's ``limb``, ``start``, ``speeds`` and ``lattice`` are
     the brain's business: the Avatar's limb is the one of its settings."""
-    status = await asyncio.wrap_future(controller.load_scene(scenario))
+    status = await on_loop(controller.load_scene(scenario), "scene")
     if start:
         status = controller.start_scene()
     return status
@@ -51,7 +50,7 @@ async def get_scene(controller: ControllerDep) -> SceneStatus:
 @router.delete("/scene", response_model=SceneStatus, responses=SCENE_ERRORS)
 async def delete_scene(controller: ControllerDep) -> SceneStatus:
     """Remove the scene's bodies."""
-    return await asyncio.wrap_future(controller.load_scene(None))
+    return await on_loop(controller.load_scene(None), "scene")
 
 
 @router.post("/scene/start", response_model=SceneStatus, responses=SCENE_ERRORS)
@@ -97,5 +96,5 @@ async def render(controller: ControllerDep,
             raise Unavailable("render", "there is no virtual scene in this mode")
         return host.render(width, height)
 
-    image = await asyncio.wrap_future(controller.call(shoot))
+    image = await on_loop(controller.call(shoot), "render")
     return Response(png(image), media_type="image/png")

@@ -111,3 +111,44 @@ def test_no_scene_without_a_simulator(fake: tuple[Avatar, list[FakeBackend]]) ->
         assert r.status_code == 503 and r.json()["detail"][0]["field"] == "scene"
         assert c.get("/render.png").status_code == 503
         assert c.get("/scene").status_code == 503
+
+
+class DyingBackend(FakeBackend):
+    """A backend whose bus vanishes after a while."""
+
+    def __init__(self, settings: Settings) -> None:
+        super().__init__(settings)
+        self.steps = 0
+        self.gone = False
+
+    def step(self) -> None:
+        if self.gone:
+            raise OSError(5, "Input/output error")
+        super().step()
+
+
+def test_a_dead_backend_is_reported_and_commands_fail_fast(fast_settings: Settings) -> None:
+    made: list[DyingBackend] = []
+
+    def factory(s: Settings) -> DyingBackend:
+        made.append(DyingBackend(s))
+        return made[-1]
+
+    with run_avatar(fast_settings, factory) as url, \
+            httpx.Client(base_url=url + "/v1", timeout=30) as c:
+        traj = c.post("/arm/trajectories", json={"space": "joint", "points": [
+            {"t_s": 5000.0, "joints_rad": {"shoulder": 0.5, "elbow": 2.2, "wrist": 0.3}}]}).json()
+        made[0].gone = True
+        deadline = time.monotonic() + 5
+        while c.get("/health").json()["status"] != "fault":
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+        status = c.get(f"/arm/trajectories/{traj['id']}").json()
+        assert status["state"] == "failed" and "Input/output error" in status["reason"]
+        r = c.put("/joints/wrist", json={"position_rad": 0.0})
+        assert r.status_code == 503 and r.json()["detail"][0]["field"] == "backend"
+        t0 = time.monotonic()
+        r = c.put("/joints/wrist/torque", json={"enabled": False})
+        assert r.status_code == 503 and time.monotonic() - t0 < 2  # no wait for a dead loop
+        assert c.get("/joints").status_code == 200  # the last reading is still served
+    assert made[0].closed
