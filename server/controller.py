@@ -514,8 +514,10 @@ class Controller:
 
     # ------------------------------------------------------------------------ streams
 
-    def open_stream(self, space: Literal["hand", "joint"], start_with_scene: bool) -> Trajectory:
-        """A streamed trajectory, empty until its first point: the arm holds where it is."""
+    def open_stream(self, space: Literal["hand", "joint"], start_with_scene: bool,
+                    listener: Callable[[Trajectory], None] | None = None) -> Trajectory:
+        """A streamed trajectory, empty until its first point: the arm holds where it is.
+        ``listener`` is called (on whichever thread ends it) when the trajectory ends."""
         with self._api():
             self._check_can_move([0, 1, 2])
             self._check_no_trajectory()
@@ -523,6 +525,8 @@ class Controller:
                 self._check_scene_startable()
             plan = Plan(np.array([0.0]), self.goal.copy()[None, :])
             traj = self._install("stream", space, plan, 0, start_with_scene)
+            if listener is not None:
+                traj.listeners.append(listener)
             traj.stream_open = True
             traj.last_frame_wall_s = time.monotonic()
             return traj
@@ -541,6 +545,8 @@ class Controller:
             traj.last_frame_wall_s = time.monotonic()
             if traj.state != "running":
                 raise Conflict("stream", f"the stream is {traj.state}: {traj.reason}")
+            if not traj.stream_open:
+                raise Conflict("stream", "the stream has ended: no points after \"end\"")
             index = traj.n_points
             t_prev = float(traj.plan.times[-1]) if index else None
             times, q = points_to_joints(self.limb, traj.space, [point], offset=index,

@@ -134,8 +134,7 @@ async def trajectory(websocket: WebSocket) -> None:
             try:
                 if traj is None and frame.type in ("start", "point"):
                     space = frame.space or ("joint" if frame.joints_rad is not None else "hand")
-                    traj = controller.open_stream(space, frame.start_with_scene)
-                    traj.listeners.append(on_finish)
+                    traj = controller.open_stream(space, frame.start_with_scene, on_finish)
                     if frame.type == "start":
                         await send(StreamAck(type="ack", trajectory_id=traj.id))
                         continue

@@ -54,9 +54,13 @@ def test_streamed_hand_points_are_acknowledged_and_executed(realtime_avatar: Ava
         assert unknown["detail"][0] == {"field": "speed",
                                         "reason": "unknown field (check its spelling)"}
         ws.send(json.dumps({"type": "end"}))
+        assert json.loads(ws.recv(timeout=10))["message"] == "end"
+        after = {"t_s": 1.5, "hand_m": b.tolist(), "alpha_rad": 0.3}
+        ws.send(json.dumps(after))
         answers = [json.loads(ws.recv(timeout=10)) for _ in range(2)]
-        assert answers[0]["message"] == "end"
-        assert answers[1]["type"] == "done"
+        refused = next(a for a in answers if a["type"] == "error")
+        assert "the stream has ended" in refused["message"]
+        assert answers[-1]["type"] == "done"
         status = wait_trajectory(c, traj)
         assert status["state"] == "done" and status["kind"] == "stream"
         assert status["n_points"] == 20 and status["duration_s"] == 1.0
