@@ -97,7 +97,6 @@ def test_silent_streaming_client_halts_the_arm_within_100_ms(realtime_avatar: Av
                 break
             time.sleep(0.005)
         assert halted is not None, "the arm never halted"
-        print(f"halted {halted - last_sent:.3f} s after the last frame")
         assert timeout - 0.02 < halted - last_sent < timeout + 0.1, halted - last_sent
         # the stream is reported aborted, on the socket and by the status
         aborted = json.loads(ws.recv(timeout=2))
