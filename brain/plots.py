@@ -39,3 +39,125 @@ def limb_figure(limb: Limb, configurations: ArrayLike, path: Path, title: str = 
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
     return path
+
+
+# ------------------------------------------------------------------------ strategies (Fig 5)
+
+ATTRIBUTE_COLOURS = {"": "#cccccc", "I": "#1f77b4", "L": "#d62728", "V": "#2ca02c",
+                     "IL": "#9467bd", "IV": "#17becf", "LV": "#ff7f0e", "ILV": "#000000"}
+
+
+def _cells_xyz(lattice, cells: np.ndarray) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """``(n, 3)``: hand x1, hand x2 (m) and α (rad) of lattice cells ``(n, 3)``."""
+    c = np.asarray(cells, dtype=int).reshape(-1, 3)
+    hands = lattice.hand_grid[c[:, 0], c[:, 1]]
+    return np.column_stack([hands, lattice.alphas[c[:, 2]]])
+
+
+def _hand_space_axes(fig, pos: int | tuple[int, int, int], title: str):  # type: ignore[no-untyped-def]
+    ax = fig.add_subplot(*pos, projection="3d") if isinstance(pos, tuple) else \
+        fig.add_subplot(pos, projection="3d")
+    ax.set_xlabel("xh1 (m)")
+    ax.set_ylabel("xh2 (m)")
+    ax.set_zlabel("α (rad)")
+    ax.set_title(title, fontsize=9)
+    return ax
+
+
+def strategy_maps_figure(result, path: Path) -> Path:  # type: ignore[no-untyped-def]
+    """Figure 5A-like: M1 with D1 (green) and A1 (pink), the chosen parry in red; and the
+    chosen parry's second-order map M2 with its attack set A2."""
+    lat = result.lattice
+    fig = plt.figure(figsize=(11, 5))
+    ax = _hand_space_axes(fig, (1, 2, 1), "M1: defence D1 (green), attack A1 (pink)")
+    for mask, colour in ((result.m1.defence, "tab:green"), (result.m1.attack, "tab:pink")):
+        xyz = _cells_xyz(lat, np.argwhere(mask))
+        ax.scatter(*xyz.T, s=2, c=colour, alpha=0.35, depthshade=False)
+    xyz0 = _cells_xyz(lat, np.array([result.m1.start]))
+    ax.scatter(*xyz0.T, s=40, c="tab:blue", marker="o")
+    if result.best >= 0:
+        ax.scatter(*_cells_xyz(lat, result.d1[result.best]).T, s=60, c="red", marker="*")
+    ax2 = _hand_space_axes(fig, (1, 2, 2), "M2 of the chosen parry: A2 (pink)")
+    if result.m2_best is not None:
+        xyz = _cells_xyz(lat, np.argwhere(result.m2_best.attack))
+        ax2.scatter(*xyz.T, s=2, c="tab:pink", alpha=0.5, depthshade=False)
+        ax2.scatter(*_cells_xyz(lat, result.d1[result.best]).T, s=60, c="red", marker="*")
+        if result.riposte is not None:
+            ax2.scatter(*_cells_xyz(lat, np.array([result.riposte[0]])).T, s=60, c="gold",
+                        marker="*")
+    return _save(fig, path)
+
+
+def fitness_figure(result, path: Path) -> Path:  # type: ignore[no-untyped-def]
+    """Figure 5C-like: imminence, lethality and versatility over D1."""
+    xyz = _cells_xyz(result.lattice, result.d1)
+    fig = plt.figure(figsize=(14, 4.6))
+    for i, name in enumerate(("imminence", "lethality", "versatility"), start=1):
+        ax = _hand_space_axes(fig, (1, 3, i), f"F_{name[:3]} over D1")
+        sc = ax.scatter(*xyz.T, s=4, c=getattr(result.features, name), cmap="viridis",
+                        vmin=0, vmax=1, depthshade=False)
+        fig.colorbar(sc, ax=ax, shrink=0.6)
+    return _save(fig, path)
+
+
+def semantic_figure(result, path: Path) -> Path:  # type: ignore[no-untyped-def]
+    """Figure 5D-like: each motif of D1 coloured by its attributes (I, L, V)."""
+    xyz = _cells_xyz(result.lattice, result.d1)
+    fig = plt.figure(figsize=(6.5, 5.5))
+    ax = _hand_space_axes(fig, 111, f"semantic map over D1 (threshold {result.threshold})")
+    attrs = np.array(result.attributes)
+    for combo, colour in ATTRIBUTE_COLOURS.items():
+        sel = attrs == combo
+        if sel.any():
+            ax.scatter(*xyz[sel].T, s=5, c=colour, label=combo or "none", depthshade=False)
+    ax.legend(loc="upper left", fontsize=8, markerscale=3)
+    return _save(fig, path)
+
+
+def _draw_scene(ax, scene) -> None:  # type: ignore[no-untyped-def]
+    if scene.body is not None:
+        x0, x1, y0, y1 = scene.body
+        ax.add_patch(plt.Rectangle((x0, y0), x1 - x0, y1 - y0, color="tab:pink", alpha=0.5))
+    if scene.blade is not None:
+        b = scene.blade
+        ax.plot(b[:, 0], b[:, 1], "-o" if len(b) == 1 else "-", color="tab:green", lw=3)
+    for shape, pts in scene.obstacles:
+        ax.plot(pts[:, 0], pts[:, 1], "s-" if shape != "point" else "s", color="grey")
+
+
+def chain_animation(scenario, limb: Limb, trajectory, parry_time: float | None,  # type: ignore[no-untyped-def]
+                    path: Path, fps: int = 25) -> Path:
+    """Figure 5B-like, animated (GIF): the chain executed in the workspace with the scene on
+    its script (the reaction starting at the parry)."""
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    from protocol.scenario import scene_at
+
+    t_end = float(trajectory.t_s[-1]) + 0.3
+    frames = np.arange(0.0, t_end, 1.0 / fps)
+    fig, ax = plt.subplots(figsize=(5, 5.5))
+
+    def frame(t: float) -> None:
+        ax.clear()
+        ax.set_xlim(-0.35, 1.0)
+        ax.set_ylim(-0.75, 0.6)
+        ax.set_aspect("equal")
+        _draw_scene(ax, scene_at(scenario, float(t), parry_time))
+        q = np.array([np.interp(t, trajectory.t_s, trajectory.joints_rad[:, j])
+                      for j in range(3)])
+        draw_limb(ax, limb, q)
+        what = "parry" if parry_time is not None and t < parry_time else "riposte"
+        ax.set_title(f"t = {t:.2f} s ({what})")
+
+    anim = FuncAnimation(fig, frame, frames=frames)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    anim.save(str(path), writer=PillowWriter(fps=fps))
+    plt.close(fig)
+    return path
+
+
+def _save(fig, path: Path) -> Path:  # type: ignore[no-untyped-def]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
