@@ -17,6 +17,7 @@ demo: $(STAMP)
 	$(VENV)/bin/python scripts/demo.py
 
 test: $(STAMP)
+	@scripts/ensure-chromium.sh
 	$(PY) -m pytest
 
 bench: $(STAMP)

@@ -63,6 +63,7 @@ def create_app(settings: Settings,
     for module in (health, joints, arm, scene, streams):
         app.include_router(module.router, prefix=API_PREFIX)
     app.include_router(page.router)
+    app.mount("/static", page.static_files(), name="static")
     app.state.token_required = token is not None
     if token is not None:
         app.add_middleware(BearerToken, token=token)
