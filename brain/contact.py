@@ -81,22 +81,78 @@ def _object_distance(p0: Array, p1: Array, shape: str, pts: Array) -> Array:
     return segment_rect_distance(p0, p1, (lo[0], hi[0], lo[1], hi[1]))
 
 
-def classify(points: Array, scene: SceneState, tol: float = 0.0
+ARM_PIECES = 1
+"""The upper arm and the forearm are each split into this many equal pieces."""
+FOIL_PIECES = 1
+"""The foil from the hand to the tip zone is split into this many equal pieces."""
+# Each piece has its own inflation in the rasterised occupancy (brain.handspace.occupancy):
+# the tip moves much further than the hand between cells. More pieces give a tighter bound.
+
+UPPER_ARM = 0
+FOREARM = ARM_PIECES
+FOIL_FIRST = 2 * ARM_PIECES
+TIP_ZONE = FOIL_FIRST + FOIL_PIECES
+N_PIECES = TIP_ZONE + 1
+"""Pieces of the limb, in order: the upper arm's, the forearm's, those of the foil's side
+(hand to the tip zone), the tip zone. Pieces ``[0, FOIL_FIRST)`` are the arm."""
+
+
+def piece_ends(points: Array) -> Array:
+    """``(..., N_PIECES + 1, 2)`` m: the end points of the pieces in order; piece p runs from
+    end p to end p + 1.
+
+    Args:
+        points: ``(..., 4, 2)`` shoulder, elbow, hand, tip, m.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    shoulder, elbow, hand, tip = (pts[..., i, :] for i in range(4))
+    zone = tip - TIP_FRACTION * (tip - hand)  # start of the tip zone
+
+    def split(a: Array, b: Array, n: int) -> Array:
+        s = np.linspace(0.0, 1.0, n + 1)[:-1, None]
+        return a[..., None, :] + s * (b - a)[..., None, :]
+
+    return np.concatenate([split(shoulder, elbow, ARM_PIECES), split(elbow, hand, ARM_PIECES),
+                           split(hand, zone, FOIL_PIECES), zone[..., None, :],
+                           tip[..., None, :]], axis=-2)
+
+
+def pieces(points: Array) -> tuple[Array, Array]:
+    """The limb cut into its :data:`N_PIECES` pieces.
+
+    Args:
+        points: ``(..., 4, 2)`` shoulder, elbow, hand, tip, m.
+
+    Returns:
+        ``(start, end)``, each ``(..., N_PIECES, 2)`` m.
+    """
+    ends = piece_ends(points)
+    return ends[..., :-1, :], ends[..., 1:, :]
+
+
+def classify(points: Array, scene: SceneState, tol: float | Array = 0.0
              ) -> tuple[NDArray[np.uint8], Array]:
     """Contact label of limbs against a scene.
 
     Args:
         points: ``(..., 4, 2)`` shoulder, elbow, hand, tip, m (``LimbPose.points()``).
         scene: the objects at one instant (:func:`protocol.scenario.scene_at`).
-        tol: contact distance, m: objects are inflated by it.
+        tol: contact distance, m: objects are inflated by it. A scalar, or an array that
+            broadcasts against ``(..., N_PIECES)`` — one tolerance per piece of the limb (see
+            :func:`pieces`); a per-limb scalar array of shape ``(...)`` is passed as
+            ``tol[..., None]``.
 
     Returns:
         ``(label (...) uint8, height (...) float)``: the label, and for an attack the touched
         height as a fraction of the body (0 feet, 1 top of the head), NaN otherwise.
     """
     pts = np.asarray(points, dtype=np.float64)
-    shoulder, elbow, hand, tip = (pts[..., i, :] for i in range(4))
-    zone = tip - TIP_FRACTION * (tip - hand)  # start of the tip zone
+    start, end = pieces(pts)
+    tip = pts[..., 3, :]
+    tol_p = np.broadcast_to(np.asarray(tol, dtype=np.float64), start.shape[:-1])
+    arm = slice(UPPER_ARM, FOIL_FIRST)
+    side = slice(FOIL_FIRST, TIP_ZONE)
+    foil = slice(FOIL_FIRST, N_PIECES)
     batch = pts.shape[:-2]
     hit = np.zeros(batch, bool)
     defence = np.zeros(batch, bool)
@@ -105,20 +161,106 @@ def classify(points: Array, scene: SceneState, tol: float = 0.0
     height = np.full(batch, np.nan)
     if scene.blade is not None:
         shape = "point" if len(scene.blade) == 1 else "segment"
-        defence |= _object_distance(hand, tip, shape, scene.blade) <= tol
-        hit |= _object_distance(shoulder, elbow, shape, scene.blade) <= tol
-        hit |= _object_distance(elbow, hand, shape, scene.blade) <= tol
+        near = _object_distance(start, end, shape, scene.blade) <= tol_p
+        defence |= near[..., foil].any(-1)
+        hit |= near[..., arm].any(-1)
     if scene.body is not None:
         body = scene.body
-        attack |= segment_rect_distance(zone, tip, body) <= tol
-        block |= segment_rect_distance(hand, zone, body) <= tol
-        block |= segment_rect_distance(shoulder, elbow, body) <= tol
-        block |= segment_rect_distance(elbow, hand, body) <= tol
+        near = segment_rect_distance(start, end, body) <= tol_p
+        attack |= near[..., TIP_ZONE]
+        block |= near[..., arm].any(-1) | near[..., side].any(-1)
         y = np.clip(tip[..., 1], body[2], body[3])
         height = np.where(attack, (y - body[2]) / (body[3] - body[2]), np.nan)
     for shape, opts in scene.obstacles:
-        for a, b in ((shoulder, elbow), (elbow, hand), (hand, tip)):
-            block |= _object_distance(a, b, shape, opts) <= tol
+        block |= (_object_distance(start, end, shape, opts) <= tol_p).any(-1)
+    label = np.full(batch, FREE, dtype=np.uint8)
+    for flag, value in ((block, BLOCK), (attack, ATTACK), (defence, DEFENCE), (hit, HIT)):
+        label[flag] = value  # later assignments win: hit > defence > attack > block
+    return label, height
+
+
+def _dot(p: Array, a: Array) -> Array:
+    # written out (no einsum) so that the numba kernel's arithmetic is the same
+    return p[..., 0] * a[..., 0] + p[..., 1] * a[..., 1]
+
+
+def hulls_meet(corners: Array, axes: Array, vertices: Array, obj_axes: Array
+               ) -> NDArray[np.bool_]:
+    """Separating-axis test between convex sets and one convex object.
+
+    Args:
+        corners: ``(..., 8, 2)`` points whose convex hull is the set, m.
+        axes: ``(..., K, 2)`` candidate separating directions for the set (its edges' normals).
+        vertices: ``(m, 2)`` the object's vertices (a point, a segment, a rectangle), m.
+        obj_axes: ``(j, 2)`` the object's edge normals.
+
+    Returns:
+        ``(...)`` True where no candidate axis separates them (they meet).
+    """
+    meet = np.ones(corners.shape[:-2], dtype=bool)
+    all_axes = [axes[..., i, :] for i in range(axes.shape[-2])] + list(obj_axes)
+    for ax in all_axes:
+        ax = np.asarray(ax)
+        proj = _dot(corners, ax[..., None, :])
+        vproj = _dot(vertices, ax[..., None, :]) if ax.ndim > 1 else _dot(vertices, ax)
+        lo, hi = proj.min(-1), proj.max(-1)
+        vlo, vhi = vproj.min(-1), vproj.max(-1)
+        meet &= ~((hi < vlo) | (vhi < lo))
+    return meet
+
+
+def _object_shape(shape: str, pts: Array) -> tuple[Array, Array]:
+    """Vertices ``(m, 2)`` and edge normals ``(j, 2)`` of a point, segment or rectangle."""
+    pts = np.asarray(pts, dtype=np.float64)
+    if shape == "point":
+        return pts[:1], np.zeros((0, 2))
+    if shape == "segment":
+        d = pts[1] - pts[0]
+        return pts[:2], np.array([[-d[1], d[0]]])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    return (np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]]),
+            np.array([[1.0, 0.0], [0.0, 1.0]]))
+
+
+def classify_hulls(corners: Array, axes: Array, tip: Array, scene: SceneState
+                   ) -> tuple[NDArray[np.uint8], Array]:
+    """:func:`classify` with each piece of the limb replaced by a convex set: the region the
+    piece sweeps over a set of configurations (the rasterised occupancy's inflation).
+
+    Args:
+        corners: ``(..., N_PIECES, 8, 2)`` m, points whose hull is each piece's set.
+        axes: ``(..., N_PIECES, K, 2)`` the normals of the hulls' edges (SAT candidates).
+        tip: ``(..., 2)`` m, the tip (the attack's height).
+        scene: the objects at one instant.
+
+    Returns:
+        as :func:`classify`: same contact classes, same priority.
+    """
+    corners, axes, tip = (np.asarray(a, dtype=np.float64) for a in (corners, axes, tip))
+    arm = slice(UPPER_ARM, FOIL_FIRST)
+    side = slice(FOIL_FIRST, TIP_ZONE)
+    foil = slice(FOIL_FIRST, N_PIECES)
+    batch = corners.shape[:-3]
+    hit = np.zeros(batch, bool)
+    defence = np.zeros(batch, bool)
+    attack = np.zeros(batch, bool)
+    block = np.zeros(batch, bool)
+    height = np.full(batch, np.nan)
+    if scene.blade is not None:
+        shape = "point" if len(scene.blade) == 1 else "segment"
+        near = hulls_meet(corners, axes, *_object_shape(shape, scene.blade))
+        defence |= near[..., foil].any(-1)
+        hit |= near[..., arm].any(-1)
+    if scene.body is not None:
+        b = scene.body
+        rect = np.array([[b[0], b[2]], [b[1], b[3]]])
+        near = hulls_meet(corners, axes, *_object_shape("rect", rect))
+        attack |= near[..., TIP_ZONE]
+        block |= near[..., arm].any(-1) | near[..., side].any(-1)
+        y = np.clip(tip[..., 1], b[2], b[3])
+        height = np.where(attack, (y - b[2]) / (b[3] - b[2]), np.nan)
+    for shape, opts in scene.obstacles:
+        block |= hulls_meet(corners, axes, *_object_shape(shape, opts)).any(-1)
     label = np.full(batch, FREE, dtype=np.uint8)
     for flag, value in ((block, BLOCK), (attack, ATTACK), (defence, DEFENCE), (hit, HIT)):
         label[flag] = value  # later assignments win: hit > defence > attack > block

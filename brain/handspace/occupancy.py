@@ -1,0 +1,347 @@
+"""Rasterised occupancy of the lattice Λ (eq 14) by the scene's objects, with contact classes.
+
+Cell λ is occupied at time t when the limb at λ — the shrinkage C(L) = λ inverted by eq 16 —
+meets an object at t, each piece of the limb inflated by its tolerance (SPEC section 4; labels
+attack, defence, hit, block with the priority of :mod:`brain.contact`).
+
+No tunnelling
+-------------
+A cell stands for every configuration in its Voronoi box: hand within ±cell_m/2 in x1 and x2,
+wrist within ±alpha_step/2. The limb is cut into pieces (:data:`brain.contact.N_PIECES`: upper
+arm, forearm, the foil's side, the tip zone). :func:`cell_geometry` samples each box
+(:func:`_stencil`: a 5 × 5 grid of hand offsets clipped into the annulus of reach, points of the
+circles of reach inside the box, three wrist offsets) and bounds, for each end of each piece,
+how far it moves forward/back along the piece and left/right across it — which takes in the
+hand's step, the wrist's step times the foil's length and the forearm's rotation caused by moving
+the hand (large and one-sided near a straight or folded arm). Every point of a piece is a convex
+combination of its two ends with the same weights in every configuration, so what the piece
+sweeps over the box lies in the convex hull of the two ends' bounding boxes: an occupied cell is
+one whose pieces' hulls meet an object (separating-axis test, :mod:`._kernels`). Hence every
+configuration that touches an object marks its own cell, and the inflation follows the geometry
+of each piece instead of one radius for the whole limb (the tip moves ten times further than the
+elbow). The bound is sampled, not proved: the tests check it against the analytic extension and
+against brute force with fine time sub-sampling.
+
+Time is sampled at t_n = t_from + n·dt, n = 0 … N (t_N = horizon) with
+dt ≤ MOTION_FRACTION·cell_m / v_max, v_max = :meth:`Scenario.max_object_speed`: within
+[t_n − dt/2, t_n + dt/2] no object point moves more than v_max·dt/2 ≤ cell_m/4 from where it is
+at t_n, and every hull is grown by that distance on every side. A blade present at any time of the window
+(its window of presence overlaps it) is taken as present, at its position at the nearest time it
+is. So the label computed at t_n holds, conservatively, over the closed window; runs of equal
+labels over consecutive samples merge into one closed interval [t_a − dt/2, t_b + dt/2] clipped
+to [t_from, horizon] — intervals of different labels of one cell may share an end point.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from numpy.typing import NDArray
+
+from brain.contact import N_PIECES, piece_ends
+from brain.handspace import _kernels
+from brain.lattice import OUTSIDE, Lattice, Occupancy
+from protocol.kinematics import Limb, forward, inverse
+from protocol.scenario import Scenario, SceneState, scene_at
+
+MOTION_FRACTION = 0.5
+"""An object moves at most this many cells (cell_m) between two time samples."""
+DT_MAX = 0.01
+"""Longest time step, s (static scenes still resolve a blade's entry and exit)."""
+
+_OBS_KIND = {"point": 0, "segment": 1, "rect": 2}
+
+
+@dataclass(frozen=True, eq=False)
+class CellGeometry:
+    """The limb at every feasible cell of a lattice, and the convex sets its pieces sweep.
+
+    Piece p of cell c sweeps, over the cell's Voronoi box of configurations, a subset of the
+    convex hull of ``corners[c, p]``: the four corners of the box (in the piece's own frame,
+    axis u along the piece and v across it) that bounds the moves of its first end, then the
+    four of its second end.
+
+    Attributes:
+        cells: ``(n,)`` int64 flat indices (C order of ``Lattice.shape``) of the feasible cells.
+        points: ``(n, 4, 2)`` shoulder, elbow, hand, tip at the cell's centre, m.
+        corners: ``(n, N_PIECES, 8, 2)`` m.
+        offsets: ``(n, N_PIECES, 4, 2)`` the outward diagonal (±u ± v) of each box corner: the
+            hull grown by ``extra`` on every side has corners ``corners + extra·offsets``.
+        axes: ``(n, N_PIECES, 6, 2)`` the separating-axis candidates of each hull: u, v and the
+            normals of the four bridges between the two boxes' corresponding corners.
+        aabb: ``(n, N_PIECES, 4)`` (x0, x1, y0, y1) m, the world bounding box of each hull.
+    """
+
+    cells: NDArray[np.int64]
+    points: NDArray[np.float64]
+    corners: NDArray[np.float64]
+    offsets: NDArray[np.float64]
+    axes: NDArray[np.float64]
+    aabb: NDArray[np.float64]
+
+    @property
+    def tip_y(self) -> NDArray[np.float64]:
+        return np.ascontiguousarray(self.points[:, 3, 1])
+
+    def grown(self, extra: float) -> NDArray[np.float64]:
+        """``corners`` of the hulls grown by ``extra`` m on every side."""
+        return self.corners + extra * self.offsets[..., [0, 1, 2, 3, 0, 1, 2, 3], :]
+
+
+STENCIL_HAND = (-0.5, -0.25, 0.0, 0.25, 0.5)
+"""Hand offsets (in cells, along x1 and x2) at which a cell's Voronoi box is sampled."""
+STENCIL_WRIST = (-0.5, 0.0, 0.5)
+"""Wrist offsets (in wrist steps): the foil turns rigidly about the hand, so three suffice."""
+ARC_SAMPLES = 9
+"""Points on each circle of reach (straight arm, and the folded one when ρ ≠ l) across a box."""
+
+
+def _stencil(lat: Lattice, hand: NDArray[np.float64]
+             ) -> list[tuple[NDArray[np.float64], float]]:
+    """Configurations ``(hand (n, 2) m, wrist offset in steps)`` that sample every cell's
+    Voronoi box: a grid of hand offsets, clipped radially into the annulus of reach (the part of
+    a box beyond reach holds no configuration), and points of the circles of reach inside the
+    box, where the elbow turns fastest (its angle goes as the square root of the distance to
+    the circle)."""
+    limb = lat.limb
+    lo, hi = max(limb.reach_min, 1e-9 * limb.reach_max), limb.reach_max
+    half = lat.cell_m / 2
+    hands = []
+    for dx in STENCIL_HAND:
+        for dy in STENCIL_HAND:
+            h = hand + np.array([dx, dy]) * lat.cell_m
+            rad = np.hypot(h[:, 0], h[:, 1])
+            clipped = np.clip(rad, lo, hi * (1 - 1e-12))
+            hands.append(h * (clipped / np.where(rad > 0, rad, 1.0))[:, None])
+    centre_angle = np.arctan2(hand[:, 1], hand[:, 0])
+    spread = np.arcsin(np.minimum(1.0, 1.5 * half / np.maximum(np.hypot(*hand.T), half)))
+    for radius in {hi * (1 - 1e-12), lo * (1 + 1e-12)}:
+        for f in np.linspace(-1.0, 1.0, ARC_SAMPLES):
+            ang = centre_angle + f * spread
+            h = radius * np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+            inside = (np.abs(h - hand) <= half * (1 + 1e-9)).all(-1)
+            hands.append(np.where(inside[:, None], h, hand))  # outside the box: the centre
+    return [(h, da) for h in hands for da in STENCIL_WRIST]
+
+
+@lru_cache(maxsize=8)
+def _geometry(limb: Limb, r: int, k: int) -> CellGeometry:
+    lat = Lattice(limb, r, k)
+    feas = lat.feasible
+    idx = np.nonzero(feas)
+    cells = np.flatnonzero(feas).astype(np.int64)
+    hand = lat.hand_grid[idx[0], idx[1]]
+    alpha = lat.alphas[idx[2]]
+    centre = forward(limb, lat.joints[idx]).points()
+    ends0 = piece_ends(centre)
+    a0, b0 = ends0[:, :-1], ends0[:, 1:]
+    length = np.linalg.norm(b0 - a0, axis=-1, keepdims=True)
+    along = (b0 - a0) / np.where(length > 0, length, 1.0)  # (n, P, 2) unit directions
+    normal = np.stack([-along[..., 1], along[..., 0]], axis=-1)
+    # signed bounds of each end's moves over the stencil (:func:`_stencil`), in the piece's
+    # frame: forward/back along it, left/right across it (one-sided near a straight or folded
+    # arm: the elbow bends one way only). The centre is in the stencil: all bounds are ≥ 0.
+    shape = along.shape[:-1] + (2,)  # (n, P, first/second end)
+    fwd, back, left, right = (np.zeros(shape) for _ in range(4))
+    for h, da in _stencil(lat, hand):
+        qq = inverse(limb, h, alpha + da * lat.alpha_step, check_limits=False)
+        move = piece_ends(forward(limb, qq).points()) - ends0
+        m = np.stack([move[:, :-1], move[:, 1:]], axis=-2)  # (n, P, 2 ends, 2)
+        u = (m * along[..., None, :]).sum(-1)
+        v = (m * normal[..., None, :]).sum(-1)
+        fwd, back = np.maximum(fwd, u), np.maximum(back, -u)
+        left, right = np.maximum(left, v), np.maximum(right, -v)
+    su = np.array([-1.0, 1.0, 1.0, -1.0])
+    sv = np.array([-1.0, -1.0, 1.0, 1.0])
+    e, nrm = along[..., None, :], normal[..., None, :]
+    corners = []
+    for end, pt in ((0, a0), (1, b0)):
+        u = np.where(su > 0, fwd[..., end, None], -back[..., end, None])  # (n, P, 4)
+        v = np.where(sv > 0, left[..., end, None], -right[..., end, None])
+        corners.append(pt[..., None, :] + u[..., None] * e + v[..., None] * nrm)
+    hull = np.concatenate(corners, axis=-2)  # (n, P, 8, 2)
+    offsets = su[:, None] * e + sv[:, None] * nrm  # (n, P, 4, 2)
+    bridge = hull[..., 4:, :] - hull[..., :4, :]
+    axes = np.concatenate([e, nrm, np.stack([-bridge[..., 1], bridge[..., 0]], axis=-1)],
+                          axis=-2)
+    aabb = np.stack([hull[..., 0].min(-1), hull[..., 0].max(-1), hull[..., 1].min(-1),
+                     hull[..., 1].max(-1)], axis=-1)
+    assert hull.shape[1] == N_PIECES
+    c = np.ascontiguousarray
+    return CellGeometry(cells, c(centre), c(hull), c(offsets), c(axes), c(aabb))
+
+
+def cell_geometry(lattice: Lattice) -> CellGeometry:
+    """The limb and per-piece tolerances at the feasible cells (cached per limb, r, K)."""
+    return _geometry(lattice.limb, lattice.r, lattice.k)
+
+
+# ----------------------------------------------------------------------------- the scene
+
+
+@dataclass(frozen=True)
+class SceneArrays:
+    """The scene at ``n`` time samples, packed for the kernels (see :mod:`._kernels`)."""
+
+    times: NDArray[np.float64]
+    blade: NDArray[np.float64]
+    n_blade: NDArray[np.int64]
+    body: NDArray[np.float64]
+    has_body: NDArray[np.bool_]
+    obs_kind: NDArray[np.int64]
+    obs: NDArray[np.float64]
+
+
+def _blade_window(scenario: Scenario, parry_time: float | None) -> tuple[float, float] | None:
+    blade = scenario.objects.blade
+    if blade is None:
+        return None
+    lo, hi = blade.window_s
+    if parry_time is not None:
+        hi = min(hi, parry_time + scenario.after_parry.blade_exit_s)
+    return (lo, hi) if hi >= lo else None
+
+
+def window_scenes(scenario: Scenario, times: NDArray[np.float64], half: float,
+                  parry_time: float | None = None) -> list[SceneState]:
+    """The scene that stands for each window [t − half, t + half]: the objects at t, and the
+    blade, when its presence overlaps the window, at the nearest time it is present."""
+    win = _blade_window(scenario, parry_time)
+    out = []
+    for t in times:
+        s = scene_at(scenario, float(t), parry_time)
+        if win is not None and s.blade is None and win[0] <= t + half and win[1] >= t - half:
+            tb = min(max(float(t), win[0]), win[1])
+            s = SceneState(t=s.t, body=s.body, blade=scene_at(scenario, tb, parry_time).blade,
+                           obstacles=s.obstacles)
+        out.append(s)
+    return out
+
+
+def pack_scenes(scenes: list[SceneState]) -> SceneArrays:
+    n = len(scenes)
+    blade = np.zeros((n, 2, 2))
+    n_blade = np.zeros(n, dtype=np.int64)
+    body = np.zeros((n, 4))
+    has_body = np.zeros(n, dtype=bool)
+    for i, s in enumerate(scenes):
+        if s.blade is not None:
+            n_blade[i] = len(s.blade)
+            blade[i, : len(s.blade)] = s.blade
+        if s.body is not None:
+            has_body[i] = True
+            body[i] = s.body
+    obstacles = scenes[0].obstacles if scenes else []
+    obs_kind = np.array([_OBS_KIND[k] for k, _ in obstacles], dtype=np.int64)
+    obs = np.zeros((len(obstacles), 2, 2))
+    for i, (_, p) in enumerate(obstacles):
+        obs[i, : len(p)] = p
+    return SceneArrays(np.array([s.t for s in scenes], dtype=float), blade, n_blade, body,
+                       has_body, obs_kind, obs)
+
+
+# ----------------------------------------------------------------------------- public API
+
+
+def _check_lattice(scenario: Scenario, lattice: Lattice) -> None:
+    limb = scenario.limb_model()
+    if limb != lattice.limb:
+        raise ValueError(f"lattice: built for {lattice.limb}, the scenario's limb is {limb}")
+
+
+def time_step(scenario: Scenario, lattice: Lattice, span: float) -> tuple[float, int]:
+    """``(dt s, N)``: the step of the time samples over ``span`` s and their number minus one."""
+    v = scenario.max_object_speed()
+    target = DT_MAX if v == 0 else min(DT_MAX, MOTION_FRACTION * lattice.cell_m / v)
+    n = max(1, math.ceil(span / target - 1e-9))
+    return span / n, n
+
+
+def sample_times(scenario: Scenario, lattice: Lattice, t_from: float, horizon: float,
+                 dt: float | None = None) -> tuple[NDArray[np.float64], float]:
+    """``(times (N + 1,) s, dt s)``: the time samples t_n = t_from + n·dt of :func:`occupancy`,
+    the last one exactly ``horizon``; ``dt`` by default from :func:`time_step`."""
+    step, n = time_step(scenario, lattice, horizon - t_from)
+    if dt is not None:
+        if not (dt > 0 and dt <= step * (1 + 1e-9)):
+            raise ValueError(f"dt: {dt} s must be positive and at most {step:.4g} s, the step "
+                             "that keeps objects from tunnelling between samples")
+        n = max(1, math.ceil((horizon - t_from) / dt - 1e-9))
+        step = (horizon - t_from) / n
+    times = t_from + step * np.arange(n + 1)
+    times[-1] = horizon
+    return times, step
+
+
+def labels_at(scenario: Scenario, lattice: Lattice, t: float,
+              parry_time: float | None = None) -> NDArray[np.uint8]:
+    """The label of every cell at the instant t (s): ``(2r+1, 2r+1, K)`` uint8, FREE, ATTACK,
+    DEFENCE, HIT or BLOCK on feasible cells and OUTSIDE (255) elsewhere.
+
+    Each piece of the limb is inflated by its cell tolerance (no time inflation: one instant).
+    """
+    _check_lattice(scenario, lattice)
+    if not math.isfinite(t):
+        raise ValueError(f"t: {t} is not a finite time")
+    geo = cell_geometry(lattice)
+    sc = pack_scenes([scene_at(scenario, float(t), parry_time)])
+    lab = _kernels.label_grid(geo.corners, geo.offsets, geo.axes, geo.aabb, geo.tip_y, 0.0,
+                              sc.blade, sc.n_blade, sc.body,
+                              sc.has_body, sc.obs_kind, sc.obs)
+    out = np.full(lattice.size, OUTSIDE, dtype=np.uint8)
+    out[geo.cells] = lab[:, 0]
+    return out.reshape(lattice.shape)
+
+
+def occupancy(scenario: Scenario, lattice: Lattice, *, parry_time: float | None = None,
+              t_from: float = 0.0, horizon: float | None = None,
+              dt: float | None = None) -> Occupancy:
+    """The occupancy of every cell from ``t_from`` to ``horizon`` (s) as closed intervals.
+
+    Args:
+        scenario: the situation (its limb must be the lattice's).
+        lattice: Λ.
+        parry_time: the scene after a parry at this time (s), for second-order maps.
+        t_from: first time, s (a chained map starts at its parry: ``t_from = parry_time``).
+        horizon: last time, s; the scenario's ``horizon_s`` by default.
+        dt: the time step, s; by default the one of :func:`time_step` (no tunnelling). A
+            larger step is refused.
+
+    Returns:
+        :class:`brain.lattice.Occupancy` (the time convention is in the module's docstring);
+        ``height``/``lethality`` hold, for attack intervals, the touched height fraction and
+        L (:meth:`Body.lethality_at`) at the interval's first sample.
+    """
+    _check_lattice(scenario, lattice)
+    end = scenario.horizon_s if horizon is None else float(horizon)
+    if not (math.isfinite(t_from) and math.isfinite(end) and end > t_from):
+        raise ValueError(f"horizon: {end} s must be a finite time after t_from = {t_from} s")
+    times, step = sample_times(scenario, lattice, t_from, end, dt)
+    half = step / 2
+    extra = scenario.max_object_speed() * half
+    geo = cell_geometry(lattice)
+    sc = pack_scenes(window_scenes(scenario, times, half, parry_time))
+    labels = _kernels.label_grid(geo.corners, geo.offsets, geo.axes, geo.aabb, geo.tip_y, extra,
+                                 sc.blade, sc.n_blade, sc.body,
+                                 sc.has_body, sc.obs_kind, sc.obs)
+    counts = _kernels.count_runs(labels)
+    offsets = np.zeros(lattice.size + 1, dtype=np.int64)
+    per_cell = np.zeros(lattice.size, dtype=np.int64)
+    per_cell[geo.cells] = counts
+    np.cumsum(per_cell, out=offsets[1:])
+    m = int(offsets[-1])
+    t_start, t_end = np.empty(m), np.empty(m)
+    label, height = np.empty(m, dtype=np.uint8), np.empty(m)
+    _kernels.fill_runs(labels, offsets[geo.cells], times, half, t_from, end, geo.corners,
+                       geo.offsets, geo.axes, geo.aabb, geo.tip_y, extra, sc.blade, sc.n_blade,
+                       sc.body, sc.has_body, sc.obs_kind, sc.obs, t_start, t_end, label, height)
+    body = scenario.objects.body
+    leth = np.full(m, np.nan)
+    if body is not None:
+        att = np.isfinite(height)
+        leth[att] = body.lethality_at(height[att])
+    return Occupancy(offsets=offsets, t_start=t_start, t_end=t_end, label=label, horizon=end,
+                     height=height, lethality=leth)
