@@ -5,8 +5,8 @@ cells, all time samples), :func:`count_runs` / :func:`fill_runs` (parallel drive
 samples into intervals). The typed, validated wrapper is :mod:`brain.handspace.occupancy`.
 
 Each piece of the limb at a cell is a convex hull of 8 corners (see
-:class:`brain.handspace.occupancy.CellGeometry`), and an object touches the piece when no
-separating axis parts it from the hull grown by ``extra``. The arithmetic repeats
+:class:`brain.handspace.occupancy.CellGeometry`; grown for the time window by the caller), and
+an object touches the piece when no separating axis parts them. The arithmetic repeats
 :func:`brain.contact.classify_hulls` (the NumPy reference) operation for operation, so the two
 agree cell for cell; keep them in step.
 
@@ -21,61 +21,72 @@ from __future__ import annotations
 import numpy as np
 
 from brain._numba import driver, kernel, prange
-from brain.contact import FOIL_FIRST, N_PIECES, TIP_ZONE
+from brain.contact import (
+    ARM_PIECES,
+    FOIL_FIRST,
+    FOIL_PIECES,
+    N_PIECES,
+    TIP_FRACTION,
+    TIP_ZONE,
+)
 
 _FREE, _ATTACK, _DEFENCE, _HIT, _BLOCK = 0, 1, 2, 3, 4
 
 
 @kernel
-def _piece_hits(kind: int, obj: np.ndarray, corners: np.ndarray, offsets: np.ndarray,
-                axes: np.ndarray, aabb: np.ndarray, p: int, extra: float,
-                ox0: float, ox1: float, oy0: float, oy1: float) -> bool:
-    """Does an object (kind 0 point, 1 segment, 2 rect by two corners; world bounding box
-    ox0..oy1) meet the hull of piece p grown by ``extra``? Separating axes, as
-    :func:`brain.contact.hulls_meet`."""
-    # a world bounding box that misses the object's skips the exact test (same result): the
-    # hull grown by extra along its own diagonals grows its world bounding box by ≤ √2·extra
-    g = 1.5 * extra + 1e-12
-    if aabb[p, 0] - g > ox1 or aabb[p, 1] + g < ox0 or aabb[p, 2] - g > oy1 or aabb[p, 3] + g < oy0:
-        return False
-    cx = np.empty(8)
-    cy = np.empty(8)
-    for i in range(8):
-        cx[i] = corners[p, i, 0] + extra * offsets[p, i % 4, 0]
-        cy[i] = corners[p, i, 1] + extra * offsets[p, i % 4, 1]
-    vx = np.empty(4)
-    vy = np.empty(4)
+def _vertex(kind: int, i: int, x0: float, y0: float, x1: float, y1: float
+            ) -> tuple[float, float]:
+    """Vertex i of an object: kind 0 a point (x0, y0), 1 the segment (x0, y0)–(x1, y1), 2 the
+    rectangle [x0, x1] × [y0, y1] (corners in the order of brain.contact._object_shape)."""
     if kind == 0:
-        nv = 1
-        vx[0], vy[0] = obj[0, 0], obj[0, 1]
-    elif kind == 1:
-        nv = 2
-        vx[0], vy[0], vx[1], vy[1] = obj[0, 0], obj[0, 1], obj[1, 0], obj[1, 1]
+        return x0, y0
+    if kind == 1:
+        return (x0, y0) if i == 0 else (x1, y1)
+    if i == 0:
+        return x0, y0
+    if i == 1:
+        return x1, y0
+    if i == 2:
+        return x1, y1
+    return x0, y1
+
+
+@kernel
+def _piece_hits(kind: int, x0: float, y0: float, x1: float, y1: float,
+                hull: np.ndarray, axes: np.ndarray, aabb: np.ndarray, p: int) -> bool:
+    """Does an object (see :func:`_vertex`) meet the hull of piece p (``hull (P, 8, 2)``,
+    separating-axis candidates ``axes (P, K, 2)``, world bounding box ``aabb (P, 4)``)? As
+    :func:`brain.contact.hulls_meet`, with the same arithmetic."""
+    if kind == 2:
+        ox0, ox1, oy0, oy1 = x0, x1, y0, y1
     else:
-        nv = 4
-        lx, hx = min(obj[0, 0], obj[1, 0]), max(obj[0, 0], obj[1, 0])
-        ly, hy = min(obj[0, 1], obj[1, 1]), max(obj[0, 1], obj[1, 1])
-        vx[0], vy[0], vx[1], vy[1] = lx, ly, hx, ly
-        vx[2], vy[2], vx[3], vy[3] = hx, hy, lx, hy
+        ox0, ox1 = min(x0, x1), max(x0, x1)
+        oy0, oy1 = min(y0, y1), max(y0, y1)
+    # a world bounding box that misses the object's skips the exact test (same result)
+    if aabb[p, 0] > ox1 or aabb[p, 1] < ox0 or aabb[p, 2] > oy1 or aabb[p, 3] < oy0:
+        return False
+    nv = 1 if kind == 0 else (2 if kind == 1 else 4)
     n_axes = axes.shape[1]
     extra_axes = 0 if kind == 0 else (1 if kind == 1 else 2)
     for a in range(n_axes + extra_axes):
         if a < n_axes:
             ax, ay = axes[p, a, 0], axes[p, a, 1]
         elif kind == 1:
-            ax, ay = -(obj[1, 1] - obj[0, 1]), obj[1, 0] - obj[0, 0]
+            ax, ay = -(y1 - y0), x1 - x0
         elif a == n_axes:
             ax, ay = 1.0, 0.0
         else:
             ax, ay = 0.0, 1.0
-        lo = hi = cx[0] * ax + cy[0] * ay
+        lo = hi = hull[p, 0, 0] * ax + hull[p, 0, 1] * ay
         for i in range(1, 8):
-            d = cx[i] * ax + cy[i] * ay
+            d = hull[p, i, 0] * ax + hull[p, i, 1] * ay
             lo = min(lo, d)
             hi = max(hi, d)
-        vlo = vhi = vx[0] * ax + vy[0] * ay
+        vx, vy = _vertex(kind, 0, x0, y0, x1, y1)
+        vlo = vhi = vx * ax + vy * ay
         for i in range(1, nv):
-            d = vx[i] * ax + vy[i] * ay
+            vx, vy = _vertex(kind, i, x0, y0, x1, y1)
+            d = vx * ax + vy * ay
             vlo = min(vlo, d)
             vhi = max(vhi, d)
         if hi < vlo or vhi < lo:
@@ -84,26 +95,24 @@ def _piece_hits(kind: int, obj: np.ndarray, corners: np.ndarray, offsets: np.nda
 
 
 @kernel
-def classify_cell(corners: np.ndarray, offsets: np.ndarray, axes: np.ndarray,
-                  aabb: np.ndarray, tip_y: float, extra: float, blade: np.ndarray, n_blade: int,
-                  body: np.ndarray, has_body: bool, obs_kind: np.ndarray, obs: np.ndarray
-                  ) -> tuple[int, float]:
+def classify_cell(hull: np.ndarray, axes: np.ndarray, aabb: np.ndarray, tip_y: float,
+                  blade: np.ndarray, n_blade: int, body: np.ndarray, has_body: bool,
+                  obs_kind: np.ndarray, obs: np.ndarray) -> tuple[int, float]:
     """Label (and the attack's height fraction, NaN otherwise) of one cell, given the hulls of
-    its pieces (one cell's rows of :class:`~brain.handspace.occupancy.CellGeometry`) grown by
-    ``extra`` m; ``tip_y`` the tip's height, m. Semantics and priority of
+    its pieces (one cell's rows of :class:`~brain.handspace.occupancy.CellGeometry`, already
+    grown for the time window) and ``tip_y`` the tip's height, m. Semantics and priority of
     :func:`brain.contact.classify_hulls`."""
     hit = defence = attack = block = False
     if n_blade > 0:
         kind = 0 if n_blade == 1 else 1
         last = n_blade - 1
-        bx0, bx1 = min(blade[0, 0], blade[last, 0]), max(blade[0, 0], blade[last, 0])
-        by0, by1 = min(blade[0, 1], blade[last, 1]), max(blade[0, 1], blade[last, 1])
+        bx0, by0, bx1, by1 = blade[0, 0], blade[0, 1], blade[last, 0], blade[last, 1]
         for p in range(N_PIECES):
             if p < FOIL_FIRST and hit:
                 continue
             if p >= FOIL_FIRST and defence:
                 break
-            if _piece_hits(kind, blade, corners, offsets, axes, aabb, p, extra, bx0, bx1, by0, by1):
+            if _piece_hits(kind, bx0, by0, bx1, by1, hull, axes, aabb, p):
                 if p < FOIL_FIRST:
                     hit = True
                 else:
@@ -111,13 +120,10 @@ def classify_cell(corners: np.ndarray, offsets: np.ndarray, axes: np.ndarray,
     if hit:
         return _HIT, np.nan
     if has_body:
-        rect = np.empty((2, 2))
-        rect[0, 0], rect[1, 0], rect[0, 1], rect[1, 1] = body[0], body[1], body[2], body[3]
         for p in range(N_PIECES):
             if p != TIP_ZONE and block:
                 continue
-            if _piece_hits(2, rect, corners, offsets, axes, aabb, p, extra,
-                           body[0], body[1], body[2], body[3]):
+            if _piece_hits(2, body[0], body[2], body[1], body[3], hull, axes, aabb, p):
                 if p == TIP_ZONE:
                     attack = True
                 else:
@@ -131,28 +137,30 @@ def classify_cell(corners: np.ndarray, offsets: np.ndarray, axes: np.ndarray,
         return _BLOCK, np.nan
     for o in range(obs_kind.shape[0]):
         k = obs_kind[o]
-        last = 0 if k == 0 else 1
-        ox0, ox1 = min(obs[o, 0, 0], obs[o, last, 0]), max(obs[o, 0, 0], obs[o, last, 0])
-        oy0, oy1 = min(obs[o, 0, 1], obs[o, last, 1]), max(obs[o, 0, 1], obs[o, last, 1])
+        if k == 2:
+            x0, x1 = min(obs[o, 0, 0], obs[o, 1, 0]), max(obs[o, 0, 0], obs[o, 1, 0])
+            y0, y1 = min(obs[o, 0, 1], obs[o, 1, 1]), max(obs[o, 0, 1], obs[o, 1, 1])
+        else:
+            last = 0 if k == 0 else 1
+            x0, y0, x1, y1 = obs[o, 0, 0], obs[o, 0, 1], obs[o, last, 0], obs[o, last, 1]
         for p in range(N_PIECES):
-            if _piece_hits(k, obs[o], corners, offsets, axes, aabb, p, extra, ox0, ox1, oy0, oy1):
+            if _piece_hits(k, x0, y0, x1, y1, hull, axes, aabb, p):
                 return _BLOCK, np.nan
     return _FREE, np.nan
 
 
 @driver
-def label_grid(corners: np.ndarray, offsets: np.ndarray, axes: np.ndarray, aabb: np.ndarray,
-               tip_y: np.ndarray, extra: float, blade: np.ndarray, n_blade: np.ndarray,
-               body: np.ndarray, has_body: np.ndarray, obs_kind: np.ndarray, obs: np.ndarray
-               ) -> np.ndarray:
+def label_grid(hull: np.ndarray, axes: np.ndarray, aabb: np.ndarray, tip_y: np.ndarray,
+               blade: np.ndarray, n_blade: np.ndarray, body: np.ndarray, has_body: np.ndarray,
+               obs_kind: np.ndarray, obs: np.ndarray) -> np.ndarray:
     """Labels ``(n_cells, n_samples)`` uint8 of every cell (arrays of :func:`classify_cell`
     with a leading cell axis) against every sample of the scene, over ``prange`` of cells."""
-    n_cells, n_samples = corners.shape[0], n_blade.shape[0]
+    n_cells, n_samples = hull.shape[0], n_blade.shape[0]
     out = np.zeros((n_cells, n_samples), dtype=np.uint8)
     for c in prange(n_cells):
         for s in range(n_samples):
-            lab, _ = classify_cell(corners[c], offsets[c], axes[c], aabb[c], tip_y[c], extra,
-                                   blade[s], n_blade[s], body[s], has_body[s], obs_kind, obs)
+            lab, _ = classify_cell(hull[c], axes[c], aabb[c], tip_y[c], blade[s], n_blade[s],
+                                   body[s], has_body[s], obs_kind, obs)
             out[c, s] = lab
     return out
 
@@ -176,9 +184,9 @@ def count_runs(labels: np.ndarray) -> np.ndarray:
 
 @driver
 def fill_runs(labels: np.ndarray, first: np.ndarray, times: np.ndarray, half: float,
-              t_lo: float, t_hi: float, corners: np.ndarray, offsets: np.ndarray,
-              axes: np.ndarray, aabb: np.ndarray, tip_y: np.ndarray, extra: float,
-              blade: np.ndarray, n_blade: np.ndarray, body: np.ndarray, has_body: np.ndarray,
+              t_lo: float, t_hi: float, hull: np.ndarray, axes: np.ndarray,
+              aabb: np.ndarray, tip_y: np.ndarray, blade: np.ndarray, n_blade: np.ndarray,
+              body: np.ndarray, has_body: np.ndarray,
               obs_kind: np.ndarray, obs: np.ndarray, t_start: np.ndarray, t_end: np.ndarray,
               label: np.ndarray, height: np.ndarray) -> None:
     """Write the runs of :func:`count_runs` as closed intervals
@@ -202,9 +210,54 @@ def fill_runs(labels: np.ndarray, first: np.ndarray, times: np.ndarray, half: fl
             label[m] = lab
             height[m] = np.nan
             if lab == _ATTACK:
-                _, hgt = classify_cell(corners[c], offsets[c], axes[c], aabb[c], tip_y[c], extra,
-                                       blade[a], n_blade[a], body[a], has_body[a], obs_kind,
-                                       obs)
+                _, hgt = classify_cell(hull[c], axes[c], aabb[c], tip_y[c], blade[a],
+                                       n_blade[a], body[a], has_body[a], obs_kind, obs)
                 height[m] = hgt
             m += 1
             s += 1
+
+
+@driver
+def sweep_bounds(q: np.ndarray, sub: np.ndarray, upper: float, fore: float, foil: float,
+                 ends0: np.ndarray, along: np.ndarray, normal: np.ndarray, bounds: np.ndarray
+                 ) -> None:
+    """Fold the configurations ``q (m, 3)`` (φ, θ, α) of cells ``sub (m,)`` into the sweep
+    bounds ``bounds (n, N_PIECES, 2 ends, 4)`` = (forward, back, left, right) m of each piece's
+    ends, measured from ``ends0 (n, N_PIECES + 1, 2)`` in the frames ``along, normal
+    (n, N_PIECES, 2)``. Forward kinematics and piece ends as protocol.kinematics.forward and
+    brain.contact.piece_ends."""
+    n_ends = N_PIECES + 1
+    for i in prange(sub.shape[0]):
+        c = sub[i]
+        phi, theta, alpha = q[i, 0], q[i, 1], q[i, 2]
+        fdir = phi + np.pi - theta
+        tdir = fdir - alpha
+        ex, ey = upper * np.cos(phi), upper * np.sin(phi)
+        hx, hy = ex + fore * np.cos(fdir), ey + fore * np.sin(fdir)
+        tx, ty = hx + foil * np.cos(tdir), hy + foil * np.sin(tdir)
+        zx, zy = tx - TIP_FRACTION * (tx - hx), ty - TIP_FRACTION * (ty - hy)
+        ends = np.empty((n_ends, 2))
+        k = 0
+        for seg in range(3):
+            if seg == 0:
+                ax, ay, bx, by, parts = 0.0, 0.0, ex, ey, ARM_PIECES
+            elif seg == 1:
+                ax, ay, bx, by, parts = ex, ey, hx, hy, ARM_PIECES
+            else:
+                ax, ay, bx, by, parts = hx, hy, zx, zy, FOIL_PIECES
+            for j in range(parts):
+                s = j / parts
+                ends[k, 0], ends[k, 1] = ax + s * (bx - ax), ay + s * (by - ay)
+                k += 1
+        ends[k, 0], ends[k, 1] = zx, zy
+        ends[k + 1, 0], ends[k + 1, 1] = tx, ty
+        for p in range(N_PIECES):
+            for e in range(2):
+                mx = ends[p + e, 0] - ends0[c, p + e, 0]
+                my = ends[p + e, 1] - ends0[c, p + e, 1]
+                u = mx * along[c, p, 0] + my * along[c, p, 1]
+                v = mx * normal[c, p, 0] + my * normal[c, p, 1]
+                bounds[c, p, e, 0] = max(bounds[c, p, e, 0], u)
+                bounds[c, p, e, 1] = max(bounds[c, p, e, 1], -u)
+                bounds[c, p, e, 2] = max(bounds[c, p, e, 2], v)
+                bounds[c, p, e, 3] = max(bounds[c, p, e, 3], -v)

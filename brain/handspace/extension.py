@@ -17,7 +17,8 @@ geometry of each contact and then filtered by that test and by the joint limits 
 * E2 (eqs 7–9): as printed. With the elbow at relative angle φ to the line of x, the forearm
   turns counter-clockwise iff cross(e, x − e) = −ρ‖x‖ sin φ ≥ 0, i.e. φ ≤ 0: the printed
   φ ∈ [−φmax, 0] is exactly our branch (φ > 0 would need θ > π). The code nevertheless applies
-  the same branch test as for E3, and the tests check both signs.
+  the same branch test as for E3, and the tests check both signs. The surface is sampled
+  uniformly in the forearm's direction rather than in φ (see :func:`extension_forearm`).
 * E3 (eqs 10–12): not as printed. Eq 12 takes one intersection x_e of the circle |e| = ρ with
   the circle |e − x| = β, and eq 11 patches the orientation with a factor sign(α). Both are
   artefacts of one fixed elbow branch: for a contact at distance d along the foil, x − e =
@@ -27,6 +28,10 @@ geometry of each contact and then filtered by that test and by the joint limits 
   both may). The bound d ≥ dmin of the paper is the condition β ≥ |‖x‖ − ρ|; we also apply
   β ≤ ‖x‖ + ρ (the paper omits it; it matters for x near the shoulder) and, when cos α < 0, the
   second interval of small d that β ≥ |‖x‖ − ρ| allows. d ∈ [0, h].
+
+Sampling: each E_j is a grid over its parameters with the inadmissible points masked, so where a
+joint limit leaves only a sliver thinner than the grid step (at a corner of two limits) the
+sampled surface can miss it; the rasterised occupancy does not depend on these samples.
 
 Shapes (segments, rectangles) are extended by the extension of points sampled on their boundary
 (:func:`extension_of_shape`): a limb that starts outside a shape meets it on its boundary.
@@ -146,28 +151,36 @@ def extension_upper_arm(limb: Limb, x: FloatArray, n: int = 64) -> SegmentExtens
 
 def extension_forearm(limb: Limb, x: FloatArray, n: int = 64, *,
                       both_signs: bool = False) -> SegmentExtension:
-    """E2(x), eqs 7–9: grid ``(n φ, n α)`` over the relative shoulder angle φ ∈ [−φmax, 0].
+    """E2(x), eqs 7–9: the forearm through x with the elbow at relative angle φ ∈ [−φmax, 0]
+    to the line of x (eq 9's φmax).
 
-    With ``both_signs`` the grid spans [−φmax, φmax] and the branch test drops φ > 0 (used by
-    the tests to show that the printed range is the whole of our branch).
+    Grid ``(2 roots, n γ, n α)``. The points of eq 8 are sampled uniformly in the forearm's
+    direction γ, not in φ: for x near the elbow the hand of eq 8 swings round fast in φ. For a
+    direction u(γ), the elbow e = x − λu lies on |e| = ρ for λ = x·u ± sqrt((x·u)² − ‖x‖² + ρ²),
+    kept when 0 ≤ λ ≤ l; the hand is e + l u (eq 8). The relative angle of e is then restricted
+    to the printed [−φmax, 0]; with ``both_signs`` it is not, and the branch test alone drops
+    φ > 0 (used by the tests to show that the printed range is the whole of our branch).
     """
     rho, ell = limb.upper_arm, limb.forearm
     r = float(np.hypot(*x))
-    alpha = np.broadcast_to(np.linspace(*limb.wrist_range, n)[None, :], (n, n))
-    if r == 0 or r > rho + ell or r < abs(rho - ell):
-        nan = np.full((n, n, 2), np.nan)
-        return SegmentExtension("forearm", nan, np.full((n, n), np.nan), np.zeros((n, n), bool))
-    cos_max = np.clip((rho**2 + r**2 - ell**2) / (2 * rho * r), -1.0, 1.0)
-    pmax = float(np.arccos(cos_max))  # eq 9
-    rel = np.linspace(-pmax, pmax if both_signs else 0.0, n)[:, None]
-    psi = np.arctan2(x[1], x[0])
-    elbow = rho * np.stack([np.cos(psi + rel), np.sin(psi + rel)], axis=-1)  # ρ M (cos φ, sin φ)
-    lam = np.linalg.norm(x - elbow, axis=-1, keepdims=True)  # λ_x(φ) of eq 8
-    hand = elbow + ell * (x - elbow) / np.where(lam > 0, lam, 1.0)  # eq 8 in metres
-    hand = np.broadcast_to(hand, (n, n, 2))
-    elbow = np.broadcast_to(elbow, (n, n, 2))
-    candidate = np.broadcast_to((lam[..., 0] > 0) & (lam[..., 0] <= ell * (1 + 1e-12)), (n, n))
-    return _finish(limb, "forearm", elbow, hand, alpha, candidate)
+    gamma = np.linspace(-np.pi, np.pi, n)[:, None]
+    alpha = np.broadcast_to(np.linspace(*limb.wrist_range, n)[None, None, :], (2, n, n))
+    u = np.concatenate([np.cos(gamma), np.sin(gamma)], axis=-1)  # (n, 2)
+    xu = u @ x
+    disc = xu**2 - r**2 + rho**2
+    root = np.sqrt(np.maximum(disc, 0.0))
+    lam = np.stack([xu - root, xu + root])  # (2, n)
+    elbow = x - lam[..., None] * u
+    hand = elbow + ell * u
+    candidate = (disc >= 0) & (lam >= 0) & (lam <= ell * (1 + 1e-12))
+    if not both_signs:
+        psi = np.arctan2(x[1], x[0])
+        rel = np.angle(np.exp(1j * (np.arctan2(elbow[..., 1], elbow[..., 0]) - psi)))
+        candidate &= rel <= 1e-12
+    expand = (2, n, n)
+    return _finish(limb, "forearm", np.broadcast_to(elbow[:, :, None, :], expand + (2,)),
+                   np.broadcast_to(hand[:, :, None, :], expand + (2,)), alpha,
+                   np.broadcast_to(candidate[:, :, None], expand))
 
 
 def _foil_distances(limb: Limb, r: float, alpha: FloatArray, n: int) -> tuple[FloatArray,

@@ -25,11 +25,12 @@ against brute force with fine time sub-sampling.
 Time is sampled at t_n = t_from + n·dt, n = 0 … N (t_N = horizon) with
 dt ≤ MOTION_FRACTION·cell_m / v_max, v_max = :meth:`Scenario.max_object_speed`: within
 [t_n − dt/2, t_n + dt/2] no object point moves more than v_max·dt/2 ≤ cell_m/4 from where it is
-at t_n, and every hull is grown by that distance on every side. A blade present at any time of the window
-(its window of presence overlaps it) is taken as present, at its position at the nearest time it
-is. So the label computed at t_n holds, conservatively, over the closed window; runs of equal
-labels over consecutive samples merge into one closed interval [t_a − dt/2, t_b + dt/2] clipped
-to [t_from, horizon] — intervals of different labels of one cell may share an end point.
+at t_n, and every hull is grown by that distance on every side. A blade present at any time of
+the window (its window of presence overlaps it) is taken as present, at its position at the
+nearest time it is. So the label computed at t_n holds, conservatively, over the closed window;
+runs of equal labels over consecutive samples merge into one closed interval
+[t_a − dt/2, t_b + dt/2] clipped to [t_from, horizon] — intervals of different labels of one
+cell may share an end point.
 """
 
 from __future__ import annotations
@@ -86,9 +87,14 @@ class CellGeometry:
     def tip_y(self) -> NDArray[np.float64]:
         return np.ascontiguousarray(self.points[:, 3, 1])
 
-    def grown(self, extra: float) -> NDArray[np.float64]:
-        """``corners`` of the hulls grown by ``extra`` m on every side."""
-        return self.corners + extra * self.offsets[..., [0, 1, 2, 3, 0, 1, 2, 3], :]
+    def grown(self, extra: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(corners, aabb)`` of the hulls grown by ``extra`` m on every side (the bounding
+        boxes grown by √2·extra and a hair, which keeps them conservative)."""
+        if extra == 0:
+            return self.corners, self.aabb
+        corners = self.corners + extra * self.offsets[..., [0, 1, 2, 3, 0, 1, 2, 3], :]
+        g = 1.5 * extra + 1e-12
+        return np.ascontiguousarray(corners), self.aabb + np.array([-g, g, -g, g])
 
 
 STENCIL_HAND = (-0.5, -0.25, 0.0, 0.25, 0.5)
@@ -100,31 +106,40 @@ ARC_SAMPLES = 9
 
 
 def _stencil(lat: Lattice, hand: NDArray[np.float64]
-             ) -> list[tuple[NDArray[np.float64], float]]:
-    """Configurations ``(hand (n, 2) m, wrist offset in steps)`` that sample every cell's
-    Voronoi box: a grid of hand offsets, clipped radially into the annulus of reach (the part of
-    a box beyond reach holds no configuration), and points of the circles of reach inside the
-    box, where the elbow turns fastest (its angle goes as the square root of the distance to
-    the circle)."""
+             ) -> list[tuple[NDArray[np.intp], NDArray[np.float64]]]:
+    """Hand positions that sample the cells' Voronoi boxes, as ``(cells, hands (m, 2) m)``
+    pairs (each for a subset of the cells): a grid of hand offsets, clipped radially into the
+    annulus of reach (the part of a box beyond reach holds no configuration), and, for boxes
+    that a circle of reach crosses, points of that circle inside the box — where the elbow
+    turns fastest (its angle goes as the square root of the distance to the circle)."""
     limb = lat.limb
     lo, hi = max(limb.reach_min, 1e-9 * limb.reach_max), limb.reach_max
     half = lat.cell_m / 2
-    hands = []
+    every = np.arange(len(hand))
+    out = []
     for dx in STENCIL_HAND:
         for dy in STENCIL_HAND:
+            if dx == dy == 0.0:
+                continue
             h = hand + np.array([dx, dy]) * lat.cell_m
             rad = np.hypot(h[:, 0], h[:, 1])
             clipped = np.clip(rad, lo, hi * (1 - 1e-12))
-            hands.append(h * (clipped / np.where(rad > 0, rad, 1.0))[:, None])
-    centre_angle = np.arctan2(hand[:, 1], hand[:, 0])
-    spread = np.arcsin(np.minimum(1.0, 1.5 * half / np.maximum(np.hypot(*hand.T), half)))
-    for radius in {hi * (1 - 1e-12), lo * (1 + 1e-12)}:
+            out.append((every, h * (clipped / np.where(rad > 0, rad, 1.0))[:, None]))
+    dist = np.hypot(hand[:, 0], hand[:, 1])
+    for radius in sorted({hi * (1 - 1e-12), lo * (1 + 1e-12)}):
+        if radius < half:
+            continue  # a circle smaller than a cell: the grid samples it
+        near = np.flatnonzero(np.abs(dist - radius) <= half * np.sqrt(2))
+        if not len(near):
+            continue
+        centre_angle = np.arctan2(hand[near, 1], hand[near, 0])
+        spread = np.arcsin(min(1.0, 1.5 * half / radius))
         for f in np.linspace(-1.0, 1.0, ARC_SAMPLES):
             ang = centre_angle + f * spread
             h = radius * np.stack([np.cos(ang), np.sin(ang)], axis=-1)
-            inside = (np.abs(h - hand) <= half * (1 + 1e-9)).all(-1)
-            hands.append(np.where(inside[:, None], h, hand))  # outside the box: the centre
-    return [(h, da) for h in hands for da in STENCIL_WRIST]
+            inside = (np.abs(h - hand[near]) <= half * (1 + 1e-9)).all(-1)
+            out.append((near[inside], h[inside]))
+    return out
 
 
 @lru_cache(maxsize=8)
@@ -144,16 +159,23 @@ def _geometry(limb: Limb, r: int, k: int) -> CellGeometry:
     # signed bounds of each end's moves over the stencil (:func:`_stencil`), in the piece's
     # frame: forward/back along it, left/right across it (one-sided near a straight or folded
     # arm: the elbow bends one way only). The centre is in the stencil: all bounds are ≥ 0.
-    shape = along.shape[:-1] + (2,)  # (n, P, first/second end)
-    fwd, back, left, right = (np.zeros(shape) for _ in range(4))
-    for h, da in _stencil(lat, hand):
-        qq = inverse(limb, h, alpha + da * lat.alpha_step, check_limits=False)
-        move = piece_ends(forward(limb, qq).points()) - ends0
-        m = np.stack([move[:, :-1], move[:, 1:]], axis=-2)  # (n, P, 2 ends, 2)
-        u = (m * along[..., None, :]).sum(-1)
-        v = (m * normal[..., None, :]).sum(-1)
-        fwd, back = np.maximum(fwd, u), np.maximum(back, -u)
-        left, right = np.maximum(left, v), np.maximum(right, -v)
+    bounds = np.zeros(along.shape[:-1] + (2, 4))  # (n, P, end, fwd/back/left/right)
+    along, normal = np.ascontiguousarray(along), np.ascontiguousarray(normal)
+
+    def bound(sub: NDArray[np.intp], q: NDArray[np.float64]) -> None:
+        _kernels.sweep_bounds(np.ascontiguousarray(q), sub.astype(np.int64), limb.upper_arm,
+                              limb.forearm, limb.foil, ends0, along, normal, bounds)
+
+    centre_q = lat.joints[idx]
+    for da in STENCIL_WRIST:  # the centre's hand with the wrist's offsets
+        if da != 0.0:
+            bound(np.arange(len(hand)), centre_q + np.array([0.0, 0.0, da * lat.alpha_step]))
+    for sub, h in _stencil(lat, hand):
+        # the arm depends on the hand only: one inverse kinematics per hand offset
+        q = inverse(limb, h, alpha[sub], check_limits=False)
+        for da in STENCIL_WRIST:
+            bound(sub, q + np.array([0.0, 0.0, da * lat.alpha_step]))
+    fwd, back, left, right = (bounds[..., i] for i in range(4))
     su = np.array([-1.0, 1.0, 1.0, -1.0])
     sv = np.array([-1.0, -1.0, 1.0, 1.0])
     e, nrm = along[..., None, :], normal[..., None, :]
@@ -288,9 +310,8 @@ def labels_at(scenario: Scenario, lattice: Lattice, t: float,
         raise ValueError(f"t: {t} is not a finite time")
     geo = cell_geometry(lattice)
     sc = pack_scenes([scene_at(scenario, float(t), parry_time)])
-    lab = _kernels.label_grid(geo.corners, geo.offsets, geo.axes, geo.aabb, geo.tip_y, 0.0,
-                              sc.blade, sc.n_blade, sc.body,
-                              sc.has_body, sc.obs_kind, sc.obs)
+    lab = _kernels.label_grid(geo.corners, geo.axes, geo.aabb, geo.tip_y, sc.blade, sc.n_blade,
+                              sc.body, sc.has_body, sc.obs_kind, sc.obs)
     out = np.full(lattice.size, OUTSIDE, dtype=np.uint8)
     out[geo.cells] = lab[:, 0]
     return out.reshape(lattice.shape)
@@ -324,8 +345,8 @@ def occupancy(scenario: Scenario, lattice: Lattice, *, parry_time: float | None 
     extra = scenario.max_object_speed() * half
     geo = cell_geometry(lattice)
     sc = pack_scenes(window_scenes(scenario, times, half, parry_time))
-    labels = _kernels.label_grid(geo.corners, geo.offsets, geo.axes, geo.aabb, geo.tip_y, extra,
-                                 sc.blade, sc.n_blade, sc.body,
+    hull, aabb = geo.grown(extra)
+    labels = _kernels.label_grid(hull, geo.axes, aabb, geo.tip_y, sc.blade, sc.n_blade, sc.body,
                                  sc.has_body, sc.obs_kind, sc.obs)
     counts = _kernels.count_runs(labels)
     offsets = np.zeros(lattice.size + 1, dtype=np.int64)
@@ -335,9 +356,9 @@ def occupancy(scenario: Scenario, lattice: Lattice, *, parry_time: float | None 
     m = int(offsets[-1])
     t_start, t_end = np.empty(m), np.empty(m)
     label, height = np.empty(m, dtype=np.uint8), np.empty(m)
-    _kernels.fill_runs(labels, offsets[geo.cells], times, half, t_from, end, geo.corners,
-                       geo.offsets, geo.axes, geo.aabb, geo.tip_y, extra, sc.blade, sc.n_blade,
-                       sc.body, sc.has_body, sc.obs_kind, sc.obs, t_start, t_end, label, height)
+    _kernels.fill_runs(labels, offsets[geo.cells], times, half, t_from, end, hull, geo.axes, aabb,
+                       geo.tip_y, sc.blade, sc.n_blade, sc.body, sc.has_body, sc.obs_kind, sc.obs,
+                       t_start, t_end, label, height)
     body = scenario.objects.body
     leth = np.full(m, np.nan)
     if body is not None:

@@ -18,7 +18,7 @@ def naive_labels(geo: CellGeometry, scene: SceneState, extra: float = 0.0
                  ) -> tuple[NDArray[np.uint8], NDArray[np.float64]]:
     """``(label (n,), height (n,))`` of the feasible cells of ``geo`` against one scene, each
     piece inflated by its tolerance plus ``extra`` m."""
-    return classify_hulls(geo.grown(extra), geo.axes, geo.points[:, 3], scene)
+    return classify_hulls(geo.grown(extra)[0], geo.axes, geo.points[:, 3], scene)
 
 
 def naive_occupied_over(scenario: Scenario, geo: CellGeometry, t0: float, t1: float,
