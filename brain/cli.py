@@ -52,6 +52,89 @@ def _cmd_limb(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_scene(args: argparse.Namespace) -> int:
+    import time
+    from pathlib import Path
+
+    from brain import plots
+    from brain.handspace import labels_at, occupancy
+    from brain.lattice import ATTACK, DEFENCE, HIT, LABEL_NAMES, Lattice
+    from protocol.scenario import load_scenario, scene_at
+
+    scenario = load_scenario(args.scenario)
+    limb = scenario.limb_model()
+    r = args.r if args.r is not None else scenario.lattice.r
+    k = args.k if args.k is not None else scenario.lattice.k
+    for name, value in (("--r", r), ("--k", k)):
+        if not 4 <= value <= 128:
+            raise SettingsError(f"{name}: {value} must lie in 4 .. 128")
+    if args.times:
+        times = [float(t) for t in args.times]
+    else:
+        times = [float(t) for t in np.linspace(0.0, scenario.horizon_s, 5)]
+    for i, t in enumerate(times):
+        if not 0.0 <= t <= scenario.horizon_s:
+            raise SettingsError(f"--times[{i}]: {t} s lies outside [0, {scenario.horizon_s}] s, "
+                                "the scenario's horizon")
+    tp = args.parry_time
+    start = scenario.start
+    if start.joints_rad is not None:
+        q0 = np.array(start.joints_rad, dtype=float)
+        hand0 = forward(limb, q0).hand
+        alpha0 = float(q0[2])
+    else:
+        assert start.hand_m is not None and start.alpha_rad is not None
+        hand0, alpha0 = np.array(start.hand_m, dtype=float), float(start.alpha_rad)
+        q0 = inverse(limb, hand0, alpha0, field="start.hand_m")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    lattice = Lattice(limb, r, k)
+    written = [plots.workspace_figure(limb, [scene_at(scenario, t, tp) for t in times], q0,
+                                      out / "workspace.png",
+                                      title=f"{scenario.name}: workspace")]
+    t0 = time.perf_counter()
+    for t in times:
+        labels = labels_at(scenario, lattice, t, tp)
+        counts = ", ".join(f"{LABEL_NAMES[lab]} {int((labels == lab).sum())}"
+                           for lab in (ATTACK, DEFENCE, HIT))
+        written.append(plots.handspace_figure(
+            lattice, labels, out / f"handspace_t{t:.3f}.png", start=(hand0, alpha0),
+            title=f"{scenario.name}: hand-space at t = {t:.3f} s (r = {r}, K = {k}; {counts})"))
+    t1 = time.perf_counter()
+    occ = occupancy(scenario, lattice, parry_time=tp, t_from=tp or 0.0)
+    t2 = time.perf_counter()
+    ever = np.zeros(lattice.size, dtype=np.uint8)
+    cell = np.repeat(np.arange(lattice.size), np.diff(occ.offsets))
+    for lab in (4, ATTACK, DEFENCE, HIT):  # later labels win, as the priority
+        ever[cell[occ.label == lab]] = lab
+    ever = ever.reshape(lattice.shape)
+    ever[~lattice.feasible] = 255
+    written.append(plots.handspace_figure(
+        lattice, ever, out / "handspace_union.png", start=(hand0, alpha0),
+        title=f"{scenario.name}: cells ever occupied up to {occ.horizon:.2f} s "
+              "(highest-priority label)"))
+    # the analytic extension (eqs 5–12) of one point of the scene: the blade's tip when the
+    # blade is in the plane at a drawn time, else the body's upper front corner
+    point, what = None, ""
+    for t in times:
+        blade = scene_at(scenario, t, tp).blade
+        if blade is not None:
+            point, what = blade[-1], f"the blade's tip at t = {t:.3f} s"
+            break
+    body = scene_at(scenario, times[0], tp).body
+    if point is None and body is not None:
+        point, what = np.array([body[0], body[3]]), "the body's upper front corner"
+    if point is not None:
+        written.append(plots.extension_figure(limb, point, out / "extension.png",
+                                              title=f"E(x) of {what}"))
+    for p in written:
+        print(p)
+    print(f"lattice r = {r}, K = {k}: {int(lattice.feasible.sum())} feasible cells; "
+          f"labels_at {1e3 * (t1 - t0) / len(times):.1f} ms per time (with drawing), "
+          f"occupancy {t2 - t1:.2f} s, {len(occ.label)} intervals")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="brain", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -67,6 +150,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--alpha", type=float, default=0.0, help="wrist angle with --hand, rad")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=_cmd_limb)
+
+    p = sub.add_parser("scene", help="draw a scenario in the workspace and its occupancy in "
+                       "hand-space (PNG)")
+    p.add_argument("scenario", help="scenario file (YAML or JSON)")
+    p.add_argument("--out", required=True, help="output directory for the PNG files")
+    p.add_argument("--times", nargs="+", type=float, metavar="T",
+                   help="times to draw, s (default: 5 from 0 to the horizon)")
+    p.add_argument("--r", type=int, help="lattice radius r (default: the scenario's)")
+    p.add_argument("--k", type=int, help="wrist divisions K (default: the scenario's)")
+    p.add_argument("--parry-time", type=float, default=None,
+                   help="draw the scene after a parry at this time, s")
+    p.set_defaults(func=_cmd_scene)
     return parser
 
 

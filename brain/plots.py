@@ -7,11 +7,16 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
+from collections.abc import Sequence  # noqa: E402
+
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from numpy.typing import ArrayLike  # noqa: E402
+from matplotlib.patches import Rectangle  # noqa: E402
+from numpy.typing import ArrayLike, NDArray  # noqa: E402
 
+from brain.lattice import OUTSIDE, Lattice  # noqa: E402
 from protocol.kinematics import Limb, forward  # noqa: E402
+from protocol.scenario import SceneState  # noqa: E402
 
 
 def draw_limb(ax: plt.Axes, limb: Limb, joints: ArrayLike, *, alpha: float = 1.0,
@@ -37,5 +42,141 @@ def limb_figure(limb: Limb, configurations: ArrayLike, path: Path, title: str = 
     ax.set_title(title or "limb in the workspace")
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+# ---------------------------------------------------------------------------- scenes
+
+LABEL_COLOURS = {1: "tab:green", 2: "tab:blue", 3: "tab:red", 4: "tab:grey"}
+"""attack green, defence blue, hit red, block grey."""
+
+
+def draw_scene(ax: plt.Axes, scene: SceneState) -> None:
+    """The opponent's body (pink rectangle), blade (red) and obstacles (grey) at one instant."""
+    if scene.body is not None:
+        x0, x1, y0, y1 = scene.body
+        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, color="pink", alpha=0.7, lw=0))
+    if scene.blade is not None:
+        b = scene.blade
+        ax.plot(b[:, 0], b[:, 1], "-o" if len(b) == 1 else "-", color="red", lw=2.5, ms=5)
+    for shape, pts in scene.obstacles:
+        if shape == "rect":
+            (x0, y0), (x1, y1) = pts.min(0), pts.max(0)
+            ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, color="grey", alpha=0.6, lw=0))
+        else:
+            ax.plot(pts[:, 0], pts[:, 1], "-o", color="grey", lw=2, ms=4)
+
+
+def workspace_figure(limb: Limb, scenes: Sequence[SceneState], joints: ArrayLike, path: Path,
+                     title: str = "") -> Path:
+    """The workspace at several instants (as the paper's Figures 1C and 3A): one panel per
+    scene, with the subject's limb at ``joints`` (φ, θ, α) and its reach."""
+    n = len(scenes)
+    cols = min(n, 4)
+    rows = -(-n // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.6 * rows), squeeze=False)
+    ring = np.linspace(0, 2 * np.pi, 256)
+    reach = limb.reach_max + limb.foil
+    for ax, scene in zip(axes.ravel(), scenes, strict=False):
+        ax.plot(reach * np.cos(ring), reach * np.sin(ring), ":", color="grey", lw=0.8)
+        draw_scene(ax, scene)
+        draw_limb(ax, limb, joints)
+        ax.set_xlim(-0.35, 1.0)
+        ax.set_ylim(-0.75, 0.75)
+        ax.set_aspect("equal")
+        ax.set_title(f"t = {scene.t:.3f} s", fontsize=10)
+        ax.set_xlabel("x1 (m)")
+        ax.set_ylabel("x2 (m)")
+    for ax in axes.ravel()[n:]:
+        ax.axis("off")
+    fig.suptitle(title or "workspace")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def _legend(ax: plt.Axes) -> None:
+    from brain.lattice import LABEL_NAMES
+
+    handles = [plt.Line2D([], [], ls="", marker="s", color=c, label=LABEL_NAMES[k])
+               for k, c in LABEL_COLOURS.items()]
+    ax.legend(handles=handles, loc="upper left", fontsize=8, framealpha=0.8)
+
+
+def handspace_figure(lattice: Lattice, labels: NDArray[np.uint8], path: Path, *,
+                     start: tuple[ArrayLike, float] | None = None, title: str = "",
+                     slices: int = 4) -> Path:
+    """The occupied cells in hand-space (as the paper's Figure 1D): a 3-D scatter of the cells
+    (hand x1, x2 in m, wrist α in rad) coloured by contact class, and ``slices`` cuts at fixed
+    α. ``labels`` has the lattice's shape; ``start`` marks the subject's (hand, α)."""
+    fig = plt.figure(figsize=(13, 5.2))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    hands = lattice.hand_grid
+    lo, hi = lattice.limb.wrist_range
+    for lab, colour in LABEL_COLOURS.items():
+        a, b, k = np.nonzero(labels == lab)
+        if len(a):
+            ax.scatter(hands[a, b, 0], hands[a, b, 1], lattice.alphas[k], s=2, color=colour,
+                       alpha=0.35, depthshade=False)
+    if start is not None:
+        h, al = start
+        h = np.asarray(h, dtype=float)
+        ax.scatter([h[0]], [h[1]], [al], s=60, color="navy", marker="o")
+    ax.set_xlabel("xh1 (m)")
+    ax.set_ylabel("xh2 (m)")
+    ax.set_zlabel("α (rad)")
+    ax.set_zlim(lo, hi)
+    _legend(ax)
+    ks = np.linspace(0, lattice.k - 1, slices).round().astype(int)
+    cmap = matplotlib.colors.ListedColormap(["white", *LABEL_COLOURS.values(), "#eeeeee"])
+    norm = matplotlib.colors.BoundaryNorm([-0.5, 0.5, 1.5, 2.5, 3.5, 4.5, 5.5], cmap.N)
+    ext = lattice.r * lattice.cell_m
+    for i, k in enumerate(ks):
+        sub = fig.add_subplot(2, 4, 3 + i + (2 if i >= 2 else 0))
+        img = labels[:, :, k].astype(int)
+        img[img == OUTSIDE] = 5
+        sub.imshow(img.T, origin="lower", cmap=cmap, norm=norm, interpolation="nearest",
+                   extent=(-ext, ext, -ext, ext))
+        sub.set_title(f"α = {lattice.alphas[k]:+.2f} rad", fontsize=9)
+        sub.tick_params(labelsize=7)
+    fig.suptitle(title or "hand-space")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def extension_figure(limb: Limb, x: ArrayLike, path: Path, n: int = 48, title: str = "") -> Path:
+    """The analytic extension E1, E2, E3 of a point (eqs 5–12) in hand-space, and the point
+    in the workspace."""
+    from brain.handspace import extension
+
+    ext = extension(limb, np.asarray(x, dtype=float), n=n)
+    fig = plt.figure(figsize=(11, 5))
+    ax = fig.add_subplot(1, 2, 1)
+    ring = np.linspace(0, 2 * np.pi, 256)
+    for radius, style in ((limb.upper_arm, ":"), (limb.reach_max, "--"),
+                          (limb.reach_max + limb.foil, ":")):
+        ax.plot(radius * np.cos(ring), radius * np.sin(ring), style, color="grey", lw=0.8)
+    p = np.asarray(x, dtype=float)
+    ax.plot([p[0]], [p[1]], "o", color="red")
+    ax.set_aspect("equal")
+    ax.set_title("x in the workspace")
+    ax3 = fig.add_subplot(1, 2, 2, projection="3d")
+    for seg, colour in zip(ext.segments, ("tab:orange", "tab:purple", "tab:red"), strict=True):
+        h, a = seg.points()
+        if len(h):
+            ax3.scatter(h[:, 0], h[:, 1], a, s=1, color=colour, alpha=0.4, label=seg.segment)
+    ax3.set_xlabel("xh1 (m)")
+    ax3.set_ylabel("xh2 (m)")
+    ax3.set_zlabel("α (rad)")
+    ax3.legend(fontsize=8)
+    ax3.set_title("E(x) = E1 ∪ E2 ∪ E3")
+    if title:
+        fig.suptitle(title)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path

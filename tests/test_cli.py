@@ -44,3 +44,25 @@ def test_avatar_server_check_and_bad_settings(tmp_path: Path) -> None:
     assert res.returncode == 2
     assert "Traceback" not in res.stderr
     assert f"{bad}: avatar.mode: Input should be 'virtual' or 'robot'" in res.stderr
+
+
+def test_brain_scene_draws_the_workspace_and_the_hand_space(tmp_path: Path) -> None:
+    res = run("brain", "scene", str(CONFIG / "scenarios" / "parry-riposte.yaml"), "--out",
+              str(tmp_path), "--times", "0.3", "0.5", "--r", "10", "--k", "8")
+    assert res.returncode == 0, res.stderr
+    names = {"workspace.png", "handspace_t0.300.png", "handspace_t0.500.png",
+             "handspace_union.png", "extension.png"}
+    assert {p.name for p in tmp_path.iterdir()} == names
+    for name in names:
+        data = (tmp_path / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000, name
+    assert "lattice r = 10, K = 8" in res.stdout
+
+
+def test_brain_scene_bad_input_is_a_message(tmp_path: Path) -> None:
+    res = run("brain", "scene", str(CONFIG / "scenarios" / "parry-riposte.yaml"), "--out",
+              str(tmp_path), "--times", "5.0")
+    assert res.returncode == 2
+    assert "--times[0]: 5.0 s lies outside [0, 1.2] s" in res.stderr
+    res = run("brain", "scene", str(tmp_path / "missing.yaml"), "--out", str(tmp_path))
+    assert res.returncode == 2 and "no such scenario file" in res.stderr
