@@ -1,0 +1,64 @@
+"""Occupancy throughput: the numba kernel against the NumPy reference, in the same run.
+
+Counts cell·time evaluations per second on parry-riposte at r = K = 32: the numba driver
+(:func:`brain.handspace._kernels.label_grid`, prange over cells) and the plain-NumPy reference
+(:func:`brain.contact.classify_hulls`, vectorised over all cells, one time sample at a time) on
+the same cells, hulls and scenes; then the total time of :func:`brain.handspace.occupancy`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numba
+
+from brain.contact import classify_hulls
+from brain.handspace import _kernels, cell_geometry, occupancy
+from brain.handspace.occupancy import pack_scenes, sample_times, window_scenes
+from brain.lattice import Lattice
+from protocol.scenario import load_scenario
+
+SCENARIO = Path(__file__).resolve().parents[1] / "config" / "scenarios" / "parry-riposte.yaml"
+
+
+def _best(fn, repeat: int = 3) -> float:  # type: ignore[no-untyped-def]
+    best = math.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def main() -> None:
+    s = load_scenario(SCENARIO)
+    lat = Lattice(s.limb_model(), 32, 32)
+    t0 = time.perf_counter()
+    geo = cell_geometry(lat)
+    t_geo = time.perf_counter() - t0
+    times, dt = sample_times(s, lat, 0.0, s.horizon_s)
+    scenes = window_scenes(s, times, dt / 2)
+    sc = pack_scenes(scenes)
+    hull, aabb = geo.grown(s.max_object_speed() * dt / 2)
+    args = (hull, geo.axes, aabb, geo.tip_y, sc.blade, sc.n_blade, sc.body, sc.has_body,
+            sc.obs_kind, sc.obs)
+    _kernels.label_grid(*(a[:1] if i < 4 else a for i, a in enumerate(args)))  # compile
+    t_numba = _best(lambda: _kernels.label_grid(*args))
+    n_cells, n_t = len(geo.cells), len(times)
+    # the reference on a subset of the time samples (it is slow), same cells
+    sub = scenes[:: max(1, n_t // 16)]
+    t_ref = _best(lambda: [classify_hulls(hull, geo.axes, geo.points[:, 3], sc_) for sc_ in sub],
+                  repeat=1)
+    numba_rate = n_cells * n_t / t_numba
+    ref_rate = n_cells * len(sub) / t_ref
+    occupancy(s, lat)  # warm
+    t_occ = _best(lambda: occupancy(s, lat))
+    print(f"occupancy, parry-riposte, r = K = 32: {n_cells} feasible cells × {n_t} time "
+          f"samples (dt = {dt * 1e3:.2f} ms), {numba.get_num_threads()} numba threads")
+    print(f"  numba label_grid   {numba_rate / 1e6:8.2f} M cell·time/s  ({t_numba:.2f} s)")
+    print(f"  NumPy reference    {ref_rate / 1e6:8.3f} M cell·time/s  "
+          f"({len(sub)} samples in {t_ref:.2f} s)")
+    print(f"  ratio {numba_rate / ref_rate:.0f}x; cell geometry (once per lattice) "
+          f"{t_geo:.2f} s; occupancy() total {t_occ:.2f} s")
