@@ -5,8 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from brain.contact import classify, segment_distance, segment_rect_distance
+from brain.contact import (
+    classify,
+    classify_hulls,
+    pieces,
+    segment_distance,
+    segment_rect_distance,
+)
 from brain.lattice import ATTACK, BLOCK, DEFENCE, FREE, HIT
+from protocol.kinematics import Limb, forward
 from protocol.scenario import SceneState
 
 # a straight limb along x1: shoulder 0, elbow 0.15, hand 0.3, tip 0.75
@@ -54,3 +61,40 @@ def test_distances_against_brute_force() -> None:
         dy = np.maximum.reduce([rect[2] - pts[:, 1], pts[:, 1] - rect[3], np.zeros(len(s))])
         assert segment_rect_distance(p0, p1, rect) == pytest.approx(np.hypot(dx, dy).min(),
                                                                     abs=2e-3)
+
+
+def _point_hulls(points: np.ndarray, grow: float) -> tuple[np.ndarray, np.ndarray]:
+    """Hulls of the pieces of limbs that do not move (each end's box is the end itself),
+    grown by ``grow`` m on every side, and their separating-axis candidates."""
+    start, end = pieces(points)
+    e = end - start
+    e = e / np.linalg.norm(e, axis=-1, keepdims=True)
+    n = np.stack([-e[..., 1], e[..., 0]], axis=-1)
+    su = np.array([-1.0, 1.0, 1.0, -1.0])[:, None]
+    sv = np.array([-1.0, -1.0, 1.0, 1.0])[:, None]
+    off = su * e[..., None, :] + sv * n[..., None, :]
+    corners = np.concatenate([start[..., None, :] + grow * off, end[..., None, :] + grow * off],
+                             axis=-2)
+    axes = np.stack([e, n, n, n, n, n], axis=-2)
+    return corners, axes
+
+
+def test_hull_classes_agree_with_the_exact_distances() -> None:
+    """With zero-size sweeps the hull test is the exact contact; grown by δ it holds whenever
+    the exact distance is ≤ δ, and never beyond √2·δ."""
+    rng = np.random.default_rng(11)
+    q = np.stack([rng.uniform(-1.5, 1.5, 400), rng.uniform(0.6, 3.1, 400),
+                  rng.uniform(-1.5, 1.5, 400)], axis=-1)
+    pts = forward(Limb(0.15, 0.15, 0.45), q).points()
+    tip = pts[:, 3]
+    for i in range(20):
+        a, b = rng.uniform(-0.4, 0.8, (2, 2))
+        body = tuple(sorted(rng.uniform(0.2, 0.9, 2))) + tuple(sorted(rng.uniform(-0.6, 0.5, 2)))
+        sc = scene(body=body, blade=[a.tolist(), b.tolist()] if i % 3 else [a.tolist()])
+        corners, axes = _point_hulls(pts, 0.0)
+        np.testing.assert_array_equal(classify_hulls(corners, axes, tip, sc)[0],
+                                      classify(pts, sc)[0])
+        corners, axes = _point_hulls(pts, 0.02)
+        grown = classify_hulls(corners, axes, tip, sc)[0] != FREE
+        assert not ((classify(pts, sc, tol=0.02)[0] != FREE) & ~grown).any()
+        assert not (grown & (classify(pts, sc, tol=0.02 * np.sqrt(2) + 1e-12)[0] == FREE)).any()
