@@ -17,8 +17,8 @@ geometry of each contact and then filtered by that test and by the joint limits 
 * E2 (eqs 7–9): as printed. With the elbow at relative angle φ to the line of x, the forearm
   turns counter-clockwise iff cross(e, x − e) = −ρ‖x‖ sin φ ≥ 0, i.e. φ ≤ 0: the printed
   φ ∈ [−φmax, 0] is exactly our branch (φ > 0 would need θ > π). The code nevertheless applies
-  the same branch test as for E3, and the tests check both signs. The surface is sampled
-  uniformly in the forearm's direction rather than in φ (see :func:`extension_forearm`).
+  the same branch test as for E3, and the tests check both signs. The surface is sampled both
+  in φ and in the forearm's direction (see :func:`extension_forearm`).
 * E3 (eqs 10–12): not as printed. Eq 12 takes one intersection x_e of the circle |e| = ρ with
   the circle |e − x| = β, and eq 11 patches the orientation with a factor sign(α). Both are
   artefacts of one fixed elbow branch: for a contact at distance d along the foil, x − e =
@@ -154,30 +154,43 @@ def extension_forearm(limb: Limb, x: FloatArray, n: int = 64, *,
     """E2(x), eqs 7–9: the forearm through x with the elbow at relative angle φ ∈ [−φmax, 0]
     to the line of x (eq 9's φmax).
 
-    Grid ``(2 roots, n γ, n α)``. The points of eq 8 are sampled uniformly in the forearm's
-    direction γ, not in φ: for x near the elbow the hand of eq 8 swings round fast in φ. For a
-    direction u(γ), the elbow e = x − λu lies on |e| = ρ for λ = x·u ± sqrt((x·u)² − ‖x‖² + ρ²),
-    kept when 0 ≤ λ ≤ l; the hand is e + l u (eq 8). The relative angle of e is then restricted
-    to the printed [−φmax, 0]; with ``both_signs`` it is not, and the branch test alone drops
+    Grid ``(3, n, n α)``: row 0 samples eq 8 uniformly in φ; rows 1–2 sample the same set
+    uniformly in the forearm's direction γ (the two roots below), because for x near the elbow
+    the hand of eq 8 swings round fast in φ, while in γ it moves fast where the two roots meet
+    — together they cover E2 evenly. For a direction u(γ), the elbow e = x − λu lies on
+    |e| = ρ for λ = x·u ± sqrt((x·u)² − ‖x‖² + ρ²), kept when 0 ≤ λ ≤ l; the hand is e + l u.
+    With ``both_signs`` the printed range φ ≤ 0 is not imposed and the branch test alone drops
     φ > 0 (used by the tests to show that the printed range is the whole of our branch).
     """
     rho, ell = limb.upper_arm, limb.forearm
     r = float(np.hypot(*x))
+    psi = np.arctan2(x[1], x[0])
+    alpha = np.broadcast_to(np.linspace(*limb.wrist_range, n)[None, None, :], (3, n, n))
+    # eq 8 over φ ∈ [−φmax, 0] (or [−φmax, φmax])
+    cos_max = np.clip((rho**2 + r**2 - ell**2) / (2 * rho * max(r, 1e-300)), -1.0, 1.0)
+    pmax = float(np.arccos(cos_max))  # eq 9
+    rel = np.linspace(-pmax, pmax if both_signs else 0.0, n)
+    e_phi = rho * np.stack([np.cos(psi + rel), np.sin(psi + rel)], axis=-1)  # ρ M (cos φ, sin φ)
+    lam_phi = np.linalg.norm(x - e_phi, axis=-1)  # λ_x(φ) of eq 8
+    h_phi = e_phi + ell * (x - e_phi) / np.where(lam_phi > 0, lam_phi, 1.0)[:, None]
+    ok_phi = (lam_phi > 0) & (lam_phi <= ell * (1 + 1e-12))
+    # the same set over the forearm's direction γ
     gamma = np.linspace(-np.pi, np.pi, n)[:, None]
-    alpha = np.broadcast_to(np.linspace(*limb.wrist_range, n)[None, None, :], (2, n, n))
     u = np.concatenate([np.cos(gamma), np.sin(gamma)], axis=-1)  # (n, 2)
     xu = u @ x
     disc = xu**2 - r**2 + rho**2
     root = np.sqrt(np.maximum(disc, 0.0))
     lam = np.stack([xu - root, xu + root])  # (2, n)
-    elbow = x - lam[..., None] * u
-    hand = elbow + ell * u
-    candidate = (disc >= 0) & (lam >= 0) & (lam <= ell * (1 + 1e-12))
+    e_gam = x - lam[..., None] * u
+    h_gam = e_gam + ell * u
+    ok_gam = (disc >= 0) & (lam >= 0) & (lam <= ell * (1 + 1e-12))
+    elbow = np.concatenate([e_phi[None], e_gam])  # (3, n, 2)
+    hand = np.concatenate([h_phi[None], h_gam])
+    candidate = np.concatenate([ok_phi[None], ok_gam]) & (r > 0)
     if not both_signs:
-        psi = np.arctan2(x[1], x[0])
-        rel = np.angle(np.exp(1j * (np.arctan2(elbow[..., 1], elbow[..., 0]) - psi)))
-        candidate &= rel <= 1e-12
-    expand = (2, n, n)
+        rel_e = np.angle(np.exp(1j * (np.arctan2(elbow[..., 1], elbow[..., 0]) - psi)))
+        candidate &= rel_e <= 1e-12
+    expand = (3, n, n)
     return _finish(limb, "forearm", np.broadcast_to(elbow[:, :, None, :], expand + (2,)),
                    np.broadcast_to(hand[:, :, None, :], expand + (2,)), alpha,
                    np.broadcast_to(candidate[:, :, None], expand))

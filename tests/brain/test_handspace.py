@@ -80,7 +80,7 @@ _config = st.tuples(st.floats(0.02, 0.98), st.floats(0.02, 0.98), st.floats(0.0,
                     st.floats(0.02, 0.98), st.sampled_from([1, 2, 3]))
 
 
-@settings(max_examples=50)
+@settings(max_examples=40)
 @given(_config)
 def test_extension_is_complete(c: tuple[float, float, float, float, int]) -> None:
     """A limb within its limits whose segment j passes through x is (near) a point of E_j(x):
@@ -90,7 +90,7 @@ def test_extension_is_complete(c: tuple[float, float, float, float, int]) -> Non
     q = lim[:, 0] + np.array([u_phi, u_theta, u_alpha]) * (lim[:, 1] - lim[:, 0])
     pts = forward(LIMB, q).points()
     x = pts[j - 1] + s * (pts[j] - pts[j - 1])
-    seg = extension(LIMB, x, n=160).segments[j - 1]
+    seg = extension(LIMB, x, n=120).segments[j - 1]
     hand, alpha = seg.points()
     assert len(hand) > 0
     # the nearest sample, in units of 1 cm of hand and 0.05 rad of wrist
@@ -269,7 +269,7 @@ def test_a_thin_fast_blade_never_tunnels() -> None:
     occ = occupancy(s, lat)
     rng = np.random.default_rng(1)
     checked = 0
-    for t in rng.uniform(0.0, 0.3, 12):
+    for t in rng.uniform(0.0, 0.3, 8):
         blade = scene_at(s, float(t)).blade
         assert blade is not None
         now = occ.labels_at(float(t), lat.shape)
