@@ -65,10 +65,19 @@ def _piece_hits(kind: int, x0: float, y0: float, x1: float, y1: float,
     # a world bounding box that misses the object's skips the exact test (same result)
     if aabb[p, 0] > ox1 or aabb[p, 1] < ox0 or aabb[p, 2] > oy1 or aabb[p, 3] < oy0:
         return False
+    if kind == 2:
+        # a corner of the hull inside the rectangle: they meet (the test below agrees)
+        for i in range(8):
+            cx, cy = hull[p, i, 0], hull[p, i, 1]
+            if x0 <= cx <= x1 and y0 <= cy <= y1:
+                return True
     nv = 1 if kind == 0 else (2 if kind == 1 else 4)
     n_axes = axes.shape[1]
     extra_axes = 0 if kind == 0 else (1 if kind == 1 else 2)
-    for a in range(n_axes + extra_axes):
+    for b in range(n_axes + extra_axes):
+        # the object's own axes first: a long thin blade is most often separated along its
+        # normal (the order does not change the result)
+        a = (b + n_axes) % (n_axes + extra_axes)
         if a < n_axes:
             ax, ay = axes[p, a, 0], axes[p, a, 1]
         elif kind == 1:

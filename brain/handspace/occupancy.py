@@ -23,7 +23,8 @@ elbow). The bound is sampled, not proved: the tests check it against the analyti
 against brute force with fine time sub-sampling.
 
 Time is sampled at t_n = t_from + n·dt, n = 0 … N (t_N = horizon) with
-dt ≤ MOTION_FRACTION·cell_m / v_max, v_max = :meth:`Scenario.max_object_speed`: within
+dt ≤ MOTION_FRACTION·cell_m / v_max, v_max from :func:`object_speed` (the objects present then)
+— at most DT_MAX: within
 [t_n − dt/2, t_n + dt/2] no object point moves more than v_max·dt/2 ≤ cell_m/4 from where it is
 at t_n, and every hull is grown by that distance on every side. A blade present at any time of
 the window (its window of presence overlaps it) is taken as present, at its position at the
@@ -274,19 +275,48 @@ def _check_lattice(scenario: Scenario, lattice: Lattice) -> None:
         raise ValueError(f"lattice: built for {lattice.limb}, the scenario's limb is {limb}")
 
 
-def time_step(scenario: Scenario, lattice: Lattice, span: float) -> tuple[float, int]:
-    """``(dt s, N)``: the step of the time samples over ``span`` s and their number minus one."""
-    v = scenario.max_object_speed()
+def object_speed(scenario: Scenario, t_from: float = 0.0, horizon: float | None = None,
+                 parry_time: float | None = None) -> float:
+    """Upper bound of the speed (m/s) of any object point present between ``t_from`` and
+    ``horizon``: :meth:`Scenario.max_object_speed` without the blade when it is out of the
+    plane all that time (a chained map after a parry), and without the body's own motion when
+    the body follows only its reaction to the parry."""
+    end = scenario.horizon_s if horizon is None else horizon
+    objs = scenario.objects
+    best = 0.0
+    win = _blade_window(scenario, parry_time)
+    # a blade present at a single instant of [t_from, horizon] (parried at t_from) is drawn at
+    # its exact position there (:func:`window_scenes`): it needs no allowance for motion
+    if objs.blade is not None and objs.blade.motion is not None and win is not None \
+            and win[0] < end and win[1] > t_from:
+        pivot = np.asarray(objs.blade.motion.pivot_m)
+        reach = max(float(np.hypot(*(np.asarray(p) - pivot))) for p in objs.blade.points_m)
+        best = max(best, objs.blade.motion.max_speed(reach))
+    motions = [scenario.after_parry.body_motion if parry_time is not None else None]
+    if parry_time is None or t_from < parry_time or scenario.after_parry.body_motion is None:
+        motions.append(objs.body.motion if objs.body is not None else None)
+    for motion in motions:
+        if motion is not None:
+            best = max(best, motion.max_speed(0.0))
+    return best
+
+
+def time_step(scenario: Scenario, lattice: Lattice, span: float, t_from: float = 0.0,
+              parry_time: float | None = None) -> tuple[float, int]:
+    """``(dt s, N)``: the step of the time samples over ``span`` s from ``t_from`` and their
+    number minus one (:func:`object_speed` sets it)."""
+    v = object_speed(scenario, t_from, t_from + span, parry_time)
     target = DT_MAX if v == 0 else min(DT_MAX, MOTION_FRACTION * lattice.cell_m / v)
     n = max(1, math.ceil(span / target - 1e-9))
     return span / n, n
 
 
 def sample_times(scenario: Scenario, lattice: Lattice, t_from: float, horizon: float,
-                 dt: float | None = None) -> tuple[NDArray[np.float64], float]:
+                 dt: float | None = None, parry_time: float | None = None
+                 ) -> tuple[NDArray[np.float64], float]:
     """``(times (N + 1,) s, dt s)``: the time samples t_n = t_from + n·dt of :func:`occupancy`,
     the last one exactly ``horizon``; ``dt`` by default from :func:`time_step`."""
-    step, n = time_step(scenario, lattice, horizon - t_from)
+    step, n = time_step(scenario, lattice, horizon - t_from, t_from, parry_time)
     if dt is not None:
         if not (dt > 0 and dt <= step * (1 + 1e-9)):
             raise ValueError(f"dt: {dt} s must be positive and at most {step:.4g} s, the step "
@@ -340,9 +370,9 @@ def occupancy(scenario: Scenario, lattice: Lattice, *, parry_time: float | None 
     end = scenario.horizon_s if horizon is None else float(horizon)
     if not (math.isfinite(t_from) and math.isfinite(end) and end > t_from):
         raise ValueError(f"horizon: {end} s must be a finite time after t_from = {t_from} s")
-    times, step = sample_times(scenario, lattice, t_from, end, dt)
+    times, step = sample_times(scenario, lattice, t_from, end, dt, parry_time)
     half = step / 2
-    extra = scenario.max_object_speed() * half
+    extra = object_speed(scenario, t_from, end, parry_time) * half
     geo = cell_geometry(lattice)
     sc = pack_scenes(window_scenes(scenario, times, half, parry_time))
     hull, aabb = geo.grown(extra)

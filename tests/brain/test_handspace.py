@@ -10,7 +10,13 @@ from hypothesis import strategies as st
 
 from brain.handspace import cell_geometry, extension, labels_at, occupancy, segment_through
 from brain.handspace.extension import extension_foil, extension_forearm
-from brain.handspace.occupancy import pack_scenes, sample_times, time_step, window_scenes
+from brain.handspace.occupancy import (
+    object_speed,
+    pack_scenes,
+    sample_times,
+    time_step,
+    window_scenes,
+)
 from brain.lattice import ATTACK, BLOCK, DEFENCE, FREE, HIT, OUTSIDE, Lattice
 from protocol.kinematics import Limb, check_joint_limits, forward, inverse
 from protocol.scenario import Scenario, load_scenario, parse_scenario, scene_at
@@ -200,9 +206,9 @@ def _check_against_reference(s: Scenario, lat: Lattice, parry_time: float | None
                              t_from: float) -> None:
     occ = occupancy(s, lat, parry_time=parry_time, t_from=t_from)
     geo = cell_geometry(lat)
-    times, dt = sample_times(s, lat, t_from, s.horizon_s)
+    times, dt = sample_times(s, lat, t_from, s.horizon_s, parry_time=parry_time)
     n = len(times) - 1
-    extra = s.max_object_speed() * dt / 2
+    extra = object_speed(s, t_from, s.horizon_s, parry_time) * dt / 2
     scenes = window_scenes(s, times, dt / 2, parry_time)
     assert len(pack_scenes(scenes).times) == n + 1
     seen = set()
@@ -239,7 +245,7 @@ def test_second_order_occupancy_after_a_parry() -> None:
     tp = 0.4
     _check_against_reference(s, lat, tp, tp)
     occ = occupancy(s, lat, parry_time=tp, t_from=tp)
-    _, dt = sample_times(s, lat, tp, s.horizon_s)
+    _, dt = sample_times(s, lat, tp, s.horizon_s, parry_time=tp)
     # the parried blade leaves the plane at once: parries and hits end with the first window
     blade = np.isin(occ.label, [DEFENCE, HIT])
     assert blade.any() and (occ.t_end[blade] <= tp + dt / 2 + 1e-12).all()
@@ -286,13 +292,18 @@ def test_a_thin_fast_blade_never_tunnels() -> None:
         assert (occ.labels_at(float(t), lat.shape).ravel()[geo.cells][fine] != FREE).all()
 
 
-def test_the_time_step_follows_the_fastest_object() -> None:
+def test_the_time_step_follows_the_fastest_object_present() -> None:
     lat = Lattice(LIMB, 12, 10)
     slow, fast = _fast_blade(2.0), _fast_blade(12.0)
     dt_slow, _ = time_step(slow, lat, 0.3)
     dt_fast, _ = time_step(fast, lat, 0.3)
     assert dt_fast * fast.max_object_speed() <= 0.5 * lat.cell_m * (1 + 1e-9)
     assert dt_fast < dt_slow
+    # after a parry the blade leaves: a chained map samples at the body's pace
+    s = load_scenario(CONFIG / "scenarios" / "parry-riposte.yaml")
+    assert object_speed(s) == s.max_object_speed() == pytest.approx(1.0)
+    assert object_speed(s, 0.5, None, parry_time=0.5) == pytest.approx(0.05 / 0.3)
+    assert object_speed(s, 0.1, None, parry_time=0.5) == pytest.approx(1.0)
 
 
 # ----------------------------------------------------------------------- contact classes
