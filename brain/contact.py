@@ -1,8 +1,10 @@
 """Contacts between the limb and the scene in the workspace, classified as in SPEC section 4.
 
 This is the exact, plain-NumPy geometry: distances between segments and rectangles in the
-plane. It is the reference that the rasterised occupancy is tested against, and what verifies
-trajectories in continuous time.
+plane (:func:`classify`), what verifies trajectories in continuous time. The rasterised
+occupancy inflates each piece of the limb (:func:`pieces`) into the convex set it sweeps over a
+cell; :func:`classify_hulls` is the plain-NumPy reference for that test (separating axes), with
+the same classes and priority, and the numba kernels are tested against it.
 
 | label   | contact |
 | ------- | ------- |
