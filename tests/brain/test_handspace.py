@@ -8,7 +8,14 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from brain.handspace import cell_geometry, extension, labels_at, occupancy, segment_through
+from brain.handspace import (
+    cell_geometry,
+    extension,
+    extension_of_shape,
+    labels_at,
+    occupancy,
+    segment_through,
+)
 from brain.handspace.extension import extension_foil, extension_forearm
 from brain.handspace.occupancy import (
     object_speed,
@@ -363,3 +370,17 @@ def test_bad_arguments_name_the_field() -> None:
         occupancy(s, lat, t_from=0.5, horizon=0.2)
     with pytest.raises(ValueError, match="lattice: "):
         occupancy(s, Lattice(ROBOT, 8, 6))
+
+
+@pytest.mark.parametrize("shape,points", [("segment", [[0.35, -0.3], [0.5, 0.2]]),
+                                          ("rect", [[0.4, -0.1], [0.55, 0.05]])])
+def test_shapes_extend_by_their_boundary(shape: str, points: list[list[float]]) -> None:
+    lat = Lattice(LIMB, 10, 8)
+    s = _scenario({"obstacles": [{"shape": shape, "points_m": points}]})
+    occupied = labels_at(s, lat, 0.0) == BLOCK
+    hand, alpha = extension_of_shape(LIMB, shape, np.array(points), spacing=0.01, n=40)
+    touched = _cells_of(lat, hand, alpha) & lat.feasible
+    assert touched.sum() > 20
+    assert not (touched & ~occupied).any()
+    hand, alpha = extension_of_shape(UNLIMITED, shape, np.array(points), spacing=0.01, n=40)
+    assert not (occupied & ~_dilate(_cells_of(lat, hand, alpha))).any()
