@@ -1,8 +1,10 @@
 """Numba kernels of the rasterised occupancy: one cell against one scene instant.
 
 Three tiers (STYLE.md): :func:`classify_cell` (kernel), :func:`label_grid` (parallel driver over
-cells, all time samples), :func:`count_runs` / :func:`fill_runs` (parallel drivers that merge
-samples into intervals). The typed, validated wrapper is :mod:`brain.handspace.occupancy`.
+cells, all time samples) and :func:`label_grid_coherent` (the same labels, skipping the tests
+that an object's speed rules out), :func:`count_runs` / :func:`fill_runs` (parallel drivers that
+merge samples into intervals), :func:`sweep_bounds` (the cell geometry's bounds). The typed,
+validated wrapper is :mod:`brain.handspace.occupancy`.
 
 Each piece of the limb at a cell is a convex hull of 8 corners (see
 :class:`brain.handspace.occupancy.CellGeometry`; grown for the time window by the caller), and
@@ -104,6 +106,57 @@ def _piece_hits(kind: int, x0: float, y0: float, x1: float, y1: float,
 
 
 @kernel
+def _piece_gap(kind: int, x0: float, y0: float, x1: float, y1: float,
+               hull: np.ndarray, axes: np.ndarray, aabb: np.ndarray, p: int) -> float:
+    """0 when the object meets the hull of piece p (exactly as :func:`_piece_hits`), else a
+    positive lower bound of the distance between them, m (the widest gap found on a
+    separating axis)."""
+    if kind == 2:
+        ox0, ox1, oy0, oy1 = x0, x1, y0, y1
+    else:
+        ox0, ox1 = min(x0, x1), max(x0, x1)
+        oy0, oy1 = min(y0, y1), max(y0, y1)
+    gx = max(aabb[p, 0] - ox1, ox0 - aabb[p, 1])
+    gy = max(aabb[p, 2] - oy1, oy0 - aabb[p, 3])
+    if gx > 0 or gy > 0:
+        # the bounding box is grown by at most a hair beyond the hull: still a lower bound
+        return max(gx, gy)
+    if _piece_hits(kind, x0, y0, x1, y1, hull, axes, aabb, p):
+        return 0.0
+    # separated: the widest gap over the candidate axes, each normalised
+    nv = 1 if kind == 0 else (2 if kind == 1 else 4)
+    n_axes = axes.shape[1]
+    extra_axes = 0 if kind == 0 else (1 if kind == 1 else 2)
+    best = 0.0
+    for a in range(n_axes + extra_axes):
+        if a < n_axes:
+            ax, ay = axes[p, a, 0], axes[p, a, 1]
+        elif kind == 1:
+            ax, ay = -(y1 - y0), x1 - x0
+        elif a == n_axes:
+            ax, ay = 1.0, 0.0
+        else:
+            ax, ay = 0.0, 1.0
+        norm = np.sqrt(ax * ax + ay * ay)
+        if norm == 0:
+            continue
+        lo = hi = hull[p, 0, 0] * ax + hull[p, 0, 1] * ay
+        for i in range(1, 8):
+            d = hull[p, i, 0] * ax + hull[p, i, 1] * ay
+            lo = min(lo, d)
+            hi = max(hi, d)
+        vx, vy = _vertex(kind, 0, x0, y0, x1, y1)
+        vlo = vhi = vx * ax + vy * ay
+        for i in range(1, nv):
+            vx, vy = _vertex(kind, i, x0, y0, x1, y1)
+            d = vx * ax + vy * ay
+            vlo = min(vlo, d)
+            vhi = max(vhi, d)
+        best = max(best, max(vlo - hi, lo - vhi) / norm)
+    return best
+
+
+@kernel
 def classify_cell(hull: np.ndarray, axes: np.ndarray, aabb: np.ndarray, tip_y: float,
                   blade: np.ndarray, n_blade: int, body: np.ndarray, has_body: bool,
                   obs_kind: np.ndarray, obs: np.ndarray) -> tuple[int, float]:
@@ -171,6 +224,94 @@ def label_grid(hull: np.ndarray, axes: np.ndarray, aabb: np.ndarray, tip_y: np.n
             lab, _ = classify_cell(hull[c], axes[c], aabb[c], tip_y[c], blade[s], n_blade[s],
                                    body[s], has_body[s], obs_kind, obs)
             out[c, s] = lab
+    return out
+
+
+@kernel
+def _skip(s: int, gap: float, step: float, n_samples: int) -> int:
+    """The last sample through which an object ``gap`` m away at sample s, moving at most
+    ``step`` m per sample, cannot touch: s + ⌊gap / step⌋, with a margin for round-off."""
+    g = gap * (1 - 1e-9) - 1e-12
+    if g <= 0:
+        return s
+    if step <= 0:
+        return n_samples
+    k = g / step
+    return s + int(min(k, float(n_samples)))
+
+
+@driver
+def label_grid_coherent(hull: np.ndarray, axes: np.ndarray, aabb: np.ndarray,
+                        blade: np.ndarray, n_blade: np.ndarray, body: np.ndarray,
+                        has_body: np.ndarray, obs_kind: np.ndarray, obs: np.ndarray,
+                        blade_step: float, body_step: float) -> np.ndarray:
+    """:func:`label_grid` with time coherence: an object found a gap G away from every piece
+    of a cell, and moving at most ``blade_step``/``body_step`` m between samples, is not tested
+    against that cell again for ⌊G / step⌋ samples (while it stays in the plane). The result
+    is the same; the steps must bound the motion between consecutive samples."""
+    n_cells, n_samples = hull.shape[0], n_blade.shape[0]
+    out = np.zeros((n_cells, n_samples), dtype=np.uint8)
+    for c in prange(n_cells):
+        blade_free_to = -1
+        body_free_to = -1
+        static = _FREE
+        for o in range(obs_kind.shape[0]):  # obstacles do not move: once per cell
+            k = obs_kind[o]
+            if k == 2:
+                x0, x1 = min(obs[o, 0, 0], obs[o, 1, 0]), max(obs[o, 0, 0], obs[o, 1, 0])
+                y0, y1 = min(obs[o, 0, 1], obs[o, 1, 1]), max(obs[o, 0, 1], obs[o, 1, 1])
+            else:
+                last = 0 if k == 0 else 1
+                x0, y0, x1, y1 = obs[o, 0, 0], obs[o, 0, 1], obs[o, last, 0], obs[o, last, 1]
+            for p in range(N_PIECES):
+                if _piece_hits(k, x0, y0, x1, y1, hull[c], axes[c], aabb[c], p):
+                    static = _BLOCK
+        for s in range(n_samples):
+            hit = defence = attack = block = False
+            if n_blade[s] == 0:
+                blade_free_to = -1  # out of the plane: no promise carries over
+            elif s > blade_free_to:
+                kind = 0 if n_blade[s] == 1 else 1
+                last = n_blade[s] - 1
+                bx0, by0 = blade[s, 0, 0], blade[s, 0, 1]
+                bx1, by1 = blade[s, last, 0], blade[s, last, 1]
+                gap = np.inf
+                for p in range(N_PIECES):
+                    g = _piece_gap(kind, bx0, by0, bx1, by1, hull[c], axes[c], aabb[c], p)
+                    if g == 0.0:
+                        if p < FOIL_FIRST:
+                            hit = True
+                        else:
+                            defence = True
+                    gap = min(gap, g)
+                if not (hit or defence):
+                    blade_free_to = _skip(s, gap, blade_step, n_samples)
+            if hit:
+                out[c, s] = _HIT
+                continue
+            if not has_body[s]:
+                body_free_to = -1
+            elif s > body_free_to:
+                gap = np.inf
+                for p in range(N_PIECES):
+                    g = _piece_gap(2, body[s, 0], body[s, 2], body[s, 1], body[s, 3], hull[c],
+                                   axes[c], aabb[c], p)
+                    if g == 0.0:
+                        if p == TIP_ZONE:
+                            attack = True
+                        else:
+                            block = True
+                    gap = min(gap, g)
+                if not (attack or block):
+                    body_free_to = _skip(s, gap, body_step, n_samples)
+            if defence:
+                out[c, s] = _DEFENCE
+            elif attack:
+                out[c, s] = _ATTACK
+            elif block:
+                out[c, s] = _BLOCK
+            else:
+                out[c, s] = static
     return out
 
 

@@ -29,7 +29,9 @@ dt ≤ MOTION_FRACTION·cell_m / v_max, v_max from :func:`object_speed` (the obj
 at t_n, and every hull is grown by that distance on every side. A blade present at any time of
 the window (its window of presence overlaps it) is taken as present, at its position at the
 nearest time it is. So the label computed at t_n holds, conservatively, over the closed window;
-runs of equal labels over consecutive samples merge into one closed interval
+the kernel skips the tests that an object's speed rules out (an object a gap G away from a
+cell's hulls cannot touch them for ⌊G / (v·dt)⌋ samples), which changes no label. Runs of equal
+labels over consecutive samples merge into one closed interval
 [t_a − dt/2, t_b + dt/2] clipped to [t_from, horizon] — intervals of different labels of one
 cell may share an end point.
 """
@@ -275,15 +277,14 @@ def _check_lattice(scenario: Scenario, lattice: Lattice) -> None:
         raise ValueError(f"lattice: built for {lattice.limb}, the scenario's limb is {limb}")
 
 
-def object_speed(scenario: Scenario, t_from: float = 0.0, horizon: float | None = None,
-                 parry_time: float | None = None) -> float:
-    """Upper bound of the speed (m/s) of any object point present between ``t_from`` and
-    ``horizon``: :meth:`Scenario.max_object_speed` without the blade when it is out of the
-    plane all that time (a chained map after a parry), and without the body's own motion when
-    the body follows only its reaction to the parry."""
+def object_speeds(scenario: Scenario, t_from: float = 0.0, horizon: float | None = None,
+                  parry_time: float | None = None) -> tuple[float, float]:
+    """``(blade, body)``: upper bounds of the speed (m/s) of the points of the blade and of the
+    body while they are in the plane between ``t_from`` and ``horizon`` (see
+    :func:`object_speed`)."""
     end = scenario.horizon_s if horizon is None else horizon
     objs = scenario.objects
-    best = 0.0
+    blade = body = 0.0
     win = _blade_window(scenario, parry_time)
     # a blade present at a single instant of [t_from, horizon] (parried at t_from) is drawn at
     # its exact position there (:func:`window_scenes`): it needs no allowance for motion
@@ -291,14 +292,34 @@ def object_speed(scenario: Scenario, t_from: float = 0.0, horizon: float | None 
             and win[0] < end and win[1] > t_from:
         pivot = np.asarray(objs.blade.motion.pivot_m)
         reach = max(float(np.hypot(*(np.asarray(p) - pivot))) for p in objs.blade.points_m)
-        best = max(best, objs.blade.motion.max_speed(reach))
+        blade = objs.blade.motion.max_speed(reach)
     motions = [scenario.after_parry.body_motion if parry_time is not None else None]
     if parry_time is None or t_from < parry_time or scenario.after_parry.body_motion is None:
         motions.append(objs.body.motion if objs.body is not None else None)
     for motion in motions:
         if motion is not None:
-            best = max(best, motion.max_speed(0.0))
-    return best
+            body = max(body, motion.max_speed(0.0))
+    return blade, body
+
+
+def object_speed(scenario: Scenario, t_from: float = 0.0, horizon: float | None = None,
+                 parry_time: float | None = None) -> float:
+    """Upper bound of the speed (m/s) of any object point present between ``t_from`` and
+    ``horizon``: :meth:`Scenario.max_object_speed` without the blade when it is out of the
+    plane all that time (a chained map after a parry), and without the body's own motion when
+    the body follows only its reaction to the parry."""
+    return max(object_speeds(scenario, t_from, horizon, parry_time))
+
+
+def _body_jumps(scenario: Scenario, t_from: float, end: float,
+                parry_time: float | None) -> bool:
+    """Whether the body jumps at the parry (a reaction script that does not start at offset
+    0): then no motion bound holds across that instant."""
+    react = scenario.after_parry.body_motion
+    if parry_time is None or react is None or not t_from < parry_time <= end:
+        return False
+    dx, dy, _ = react.pose(0.0)
+    return bool(dx != 0.0 or dy != 0.0)
 
 
 def time_step(scenario: Scenario, lattice: Lattice, span: float, t_from: float = 0.0,
@@ -376,8 +397,16 @@ def occupancy(scenario: Scenario, lattice: Lattice, *, parry_time: float | None 
     geo = cell_geometry(lattice)
     sc = pack_scenes(window_scenes(scenario, times, half, parry_time))
     hull, aabb = geo.grown(extra)
-    labels = _kernels.label_grid(hull, geo.axes, aabb, geo.tip_y, sc.blade, sc.n_blade, sc.body,
-                                 sc.has_body, sc.obs_kind, sc.obs)
+    if _body_jumps(scenario, t_from, end, parry_time):
+        labels = _kernels.label_grid(hull, geo.axes, aabb, geo.tip_y, sc.blade, sc.n_blade,
+                                     sc.body, sc.has_body, sc.obs_kind, sc.obs)
+    else:
+        # time coherence: an object far from a cell is not tested again until it can have
+        # come near (same labels, fewer tests)
+        v_blade, v_body = object_speeds(scenario, t_from, end, parry_time)
+        labels = _kernels.label_grid_coherent(hull, geo.axes, aabb, sc.blade, sc.n_blade,
+                                              sc.body, sc.has_body, sc.obs_kind, sc.obs,
+                                              v_blade * step, v_body * step)
     counts = _kernels.count_runs(labels)
     offsets = np.zeros(lattice.size + 1, dtype=np.int64)
     per_cell = np.zeros(lattice.size, dtype=np.int64)

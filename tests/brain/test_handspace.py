@@ -384,3 +384,26 @@ def test_shapes_extend_by_their_boundary(shape: str, points: list[list[float]]) 
     assert not (touched & ~occupied).any()
     hand, alpha = extension_of_shape(UNLIMITED, shape, np.array(points), spacing=0.01, n=40)
     assert not (occupied & ~_dilate(_cells_of(lat, hand, alpha))).any()
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_time_coherence_changes_no_label(seed: int) -> None:
+    """The coherent driver skips tests an object's speed rules out; the labels stay those of
+    the plain driver, sample for sample."""
+    from brain.handspace import _kernels
+    from brain.handspace.occupancy import object_speeds
+
+    s = _random_scenario(seed) if seed else _fast_blade(12.0)
+    lat = Lattice(LIMB, 10, 8)
+    geo = cell_geometry(lat)
+    times, dt = sample_times(s, lat, 0.0, s.horizon_s)
+    sc = pack_scenes(window_scenes(s, times, dt / 2))
+    hull, aabb = geo.grown(object_speed(s) * dt / 2)
+    plain = _kernels.label_grid(hull, geo.axes, aabb, geo.tip_y, sc.blade, sc.n_blade, sc.body,
+                                sc.has_body, sc.obs_kind, sc.obs)
+    v_blade, v_body = object_speeds(s)
+    coherent = _kernels.label_grid_coherent(hull, geo.axes, aabb, sc.blade, sc.n_blade,
+                                            sc.body, sc.has_body, sc.obs_kind, sc.obs,
+                                            v_blade * dt, v_body * dt)
+    np.testing.assert_array_equal(coherent, plain)
+    assert (plain != FREE).any()
