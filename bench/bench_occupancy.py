@@ -69,6 +69,7 @@ def main() -> None:
           f"({t_coh:.2f} s; skips tests ruled out by the objects' speeds, same labels)")
     print(f"  NumPy reference    {ref_rate / 1e6:8.3f} M cell·time/s  "
           f"({len(sub)} samples in {t_ref:.2f} s)")
-    print(f"  ratio {numba_rate / ref_rate:.0f}x; cell geometry (once per lattice) "
+    print(f"  ratio {numba_rate / ref_rate:.0f}x (coherent "
+          f"{n_cells * n_t / t_coh / ref_rate:.0f}x); cell geometry (once per lattice) "
           f"{t_geo:.2f} s; occupancy() total {t_occ:.2f} s; after a parry at 0.4 s "
           f"(parry_time = t_from = 0.4) {t_m2:.2f} s")
