@@ -11,7 +11,12 @@ import sys
 
 import numpy as np
 
-MODULES = ["bench.bench_kinematics", "bench.bench_server", "bench.bench_dynamixel"]
+MODULES = [
+    "bench.bench_kinematics",
+    "bench.bench_occupancy",
+    "bench.bench_server",
+    "bench.bench_dynamixel",
+]
 
 
 def main() -> int:
