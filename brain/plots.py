@@ -161,7 +161,6 @@ def chain_animation(scenario, limb: Limb, trajectory, parry_time: float | None, 
     return path
 
 
-def _save(fig, path: Path) -> Path:  # type: ignore[no-untyped-def]
 # ---------------------------------------------------------------------------- scenes
 
 LABEL_COLOURS = {1: "tab:green", 2: "tab:blue", 3: "tab:red", 4: "tab:grey"}
@@ -292,6 +291,13 @@ def extension_figure(limb: Limb, x: ArrayLike, path: Path, n: int = 48, title: s
     ax3.set_title("E(x) = E1 ∪ E2 ∪ E3")
     if title:
         fig.suptitle(title)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def _save(fig, path: Path) -> Path:  # type: ignore[no-untyped-def]
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
