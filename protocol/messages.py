@@ -317,6 +317,8 @@ class TelemetryJoint(_Output):
     voltage_v: float | None = None
     temperature_c: float | None = None
     error: str | None = None
+    fault: str | None = Field(
+        default=None, description="why the joint refuses commands, if it does")
 
 
 class Telemetry(_Output):

@@ -177,6 +177,9 @@ class Controller:
         self.tick_periods: deque[float] = deque(maxlen=LOOP_STATS_TICKS)
         self.torque = dict.fromkeys(JOINT_NAMES, True)
         self.faults: dict[str, str] = {}
+        # the backend halts the whole arm while any joint is faulted (real servos): every
+        # motion is refused then, not only the faulted joint's
+        self.fault_halts_arm = False
         self.loop_error: str | None = None
         # the scene clock and contacts (virtual mode), set once the backend exists
         self.scene: SceneRunner | None = None
@@ -266,7 +269,7 @@ class Controller:
         joints = [TelemetryJoint(name=n, position_rad=r.position_rad,
                                  velocity_rad_s=r.velocity_rad_s, load=r.load,
                                  voltage_v=r.voltage_v, temperature_c=r.temperature_c,
-                                 error=r.error)
+                                 error=r.error, fault=r.fault)
                   for n, r in snap.readings.items()]
         return Telemetry(t_s=snap.t_s, wall_time_s=snap.wall_time_s, step=snap.step,
                          joints=joints, hand_m=snap.links.hand_m, tip_m=snap.links.tip_m,
@@ -320,6 +323,11 @@ class Controller:
             name = JOINT_NAMES[i]
             if name in self.faults:
                 raise JointFault(name, self.faults[name])
+        if self.fault_halts_arm and self.faults:
+            name, reason = next(iter(self.faults.items()))
+            raise JointFault(name, f"{reason} (the arm is halted until it recovers)")
+        for i in joints:
+            name = JOINT_NAMES[i]
             if not self.torque[name]:
                 raise Conflict(name, f"torque is off: PUT /v1/joints/{name}/torque "
                                "{\"enabled\": true} first")
@@ -351,7 +359,12 @@ class Controller:
         i = joint_index(name)
 
         def apply(backend: Backend) -> None:
-            backend.set_torque(name, enabled)
+            try:
+                backend.set_torque(name, enabled)
+            except BaseException:
+                with self._lock:
+                    self.torque[name] = was
+                raise
             snap = self._read_state(backend)  # so that the answer shows the new state
             if enabled:
                 with self._lock:
@@ -362,6 +375,7 @@ class Controller:
         with self._api():
             if name in self.faults and enabled:
                 raise JointFault(name, self.faults[name])
+            was = self.torque[name]
             self.torque[name] = enabled
             if not enabled:
                 self.moves.pop(i, None)
@@ -576,9 +590,14 @@ class Controller:
     def _run(self) -> None:
         try:
             self._backend = self._factory(self.settings)
+            self.fault_halts_arm = self._backend.fault_halts_arm
             if self._backend.scene_host() is not None:
                 self.scene = SceneRunner()
-            self._read_state(self._backend)
+            first = self._read_state(self._backend)
+            with self._lock:
+                # start from where the arm is (a real arm is not at home when switched on)
+                self.goal = np.clip([first.readings[n].position_rad for n in JOINT_NAMES],
+                                    self.lower, self.upper)
         except BaseException as err:  # report it to start() and end the thread
             self._start_error = err
             self._started.set()
@@ -746,6 +765,10 @@ class Controller:
                 self.moves.pop(i, None)
                 if self.active is not None and self.active.state == "running":
                     self._finish(self.active, "failed", f"{name}: joint fault: {reason}")
+                elif self.fault_halts_arm:
+                    self._halt()
+        for name in self.faults.keys() - faults.keys():
+            log.warning("joint %s recovered", name)
         self.faults = faults
 
     def _track(self, snap: Snapshot, target: FloatArray) -> None:

@@ -68,6 +68,10 @@ class Backend(ABC):
 
     #: joint names, in the order (shoulder, elbow, wrist)
     joint_names: tuple[str, ...]
+    #: True where a fault of one joint halts the whole arm (the Dynamixel driver holds every
+    #: servo and refuses goals): the controller then refuses every motion while a joint is
+    #: faulted, not only the faulted joint's
+    fault_halts_arm: bool = False
 
     @abstractmethod
     def read(self) -> dict[str, JointReading]:

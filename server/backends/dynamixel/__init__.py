@@ -1,8 +1,10 @@
 """Robot mode: the limb's Dynamixel servos over ROBOTIS dynamixel-sdk.
 
-``control_tables`` holds the registers and units of each model as data; ``bus`` the driver.
+``control_tables`` holds the registers and units of each model as data; ``bus`` the driver;
+``backend`` puts the driver behind the Avatar's ``Backend`` interface.
 """
 
+from server.backends.dynamixel.backend import DynamixelBackend
 from server.backends.dynamixel.bus import (
     BusFaultError,
     DynamixelBus,
@@ -11,4 +13,5 @@ from server.backends.dynamixel.bus import (
     ServosMissingError,
 )
 
-__all__ = ["BusFaultError", "DynamixelBus", "DynamixelError", "JointState", "ServosMissingError"]
+__all__ = ["BusFaultError", "DynamixelBackend", "DynamixelBus", "DynamixelError", "JointState",
+           "ServosMissingError"]

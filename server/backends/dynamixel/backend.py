@@ -1,0 +1,132 @@
+"""Robot mode behind the Avatar's :class:`~server.backends.base.Backend` interface.
+
+:class:`DynamixelBackend` puts :class:`~server.backends.dynamixel.bus.DynamixelBus` under the
+control loop. One tick of the loop is one cycle on the bus: ``write_goals`` is one Sync Write
+of the goals, ``read`` one group read of the telemetry (see the driver); :meth:`step` adds
+nothing, so the rate the loop reaches is what the bus and the driver allow.
+
+Faults are the driver's: a joint whose servo times out, answers corrupted packets or reports a
+hardware error is reported with ``JointReading.fault`` (``"servo id 54: overload"``); while any
+joint is faulted the driver holds the whole arm where it is and refuses goals. The backend
+therefore sets :attr:`DynamixelBackend.fault_halts_arm`: the controller refuses every motion
+with 503 naming the faulted joint, instead of accepting commands the bus would drop. The
+driver probes faulted servos on every read and reopens a vanished port; when the servo answers
+again the fault clears and commands are accepted again.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+from protocol.settings import Settings
+from server.backends.base import Backend, BackendError, JointFault, JointReading
+from server.backends.dynamixel.bus import (
+    BusFaultError,
+    DynamixelBus,
+    DynamixelError,
+    JointState,
+)
+
+
+class DynamixelBackend(Backend):
+    """The limb's servos on the bus of ``settings.bus``.
+
+    At creation the port is opened, every configured id pinged and every servo's torque
+    switched on, holding where it is (the controller starts from the joints' present
+    positions).
+
+    Args:
+        settings: robot-mode settings (``bus`` and a ``servo`` for every joint).
+        reconnect_interval_s: least time between two attempts to reopen a vanished port.
+
+    Raises:
+        BackendError: the settings lack the bus or a servo, the port cannot be opened, some
+            servos do not answer the ping (the message lists them) or refuse torque.
+    """
+
+    fault_halts_arm = True
+
+    def __init__(self, settings: Settings, *, reconnect_interval_s: float = 0.5) -> None:
+        try:
+            self.bus = DynamixelBus(settings, reconnect_interval_s=reconnect_interval_s)
+        except ValueError as err:
+            raise BackendError(str(err)) from None
+        self.joint_names = self.bus.joint_names
+        self._ids = {name: js.servo.id for name, js in settings.joints.items()
+                     if js.servo is not None}
+        self._closed = False
+        try:
+            self.bus.open()
+        except DynamixelError as err:
+            raise BackendError(str(err)) from None
+        try:
+            for name in self.joint_names:
+                self.bus.set_torque(name, True)
+        except DynamixelError as err:
+            self.bus.close()
+            raise BackendError(f"torque on at start: {err}") from None
+        # a servo that does not answer keeps its last known position
+        home = dict(zip(self.joint_names, settings.home(), strict=True))
+        self._last: dict[str, tuple[float, bool]] = {n: (home[n], True)
+                                                     for n in self.joint_names}
+        self.read()
+
+    # -- Backend ---------------------------------------------------------------------------
+
+    def read(self) -> dict[str, JointReading]:
+        """One telemetry cycle; never raises for bus faults (they are in ``fault``)."""
+        return {name: self._reading(state) for name, state in self.bus.read_state().items()}
+
+    def write_goals(self, goals_rad: Mapping[str, float],
+                    speeds_rad_s: Mapping[str, float]) -> None:
+        """One Sync Write. Nothing is written while a joint is faulted: the driver holds the
+        arm, and the fault reaches the controller through :meth:`read`."""
+        if not goals_rad or self.bus.faults():
+            return
+        speeds = {n: v for n, v in speeds_rad_s.items() if n in goals_rad}
+        try:
+            self.bus.write_goals(goals_rad, speeds)
+        except BusFaultError:
+            pass  # a fault that appeared during the write: the next read reports it
+
+    def set_torque(self, name: str, enabled: bool) -> None:
+        try:
+            self.bus.set_torque(name, enabled)
+        except BusFaultError as err:
+            reason = err.faults.get(name) or str(err)
+            raise JointFault(name, self._reason(name, reason)) from None
+
+    def step(self) -> None:
+        """Nothing: the cycle's bus traffic is the goals' write and the telemetry read."""
+
+    def close(self) -> None:
+        """Halt (goal := present position, torque stays on: the arm does not drop), then
+        release the port. Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self.bus.is_open:
+                self.bus.halt()
+        finally:
+            self.bus.close()
+
+    # -- internals -------------------------------------------------------------------------
+
+    def _reason(self, name: str, fault: str) -> str:
+        """``"elbow (id 54): overload"`` → ``"servo id 54: overload"`` (the API puts the
+        joint's name in front)."""
+        label = f"{name} (id {self._ids[name]}): "
+        return f"servo id {self._ids[name]}: {fault.removeprefix(label)}"
+
+    def _reading(self, s: JointState) -> JointReading:
+        last_q, last_torque = self._last[s.name]
+        q = last_q if s.position_rad is None else s.position_rad
+        torque = last_torque if s.torque_enabled is None else s.torque_enabled
+        self._last[s.name] = (q, torque)
+        return JointReading(
+            position_rad=q,
+            velocity_rad_s=0.0 if s.velocity_rad_s is None else s.velocity_rad_s,
+            torque_enabled=torque, load=s.load, voltage_v=s.voltage_v,
+            temperature_c=s.temperature_c, error=", ".join(s.errors) or None,
+            fault=None if s.fault is None else self._reason(s.name, s.fault))
