@@ -3,7 +3,9 @@
     avatar-server [--settings FILE] [--host H] [--port P] [--check]
 
 The settings come from ``--settings``, else ``$AVATAR_SETTINGS``, else ``config/virtual.toml``.
-A bad settings file prints one message and exits with status 2.
+A bad settings file prints one message and exits with status 2; so does robot mode when the
+servo bus cannot be opened or a configured servo does not answer its ping (the message lists
+the missing ids).
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import sys
 from collections.abc import Sequence
 
 from protocol.errors import SettingsError
-from protocol.settings import load_settings, resolve_settings_path
+from protocol.settings import Settings, load_settings, resolve_settings_path
 
 # uvicorn's sans-I/O WebSocket implementation: the current websockets API, no deprecated
 # legacy module.
@@ -36,6 +38,19 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--log-level", default="info",
                         choices=["critical", "error", "warning", "info", "debug"])
     return parser
+
+
+def probe_bus(settings: Settings) -> str | None:
+    """Open the servo bus, ping every configured id and close it again: the reason it cannot
+    be used (the port, the missing ids), or None. Done before serving, so that a missing servo
+    is one message rather than a failed start-up inside the web server."""
+    from server.backends.dynamixel import DynamixelBus, DynamixelError
+
+    try:
+        with DynamixelBus(settings):
+            return None
+    except (DynamixelError, ValueError) as err:
+        return str(err)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -71,6 +86,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BackendError as err:
         print(f"avatar-server: error: {err}", file=sys.stderr)
         return 2
+    if settings.avatar.mode == "robot":
+        problem = probe_bus(settings)
+        if problem is not None:
+            print(f"avatar-server: error: {problem}", file=sys.stderr)
+            return 2
 
     # the control thread shares the GIL with the web server's: hand it over sooner than the
     # default 5 ms when the loop wakes for its tick (see the README's benchmark)
