@@ -17,6 +17,7 @@ from fastapi import FastAPI
 
 from protocol.settings import Settings, parse_settings
 from server.backends import Backend, create_backend
+from server.backends.dynamixel import DynamixelBackend
 from server.backends.dynamixel.bus import DynamixelBus
 from server.backends.dynamixel.control_tables import control_table, rad_to_ticks
 from server.controller import Controller
@@ -91,13 +92,28 @@ def with_avatar(settings: Settings, **avatar: Any) -> Settings:
 
 class Avatar(str):
     """The base URL of a running Avatar (``http://127.0.0.1:PORT``), carrying its app so that a
-    test can check the simulator itself (through ``app.state.controller.call``)."""
+    test can check the simulator itself (through ``app.state.controller.call``), and in robot
+    mode the emulated bus it drives."""
 
     app: FastAPI
+    emulator: DxlBusEmulator | None = None
 
     def controller(self) -> Controller:
         controller: Controller = self.app.state.controller
         return controller
+
+    @property
+    def settings(self) -> Settings:
+        settings: Settings = self.app.state.settings
+        return settings
+
+    def tolerance_rad(self, joint: str) -> float:
+        """How close a joint comes to its goal: 2 mRad, or 1.5 ticks of its servo (an AX-12
+        tick is 5.1 mrad)."""
+        servo = getattr(self.settings.joints, joint).servo
+        if self.settings.avatar.mode == "virtual" or servo is None:
+            return 2e-3
+        return max(2e-3, 1.5 * control_table(servo.model).rad_per_tick)
 
 
 @contextmanager
@@ -126,6 +142,39 @@ def run_avatar(settings: Settings,
     finally:
         server.should_exit = True
         thread.join(timeout=20)
+
+
+#: The backends the API tests run over: PyBullet, and the Dynamixel backend on the emulated bus
+#: with either protocol (1.0: MX-28, MX-28, AX-12 as poppy-torso.toml; 2.0: 3 × XM430-W350).
+BACKENDS = ("virtual", "dynamixel-1.0", "dynamixel-2.0")
+
+
+@contextmanager
+def run_robot_avatar(protocol: float, **avatar: Any) -> Iterator[Avatar]:
+    """An Avatar in robot mode (poppy-torso.toml, real time) driving an emulated bus; the
+    :class:`Avatar` carries the emulator."""
+    with emulator_for(dxl_settings_for(protocol)) as emu:
+        settings = with_avatar(dxl_settings_for(protocol, emu.port), **avatar)
+
+        def factory(s: Settings) -> Backend:
+            return DynamixelBackend(s, reconnect_interval_s=0.05)
+
+        with run_avatar(settings, factory) as url:
+            url.emulator = emu
+            yield url
+
+
+@pytest.fixture(params=BACKENDS)
+def avatar(request: pytest.FixtureRequest, virtual_settings: Settings) -> Iterator[Avatar]:
+    """A real-time Avatar over each backend: virtual (config/virtual.toml) and robot mode on
+    the emulated bus (poppy-torso.toml, the same home pose)."""
+    kind: str = request.param
+    if kind == "virtual":
+        with run_avatar(virtual_settings) as url:
+            yield url
+    else:
+        with run_robot_avatar(float(kind.removeprefix("dynamixel-"))) as url:
+            yield url
 
 
 @pytest.fixture

@@ -1,4 +1,6 @@
-"""The high level over a real server: kinematics, poses, trajectories, abort, emergency stop."""
+"""The high level over a real server: kinematics, poses, trajectories, abort, emergency stop.
+The tests taking ``avatar`` run over every backend (virtual, and robot mode on the emulated
+bus); the pose and hand-trajectory tests check PyBullet's own link state, virtual only."""
 
 from __future__ import annotations
 
@@ -88,15 +90,17 @@ def test_hand_trajectory_is_tracked_with_its_error_reported(client: httpx.Client
     assert np.allclose(forward(limb, q).hand, points[-1]["hand_m"])  # type: ignore
 
 
-def test_joint_trajectory_passes_its_points(client: httpx.Client) -> None:
+def test_joint_trajectory_passes_its_points(avatar: Avatar) -> None:
     pts = [{"t_s": 0.5, "joints_rad": {"shoulder": 0.0, "elbow": 2.5, "wrist": 0.0}},
            {"t_s": 1.0, "joints_rad": {"shoulder": 0.3, "elbow": 2.8, "wrist": -0.3}}]
-    r = client.post("/arm/trajectories", json={"space": "joint", "points": pts})
-    assert r.status_code == 202, r.text
-    assert wait_trajectory(client, r.json()["id"])["state"] == "done"
-    joints = {j["name"]: j["position_rad"] for j in client.get("/joints").json()}
-    assert np.allclose([joints["shoulder"], joints["elbow"], joints["wrist"]],
-                       [0.3, 2.8, -0.3], atol=2e-3)
+    with httpx.Client(base_url=avatar + "/v1") as client:
+        r = client.post("/arm/trajectories", json={"space": "joint", "points": pts})
+        assert r.status_code == 202, r.text
+        assert wait_trajectory(client, r.json()["id"])["state"] == "done"
+        time.sleep(0.05)
+        joints = {j["name"]: j["position_rad"] for j in client.get("/joints").json()}
+    for name, q in (("shoulder", 0.3), ("elbow", 2.8), ("wrist", -0.3)):
+        assert abs(joints[name] - q) < avatar.tolerance_rad(name), (name, joints[name])
 
 
 def long_trajectory() -> dict[str, object]:
@@ -112,8 +116,8 @@ def still(c: httpx.Client, wait_s: float = 0.2) -> tuple[float, float]:
     return a, b
 
 
-def test_abort_halts_mid_motion(realtime_avatar: Avatar) -> None:
-    with httpx.Client(base_url=realtime_avatar + "/v1") as c:
+def test_abort_halts_mid_motion(avatar: Avatar) -> None:
+    with httpx.Client(base_url=avatar + "/v1") as c:
         r = c.post("/arm/trajectories", json=long_trajectory())
         traj = r.json()["id"]
         time.sleep(0.8)
@@ -130,8 +134,8 @@ def test_abort_halts_mid_motion(realtime_avatar: Avatar) -> None:
         assert c.put("/joints/wrist", json={"position_rad": 0.0}).status_code == 202
 
 
-def test_emergency_stop_halts_and_refuses_motion_until_released(realtime_avatar: Avatar) -> None:
-    with httpx.Client(base_url=realtime_avatar + "/v1") as c:
+def test_emergency_stop_halts_and_refuses_motion_until_released(avatar: Avatar) -> None:
+    with httpx.Client(base_url=avatar + "/v1") as c:
         traj = c.post("/arm/trajectories", json=long_trajectory()).json()["id"]
         time.sleep(0.6)
         r = c.post("/stop")
@@ -153,8 +157,8 @@ def test_emergency_stop_halts_and_refuses_motion_until_released(realtime_avatar:
         assert c.put("/joints/elbow", json={"position_rad": 2.0}).status_code == 202
 
 
-def test_one_trajectory_at_a_time(realtime_avatar: Avatar) -> None:
-    with httpx.Client(base_url=realtime_avatar + "/v1") as c:
+def test_one_trajectory_at_a_time(avatar: Avatar) -> None:
+    with httpx.Client(base_url=avatar + "/v1") as c:
         traj = c.post("/arm/trajectories", json=long_trajectory()).json()["id"]
         r = c.put("/joints/wrist", json={"position_rad": 0.0})
         assert r.status_code == 409 and traj in r.json()["message"]

@@ -1,4 +1,5 @@
-"""The low level over a real server: read joints, rotate one, torque on/off."""
+"""The low level over a real server: read joints, rotate one, torque on/off. The tests taking
+``avatar`` run over every backend (virtual, and robot mode on the emulated bus)."""
 
 from __future__ import annotations
 
@@ -20,21 +21,22 @@ def ws_url(avatar: str, path: str) -> str:
     return avatar.replace("http://", "ws://") + "/v1" + path
 
 
-def test_robot_describes_the_limb_and_joints(client: httpx.Client) -> None:
-    info = client.get("/robot").json()
-    assert info["mode"] == "virtual"
+def test_robot_describes_the_limb_and_joints(avatar: Avatar) -> None:
+    mode = avatar.settings.avatar.mode
+    with httpx.Client(base_url=avatar + "/v1") as client:
+        info = client.get("/robot").json()
+        health = client.get("/health").json()
+    assert info["mode"] == mode == health["mode"]
     assert [j["name"] for j in info["joints"]] == ["shoulder", "elbow", "wrist"]
-    assert info["limb"]["reach_max_m"] == 0.3
+    assert info["limb"]["reach_max_m"] == (0.3 if mode == "virtual" else 0.305)
     assert info["joints"][1]["lower_rad"] == 0.5236
-    health = client.get("/health").json()
     assert health["status"] == "ok" and health["control_steps"] > 0
 
 
-def test_rotation_reaches_its_target_and_telemetry_shows_the_motion(
-        realtime_avatar: Avatar) -> None:
+def test_rotation_reaches_its_target_and_telemetry_shows_the_motion(avatar: Avatar) -> None:
     frames: list[dict[str, Any]] = []
     stop = threading.Event()
-    with connect(ws_url(realtime_avatar, "/ws/telemetry")) as ws:
+    with connect(ws_url(avatar, "/ws/telemetry")) as ws:
         def collect() -> None:
             with contextlib.suppress(ConnectionClosed, TimeoutError):
                 while not stop.is_set():
@@ -42,7 +44,7 @@ def test_rotation_reaches_its_target_and_telemetry_shows_the_motion(
 
         reader = threading.Thread(target=collect)
         reader.start()
-        with httpx.Client(base_url=realtime_avatar + "/v1") as c:
+        with httpx.Client(base_url=avatar + "/v1") as c:
             start = c.get("/joints/shoulder").json()["position_rad"]
             r = c.put("/joints/shoulder", json={"position_rad": 0.4, "duration_s": 0.6})
             assert r.status_code == 202, r.text
@@ -51,7 +53,7 @@ def test_rotation_reaches_its_target_and_telemetry_shows_the_motion(
             final = c.get("/joints/shoulder").json()
         stop.set()
         reader.join(timeout=5)
-    assert abs(final["position_rad"] - 0.4) < 2e-3
+    assert abs(final["position_rad"] - 0.4) < avatar.tolerance_rad("shoulder")
     assert not final["moving"]
     shoulder = np.array([f["joints"][0]["position_rad"] for f in frames])
     speed = np.array([f["joints"][0]["velocity_rad_s"] for f in frames])
@@ -63,23 +65,33 @@ def test_rotation_reaches_its_target_and_telemetry_shows_the_motion(
     assert between.sum() >= 5
     assert abs(np.median(speed[between]) - (0.4 - start) / 0.6) < 0.3
     assert np.all(np.diff(shoulder) > -1e-3)  # monotonic up to the servo's noise
-    # the hand follows: telemetry carries the hand and tip as the simulator measures them
+    # the hand follows: telemetry carries the hand and tip as measured (the simulator's link
+    # state, or forward kinematics of the servos' readings)
     assert frames[0]["hand_m"] != frames[-1]["hand_m"]
 
 
-def test_rotation_at_a_speed_and_at_the_limit(client: httpx.Client) -> None:
-    r = client.put("/joints/wrist", json={"position_rad": 1.5708, "speed_rad_s": 2.0})
-    assert r.status_code == 202
-    assert abs(r.json()["duration_s"] - (1.5708 - 0.3) / 2.0) < 1e-9
-    deadline = time.monotonic() + 10
-    while client.get("/joints/wrist").json()["moving"]:
-        assert time.monotonic() < deadline
-        time.sleep(0.01)
-    time.sleep(0.05)
-    assert abs(client.get("/joints/wrist").json()["position_rad"] - 1.5708) < 2e-3
+def test_rotation_at_a_speed_and_at_the_limit(avatar: Avatar) -> None:
+    upper = avatar.settings.joints.wrist.limits_rad[1]
+    with httpx.Client(base_url=avatar + "/v1") as client:
+        r = client.put("/joints/wrist", json={"position_rad": upper, "speed_rad_s": 2.0})
+        assert r.status_code == 202
+        # from home: 0.3 rad, or where the servo is (robot mode starts from the readings)
+        start = r.json()["start_rad"]
+        assert abs(start - 0.3) < avatar.tolerance_rad("wrist")
+        assert abs(r.json()["duration_s"] - (upper - start) / 2.0) < 1e-9
+        deadline = time.monotonic() + 10
+        while client.get("/joints/wrist").json()["moving"]:
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+        time.sleep(0.05)
+        wrist = client.get("/joints/wrist").json()
+    assert abs(wrist["position_rad"] - upper) < avatar.tolerance_rad("wrist")
+    assert wrist["goal_rad"] == upper
 
 
 def test_torque_off_makes_the_joint_limp_and_refuse_motion(client: httpx.Client) -> None:
+    # virtual only: the limp arm falls under gravity, which the servo emulator does not model
+    # (robot mode's torque switch is tested in test_robot_mode.py)
     before = client.get("/joints/shoulder").json()["position_rad"]
     r = client.put("/joints/shoulder/torque", json={"enabled": False})
     assert r.status_code == 200 and r.json()["torque_enabled"] is False

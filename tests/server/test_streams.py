@@ -1,4 +1,5 @@
-"""/v1/ws/trajectory over a real server: acknowledgements, a finished stream, the watchdog."""
+"""/v1/ws/trajectory over a real server: acknowledgements, a finished stream, the watchdog; over
+every backend (virtual, and robot mode on the emulated bus)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,6 @@ import numpy as np
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import ClientConnection, connect
 
-from protocol.settings import Settings
 from tests.server.conftest import Avatar, wait_trajectory
 
 
@@ -25,9 +25,9 @@ def send(ws: ClientConnection, frame: dict[str, Any]) -> dict[str, Any]:
     return answer
 
 
-def test_streamed_hand_points_are_acknowledged_and_executed(realtime_avatar: Avatar) -> None:
-    with connect(ws_url(realtime_avatar, "/ws/trajectory")) as ws, \
-            httpx.Client(base_url=realtime_avatar + "/v1") as c:
+def test_streamed_hand_points_are_acknowledged_and_executed(avatar: Avatar) -> None:
+    with connect(ws_url(avatar, "/ws/trajectory")) as ws, \
+            httpx.Client(base_url=avatar + "/v1") as c:
         start = send(ws, {"type": "start", "space": "hand"})
         assert start["type"] == "ack" and start["trajectory_id"]
         traj = start["trajectory_id"]
@@ -69,11 +69,10 @@ def test_streamed_hand_points_are_acknowledged_and_executed(realtime_avatar: Ava
         assert np.hypot(*(hand - b)) < 1e-3
 
 
-def test_silent_streaming_client_halts_the_arm_within_100_ms(realtime_avatar: Avatar,
-                                                             virtual_settings: Settings) -> None:
-    timeout = virtual_settings.avatar.watchdog_timeout_s
-    with connect(ws_url(realtime_avatar, "/ws/trajectory")) as ws, \
-            httpx.Client(base_url=realtime_avatar + "/v1") as c:
+def test_silent_streaming_client_halts_the_arm_within_100_ms(avatar: Avatar) -> None:
+    timeout = avatar.settings.avatar.watchdog_timeout_s
+    with connect(ws_url(avatar, "/ws/trajectory")) as ws, \
+            httpx.Client(base_url=avatar + "/v1") as c:
         traj = send(ws, {"type": "start", "space": "joint"})["trajectory_id"]
         # the client plans 1 s ahead: the shoulder rises at 1 rad/s ...
         q0 = {"shoulder": -0.6, "elbow": 2.2, "wrist": 0.3}
@@ -113,9 +112,9 @@ def test_silent_streaming_client_halts_the_arm_within_100_ms(realtime_avatar: Av
         assert abs(c.get("/joints/shoulder").json()["position_rad"] - a) < 2e-3
 
 
-def test_a_disconnected_stream_is_aborted(virtual_avatar: Avatar) -> None:
-    with httpx.Client(base_url=virtual_avatar + "/v1") as c:
-        with connect(ws_url(virtual_avatar, "/ws/trajectory")) as ws:
+def test_a_disconnected_stream_is_aborted(avatar: Avatar) -> None:
+    with httpx.Client(base_url=avatar + "/v1") as c:
+        with connect(ws_url(avatar, "/ws/trajectory")) as ws:
             ack = send(ws, {"t_s": 30.0, "joints_rad": {"shoulder": 0.5, "elbow": 2.2,
                                                          "wrist": 0.3}})
             assert ack["index"] == 0
@@ -127,11 +126,11 @@ def test_a_disconnected_stream_is_aborted(virtual_avatar: Avatar) -> None:
         assert status["state"] == "aborted" and "disconnected" in status["reason"]
 
 
-def test_stream_refused_while_a_trajectory_runs(realtime_avatar: Avatar) -> None:
-    with httpx.Client(base_url=realtime_avatar + "/v1") as c:
+def test_stream_refused_while_a_trajectory_runs(avatar: Avatar) -> None:
+    with httpx.Client(base_url=avatar + "/v1") as c:
         traj = c.post("/arm/trajectories", json={"space": "joint", "points": [
             {"t_s": 3.0, "joints_rad": {"shoulder": 0.5, "elbow": 2.2, "wrist": 0.3}}]}).json()
-        with connect(ws_url(realtime_avatar, "/ws/trajectory")) as ws:
+        with connect(ws_url(avatar, "/ws/trajectory")) as ws:
             answer = send(ws, {"type": "start", "space": "hand"})
             assert answer["type"] == "error" and answer["detail"][0]["field"] == "trajectory"
             try:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
+from protocol.kinematics import JOINT_NAMES
 from protocol.settings import Settings
 from server.backends.base import Backend, BackendError, JointFault, JointReading
 from server.backends.dynamixel.bus import (
@@ -26,6 +27,10 @@ from server.backends.dynamixel.bus import (
     DynamixelError,
     JointState,
 )
+
+# The least goal speed written, rad/s (the driver refuses 0, which the servos read as "top
+# speed").
+MIN_GOAL_SPEED_RAD_S = 0.05
 
 
 class DynamixelBackend(Backend):
@@ -44,6 +49,7 @@ class DynamixelBackend(Backend):
             servos do not answer the ping (the message lists them) or refuse torque.
     """
 
+    joint_names = JOINT_NAMES
     fault_halts_arm = True
 
     def __init__(self, settings: Settings, *, reconnect_interval_s: float = 0.5) -> None:
@@ -51,10 +57,12 @@ class DynamixelBackend(Backend):
             self.bus = DynamixelBus(settings, reconnect_interval_s=reconnect_interval_s)
         except ValueError as err:
             raise BackendError(str(err)) from None
-        self.joint_names = self.bus.joint_names
+        self.dt_s = 1.0 / settings.avatar.control_rate_hz
+        self._vmax = {name: js.max_speed_rad_s for name, js in settings.joints.items()}
         self._ids = {name: js.servo.id for name, js in settings.joints.items()
                      if js.servo is not None}
         self._closed = False
+        self._goals: dict[str, float] = {}  # the goals last written, rad
         try:
             self.bus.open()
         except DynamixelError as err:
@@ -79,13 +87,30 @@ class DynamixelBackend(Backend):
 
     def write_goals(self, goals_rad: Mapping[str, float],
                     speeds_rad_s: Mapping[str, float]) -> None:
-        """One Sync Write. Nothing is written while a joint is faulted: the driver holds the
-        arm, and the fault reaches the controller through :meth:`read`."""
+        """One Sync Write of the goals, each with the speed of one control period's step
+        (within ``speeds_rad_s``).
+
+        The controller sends a new goal every period. Written at the top speed, each goal
+        would be reached early and the servo would stop and start every period (its speed
+        readout jumping between 0 and the top speed); at the speed of the step it moves
+        steadily. The speed is at least the distance from the last reading to the goal over
+        two periods (that reading was taken just after the previous goal was written, so a
+        servo on track is two steps away): a servo that lags catches up instead of crawling.
+
+        Nothing is written while a joint is faulted: the driver holds the arm, and the fault
+        reaches the controller through :meth:`read`."""
         if not goals_rad or self.bus.faults():
             return
-        speeds = {n: v for n, v in speeds_rad_s.items() if n in goals_rad}
+        speeds = {}
+        for name, goal in goals_rad.items():
+            vmax = min(speeds_rad_s.get(name, self._vmax[name]), self._vmax[name])
+            prev = self._goals.get(name, goal)
+            v = max(abs(goal - prev) / self.dt_s,
+                    abs(goal - self._last[name][0]) / (2 * self.dt_s))
+            speeds[name] = min(max(v, MIN_GOAL_SPEED_RAD_S), vmax)
         try:
             self.bus.write_goals(goals_rad, speeds)
+            self._goals.update(goals_rad)
         except BusFaultError:
             pass  # a fault that appeared during the write: the next read reports it
 
