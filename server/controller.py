@@ -735,7 +735,12 @@ class Controller:
         return q
 
     def _end_moves(self) -> None:
-        for i in [i for i, m in self.moves.items() if self.t_s >= m.t0_s + m.duration_s]:
+        # over once its time is past and the goal is at its target: a move that began while
+        # a tick was under way trails its plan by one step (the safety clamp), and would
+        # otherwise end one step short
+        for i in [i for i, m in self.moves.items()
+                  if self.t_s >= m.t0_s + m.duration_s
+                  and self.goal[i] == min(max(m.target_rad, self.lower[i]), self.upper[i])]:
             del self.moves[i]
 
     def _read_state(self, backend: Backend) -> Snapshot:
