@@ -11,7 +11,8 @@ import sys
 
 import numpy as np
 
-MODULES = ["bench.bench_kinematics", "bench.bench_server", "bench.bench_dynamixel"]
+MODULES = ["bench.bench_kinematics", "bench.bench_server", "bench.bench_dynamixel",
+           "bench.bench_robot_mode"]
 
 
 def main() -> int:
