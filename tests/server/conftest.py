@@ -203,6 +203,18 @@ def client(virtual_avatar: str) -> Iterator[httpx.Client]:
         yield c
 
 
+def settle(client: httpx.Client, name: str, q: float, tolerance_rad: float,
+           timeout_s: float = 1.0) -> float:
+    """Poll a joint until it is within ``tolerance_rad`` of ``q`` (a servo trails its goal by
+    a tick or two when its motion ends); return the last position read, in tolerance or not."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        position: float = client.get(f"/joints/{name}").json()["position_rad"]
+        if abs(position - q) < tolerance_rad or time.monotonic() > deadline:
+            return position
+        time.sleep(0.01)
+
+
 def wait_trajectory(client: httpx.Client, traj_id: str, timeout_s: float = 30) -> dict[str, Any]:
     """Poll a trajectory until it is no longer running; return its last status."""
     deadline = time.monotonic() + timeout_s

@@ -13,7 +13,7 @@ import pybullet
 from protocol.kinematics import forward, inverse
 from protocol.settings import Settings
 from server.backends.virtual import VirtualBackend
-from tests.server.conftest import Avatar, wait_trajectory
+from tests.server.conftest import Avatar, settle, wait_trajectory
 
 
 def test_ik_and_fk_round_trip(client: httpx.Client, virtual_settings: Settings) -> None:
@@ -97,10 +97,10 @@ def test_joint_trajectory_passes_its_points(avatar: Avatar) -> None:
         r = client.post("/arm/trajectories", json={"space": "joint", "points": pts})
         assert r.status_code == 202, r.text
         assert wait_trajectory(client, r.json()["id"])["state"] == "done"
-        time.sleep(0.05)
-        joints = {j["name"]: j["position_rad"] for j in client.get("/joints").json()}
-    for name, q in (("shoulder", 0.3), ("elbow", 2.8), ("wrist", -0.3)):
-        assert abs(joints[name] - q) < avatar.tolerance_rad(name), (name, joints[name])
+        for name, q in (("shoulder", 0.3), ("elbow", 2.8), ("wrist", -0.3)):
+            tol = avatar.tolerance_rad(name)
+            position = settle(client, name, q, tol)
+            assert abs(position - q) < tol, (name, position)
 
 
 def long_trajectory() -> dict[str, object]:

@@ -14,7 +14,7 @@ import numpy as np
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
-from tests.server.conftest import Avatar
+from tests.server.conftest import Avatar, settle
 
 
 def ws_url(avatar: str, path: str) -> str:
@@ -83,7 +83,7 @@ def test_rotation_at_a_speed_and_at_the_limit(avatar: Avatar) -> None:
         while client.get("/joints/wrist").json()["moving"]:
             assert time.monotonic() < deadline
             time.sleep(0.01)
-        time.sleep(0.05)
+        settle(client, "wrist", upper, avatar.tolerance_rad("wrist"))
         wrist = client.get("/joints/wrist").json()
     assert abs(wrist["position_rad"] - upper) < avatar.tolerance_rad("wrist")
     assert wrist["goal_rad"] == upper

@@ -20,7 +20,7 @@ from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
 from server.backends.dynamixel.control_tables import control_table
-from tests.server.conftest import Avatar, run_robot_avatar
+from tests.server.conftest import Avatar, run_robot_avatar, settle
 from tests.server.dxl_emulator import DxlBusEmulator
 
 IDS = {"shoulder": 51, "elbow": 54, "wrist": 55}
@@ -197,8 +197,7 @@ def test_a_bus_fault_is_reported_halts_the_arm_refuses_commands_and_recovers(
         r = c.put("/joints/elbow", json={"position_rad": 2.0, "duration_s": 0.3})
         assert r.status_code == 202, r.text
         wait_for(lambda: not c.get("/joints/elbow").json()["moving"], what="the new move")
-        time.sleep(0.05)
-        assert abs(c.get("/joints/elbow").json()["position_rad"] - 2.0) < 2e-3
+        assert abs(settle(c, "elbow", 2.0, 2e-3) - 2.0) < 2e-3
         assert goal_ticks(emu, "elbow") == expected_ticks(robot, "elbow", 2.0)
         time.sleep(0.1)
     elbows = [f["joints"][1] for f in frames]
@@ -239,8 +238,7 @@ def test_an_unplugged_adapter_faults_every_joint_and_the_server_reconnects(
         assert c.put("/joints/shoulder", json={"position_rad": 0.0,
                                               "duration_s": 0.3}).status_code == 202
         wait_for(lambda: not c.get("/joints/shoulder").json()["moving"], what="the new move")
-        time.sleep(0.05)
-        assert abs(c.get("/joints/shoulder").json()["position_rad"]) < 2e-3
+        assert abs(settle(c, "shoulder", 0.0, 2e-3)) < 2e-3
         time.sleep(0.1)
     seen = [f["joints"][0]["fault"] for f in frames]
     assert any(s and "port" in s for s in seen[:n_faulted])
