@@ -16,6 +16,7 @@ MODULES = [
     "bench.bench_occupancy",
     "bench.bench_server",
     "bench.bench_dynamixel",
+    "bench.bench_robot_mode",
 ]
 
 
