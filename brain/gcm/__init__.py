@@ -1,0 +1,372 @@
+"""Generalized cognitive maps (paper section 2.3, eqs 15 and 17–19; SPEC section 7).
+
+A map M = {(λ, G(λ))} (eq 18) holds, for every cell λ of the lattice, the time G(λ) the subject
+needs to move its limb from λ0 to λ (s, since the map's start t0), and a label: free, or the
+effective object the wave froze there — attack A, defence D (eq 19), hit or block. Two solvers
+compute it with the same definitions:
+
+* ``"fast"`` (the default): group marching on the subject's metric (:mod:`brain.gcm.fast`);
+* ``"wave"``: the paper's excitable network, eq 15 (:mod:`brain.gcm.wave`).
+
+In both a cell's occupancy is tested at scene time t0 + G(λ); an occupied cell becomes an
+effective object with its label and does not propagate the wave.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from brain._numba import NJIT
+from brain.gcm import fast, wave
+from brain.lattice import ATTACK, DEFENCE, FREE, OUTSIDE, Lattice, Occupancy
+from protocol.kinematics import Limb, forward
+
+SOLVERS = ("fast", "wave")
+
+
+class SpeedsLike(Protocol):
+    """The subject's speeds (``protocol.scenario.Speeds``)."""
+
+    @property
+    def hand_m_s(self) -> float: ...
+
+    @property
+    def wrist_rad_s(self) -> float: ...
+
+
+@dataclass(frozen=True)
+class Piece:
+    """A connected component (26-connectivity) of A or D: one of the paper's "Tetris-like
+    pieces".
+
+    Attributes:
+        label: ATTACK or DEFENCE.
+        size: number of cells.
+        t_min, t_max: earliest and latest arrival in the piece, s since the map's start.
+        cell: the representative cell ``(a, b, k)``, the piece's earliest arrival.
+        hand_m: its hand position, m; ``alpha_rad`` its wrist angle; ``joints_rad`` (φ, θ, α).
+    """
+
+    label: int
+    size: int
+    t_min: float
+    t_max: float
+    cell: tuple[int, int, int]
+    hand_m: tuple[float, float]
+    alpha_rad: float
+    joints_rad: tuple[float, float, float]
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"label": "attack" if self.label == ATTACK else "defence", "size": self.size,
+                "t_min_s": self.t_min, "t_max_s": self.t_max, "cell": list(self.cell),
+                "hand_m": list(self.hand_m), "alpha_rad": self.alpha_rad,
+                "joints_rad": list(self.joints_rad)}
+
+
+@dataclass(frozen=True, eq=False)
+class MapResult:
+    """A generalized cognitive map (eqs 17–19).
+
+    Attributes:
+        lattice: the lattice Λ it lives on.
+        arrival: ``(2r+1, 2r+1, K)`` float64, G(λ) in seconds since ``t0``; NaN where the wave
+            never arrived (beyond the horizon, cut off by effective objects) and outside Λ.
+        label: ``(2r+1, 2r+1, K)`` uint8: 0 free, 1 attack, 2 defence, 3 hit, 4 block (the
+            effective objects Ω), 255 outside Λ. Unreached cells of Λ are 0 with NaN arrival.
+        start: λ0, array indices ``(a, b, k)``.
+        t0: scene time of the map's start, s.
+        horizon: scene time at which the map stops, s.
+        solver: ``"fast"`` or ``"wave"``.
+        wall_s: wall-clock time of the solver, s.
+        pieces: the connected components of A and of D, earliest first.
+        info: solver details (the network's calibration, step counts).
+    """
+
+    lattice: Lattice
+    arrival: NDArray[np.float64]
+    label: NDArray[np.uint8]
+    start: tuple[int, int, int]
+    t0: float
+    horizon: float
+    solver: str
+    wall_s: float
+    pieces: list[Piece] = field(default_factory=list)
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def reached(self) -> NDArray[np.bool_]:
+        return np.isfinite(self.arrival)
+
+    @property
+    def attack(self) -> NDArray[np.bool_]:
+        """The set A (eq 19): effective objects where the foil's tip touches the body."""
+        return (self.label == ATTACK) & self.reached
+
+    @property
+    def defence(self) -> NDArray[np.bool_]:
+        """The set D (eq 19): effective objects where the foil meets the opponent's blade."""
+        return (self.label == DEFENCE) & self.reached
+
+    @property
+    def effective_objects(self) -> NDArray[np.bool_]:
+        """Ω: every cell where the wave froze on an occupied cell (A, D, hit and block)."""
+        return (self.label != FREE) & (self.label != OUTSIDE) & self.reached
+
+    def summary(self) -> dict[str, Any]:
+        lat = self.lattice
+        return {
+            "solver": self.solver, "r": lat.r, "K": lat.k, "cells": int(lat.feasible.sum()),
+            "lattice_cells": lat.size, "reached": int(self.reached.sum()),
+            "attack": int(self.attack.sum()), "defence": int(self.defence.sum()),
+            "hit": int(((self.label == 3) & self.reached).sum()),
+            "block": int(((self.label == 4) & self.reached).sum()),
+            "pieces": [p.as_dict() for p in self.pieces], "start": list(self.start),
+            "t0_s": self.t0, "horizon_s": self.horizon,
+            "max_arrival_s": float(np.nanmax(self.arrival)) if self.reached.any() else None,
+            "wall_s": self.wall_s, "info": self.info,
+        }
+
+
+# ------------------------------------------------------------------------------- pieces
+
+
+@njit(**NJIT)
+def _components_kernel(mask: NDArray[np.bool_], out: NDArray[np.int32]) -> int:
+    """Label the 26-connected components of ``mask`` (3-D) in ``out`` (1, 2, …; 0 elsewhere)
+    by breadth-first search; returns their number."""
+    n0, n1, n2 = mask.shape
+    queue = np.empty((mask.sum(), 3), np.int64)
+    count = 0
+    for a in range(n0):
+        for b in range(n1):
+            for k in range(n2):
+                if not mask[a, b, k] or out[a, b, k] != 0:
+                    continue
+                count += 1
+                out[a, b, k] = count
+                head = 0
+                tail = 1
+                queue[0, 0] = a
+                queue[0, 1] = b
+                queue[0, 2] = k
+                while head < tail:
+                    x, y, z = queue[head, 0], queue[head, 1], queue[head, 2]
+                    head += 1
+                    for dx in range(-1, 2):
+                        for dy in range(-1, 2):
+                            for dz in range(-1, 2):
+                                xx, yy, zz = x + dx, y + dy, z + dz
+                                if (0 <= xx < n0 and 0 <= yy < n1 and 0 <= zz < n2
+                                        and mask[xx, yy, zz] and out[xx, yy, zz] == 0):
+                                    out[xx, yy, zz] = count
+                                    queue[tail, 0] = xx
+                                    queue[tail, 1] = yy
+                                    queue[tail, 2] = zz
+                                    tail += 1
+    return count
+
+
+def components(mask: NDArray[np.bool_]) -> tuple[NDArray[np.int32], int]:
+    """26-connected components of a 3-D mask: ``(labels int32, count)``; 0 is background."""
+    m = np.ascontiguousarray(mask, dtype=np.bool_)
+    if m.ndim != 3:
+        raise ValueError(f"mask: expected a 3-D array, got shape {m.shape}")
+    out = np.zeros(m.shape, np.int32)
+    count = _components_kernel(m, out)
+    return out, int(count)
+
+
+def find_pieces(lattice: Lattice, arrival: NDArray[np.float64], label: NDArray[np.uint8]
+                ) -> list[Piece]:
+    """The pieces of A and D with size, time range and the earliest cell's configuration."""
+    pieces: list[Piece] = []
+    reached = np.isfinite(arrival)
+    for lab in (ATTACK, DEFENCE):
+        comp, count = components((label == lab) & reached)
+        for i in range(1, count + 1):
+            cells = np.argwhere(comp == i)
+            times = arrival[comp == i]
+            first = cells[int(np.argmin(times))]
+            a, b, k = (int(v) for v in first)
+            hand, alpha = lattice.config(a, b, k)
+            q = lattice.joints[a, b, k]
+            pieces.append(Piece(label=lab, size=len(cells), t_min=float(times.min()),
+                                t_max=float(times.max()), cell=(a, b, k),
+                                hand_m=(float(hand[0]), float(hand[1])), alpha_rad=alpha,
+                                joints_rad=(float(q[0]), float(q[1]), float(q[2]))))
+    pieces.sort(key=lambda p: (p.t_min, p.label))
+    return pieces
+
+
+# ------------------------------------------------------------------------------- solvers
+
+
+def spacing(lattice: Lattice, speeds: SpeedsLike) -> tuple[float, float]:
+    """Seconds per hand step and per wrist step: ``(cell_m / v_max, alpha_step / ω_max)``."""
+    v, w = float(speeds.hand_m_s), float(speeds.wrist_rad_s)
+    if not (v > 0 and w > 0 and np.isfinite(v) and np.isfinite(w)):
+        raise ValueError(f"speeds: hand {v} m/s and wrist {w} rad/s must be positive")
+    return lattice.cell_m / v, lattice.alpha_step / w
+
+
+def compute_map(lattice: Lattice, occupancy: Occupancy, speeds: SpeedsLike,
+                start_cell: tuple[int, int, int], *, t0: float = 0.0,
+                horizon: float | None = None, solver: str = "fast",
+                calibration: wave.Calibration | None = None) -> MapResult:
+    """The GCM from λ0 = ``start_cell`` at scene time ``t0`` (eqs 15, 17–19).
+
+    Args:
+        lattice: Λ.
+        occupancy: the time-resolved occupancy of Λ's cells (scene seconds).
+        speeds: the subject's v_max (m/s) and ω_max (rad/s), SPEC section 6.
+        start_cell: λ0 as array indices ``(a, b, k)``; must be a feasible cell.
+        t0: scene time of the map's start, s.
+        horizon: scene time at which the map stops, s; default the occupancy's horizon.
+        solver: ``"fast"`` (default) or ``"wave"`` (the network of eq 15).
+        calibration: for ``"wave"``, a :class:`brain.gcm.wave.Calibration` to reuse.
+
+    Returns:
+        :class:`MapResult` with arrival in seconds since t0.
+    """
+    if solver not in SOLVERS:
+        raise ValueError(f"solver: {solver!r} is not one of {', '.join(SOLVERS)}")
+    a, b, k = (int(v) for v in start_cell)
+    n, _, nk = lattice.shape
+    if not (0 <= a < n and 0 <= b < n and 0 <= k < nk):
+        raise ValueError(f"start_cell: {start_cell} is outside the lattice {lattice.shape}")
+    if not lattice.feasible[a, b, k]:
+        raise ValueError(f"start_cell: {start_cell} is not a feasible cell of the lattice "
+                         "(outside the reach or beyond a joint limit)")
+    if len(occupancy.offsets) != lattice.size + 1:
+        raise ValueError(f"occupancy: {len(occupancy.offsets) - 1} cells, the lattice has "
+                         f"{lattice.size}")
+    horizon = float(occupancy.horizon if horizon is None else horizon)
+    if not horizon > t0:
+        raise ValueError(f"horizon: {horizon} s must be after t0 = {t0} s")
+    h_hand, h_alpha = spacing(lattice, speeds)
+    occ = (occupancy.offsets, occupancy.t_start, occupancy.t_end, occupancy.label)
+    info: dict[str, Any] = {"h_hand_s": h_hand, "h_alpha_s": h_alpha}
+    clock = time.perf_counter()
+    if solver == "fast":
+        g, lab, accepted = fast.march(lattice.feasible, h_hand, h_alpha, (a, b, k), t0=t0,
+                                      t_max=horizon - t0, occupancy=occ)
+        info["accepted"] = accepted
+    else:
+        g, lab, steps, cal = wave.network(lattice.feasible, h_hand, h_alpha, (a, b, k), t0=t0,
+                                          t_max=horizon - t0, occupancy=occ,
+                                          calibration=calibration)
+        info.update(steps=steps, d_hand=cal.d_hand, d_alpha=cal.d_alpha, d0=cal.d0,
+                    gamma=cal.gamma, dt=cal.dt, spheroid_cells=cal.radius,
+                    front_speed_hand=cal.speed_hand, front_speed_alpha=cal.speed_alpha,
+                    continuum_speed_hand=cal.theory_hand,
+                    continuum_speed_alpha=cal.theory_alpha,
+                    seconds_per_tau=cal.seconds_per_tau)
+    wall = time.perf_counter() - clock
+    arrival = np.where(np.isfinite(g), g, np.nan)
+    label = lab.astype(np.uint8)
+    label[~np.isfinite(g) & (label != OUTSIDE)] = FREE
+    return MapResult(lattice=lattice, arrival=arrival, label=label, start=(a, b, k), t0=t0,
+                     horizon=horizon, solver=solver, wall_s=wall,
+                     pieces=find_pieces(lattice, arrival, label), info=info)
+
+
+# ------------------------------------------------------------------------------- files
+
+
+def save_map(result: MapResult, path: str | Path) -> Path:
+    """Write the map in the SPEC section 7 ``.npz`` format.
+
+    Arrays ``arrival`` (float32, s, NaN unreached or outside) and ``label`` (uint8); scalars
+    ``r``, ``K``, ``rho``, ``forearm_m``, ``alpha_min``, ``alpha_max`` and ``start`` (λ0's array
+    indices). Also, so that :func:`load_map` can rebuild the lattice and the pieces:
+    ``upper_arm_m``, ``foil_m``, ``limits_rad`` (3, 2), ``t0``, ``horizon`` and ``solver``.
+    """
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    lat = result.lattice
+    limb = lat.limb
+    lo, hi = limb.wrist_range
+    with p.open("wb") as fh:
+        np.savez_compressed(
+            fh, arrival=result.arrival.astype(np.float32), label=result.label.astype(np.uint8),
+            r=np.int64(lat.r), K=np.int64(lat.k), rho=np.float64(limb.rho),
+            forearm_m=np.float64(limb.forearm), alpha_min=np.float64(lo),
+            alpha_max=np.float64(hi), start=np.asarray(result.start, np.int64),
+            upper_arm_m=np.float64(limb.upper_arm), foil_m=np.float64(limb.foil),
+            limits_rad=limb.limits_array(), t0=np.float64(result.t0),
+            horizon=np.float64(result.horizon), solver=np.str_(result.solver))
+    return p
+
+
+def load_map(path: str | Path) -> MapResult:
+    """Read a map written by :func:`save_map` (arrival times come back as float32 values)."""
+    with np.load(Path(path), allow_pickle=False) as z:
+        r, k = int(z["r"]), int(z["K"])
+        forearm = float(z["forearm_m"])
+        upper = float(z["upper_arm_m"]) if "upper_arm_m" in z else float(z["rho"]) * forearm
+        foil = float(z["foil_m"]) if "foil_m" in z else 3.0 * forearm
+        if "limits_rad" in z:
+            lim = z["limits_rad"]
+            limits = tuple((float(lo), float(hi)) for lo, hi in lim)
+        else:
+            limits = ((-np.pi, np.pi), (0.0, np.pi),
+                      (float(z["alpha_min"]), float(z["alpha_max"])))
+        limb = Limb(upper, forearm, foil, limits=limits)  # type: ignore[arg-type]
+        lattice = Lattice(limb, r=r, k=k)
+        arrival = z["arrival"].astype(np.float64)
+        label = z["label"].astype(np.uint8)
+        start = tuple(int(v) for v in z["start"])
+        t0 = float(z["t0"]) if "t0" in z else 0.0
+        horizon = float(z["horizon"]) if "horizon" in z else float("nan")
+        solver = str(z["solver"]) if "solver" in z else "unknown"
+    if arrival.shape != lattice.shape or label.shape != lattice.shape:
+        raise ValueError(f"{path}: arrays of shape {arrival.shape}, expected {lattice.shape} "
+                         f"for r = {r}, K = {k}")
+    return MapResult(lattice=lattice, arrival=arrival, label=label,
+                     start=(start[0], start[1], start[2]), t0=t0, horizon=horizon,
+                     solver=solver, wall_s=0.0, pieces=find_pieces(lattice, arrival, label))
+
+
+# ------------------------------------------------------------------------------- scenarios
+
+
+def start_cell_of(lattice: Lattice, hand: NDArray[np.float64] | tuple[float, float],
+                  alpha: float) -> tuple[int, int, int]:
+    """λ0: the feasible cell nearest to the configuration (hand m, α rad)."""
+    cell = lattice.nearest(hand, alpha)
+    if lattice.feasible[cell]:
+        return cell
+    # the nearest feasible cell, by the lattice's own metric in cells
+    idx = np.argwhere(lattice.feasible)
+    if len(idx) == 0:
+        raise ValueError("lattice: no feasible cell")
+    d = ((idx - np.asarray(cell)) ** 2).sum(axis=1)
+    a, b, k = (int(v) for v in idx[int(np.argmin(d))])
+    return (a, b, k)
+
+
+def scenario_start(scenario: Any, limb: Limb) -> tuple[NDArray[np.float64], float]:
+    """The subject's start configuration of a scenario as (hand m, α rad)."""
+    st = scenario.start
+    if st.joints_rad is not None:
+        pose = forward(limb, np.asarray(st.joints_rad, dtype=float))
+        return np.asarray(pose.hand, dtype=float), float(st.joints_rad[2])
+    return np.asarray(st.hand_m, dtype=float), float(st.alpha_rad)
+
+
+def empty_occupancy(lattice: Lattice, horizon: float) -> Occupancy:
+    """An occupancy with no object: every cell free until ``horizon`` (s)."""
+    return Occupancy(offsets=np.zeros(lattice.size + 1, np.int64), t_start=np.zeros(0),
+                     t_end=np.zeros(0), label=np.zeros(0, np.uint8), horizon=float(horizon))
+
+
+__all__ = ["SOLVERS", "MapResult", "Piece", "components", "compute_map", "empty_occupancy",
+           "find_pieces", "load_map", "save_map", "scenario_start", "spacing",
+           "start_cell_of"]

@@ -1,0 +1,339 @@
+"""The fast GCM solver: first-order fast marching on the subject's metric (SPEC sections 6, 7).
+
+The subject moves by (Δxh, Δα) in τ = sqrt((‖Δxh‖/v_max)² + (Δα/ω_max)²) seconds. On the lattice
+one hand step (``cell_m`` metres) therefore takes ``h_hand = cell_m / v_max`` s and one wrist step
+(``alpha_step`` rad) ``h_alpha = alpha_step / ω_max`` s: with these per-axis spacings in seconds
+the medium is isotropic and the arrival time G solves the eikonal equation |∇G| = 1.
+
+The solver is event-driven, as the network's wave is: cells are accepted in order of arrival
+(a binary heap), and each accepted cell's occupancy is tested at its own arrival time
+t0 + G(λ). A free cell propagates; an occupied one becomes an effective object with its label
+(attack, defence, hit, block) and takes no part in later updates (Neumann, like the network's
+frozen cells).
+
+Accuracy. A plain first-order fast-marching update is off by up to ~6 % near a point source,
+where the front's curvature is large compared to the cells (a 26-neighbour Dijkstra is off by
+~8 % everywhere). The first ``ball`` cells around λ0 are therefore given their exact metric
+distance (when the straight line from λ0 is free), the standard source treatment of fast
+marching; beyond it the first-order update keeps the error within 3 % (measured in
+``tests/brain/test_gcm.py`` and in the README).
+
+Three tiers: :func:`_update` (one cell's upwind update), :func:`_march_kernel` (the heap
+loop), and :func:`march` (validated, typed).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from brain._numba import NJIT
+
+# cell states during the march
+_FAR = 0
+_TRIAL = 1
+_FREE = 2  # accepted and free: propagates
+_FROZEN = 3  # accepted and occupied: an effective object
+_OUT = 4  # not in the medium
+_FIXED = 5  # trial with its exact value (the source ball): never updated
+
+BUCKET_FRACTION = 0.1
+"""Bucket width as a fraction of the smallest three-axis update increment. Cells of one bucket
+are accepted in arrival order only up to the bucket's width; at 0.1 the result differs from an
+exactly ordered heap by ~1e-4 relative (1.0, Kim's group width, gives ~2 % on cluttered media,
+because a three-axis update can lie arbitrarily close above its largest upwind value)."""
+
+DEFAULT_BALL = 6.0
+"""Radius of the exactly initialised source ball, in cells of the coarser axis (in seconds)."""
+
+
+@njit(**NJIT)
+def occupied_label(offsets: NDArray[np.int64], t_start: NDArray[np.float64],
+                   t_end: NDArray[np.float64], label: NDArray[np.uint8], cell: int,
+                   t: float) -> int:
+    """The label of flat cell ``cell`` at scene time t in a CSR occupancy; 0 when free."""
+    for m in range(offsets[cell], offsets[cell + 1]):
+        if t_start[m] > t:
+            break
+        if t <= t_end[m]:
+            return int(label[m])
+    return 0
+
+
+@njit(**NJIT)
+def _update(gf: NDArray[np.float64], c: int, sa: int, sb: int, h_hand: float,
+            h_alpha: float, w_hand: float, w_alpha: float) -> float:
+    """First-order upwind (fast-marching) value of padded flat cell c: the largest root of
+    Σ_axes ((G − m_axis)/h_axis)² = 1 over the upwind axes. ``gf`` holds G of accepted free cells
+    and +inf elsewhere, so the upwind values are plain minima (no state tests, no bounds tests:
+    the lattice is padded by a border of outside cells); ``w_* = 1/h_*²``."""
+    m0 = min(gf[c - sa], gf[c + sa])
+    m1 = min(gf[c - sb], gf[c + sb])
+    m2 = min(gf[c - 1], gf[c + 1])
+    # axes 0 and 1 share the hand spacing: only the wrist axis needs its spacing carried along
+    h0 = h_hand
+    h1 = h_hand
+    h2 = h_alpha
+    w0 = w_hand
+    w1 = w_hand
+    w2 = w_alpha
+    if m1 < m0:
+        m0, m1 = m1, m0
+    if m2 < m1:
+        m1, m2 = m2, m1
+        h1, h2 = h2, h1
+        w1, w2 = w2, w1
+        if m1 < m0:
+            m0, m1 = m1, m0
+            h0, h1 = h1, h0
+            w0, w1 = w1, w0
+    t = m0 + h0
+    if not t > m1:
+        return t
+    # the front comes from two axes: solve qa·t² − 2·qb·t + qc − 1 = 0
+    qa = w0 + w1
+    qb = m0 * w0 + m1 * w1
+    qc = m0 * m0 * w0 + m1 * m1 * w1
+    t = (qb + np.sqrt(max(qb * qb - qa * (qc - 1.0), 0.0))) / qa
+    if not t > m2:
+        return t
+    qa += w2
+    qb += m2 * w2
+    qc += m2 * m2 * w2
+    return (qb + np.sqrt(max(qb * qb - qa * (qc - 1.0), 0.0))) / qa
+
+
+@njit(**NJIT)
+def line_of_sight(medium: NDArray[np.bool_], a0: int, b0: int, k0: int, a1: int, b1: int,
+                  k1: int, t0: float, dist: float, offsets: NDArray[np.int64],
+                  t_start: NDArray[np.float64], t_end: NDArray[np.float64],
+                  label: NDArray[np.uint8]) -> bool:
+    """Whether the straight move from cell (a0, b0, k0) to (a1, b1, k1) of the ``(n, n, K)``
+    medium, made at full speed (``dist`` s), stays clear: at every quarter-cell sample all the
+    cells around the point (floor and ceiling along each axis) are in the medium and free at
+    the time the point is passed (scene time t0 + fraction·dist). Conservative, so that a line
+    never slips diagonally between two occupied cells."""
+    n1 = medium.shape[1]
+    nk = medium.shape[2]
+    steps = 4 * max(abs(a1 - a0), abs(b1 - b0), abs(k1 - k0))
+    for s in range(1, steps + 1):
+        f = s / steps
+        pa = a0 + f * (a1 - a0)
+        pb = b0 + f * (b1 - b0)
+        pk = k0 + f * (k1 - k0)
+        t = t0 + f * dist
+        for ca in (int(np.floor(pa + 1e-9)), int(np.ceil(pa - 1e-9))):
+            for cb in (int(np.floor(pb + 1e-9)), int(np.ceil(pb - 1e-9))):
+                for ck in (int(np.floor(pk + 1e-9)), int(np.ceil(pk - 1e-9))):
+                    if not medium[ca, cb, ck]:
+                        return False
+                    c = (ca * n1 + cb) * nk + ck
+                    if occupied_label(offsets, t_start, t_end, label, c, t) != 0:
+                        return False
+    return True
+
+
+@njit(**NJIT)
+def _bucket_push(head: NDArray[np.int32], tail: NDArray[np.int32], nxt: NDArray[np.int32],
+                 ncell: NDArray[np.int32], bucket_of: NDArray[np.int32], used: int,
+                 cell: int, bucket: int, nb_ring: int) -> int:
+    """Append ``cell`` to bucket ``bucket`` (FIFO) of the ring; returns the entries used."""
+    slot = bucket % nb_ring
+    ncell[used] = cell
+    nxt[used] = -1
+    if tail[slot] < 0:
+        head[slot] = used
+    else:
+        nxt[tail[slot]] = used
+    tail[slot] = used
+    bucket_of[cell] = bucket
+    return used + 1
+
+
+@njit(**NJIT)
+def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
+                  cell_index: NDArray[np.int32], sa: int, sb: int,
+                  h_hand: float, h_alpha: float, start: int, t0: float, t_max: float,
+                  ball: float, offsets: NDArray[np.int64], t_start: NDArray[np.float64],
+                  t_end: NDArray[np.float64], label: NDArray[np.uint8],
+                  g: NDArray[np.float64], out_label: NDArray[np.uint8]) -> int:
+    """Group marching from padded flat cell ``start`` over the padded lattice.
+
+    ``medium`` is the unpadded ``(n, n, K)`` medium (for the source ball's line of sight);
+    ``state`` holds _FAR for cells of the medium and _OUT elsewhere (the one-cell border
+    included); ``cell_index`` maps a padded cell to its flat index in the unpadded lattice (for
+    the occupancy). Fills ``g`` (s since t0; +inf unreached) and ``out_label`` (the occupancy
+    label of effective objects; untouched elsewhere). Returns the number of accepted cells.
+
+    Trial cells sit in buckets of width δ = BUCKET_FRACTION/sqrt(Σ_axes 1/h²), a fraction of the
+    smallest increment of an upwind update (after Kim's group marching): a bucket is accepted in
+    FIFO order, at O(1) per cell instead of a heap's O(log n), within ~1e-4 of exact order.
+    The buckets form a ring (every trial key lies within max(h) of the current bucket),
+    each a FIFO linked list; a cell is re-queued only when its value drops to another bucket.
+    """
+    size_all = state.size
+    gf = np.full(size_all, np.inf)  # G of accepted free cells, +inf elsewhere
+    w_hand = 1.0 / (h_hand * h_hand)
+    w_alpha = 1.0 / (h_alpha * h_alpha)
+    delta = BUCKET_FRACTION / np.sqrt(2.0 * w_hand + w_alpha)
+    nb_ring = int(np.ceil(max(h_hand, h_alpha, ball) / delta)) + 3
+    head = np.full(nb_ring, -1, np.int32)
+    tail = np.full(nb_ring, -1, np.int32)
+    pool = 7 * size_all + 16
+    nxt = np.empty(pool, np.int32)
+    ncell = np.empty(pool, np.int32)
+    bucket_of = np.full(size_all, -1, np.int32)
+    if state[start] == _OUT:
+        return 0
+    g[start] = 0.0
+    state[start] = _FIXED
+    used = _bucket_push(head, tail, nxt, ncell, bucket_of, 0, start, 0, nb_ring)
+    # the source ball: exact metric distances where the straight line from λ0 is free
+    ra = int(np.ceil(ball / h_hand))
+    rk = int(np.ceil(ball / h_alpha))
+    pn0 = size_all // sa
+    pn1 = sa // sb
+    a0 = start // sa
+    b0 = (start // sb) % pn1
+    k0 = start % sb
+    for da in range(max(-ra, -a0), min(ra, pn0 - 1 - a0) + 1):
+        for db in range(max(-ra, -b0), min(ra, pn1 - 1 - b0) + 1):
+            dh = np.hypot(da, db) * h_hand
+            if dh > ball:
+                continue
+            for dk in range(max(-rk, -k0), min(rk, sb - 1 - k0) + 1):
+                d = np.sqrt(dh * dh + (dk * h_alpha) ** 2)
+                if d > ball:
+                    continue
+                c = start + da * sa + db * sb + dk
+                if state[c] != _FAR:
+                    continue
+                # padded (a0, b0, k0) is unpadded (a0 − 1, b0 − 1, k0 − 1)
+                if line_of_sight(medium, a0 - 1, b0 - 1, k0 - 1, a0 - 1 + da, b0 - 1 + db,
+                                 k0 - 1 + dk, t0, d, offsets, t_start, t_end, label):
+                    g[c] = d
+                    state[c] = _FIXED
+                    used = _bucket_push(head, tail, nxt, ncell, bucket_of, used, c,
+                                        int(d / delta), nb_ring)
+    pending = used
+    accepted = 0
+    current = 0
+    while pending > 0:
+        slot = current % nb_ring
+        e = head[slot]
+        if e < 0:
+            current += 1
+            continue
+        head[slot] = nxt[e]
+        if nxt[e] < 0:
+            tail[slot] = -1
+        pending -= 1
+        c = ncell[e]
+        if bucket_of[c] != current or (state[c] != _TRIAL and state[c] != _FIXED):
+            continue  # stale: the cell moved to an earlier bucket or was accepted
+        key = g[c]
+        if key > t_max:
+            break
+        bucket_of[c] = -1
+        accepted += 1
+        # λ0 itself is the subject's configuration at t0: the source, never an effective object
+        lab = 0 if c == start else occupied_label(offsets, t_start, t_end, label,
+                                                  cell_index[c], t0 + key)
+        if lab != 0:
+            state[c] = _FROZEN
+            out_label[c] = lab
+            continue
+        state[c] = _FREE
+        gf[c] = key
+        for d in range(6):
+            if d == 0:
+                nb = c - sa
+            elif d == 1:
+                nb = c + sa
+            elif d == 2:
+                nb = c - sb
+            elif d == 3:
+                nb = c + sb
+            elif d == 4:
+                nb = c - 1
+            else:
+                nb = c + 1
+            s = state[nb]
+            if s != _FAR and s != _TRIAL:
+                continue
+            t = _update(gf, nb, sa, sb, h_hand, h_alpha, w_hand, w_alpha)
+            if t < g[nb]:
+                g[nb] = t
+                state[nb] = _TRIAL
+                bk = max(int(t / delta), current)
+                if bk != bucket_of[nb]:
+                    used = _bucket_push(head, tail, nxt, ncell, bucket_of, used, nb, bk,
+                                        nb_ring)
+                    pending += 1
+    # cells still queued (beyond t_max) are unreached
+    for c in range(size_all):
+        if state[c] == _TRIAL or state[c] == _FIXED:
+            g[c] = np.inf
+    return accepted
+
+
+def march(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
+          start: tuple[int, int, int], *, t0: float = 0.0, t_max: float = np.inf,
+          occupancy: tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64],
+                           NDArray[np.uint8]] | None = None,
+          ball: float | None = None
+          ) -> tuple[NDArray[np.float64], NDArray[np.uint8], int]:
+    """Arrival times of the subject's metric on a lattice with moving effective objects.
+
+    Args:
+        medium: ``(n, n, K)`` bool, the cells of the medium (feasible).
+        h_hand, h_alpha: seconds per hand step and per wrist step.
+        start: λ0 as array indices ``(a, b, k)``.
+        t0: scene time of the map's start, s (occupancy is queried at t0 + G).
+        t_max: cells arriving later than this (s since t0) stay unreached.
+        occupancy: CSR ``(offsets, t_start, t_end, label)`` as in :class:`brain.lattice.Occupancy`;
+            None for an empty scene.
+        ball: radius of the exact source ball, s; default :data:`DEFAULT_BALL` cells of the
+            coarser axis.
+
+    Returns:
+        ``(g, label, accepted)``: ``g`` ``(n, n, K)`` s since t0, ``inf`` where unreached;
+        ``label`` ``(n, n, K)`` uint8 (0 free, effective-object label, 255 outside); the number
+        of accepted cells.
+    """
+    med = np.ascontiguousarray(medium, dtype=np.bool_)
+    if med.ndim != 3:
+        raise ValueError(f"medium: expected a 3-D array (n, n, K), got shape {med.shape}")
+    if not (h_hand > 0 and h_alpha > 0 and np.isfinite(h_hand) and np.isfinite(h_alpha)):
+        raise ValueError(f"spacing: h_hand {h_hand} s and h_alpha {h_alpha} s must be > 0")
+    n0, n, nk = med.shape
+    a, b, k = (int(v) for v in start)
+    if not (0 <= a < n0 and 0 <= b < n and 0 <= k < nk):
+        raise ValueError(f"start: {start} is outside the lattice {med.shape}")
+    if occupancy is None:
+        occupancy = (np.zeros(med.size + 1, np.int64), np.zeros(0), np.zeros(0),
+                     np.zeros(0, np.uint8))
+    offsets, ts, te, lab = occupancy
+    if len(offsets) != med.size + 1:
+        raise ValueError(f"occupancy: {len(offsets) - 1} cells, the lattice has {med.size}")
+    if ball is None:
+        ball = DEFAULT_BALL * max(h_hand, h_alpha)
+    # pad by one outside cell on every side: the kernel then needs no bounds tests
+    pn0, pn, pk = n0 + 2, n + 2, nk + 2
+    state = np.full((pn0, pn, pk), _OUT, np.uint8)
+    state[1:-1, 1:-1, 1:-1][med] = _FAR
+    cell_index = np.zeros((pn0, pn, pk), np.int32)
+    cell_index[1:-1, 1:-1, 1:-1] = np.arange(med.size, dtype=np.int32).reshape(med.shape)
+    g = np.full((pn0, pn, pk), np.inf)
+    out = np.zeros((pn0, pn, pk), np.uint8)
+    accepted = _march_kernel(med, state.ravel(), cell_index.ravel(), pn * pk, pk, float(h_hand),
+                             float(h_alpha), ((a + 1) * pn + b + 1) * pk + k + 1, float(t0),
+                             float(t_max), float(ball), np.ascontiguousarray(offsets, np.int64),
+                             np.ascontiguousarray(ts, np.float64),
+                             np.ascontiguousarray(te, np.float64),
+                             np.ascontiguousarray(lab, np.uint8), g.ravel(), out.ravel())
+    g = g[1:-1, 1:-1, 1:-1].copy()
+    out = out[1:-1, 1:-1, 1:-1].copy()
+    out[~med] = 255
+    return g, out, int(accepted)
