@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -52,6 +53,101 @@ def _cmd_limb(args: argparse.Namespace) -> int:
     return 0
 
 
+def _occupancy_for(scenario: Any, lattice: Any, source: str) -> Any:
+    """The scenario's occupancy of the lattice (the rasterised extension of its objects)."""
+    from brain.gcm import empty_occupancy
+
+    objs = scenario.objects
+    if objs.body is None and objs.blade is None and not objs.obstacles:
+        return empty_occupancy(lattice, scenario.horizon_s)
+    try:
+        from brain.handspace import occupancy  # type: ignore[import-not-found]
+    except ImportError:
+        raise SettingsError(f"{source}: objects need the rasterised occupancy "
+                            "(brain.handspace), which this build lacks") from None
+    return occupancy(scenario, lattice)
+
+
+def _cmd_gcm(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from brain import gcm
+    from brain.lattice import Lattice
+    from protocol.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    limb = scenario.limb_model()
+    r = args.r if args.r is not None else scenario.lattice.r
+    k = args.k if args.k is not None else scenario.lattice.k
+    if r < 2 or k < 1:
+        raise SettingsError(f"--r {r} / --k {k}: the lattice needs r ≥ 2 and K ≥ 1")
+    lattice = Lattice(limb, r=r, k=k)
+    occupancy = _occupancy_for(scenario, lattice, args.scenario)
+    hand, alpha = gcm.scenario_start(scenario, limb)
+    start = gcm.start_cell_of(lattice, hand, alpha)
+    result = gcm.compute_map(lattice, occupancy, scenario.speeds, start, solver=args.solver,
+                             horizon=scenario.horizon_s)
+    out = {"scenario": scenario.name, "file": str(args.scenario), **result.summary()}
+    if args.save:
+        out["saved"] = str(gcm.save_map(result, args.save))
+    if args.plot:
+        out["figures"] = [str(p) for p in _gcm_figures(result, scenario, occupancy,
+                                                       Path(args.plot))]
+    if args.json:
+        print(json.dumps(out, indent=2, default=float))
+        return 0
+    info = result.info
+    print(f"scenario   {scenario.name} ({args.scenario})")
+    print(f"lattice    r = {r}, K = {k}: {lattice.size} cells, {out['cells']} feasible; "
+          f"λ0 = cell {list(start)}")
+    if result.solver == "wave":
+        print(f"solver     wave (eq 15), {info['steps']} steps: d0 = {info['d0']:.3g}, "
+              f"γ = {info['gamma']:.3g}, dt = {info['dt']}, front {info['front_speed_hand']:.4f} "
+              f"cells/τ measured ({info['continuum_speed_hand']:.4f} continuum), "
+              f"1 τ = {info['seconds_per_tau'] * 1000:.3f} ms")
+    else:
+        print("solver     fast (group marching on the metric)")
+    print(f"time       {result.wall_s * 1000:.1f} ms")
+    mx = out["max_arrival_s"]
+    print(f"reached    {out['reached']} cells" + (f", G up to {mx:.3f} s" if mx else ""))
+    n_a = sum(p.label == 1 for p in result.pieces)
+    n_d = len(result.pieces) - n_a
+    print(f"|A|        {out['attack']} cells in {n_a} pieces")
+    print(f"|D|        {out['defence']} cells in {n_d} pieces")
+    print(f"hit/block  {out['hit']} / {out['block']} cells")
+    for p in result.pieces:
+        print(f"  {'attack ' if p.label == 1 else 'defence'} {p.size:6d} cells  "
+              f"t {p.t_min:.3f}..{p.t_max:.3f} s  hand ({p.hand_m[0]:+.3f}, {p.hand_m[1]:+.3f}) m"
+              f"  α {p.alpha_rad:+.3f} rad")
+    if args.save:
+        print(f"saved      {out['saved']}")
+    for f in out.get("figures", []):
+        print(f"figure     {f}")
+    return 0
+
+
+def _gcm_figures(result: Any, scenario: Any, occupancy: Any, folder: Any) -> list[Any]:
+    from brain import plots, trajectory
+
+    chosen = []
+    names = []
+    for label, name in ((2, "defence"), (1, "attack")):
+        pieces = [p for p in result.pieces if p.label == label]
+        if pieces:
+            best = max(pieces, key=lambda p: p.size)
+            chosen.append(trajectory.extract(result, best.cell, scenario.speeds,
+                                             occupancy=occupancy))
+            names.append(name)
+    limb = result.lattice.limb
+    return [
+        plots.wave_snapshots(result, occupancy, folder / "gcm-wave.png",
+                             f"{scenario.name}: GCM ({result.solver} solver)"),
+        plots.handspace_trajectories(result, chosen, folder / "gcm-trajectories.png",
+                                     f"{scenario.name}: trajectories in the hand-space"),
+        plots.workspace_unfoldings(limb, scenario, chosen, folder / "gcm-unfoldings.png", names),
+    ]
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="brain", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -67,6 +163,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--alpha", type=float, default=0.0, help="wrist angle with --hand, rad")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=_cmd_limb)
+
+    p = sub.add_parser("gcm", help="the generalized cognitive map of a scenario (eqs 15, 17-19)")
+    p.add_argument("scenario", help="scenario file (YAML or JSON)")
+    p.add_argument("--solver", choices=("fast", "wave"), default="fast",
+                   help="fast: group marching (default); wave: the network of eq 15")
+    p.add_argument("--r", type=int, help="lattice resolution in the hand plane (default: "
+                   "the scenario's)")
+    p.add_argument("--k", type=int, help="lattice resolution in α (default: the scenario's)")
+    p.add_argument("--save", metavar="MAP.npz", help="write the map (SPEC section 7 format)")
+    p.add_argument("--plot", metavar="DIR", help="write Figure 3B/3C/3D-like PNGs to DIR")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=_cmd_gcm)
     return parser
 
 

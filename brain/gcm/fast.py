@@ -110,27 +110,43 @@ def line_of_sight(medium: NDArray[np.bool_], a0: int, b0: int, k0: int, a1: int,
                   t_start: NDArray[np.float64], t_end: NDArray[np.float64],
                   label: NDArray[np.uint8]) -> bool:
     """Whether the straight move from cell (a0, b0, k0) to (a1, b1, k1) of the ``(n, n, K)``
-    medium, made at full speed (``dist`` s), stays clear: at every quarter-cell sample all the
-    cells around the point (floor and ceiling along each axis) are in the medium and free at
-    the time the point is passed (scene time t0 + fraction·dist). Conservative, so that a line
-    never slips diagonally between two occupied cells."""
+    medium, made at full speed (``dist`` s), stays clear: every cell the segment passes
+    through (a 3-D voxel walk, one axis at a time, so that a line never slips diagonally
+    between two occupied cells) is in the medium and free when the segment enters it (scene
+    time t0 + fraction·dist). The start cell, the subject's configuration at t0, is not
+    tested."""
     n1 = medium.shape[1]
     nk = medium.shape[2]
-    steps = 4 * max(abs(a1 - a0), abs(b1 - b0), abs(k1 - k0))
-    for s in range(1, steps + 1):
-        f = s / steps
-        pa = a0 + f * (a1 - a0)
-        pb = b0 + f * (b1 - b0)
-        pk = k0 + f * (k1 - k0)
-        t = t0 + f * dist
-        for ca in (int(np.floor(pa + 1e-9)), int(np.ceil(pa - 1e-9))):
-            for cb in (int(np.floor(pb + 1e-9)), int(np.ceil(pb - 1e-9))):
-                for ck in (int(np.floor(pk + 1e-9)), int(np.ceil(pk - 1e-9))):
-                    if not medium[ca, cb, ck]:
-                        return False
-                    c = (ca * n1 + cb) * nk + ck
-                    if occupied_label(offsets, t_start, t_end, label, c, t) != 0:
-                        return False
+    cur0, cur1, cur2 = a0, b0, k0
+    d0, d1, d2 = a1 - a0, b1 - b0, k1 - k0
+    s0 = 1 if d0 > 0 else -1
+    s1 = 1 if d1 > 0 else -1
+    s2 = 1 if d2 > 0 else -1
+    inf = np.inf
+    td0 = 1.0 / abs(d0) if d0 != 0 else inf
+    td1 = 1.0 / abs(d1) if d1 != 0 else inf
+    td2 = 1.0 / abs(d2) if d2 != 0 else inf
+    tm0 = 0.5 * td0
+    tm1 = 0.5 * td1
+    tm2 = 0.5 * td2
+    for _ in range(abs(d0) + abs(d1) + abs(d2)):
+        if tm0 <= tm1 and tm0 <= tm2:
+            f = tm0
+            cur0 += s0
+            tm0 += td0
+        elif tm1 <= tm2:
+            f = tm1
+            cur1 += s1
+            tm1 += td1
+        else:
+            f = tm2
+            cur2 += s2
+            tm2 += td2
+        if not medium[cur0, cur1, cur2]:
+            return False
+        c = (cur0 * n1 + cur1) * nk + cur2
+        if occupied_label(offsets, t_start, t_end, label, c, t0 + min(f, 1.0) * dist) != 0:
+            return False
     return True
 
 

@@ -7,8 +7,9 @@ with explicit Euler steps of ``dt`` mental time units, 7-point Laplacians (4 han
 d0 = D_hand + D_alpha and γ = D_alpha/d0), and no flux (Neumann) across the lattice border,
 infeasible cells and frozen cells. u = 1 is clamped (q = 0) on a spheroid L around λ0 whose
 semi-axes, in cells, scale as sqrt(D) per axis (a sphere in the medium's own scaling), larger
-than the critical nucleus; only its cells in clear straight line of sight of λ0 are clamped
-(a spheroid must not leap over an effective object next to λ0); the others are ordinary cells.
+than the critical nucleus; only its cells free at their metric distance from λ0 and joined to
+λ0 through such cells are clamped (a spheroid must not leap over an effective object next to
+λ0); the others are ordinary cells.
 A cell whose u passes through [0.4, 0.7] while it is occupied (at the
 scene time of that step) joins Ω and freezes (q = 0) with its contact label. The arrival G(λ) is
 the first time u(λ) ≥ 0.5 (linear interpolation between steps); for a frozen cell the step at
@@ -43,7 +44,7 @@ from numba import njit, prange
 from numpy.typing import NDArray
 
 from brain._numba import NJIT, NJIT_PARALLEL
-from brain.gcm.fast import line_of_sight, occupied_label
+from brain.gcm.fast import occupied_label
 
 A_THRESHOLD = 0.1
 """a in f(u) = u(u − a)(1 − u) (eq 15)."""
@@ -281,25 +282,34 @@ def _run(medium: NDArray[np.bool_], cal: Calibration, start: tuple[int, int, int
     out = np.zeros(state.shape, np.uint8)
     g_tau = np.full(state.shape, np.nan)
     u = np.zeros(state.shape)
-    # a spheroid cell is a source when the straight move from λ0 to it is clear; otherwise
-    # (occupied on the way or there) it is an ordinary cell that the wave reaches or freezes
+    # a spheroid cell is a source when it is free when the subject would be there and joined
+    # to λ0 through such cells (6-connected): the spheroid must not leap over an effective
+    # object next to λ0; the other cells of the spheroid are ordinary cells
     flat = np.flatnonzero(ball)
-    cells = np.unravel_index(flat, medium.shape)
     src_flat = int(np.ravel_multi_index(start, medium.shape))
     offs = np.ascontiguousarray(offsets, np.int64)
     tsc = np.ascontiguousarray(ts, np.float64)
     tec = np.ascontiguousarray(te, np.float64)
     labc = np.ascontiguousarray(lab, np.uint8)
+    free = {int(c) for c in flat
+            if c == src_flat or occupied_label(offs, tsc, tec, labc, int(c),
+                                               t0 + float(dist.flat[c])) == 0}
+    strides = (medium.shape[1] * medium.shape[2], medium.shape[2], 1)
+    joined = {src_flat}
+    todo = [src_flat]
+    while todo:
+        c = todo.pop()
+        idx = np.unravel_index(c, medium.shape)
+        for axis in range(3):
+            for step in (-1, 1):
+                if not 0 <= idx[axis] + step < medium.shape[axis]:
+                    continue
+                nb = c + step * strides[axis]
+                if nb in free and nb not in joined:
+                    joined.add(nb)
+                    todo.append(nb)
+    clear = np.array([int(c) in joined for c in flat], dtype=bool)
     occ_lab = np.zeros(len(flat), np.uint8)
-    clear = np.ones(len(flat), bool)
-    for i, c in enumerate(flat):
-        if c == src_flat:
-            continue  # λ0 is the subject's configuration at t0: always the source
-        tc = t0 + float(dist.flat[c])
-        occ_lab[i] = occupied_label(offs, tsc, tec, labc, int(c), tc)
-        clear[i] = line_of_sight(medium, start[0], start[1], start[2], int(cells[0][i]),
-                                 int(cells[1][i]), int(cells[2][i]), t0, float(dist.flat[c]),
-                                 offs, tsc, tec, labc)
     keep = clear & (occ_lab == 0)
     ball.flat[flat[~keep]] = False
     ib = np.unravel_index(flat[keep], medium.shape)

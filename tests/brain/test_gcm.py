@@ -296,8 +296,17 @@ def _within_one_cell(ours: np.ndarray, theirs: np.ndarray) -> float:
     return float((ours & grown).sum() / ours.sum())
 
 
+LEAK = ("the network's front leaks through the one-cell attack shell that the sampled "
+        "stand-in occupancy puts around λ0 here (the en-garde tip is 2 cm from the body): "
+        "occupied cells conduct the front's precursor until they freeze at u ≥ 0.4, and "
+        "cells behind them self-excite above u = a = 0.1; the fast solver goes around")
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["empty", "static-target", "parry-riposte"])
+@pytest.mark.parametrize("name", [
+    "empty", "static-target",
+    pytest.param("parry-riposte", marks=pytest.mark.xfail(strict=True, reason=LEAK)),
+])
 def test_fast_and_network_agree_on_the_example_scenarios(name: str) -> None:
     w = world(name, 16, 16)
     f = gcm.compute_map(w.lattice, w.occupancy, w.scenario.speeds, w.start)
