@@ -11,7 +11,7 @@ import sys
 
 import numpy as np
 
-MODULES = ["bench.bench_kinematics"]
+MODULES = ["bench.bench_kinematics", "bench.bench_gcm"]
 
 
 def main() -> int:

@@ -85,6 +85,10 @@ def _cmd_gcm(args: argparse.Namespace) -> int:
     occupancy = _occupancy_for(scenario, lattice, args.scenario)
     hand, alpha = gcm.scenario_start(scenario, limb)
     start = gcm.start_cell_of(lattice, hand, alpha)
+    # load the compiled kernels first, so that the time printed is the map's own
+    tiny = Lattice(limb, r=4, k=4)
+    gcm.compute_map(tiny, gcm.empty_occupancy(tiny, 1.0), scenario.speeds,
+                    gcm.start_cell_of(tiny, hand, alpha), solver=args.solver)
     result = gcm.compute_map(lattice, occupancy, scenario.speeds, start, solver=args.solver,
                              horizon=scenario.horizon_s)
     out = {"scenario": scenario.name, "file": str(args.scenario), **result.summary()}

@@ -140,51 +140,55 @@ def _wave_kernel(state: NDArray[np.uint8], u: NDArray[np.float64], sa: int, sb: 
     small to ignite), the map's time passes ``t_max`` (s) or ``max_steps``. Fills ``g_tau``
     (mental time of arrival, NaN unreached) and ``out_label``; returns the number of steps."""
     size = state.size
-    v = u.copy()
+    # double buffers, swapped every step, so that one parallel pass per step suffices: the
+    # next u and the next flux mask are written, the current ones only read
+    u_next = u.copy()
     medium = np.zeros(size, np.float64)  # 1 where flux flows: active or clamped cells
     for c in range(size):
         if state[c] == _ACTIVE or state[c] == _CLAMPED:
             medium[c] = 1.0
+    medium_next = medium.copy()
     lo, hi = 0.4, 0.7
     steps = 0
     last_event = 0
     for n in range(max_steps):
-        for c in prange(size):
-            if state[c] == _ACTIVE:
-                uc = u[c]
-                lap = d_hand * ((u[c - sa] - uc) * medium[c - sa]
-                                + (u[c + sa] - uc) * medium[c + sa]
-                                + (u[c - sb] - uc) * medium[c - sb]
-                                + (u[c + sb] - uc) * medium[c + sb])
-                lap += d_alpha * ((u[c - 1] - uc) * medium[c - 1] + (u[c + 1] - uc) * medium[c + 1])
-                v[c] = uc + dt * (uc * (uc - a) * (1.0 - uc) + lap)
         tau = (n + 1) * dt
         t_now = np.interp(tau, tau_grid, sec_grid)
         front = 0
         events = 0
         for c in prange(size):
-            if state[c] == _ACTIVE:
-                old = u[c]
-                new = v[c]
-                # the front passes through [0.4, 0.7] during this step: an occupied cell freezes
-                if new >= lo and old <= hi:
-                    lab = occupied_label(offsets, t_start, t_end, label, cell_index[c], t0 + t_now)
-                    if lab != 0:
-                        state[c] = _FROZEN
-                        out_label[c] = lab
-                        g_tau[c] = tau  # the effective object's time: when it froze
-                        events += 1
-                        continue
-                if np.isnan(g_tau[c]) and new >= 0.5:
-                    g_tau[c] = (n + (0.5 - old) / (new - old)) * dt
+            if state[c] != _ACTIVE:
+                continue
+            old = u[c]
+            lap = d_hand * ((u[c - sa] - old) * medium[c - sa]
+                            + (u[c + sa] - old) * medium[c + sa]
+                            + (u[c - sb] - old) * medium[c - sb]
+                            + (u[c + sb] - old) * medium[c + sb])
+            lap += d_alpha * ((u[c - 1] - old) * medium[c - 1] + (u[c + 1] - old) * medium[c + 1])
+            new = old + dt * (old * (old - a) * (1.0 - old) + lap)
+            # the front passes through [0.4, 0.7] during this step: an occupied cell freezes
+            if new >= lo and old <= hi:
+                lab = occupied_label(offsets, t_start, t_end, label, cell_index[c], t0 + t_now)
+                if lab != 0:
+                    state[c] = _FROZEN
+                    out_label[c] = lab
+                    g_tau[c] = tau  # the effective object's time: when it froze
+                    medium_next[c] = 0.0
+                    u_next[c] = old  # frozen at its value, in both buffers
                     events += 1
-                if new > 0.05 and new < 0.95:
-                    front += 1
+                    continue
+            if np.isnan(g_tau[c]) and new >= 0.5:
+                g_tau[c] = (n + (0.5 - old) / (new - old)) * dt
+                events += 1
+            if new > 0.05 and new < 0.95:
+                front += 1
+            u_next[c] = new
+        # the cells frozen this step leave the flux mask of the next one
+        u, u_next = u_next, u
+        medium, medium_next = medium_next, medium
         for c in prange(size):
-            if state[c] == _FROZEN:
-                medium[c] = 0.0
-            elif state[c] == _ACTIVE:
-                u[c] = v[c]
+            if medium[c] != medium_next[c]:
+                medium_next[c] = medium[c]
         steps = n + 1
         if events > 0:
             last_event = n

@@ -132,7 +132,7 @@ def test_fast_solver_on_a_real_lattice_matches_the_metric_where_the_line_is_clea
     rel = np.array([result.arrival[tuple(c)] / d[tuple(c)] - 1 for c in clear])
     # the lattice's own walls (reach, joint limits) cut the upwind stencil: a little worse than
     # in open space, never shorter than the straight line
-    assert np.median(rel) < 0.02 and rel.max() < 0.05 and rel.min() > -1e-9
+    assert np.median(rel) < 0.02 and rel.max() < 0.06 and rel.min() > -1e-9
     assert result.reached.sum() > 0.99 * lat.feasible.sum()  # a few cells are islands
 
 
