@@ -143,7 +143,7 @@ def handspace_trajectories(result: MapResult, trajectories: list[Trajectory], pa
         idx = np.argwhere(mask)
         if len(idx):
             h = lat.hand_grid[idx[:, 0], idx[:, 1]]
-            ax.scatter(h[:, 0], h[:, 1], lat.alphas[idx[:, 2]], s=4, alpha=0.25, c=colour,
+            ax.scatter(h[:, 0], h[:, 1], lat.alphas[idx[:, 2]], s=6, alpha=0.45, c=colour,
                        label=f"{name} ({len(idx)} cells)")
     for tr in trajectories:
         ax.plot(tr.hand[:, 0], tr.hand[:, 1], tr.alpha, color="gold", lw=2.5)
@@ -175,7 +175,11 @@ def workspace_unfoldings(limb: Limb, scenario: Scenario, trajectories: list[Traj
         for j, s in enumerate(idx):
             shade = 0.15 + 0.85 * (j + 1) / len(idx)
             draw_limb(ax, limb, tr.joints[s], alpha=shade)
-        scene = scene_at(scenario, tr.t0 + float(tr.times[-1]))
+        t_end = tr.t0 + float(tr.times[-1])
+        scene = scene_at(scenario, t_end)
+        if scene.blade is None:  # a parry labelled by a sample may end just before the blade
+            scene = min((scene_at(scenario, t_end + dt) for dt in (0.005, 0.01, -0.005)),
+                        key=lambda s: s.blade is None)
         if scene.body is not None:
             x0, x1, y0, y1 = scene.body
             ax.add_patch(plt.Rectangle((x0, y0), x1 - x0, y1 - y0, color="pink", alpha=0.6))

@@ -6,19 +6,21 @@ one hand step (``cell_m`` metres) therefore takes ``h_hand = cell_m / v_max`` s 
 the medium is isotropic and the arrival time G solves the eikonal equation |∇G| = 1.
 
 The solver is event-driven, as the network's wave is: cells are accepted in order of arrival
-(a binary heap), and each accepted cell's occupancy is tested at its own arrival time
+(group marching: narrow buckets, see :data:`BUCKET_FRACTION`), and each accepted cell's
+occupancy is tested at its own arrival time
 t0 + G(λ). A free cell propagates; an occupied one becomes an effective object with its label
 (attack, defence, hit, block) and takes no part in later updates (Neumann, like the network's
 frozen cells).
 
-Accuracy. A plain first-order fast-marching update is off by up to ~6 % near a point source,
-where the front's curvature is large compared to the cells (a 26-neighbour Dijkstra is off by
-~8 % everywhere). The first ``ball`` cells around λ0 are therefore given their exact metric
-distance (when the straight line from λ0 is free), the standard source treatment of fast
-marching; beyond it the first-order update keeps the error within 3 % (measured in
-``tests/brain/test_gcm.py`` and in the README).
+Accuracy. A plain first-order fast-marching update is off by up to ~15 % near a point source,
+where the front's curvature is large compared to the cells (measured: 3 % at five cells with
+no source treatment is out of reach; a 26-neighbour Dijkstra is off by ~8 % everywhere). The
+cells within ``ball`` (default six cells of the coarser axis) of λ0 therefore get their exact
+metric distance when the straight move from λ0 is clear (:func:`line_of_sight`), the usual
+source treatment of fast marching; beyond it the error stays within 2.7 % on an empty box
+(``tests/brain/test_gcm.py``, README).
 
-Three tiers: :func:`_update` (one cell's upwind update), :func:`_march_kernel` (the heap
+Three tiers: :func:`_update` (one cell's upwind update), :func:`_march_kernel` (the bucket
 loop), and :func:`march` (validated, typed).
 """
 

@@ -296,10 +296,10 @@ def _within_one_cell(ours: np.ndarray, theirs: np.ndarray) -> float:
     return float((ours & grown).sum() / ours.sum())
 
 
-LEAK = ("the network's front leaks through the one-cell attack shell that the sampled "
-        "stand-in occupancy puts around λ0 here (the en-garde tip is 2 cm from the body): "
-        "occupied cells conduct the front's precursor until they freeze at u ≥ 0.4, and "
-        "cells behind them self-excite above u = a = 0.1; the fast solver goes around")
+LEAK = ("on parry-riposte with the stand-in occupancy the network reaches five times more "
+        "cells than the fast solver (which agrees with a plain heap fast marching); with the "
+        "attack region held static both agree; the cause in the moving scene is not "
+        "established (README, 'Accuracy')")
 
 
 @pytest.mark.slow

@@ -37,9 +37,8 @@ def test_every_extracted_trajectory_passes_the_continuous_time_check(
         try:
             tr = trajectory.extract(m, target, sp, occupancy=w.occupancy)
         except ValueError as err:
-            # the network's front can self-excite behind a one-cell effective object (its
-            # precursor is past u = a when the object freezes at u ∈ [0.4, 0.7]): such a cell
-            # has no free descent to λ0, and no trajectory is claimed for it
+            # some cells the network reaches in the moving scene have no descent through free
+            # cells back to λ0 (README, 'Accuracy'): no trajectory is claimed for them
             assert solver == "wave" and "no descent" in str(err)
             stuck += 1
             continue
