@@ -11,7 +11,13 @@ import sys
 
 import numpy as np
 
-MODULES = ["bench.bench_kinematics", "bench.bench_gcm"]
+MODULES = [
+    "bench.bench_kinematics",
+    "bench.bench_occupancy",
+    "bench.bench_server",
+    "bench.bench_dynamixel",
+    "bench.bench_gcm",
+]
 
 
 def main() -> int:

@@ -1,14 +1,24 @@
 """Numba options for every kernel of the brain, in one place.
 
-``cache=True`` keeps compiled kernels on disk between runs; ``fastmath`` is off because the
-solvers compare arrival times and thresholds exactly (u ≥ 0.5, heap order) and must give the same
-answer on every machine.
+* ``cache=True``: compiled code is kept in ``__pycache__`` so that a second process starts fast;
+* ``fastmath=False``: the rasterised occupancy must agree with the NumPy reference
+  (:mod:`brain.contact`) cell for cell, so no reassociation of the distance arithmetic;
+* ``parallel=True`` only on the drivers (``prange`` over cells), never on the small kernels.
 """
 
 from __future__ import annotations
 
-NJIT = {"cache": True, "fastmath": False, "nogil": True}
-"""Options of a serial kernel."""
+from typing import Any
 
-NJIT_PARALLEL = {"cache": True, "fastmath": False, "nogil": True, "parallel": True}
-"""Options of a driver that loops over the lattice with ``prange``."""
+import numba
+
+KERNEL: dict[str, Any] = {"cache": True, "fastmath": False, "nogil": True}
+DRIVER: dict[str, Any] = {**KERNEL, "parallel": True}
+
+kernel = numba.njit(**KERNEL)
+driver = numba.njit(**DRIVER)
+prange = numba.prange
+
+# the GCM solvers' names for the same options
+NJIT = KERNEL
+NJIT_PARALLEL = DRIVER

@@ -1,7 +1,6 @@
 """Fixtures of the brain's tests: example scenarios on small lattices with their occupancy.
 
-Until the rasterised occupancy (``brain.handspace``) lands, the occupancy here is the sampled
-stand-in of ``tests/brain/naive.py``: exact contact classes per cell at sampled times.
+The occupancy is the rasterised one of :func:`brain.handspace.occupancy`.
 """
 
 from __future__ import annotations
@@ -11,10 +10,10 @@ from dataclasses import dataclass
 import pytest
 
 from brain import gcm
+from brain.handspace import occupancy as rasterised
 from brain.lattice import Lattice, Occupancy
 from protocol.kinematics import Limb
 from protocol.scenario import Scenario, load_scenario
-from tests.brain import naive
 from tests.conftest import CONFIG
 
 SMALL_R = 12
@@ -34,9 +33,16 @@ class World:
 
 def make_world(name: str, r: int = SMALL_R, k: int = SMALL_K) -> World:
     scenario = load_scenario(CONFIG / "scenarios" / f"{name}.yaml")
+    if name == "static-target" and scenario.objects.body is not None:
+        # the example's en-garde tip (x1 = 0.662 m) lies inside the body (front at 0.62 m):
+        # the subject would start in contact. Here the body stands 8 cm further off.
+        body = scenario.objects.body
+        moved = body.model_copy(update={"x_m": (body.x_m[0] + 0.08, body.x_m[1] + 0.08)})
+        scenario = scenario.model_copy(
+            update={"objects": scenario.objects.model_copy(update={"body": moved})})
     limb = scenario.limb_model()
     lattice = Lattice(limb, r=r, k=k)
-    occupancy = naive.sampled_occupancy(scenario, lattice)
+    occupancy = rasterised(scenario, lattice)
     hand, alpha = gcm.scenario_start(scenario, limb)
     return World(scenario, limb, lattice, occupancy, gcm.start_cell_of(lattice, hand, alpha))
 
@@ -54,9 +60,11 @@ def world(name: str, r: int = SMALL_R, k: int = SMALL_K) -> World:
 
 @pytest.fixture(scope="session")
 def parry_world() -> World:
-    return world("parry-riposte")
+    # at r = K = 12 the occupancy's inflation (tied to the cell size: a wrist step swings the
+    # tip by 12 cm) closes an attack shell around λ0, whose tip is 2 cm from the body
+    return world("parry-riposte", 24, 24)
 
 
 @pytest.fixture(scope="session")
 def target_world() -> World:
-    return world("static-target")
+    return world("static-target", 24, 24)

@@ -49,8 +49,8 @@ def test_gcm_on_a_scenario_with_objects_needs_the_occupancy(
         capsys: pytest.CaptureFixture[str]) -> None:
     import importlib.util
 
-    rc = main(["gcm", str(CONFIG / "scenarios" / "parry-riposte.yaml"), "--r", "8", "--k", "8",
-               "--json"])
+    rc = main(["gcm", str(CONFIG / "scenarios" / "parry-riposte.yaml"), "--r", "24", "--k",
+               "24", "--json"])
     if importlib.util.find_spec("brain.handspace") is None:
         assert rc == 2 and "brain.handspace" in capsys.readouterr().err
     else:

@@ -9,12 +9,13 @@ import numpy as np
 import pytest
 
 from brain import gcm
-from brain.contact import classify
+from brain.contact import classify, segment_distance
 from brain.gcm import fast, wave
+from brain.handspace import occupancy as rasterised
 from brain.lattice import ATTACK, BLOCK, DEFENCE, FREE, OUTSIDE, Lattice
 from protocol.kinematics import Limb, forward
 from protocol.scenario import Speeds, parse_scenario, scene_at
-from tests.brain import naive
+from tests.brain import naive_gcm as naive
 from tests.brain.conftest import World, make_world, world
 
 H_HAND = 0.3 / 32  # s per hand step: 9.4 mm cells at 1 m/s
@@ -241,11 +242,16 @@ def test_a_moving_blade_makes_a_defence_set_where_and_when_it_crosses_the_reach(
     pts = forward(w.limb, q[m.defence]).points()
     times = m.arrival[m.defence]
     assert times.min() >= lo - 0.01 and times.max() <= hi + 0.01
-    tol = 0.01 + w.scenario.max_object_speed() * 0.005
+    # the occupancy inflates objects by up to half a cell's sweep of the limb and samples time
+    # in steps (an interval holds half a step either side): the foil of a D cell is within
+    # that sweep of the blade, at its arrival clipped to the blade's window
+    bound = naive.inflation(w.lattice, w.scenario.max_object_speed(), 0.01)
+    dist = []
     for p, t in zip(pts, times, strict=True):
-        lab, _ = classify(p, scene_at(w.scenario, t + 0.005), tol + 0.01)
-        lab2, _ = classify(p, scene_at(w.scenario, t - 0.005), tol + 0.01)
-        assert DEFENCE in (int(lab), int(lab2))
+        blade = scene_at(w.scenario, float(np.clip(t, lo, hi))).blade
+        assert blade is not None
+        dist.append(float(segment_distance(p[2], p[3], blade[0], blade[1])))
+    assert max(dist) <= bound and np.median(dist) < 0.05
     # and nowhere else: no free reached cell is in contact with the blade at its arrival
     free = np.argwhere(m.reached & (m.label == FREE))[::5]
     for c in free:
@@ -263,7 +269,7 @@ def test_a_target_out_of_reach_makes_no_attack(paper_limb: Limb) -> None:
         "objects": {"body": {"x_m": [1.2, 1.5], "y_m": [-1.4, 0.35]}},
     })
     lat = Lattice(sc.limb_model(), r=8, k=8)
-    occ = naive.sampled_occupancy(sc, lat, dt=0.05)
+    occ = rasterised(sc, lat)
     start = gcm.start_cell_of(lat, *gcm.scenario_start(sc, sc.limb_model()))
     for solver in gcm.SOLVERS:
         m = gcm.compute_map(lat, occ, sc.speeds, start, solver=solver)
@@ -277,7 +283,7 @@ def test_a_target_out_of_reach_makes_no_attack(paper_limb: Limb) -> None:
                                                                         "wrist_rad_s": 1},
         "horizon_s": 1, "objects": {"body": {"x_m": [0.55, 0.8], "y_m": [-1.4, 0.35]}}
     }).objects})
-    occ = naive.sampled_occupancy(near, lat, dt=0.05)
+    occ = rasterised(near, lat)
     assert gcm.compute_map(lat, occ, near.speeds, start).attack.any()
 
 
@@ -296,8 +302,9 @@ def _within_one_cell(ours: np.ndarray, theirs: np.ndarray) -> float:
     return float((ours & grown).sum() / ours.sum())
 
 
-LEAK = ("on parry-riposte with the stand-in occupancy the network reaches five times more "
-        "cells than the fast solver (which agrees with a plain heap fast marching); with the "
+LEAK = ("on parry-riposte the network reaches six times more cells than the fast solver "
+        "(which agrees with a plain heap fast marching): the median |ΔG|/G is 11 %, though "
+        "all the fast solver's A and D cells lie within one cell of the network's; with the "
         "attack region held static both agree; the cause in the moving scene is not "
         "established (README, 'Accuracy')")
 
@@ -308,7 +315,7 @@ LEAK = ("on parry-riposte with the stand-in occupancy the network reaches five t
     pytest.param("parry-riposte", marks=pytest.mark.xfail(strict=True, reason=LEAK)),
 ])
 def test_fast_and_network_agree_on_the_example_scenarios(name: str) -> None:
-    w = world(name, 16, 16)
+    w = world(name, 24, 24)
     f = gcm.compute_map(w.lattice, w.occupancy, w.scenario.speeds, w.start)
     n = gcm.compute_map(w.lattice, w.occupancy, w.scenario.speeds, w.start, solver="wave")
     both = f.reached & n.reached & (f.arrival > 0)

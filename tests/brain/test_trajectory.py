@@ -8,6 +8,7 @@ import pytest
 from brain import gcm, trajectory
 from brain.lattice import ATTACK, DEFENCE, FREE
 from protocol.kinematics import forward
+from tests.brain import naive_gcm as naive
 from tests.brain.conftest import World
 
 
@@ -80,11 +81,12 @@ def test_verification_catches_a_contact_before_the_intended_one(parry_world: Wor
     tr = trajectory.extract(m, target, w.scenario.speeds)
     assert trajectory.verify(tr, w.scenario, w.limb).ok
     # the same motion, claimed to intend a plain free move: its contact at the end now counts
-    v = trajectory.verify(tr, w.scenario, w.limb, intended=FREE, tol=0.02)
+    reach = naive.inflation(w.lattice, w.scenario.max_object_speed(), 0.01)
+    v = trajectory.verify(tr, w.scenario, w.limb, intended=FREE, tol=reach)
     assert not v.ok and v.first_contact in ("attack", "defence") and "before" in v.reason
     # and a motion started late, when the blade sweeps through, is caught too
     late = trajectory.Trajectory(**{**tr.__dict__, "t0": 0.35})
-    v = trajectory.verify(late, w.scenario, w.limb, tol=0.02)
+    v = trajectory.verify(late, w.scenario, w.limb, tol=reach)
     assert v.first_contact is not None
 
 

@@ -1,0 +1,413 @@
+"""Numba kernels of the rasterised occupancy: one cell against one scene instant.
+
+Three tiers (STYLE.md): :func:`classify_cell` (kernel), :func:`label_grid` (parallel driver over
+cells, all time samples) and :func:`label_grid_coherent` (the same labels, skipping the tests
+that an object's speed rules out), :func:`count_runs` / :func:`fill_runs` (parallel drivers that
+merge samples into intervals), :func:`sweep_bounds` (the cell geometry's bounds). The typed,
+validated wrapper is :mod:`brain.handspace.occupancy`.
+
+Each piece of the limb at a cell is a convex hull of 8 corners (see
+:class:`brain.handspace.occupancy.CellGeometry`; grown for the time window by the caller), and
+an object touches the piece when no separating axis parts them. The arithmetic repeats
+:func:`brain.contact.classify_hulls` (the NumPy reference) operation for operation, so the two
+agree cell for cell; keep them in step.
+
+Scene arrays (one row per time sample):
+* ``blade (n, 2, 2)`` m, ``n_blade (n,)`` 0 (absent), 1 (point) or 2 (segment);
+* ``body (n, 4)`` = (x_lo, x_hi, y_lo, y_hi) m, ``has_body (n,)``;
+* obstacles (static): ``obs_kind (m,)`` 0 point, 1 segment, 2 rect; ``obs (m, 2, 2)`` m.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from brain._numba import driver, kernel, prange
+from brain.contact import (
+    ARM_PIECES,
+    FOIL_FIRST,
+    FOIL_PIECES,
+    N_PIECES,
+    TIP_FRACTION,
+    TIP_ZONE,
+)
+
+_FREE, _ATTACK, _DEFENCE, _HIT, _BLOCK = 0, 1, 2, 3, 4
+
+
+@kernel
+def _vertex(kind: int, i: int, x0: float, y0: float, x1: float, y1: float
+            ) -> tuple[float, float]:
+    """Vertex i of an object: kind 0 a point (x0, y0), 1 the segment (x0, y0)–(x1, y1), 2 the
+    rectangle [x0, x1] × [y0, y1] (corners in the order of brain.contact._object_shape)."""
+    if kind == 0:
+        return x0, y0
+    if kind == 1:
+        return (x0, y0) if i == 0 else (x1, y1)
+    if i == 0:
+        return x0, y0
+    if i == 1:
+        return x1, y0
+    if i == 2:
+        return x1, y1
+    return x0, y1
+
+
+@kernel
+def _piece_hits(kind: int, x0: float, y0: float, x1: float, y1: float,
+                hull: np.ndarray, axes: np.ndarray, aabb: np.ndarray, p: int) -> bool:
+    """Does an object (see :func:`_vertex`) meet the hull of piece p (``hull (P, 8, 2)``,
+    separating-axis candidates ``axes (P, K, 2)``, world bounding box ``aabb (P, 4)``)? As
+    :func:`brain.contact.hulls_meet`, with the same arithmetic."""
+    if kind == 2:
+        ox0, ox1, oy0, oy1 = x0, x1, y0, y1
+    else:
+        ox0, ox1 = min(x0, x1), max(x0, x1)
+        oy0, oy1 = min(y0, y1), max(y0, y1)
+    # a world bounding box that misses the object's skips the exact test (same result)
+    if aabb[p, 0] > ox1 or aabb[p, 1] < ox0 or aabb[p, 2] > oy1 or aabb[p, 3] < oy0:
+        return False
+    if kind == 2:
+        # a corner of the hull inside the rectangle: they meet (the test below agrees)
+        for i in range(8):
+            cx, cy = hull[p, i, 0], hull[p, i, 1]
+            if x0 <= cx <= x1 and y0 <= cy <= y1:
+                return True
+    nv = 1 if kind == 0 else (2 if kind == 1 else 4)
+    n_axes = axes.shape[1]
+    extra_axes = 0 if kind == 0 else (1 if kind == 1 else 2)
+    for b in range(n_axes + extra_axes):
+        # the object's own axes first: a long thin blade is most often separated along its
+        # normal (the order does not change the result)
+        a = (b + n_axes) % (n_axes + extra_axes)
+        if a < n_axes:
+            ax, ay = axes[p, a, 0], axes[p, a, 1]
+        elif kind == 1:
+            ax, ay = -(y1 - y0), x1 - x0
+        elif a == n_axes:
+            ax, ay = 1.0, 0.0
+        else:
+            ax, ay = 0.0, 1.0
+        lo = hi = hull[p, 0, 0] * ax + hull[p, 0, 1] * ay
+        for i in range(1, 8):
+            d = hull[p, i, 0] * ax + hull[p, i, 1] * ay
+            lo = min(lo, d)
+            hi = max(hi, d)
+        vx, vy = _vertex(kind, 0, x0, y0, x1, y1)
+        vlo = vhi = vx * ax + vy * ay
+        for i in range(1, nv):
+            vx, vy = _vertex(kind, i, x0, y0, x1, y1)
+            d = vx * ax + vy * ay
+            vlo = min(vlo, d)
+            vhi = max(vhi, d)
+        if hi < vlo or vhi < lo:
+            return False
+    return True
+
+
+@kernel
+def _piece_gap(kind: int, x0: float, y0: float, x1: float, y1: float,
+               hull: np.ndarray, axes: np.ndarray, aabb: np.ndarray, p: int) -> float:
+    """0 when the object meets the hull of piece p (exactly as :func:`_piece_hits`), else a
+    positive lower bound of the distance between them, m (the widest gap found on a
+    separating axis)."""
+    if kind == 2:
+        ox0, ox1, oy0, oy1 = x0, x1, y0, y1
+    else:
+        ox0, ox1 = min(x0, x1), max(x0, x1)
+        oy0, oy1 = min(y0, y1), max(y0, y1)
+    gx = max(aabb[p, 0] - ox1, ox0 - aabb[p, 1])
+    gy = max(aabb[p, 2] - oy1, oy0 - aabb[p, 3])
+    if gx > 0 or gy > 0:
+        # the bounding box is grown by at most a hair beyond the hull: still a lower bound
+        return max(gx, gy)
+    if _piece_hits(kind, x0, y0, x1, y1, hull, axes, aabb, p):
+        return 0.0
+    # separated: the widest gap over the candidate axes, each normalised
+    nv = 1 if kind == 0 else (2 if kind == 1 else 4)
+    n_axes = axes.shape[1]
+    extra_axes = 0 if kind == 0 else (1 if kind == 1 else 2)
+    best = 0.0
+    for a in range(n_axes + extra_axes):
+        if a < n_axes:
+            ax, ay = axes[p, a, 0], axes[p, a, 1]
+        elif kind == 1:
+            ax, ay = -(y1 - y0), x1 - x0
+        elif a == n_axes:
+            ax, ay = 1.0, 0.0
+        else:
+            ax, ay = 0.0, 1.0
+        norm = np.sqrt(ax * ax + ay * ay)
+        if norm == 0:
+            continue
+        lo = hi = hull[p, 0, 0] * ax + hull[p, 0, 1] * ay
+        for i in range(1, 8):
+            d = hull[p, i, 0] * ax + hull[p, i, 1] * ay
+            lo = min(lo, d)
+            hi = max(hi, d)
+        vx, vy = _vertex(kind, 0, x0, y0, x1, y1)
+        vlo = vhi = vx * ax + vy * ay
+        for i in range(1, nv):
+            vx, vy = _vertex(kind, i, x0, y0, x1, y1)
+            d = vx * ax + vy * ay
+            vlo = min(vlo, d)
+            vhi = max(vhi, d)
+        best = max(best, max(vlo - hi, lo - vhi) / norm)
+    return best
+
+
+@kernel
+def classify_cell(hull: np.ndarray, axes: np.ndarray, aabb: np.ndarray, tip_y: float,
+                  blade: np.ndarray, n_blade: int, body: np.ndarray, has_body: bool,
+                  obs_kind: np.ndarray, obs: np.ndarray) -> tuple[int, float]:
+    """Label (and the attack's height fraction, NaN otherwise) of one cell, given the hulls of
+    its pieces (one cell's rows of :class:`~brain.handspace.occupancy.CellGeometry`, already
+    grown for the time window) and ``tip_y`` the tip's height, m. Semantics and priority of
+    :func:`brain.contact.classify_hulls`."""
+    hit = defence = attack = block = False
+    if n_blade > 0:
+        kind = 0 if n_blade == 1 else 1
+        last = n_blade - 1
+        bx0, by0, bx1, by1 = blade[0, 0], blade[0, 1], blade[last, 0], blade[last, 1]
+        for p in range(N_PIECES):
+            if p < FOIL_FIRST and hit:
+                continue
+            if p >= FOIL_FIRST and defence:
+                break
+            if _piece_hits(kind, bx0, by0, bx1, by1, hull, axes, aabb, p):
+                if p < FOIL_FIRST:
+                    hit = True
+                else:
+                    defence = True
+    if hit:
+        return _HIT, np.nan
+    if has_body:
+        for p in range(N_PIECES):
+            if p != TIP_ZONE and block:
+                continue
+            if _piece_hits(2, body[0], body[2], body[1], body[3], hull, axes, aabb, p):
+                if p == TIP_ZONE:
+                    attack = True
+                else:
+                    block = True
+    if defence:
+        return _DEFENCE, np.nan
+    if attack:
+        y = min(max(tip_y, body[2]), body[3])
+        return _ATTACK, (y - body[2]) / (body[3] - body[2])
+    if block:
+        return _BLOCK, np.nan
+    for o in range(obs_kind.shape[0]):
+        k = obs_kind[o]
+        if k == 2:
+            x0, x1 = min(obs[o, 0, 0], obs[o, 1, 0]), max(obs[o, 0, 0], obs[o, 1, 0])
+            y0, y1 = min(obs[o, 0, 1], obs[o, 1, 1]), max(obs[o, 0, 1], obs[o, 1, 1])
+        else:
+            last = 0 if k == 0 else 1
+            x0, y0, x1, y1 = obs[o, 0, 0], obs[o, 0, 1], obs[o, last, 0], obs[o, last, 1]
+        for p in range(N_PIECES):
+            if _piece_hits(k, x0, y0, x1, y1, hull, axes, aabb, p):
+                return _BLOCK, np.nan
+    return _FREE, np.nan
+
+
+@driver
+def label_grid(hull: np.ndarray, axes: np.ndarray, aabb: np.ndarray, tip_y: np.ndarray,
+               blade: np.ndarray, n_blade: np.ndarray, body: np.ndarray, has_body: np.ndarray,
+               obs_kind: np.ndarray, obs: np.ndarray) -> np.ndarray:
+    """Labels ``(n_cells, n_samples)`` uint8 of every cell (arrays of :func:`classify_cell`
+    with a leading cell axis) against every sample of the scene, over ``prange`` of cells."""
+    n_cells, n_samples = hull.shape[0], n_blade.shape[0]
+    out = np.zeros((n_cells, n_samples), dtype=np.uint8)
+    for c in prange(n_cells):
+        for s in range(n_samples):
+            lab, _ = classify_cell(hull[c], axes[c], aabb[c], tip_y[c], blade[s], n_blade[s],
+                                   body[s], has_body[s], obs_kind, obs)
+            out[c, s] = lab
+    return out
+
+
+@kernel
+def _skip(s: int, gap: float, step: float, n_samples: int) -> int:
+    """The last sample through which an object ``gap`` m away at sample s, moving at most
+    ``step`` m per sample, cannot touch: s + ⌊gap / step⌋, with a margin for round-off."""
+    g = gap * (1 - 1e-9) - 1e-12
+    if g <= 0:
+        return s
+    if step <= 0:
+        return n_samples
+    k = g / step
+    return s + int(min(k, float(n_samples)))
+
+
+@driver
+def label_grid_coherent(hull: np.ndarray, axes: np.ndarray, aabb: np.ndarray,
+                        blade: np.ndarray, n_blade: np.ndarray, body: np.ndarray,
+                        has_body: np.ndarray, obs_kind: np.ndarray, obs: np.ndarray,
+                        blade_step: float, body_step: float) -> np.ndarray:
+    """:func:`label_grid` with time coherence: an object found a gap G away from every piece
+    of a cell, and moving at most ``blade_step``/``body_step`` m between samples, is not tested
+    against that cell again for ⌊G / step⌋ samples (while it stays in the plane). The result
+    is the same; the steps must bound the motion between consecutive samples."""
+    n_cells, n_samples = hull.shape[0], n_blade.shape[0]
+    out = np.zeros((n_cells, n_samples), dtype=np.uint8)
+    for c in prange(n_cells):
+        blade_free_to = -1
+        body_free_to = -1
+        static = _FREE
+        for o in range(obs_kind.shape[0]):  # obstacles do not move: once per cell
+            k = obs_kind[o]
+            if k == 2:
+                x0, x1 = min(obs[o, 0, 0], obs[o, 1, 0]), max(obs[o, 0, 0], obs[o, 1, 0])
+                y0, y1 = min(obs[o, 0, 1], obs[o, 1, 1]), max(obs[o, 0, 1], obs[o, 1, 1])
+            else:
+                last = 0 if k == 0 else 1
+                x0, y0, x1, y1 = obs[o, 0, 0], obs[o, 0, 1], obs[o, last, 0], obs[o, last, 1]
+            for p in range(N_PIECES):
+                if _piece_hits(k, x0, y0, x1, y1, hull[c], axes[c], aabb[c], p):
+                    static = _BLOCK
+        for s in range(n_samples):
+            hit = defence = attack = block = False
+            if n_blade[s] == 0:
+                blade_free_to = -1  # out of the plane: no promise carries over
+            elif s > blade_free_to:
+                kind = 0 if n_blade[s] == 1 else 1
+                last = n_blade[s] - 1
+                bx0, by0 = blade[s, 0, 0], blade[s, 0, 1]
+                bx1, by1 = blade[s, last, 0], blade[s, last, 1]
+                gap = np.inf
+                for p in range(N_PIECES):
+                    g = _piece_gap(kind, bx0, by0, bx1, by1, hull[c], axes[c], aabb[c], p)
+                    if g == 0.0:
+                        if p < FOIL_FIRST:
+                            hit = True
+                        else:
+                            defence = True
+                    gap = min(gap, g)
+                if not (hit or defence):
+                    blade_free_to = _skip(s, gap, blade_step, n_samples)
+            if hit:
+                out[c, s] = _HIT
+                continue
+            if not has_body[s]:
+                body_free_to = -1
+            elif s > body_free_to:
+                gap = np.inf
+                for p in range(N_PIECES):
+                    g = _piece_gap(2, body[s, 0], body[s, 2], body[s, 1], body[s, 3], hull[c],
+                                   axes[c], aabb[c], p)
+                    if g == 0.0:
+                        if p == TIP_ZONE:
+                            attack = True
+                        else:
+                            block = True
+                    gap = min(gap, g)
+                if not (attack or block):
+                    body_free_to = _skip(s, gap, body_step, n_samples)
+            if defence:
+                out[c, s] = _DEFENCE
+            elif attack:
+                out[c, s] = _ATTACK
+            elif block:
+                out[c, s] = _BLOCK
+            else:
+                out[c, s] = static
+    return out
+
+
+@driver
+def count_runs(labels: np.ndarray) -> np.ndarray:
+    """Number of maximal runs of equal, non-free labels per cell: ``(n_cells,)`` int64."""
+    n_cells, n_samples = labels.shape
+    out = np.zeros(n_cells, dtype=np.int64)
+    for c in prange(n_cells):
+        prev = 0
+        k = 0
+        for s in range(n_samples):
+            lab = labels[c, s]
+            if lab != 0 and lab != prev:
+                k += 1
+            prev = lab
+        out[c] = k
+    return out
+
+
+@driver
+def fill_runs(labels: np.ndarray, first: np.ndarray, times: np.ndarray, half: float,
+              t_lo: float, t_hi: float, hull: np.ndarray, axes: np.ndarray,
+              aabb: np.ndarray, tip_y: np.ndarray, blade: np.ndarray, n_blade: np.ndarray,
+              body: np.ndarray, has_body: np.ndarray,
+              obs_kind: np.ndarray, obs: np.ndarray, t_start: np.ndarray, t_end: np.ndarray,
+              label: np.ndarray, height: np.ndarray) -> None:
+    """Write the runs of :func:`count_runs` as closed intervals
+    ``[t_a − half, t_b + half] ∩ [t_lo, t_hi]`` (samples a..b of the run); an
+    attack interval's height is the one at its first sample. ``first (n_cells,)``: the index
+    of each cell's first interval."""
+    n_cells, n_samples = labels.shape
+    for c in prange(n_cells):
+        m = first[c]
+        s = 0
+        while s < n_samples:
+            lab = labels[c, s]
+            if lab == 0:
+                s += 1
+                continue
+            a = s
+            while s + 1 < n_samples and labels[c, s + 1] == lab:
+                s += 1
+            t_start[m] = max(times[a] - half, t_lo)
+            t_end[m] = min(times[s] + half, t_hi)
+            label[m] = lab
+            height[m] = np.nan
+            if lab == _ATTACK:
+                _, hgt = classify_cell(hull[c], axes[c], aabb[c], tip_y[c], blade[a],
+                                       n_blade[a], body[a], has_body[a], obs_kind, obs)
+                height[m] = hgt
+            m += 1
+            s += 1
+
+
+@driver
+def sweep_bounds(q: np.ndarray, sub: np.ndarray, upper: float, fore: float, foil: float,
+                 ends0: np.ndarray, along: np.ndarray, normal: np.ndarray, bounds: np.ndarray
+                 ) -> None:
+    """Fold the configurations ``q (m, 3)`` (φ, θ, α) of cells ``sub (m,)`` into the sweep
+    bounds ``bounds (n, N_PIECES, 2 ends, 4)`` = (forward, back, left, right) m of each piece's
+    ends, measured from ``ends0 (n, N_PIECES + 1, 2)`` in the frames ``along, normal
+    (n, N_PIECES, 2)``. Forward kinematics and piece ends as protocol.kinematics.forward and
+    brain.contact.piece_ends."""
+    n_ends = N_PIECES + 1
+    for i in prange(sub.shape[0]):
+        c = sub[i]
+        phi, theta, alpha = q[i, 0], q[i, 1], q[i, 2]
+        fdir = phi + np.pi - theta
+        tdir = fdir - alpha
+        ex, ey = upper * np.cos(phi), upper * np.sin(phi)
+        hx, hy = ex + fore * np.cos(fdir), ey + fore * np.sin(fdir)
+        tx, ty = hx + foil * np.cos(tdir), hy + foil * np.sin(tdir)
+        zx, zy = tx - TIP_FRACTION * (tx - hx), ty - TIP_FRACTION * (ty - hy)
+        ends = np.empty((n_ends, 2))
+        k = 0
+        for seg in range(3):
+            if seg == 0:
+                ax, ay, bx, by, parts = 0.0, 0.0, ex, ey, ARM_PIECES
+            elif seg == 1:
+                ax, ay, bx, by, parts = ex, ey, hx, hy, ARM_PIECES
+            else:
+                ax, ay, bx, by, parts = hx, hy, zx, zy, FOIL_PIECES
+            for j in range(parts):
+                s = j / parts
+                ends[k, 0], ends[k, 1] = ax + s * (bx - ax), ay + s * (by - ay)
+                k += 1
+        ends[k, 0], ends[k, 1] = zx, zy
+        ends[k + 1, 0], ends[k + 1, 1] = tx, ty
+        for p in range(N_PIECES):
+            for e in range(2):
+                mx = ends[p + e, 0] - ends0[c, p + e, 0]
+                my = ends[p + e, 1] - ends0[c, p + e, 1]
+                u = mx * along[c, p, 0] + my * along[c, p, 1]
+                v = mx * normal[c, p, 0] + my * normal[c, p, 1]
+                bounds[c, p, e, 0] = max(bounds[c, p, e, 0], u)
+                bounds[c, p, e, 1] = max(bounds[c, p, e, 1], -u)
+                bounds[c, p, e, 2] = max(bounds[c, p, e, 2], v)
+                bounds[c, p, e, 3] = max(bounds[c, p, e, 3], -v)

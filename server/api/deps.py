@@ -1,0 +1,46 @@
+"""Dependencies shared by the routers: the controller and the settings of the running app."""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+from typing import Annotated, TypeVar
+
+from fastapi import Depends, Request, WebSocket
+
+from protocol.settings import Settings
+from server.controller import Controller
+from server.errors import Unavailable
+
+T = TypeVar("T")
+# How long a route waits for the control loop to run something for it, s.
+LOOP_CALL_TIMEOUT_S = 10.0
+
+
+def get_controller(request: Request) -> Controller:
+    controller: Controller = request.app.state.controller
+    return controller
+
+
+def get_settings(request: Request) -> Settings:
+    settings: Settings = request.app.state.settings
+    return settings
+
+
+def ws_controller(websocket: WebSocket) -> Controller:
+    controller: Controller = websocket.app.state.controller
+    return controller
+
+
+ControllerDep = Annotated[Controller, Depends(get_controller)]
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+
+
+async def on_loop(future: concurrent.futures.Future[T], what: str) -> T:
+    """Await work submitted to the control loop (``Controller.call``); 503 if it does not
+    come within :data:`LOOP_CALL_TIMEOUT_S`."""
+    try:
+        return await asyncio.wait_for(asyncio.wrap_future(future), LOOP_CALL_TIMEOUT_S)
+    except TimeoutError:
+        raise Unavailable(what, f"the control loop did not answer within "
+                          f"{LOOP_CALL_TIMEOUT_S:g} s") from None

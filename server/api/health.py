@@ -1,0 +1,57 @@
+"""``GET /v1/health`` and ``GET /v1/robot``: is it alive, and what is it."""
+
+from __future__ import annotations
+
+import time
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Query
+
+from protocol.kinematics import JOINT_NAMES
+from protocol.messages import Health, JointInfo, LimbInfo, RobotInfo
+from server.api.deps import ControllerDep, SettingsDep
+from server.controller import LOOP_STATS_TICKS
+
+router = APIRouter(tags=["health"])
+
+
+@router.get("/health", response_model=Health)
+async def health(controller: ControllerDep, settings: SettingsDep,
+                 ticks: Annotated[int, Query(ge=1, le=LOOP_STATS_TICKS,
+                                             description="how many recent ticks the loop "
+                                             "figures cover")] = LOOP_STATS_TICKS) -> Health:
+    """Status, mode and uptime, and the control loop's tick periods (its jitter; with
+    ``realtime = false`` they are the time a tick takes)."""
+    status: Literal["ok", "stopped", "fault"] = "ok"
+    if controller.faults or controller.loop_error:
+        status = "fault"
+    elif controller.estopped:
+        status = "stopped"
+    ticks, p50, p99, worst = controller.loop_stats(ticks)
+    return Health(status=status, mode=settings.avatar.mode,
+                  uptime_s=time.time() - controller.start_wall_s,
+                  control_time_s=controller.t_s, control_steps=controller.step,
+                  estopped=controller.estopped, control_period_target_s=controller.dt_s,
+                  control_period_p50_s=p50, control_period_p99_s=p99,
+                  control_period_max_s=worst, control_period_ticks=ticks)
+
+
+@router.get("/robot", response_model=RobotInfo)
+async def robot(settings: SettingsDep) -> RobotInfo:
+    """Limb geometry, joints with their limits and speeds, mode and rates (SI units)."""
+    limb = settings.limb_model()
+    home = settings.home()
+    joints = [
+        JointInfo(name=name, index=i, lower_rad=j.limits_rad[0], upper_rad=j.limits_rad[1],
+                  max_speed_rad_s=j.max_speed_rad_s, home_rad=home[i])
+        for i, (name, j) in enumerate(settings.joints.items())
+    ]
+    assert [j.name for j in joints] == list(JOINT_NAMES)
+    a = settings.avatar
+    return RobotInfo(
+        mode=a.mode,
+        limb=LimbInfo(upper_arm_m=limb.upper_arm, forearm_m=limb.forearm, foil_m=limb.foil,
+                      reach_min_m=limb.reach_min, reach_max_m=limb.reach_max),
+        joints=joints, control_rate_hz=a.control_rate_hz, telemetry_rate_hz=a.telemetry_rate_hz,
+        realtime=a.realtime, watchdog_timeout_s=a.watchdog_timeout_s,
+        shoulder_height_m=a.shoulder_height_m)

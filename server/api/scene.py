@@ -1,0 +1,100 @@
+"""The virtual scene: the scenario's opponent, its contact events, and the camera."""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from typing import Annotated
+
+import numpy as np
+from fastapi import APIRouter, Query, Response
+
+from protocol.messages import ContactEvent, ContactKind, ErrorBody, SceneStatus
+from protocol.scenario import Scenario
+from server.api.deps import ControllerDep, on_loop
+from server.backends.base import Backend
+from server.errors import Unavailable
+
+router = APIRouter(tags=["scene"])
+
+SCENE_ERRORS: dict[int | str, dict[str, object]] = {
+    409: {"model": ErrorBody, "description": "a trajectory runs on the scene's clock, or no "
+          "scene is loaded"},
+    422: {"model": ErrorBody, "description": "the scenario fails validation: the field and "
+          "the reason"},
+    503: {"model": ErrorBody, "description": "no virtual scene (robot mode)"},
+}
+
+
+@router.put("/scene", response_model=SceneStatus, responses=SCENE_ERRORS)
+async def put_scene(scenario: Scenario, controller: ControllerDep,
+                    start: Annotated[bool, Query(description="start the scene clock now")]
+                    = False) -> SceneStatus:
+    """Load a scenario (the brain's schema, ``protocol.scenario.Scenario``): the opponent's body,
+    blade and the obstacles become PyBullet bodies, posed at scene time 0. The clock starts
+    with a trajectory that has ``start_with_scene``, with ``POST /v1/scene/start``, or at once
+    with ``?start=true``. The scenario's ``limb``, ``start``, ``speeds`` and ``lattice`` are
+    the brain's business: the Avatar's limb is the one of its settings."""
+    status = await on_loop(controller.load_scene(scenario), "scene")
+    if start:
+        status = controller.start_scene()
+    return status
+
+
+@router.get("/scene", response_model=SceneStatus, responses=SCENE_ERRORS)
+async def get_scene(controller: ControllerDep) -> SceneStatus:
+    """The scene now: clock, parry time, where the body and blade are."""
+    return controller.scene_status()
+
+
+@router.delete("/scene", response_model=SceneStatus, responses=SCENE_ERRORS)
+async def delete_scene(controller: ControllerDep) -> SceneStatus:
+    """Remove the scene's bodies."""
+    return await on_loop(controller.load_scene(None), "scene")
+
+
+@router.post("/scene/start", response_model=SceneStatus, responses=SCENE_ERRORS)
+async def start_scene(controller: ControllerDep) -> SceneStatus:
+    """Start (or restart) the scene clock at t = 0 now."""
+    return controller.start_scene()
+
+
+@router.get("/events", response_model=list[ContactEvent])
+async def events(controller: ControllerDep,
+                 since: Annotated[int, Query(ge=0, description="only events with a larger seq")]
+                 = 0,
+                 kind: ContactKind | None = None) -> list[ContactEvent]:
+    """Contact events, oldest first: one per contact episode, timestamped on the scene clock."""
+    return controller.event_list(since, kind)
+
+
+def png(rgb: np.ndarray) -> bytes:
+    """A PNG file of an ``(h, w, 3)`` uint8 image (no imaging library needed)."""
+    h, w, _ = rgb.shape
+    raw = b"".join(b"\x00" + rgb[row].tobytes() for row in range(h))
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        body = kind + data
+        return struct.pack(">I", len(data)) + body + struct.pack(">I", zlib.crc32(body))
+
+    header = struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(raw, 6))
+            + chunk(b"IEND", b""))
+
+
+@router.get("/render.png", response_class=Response,
+            responses={200: {"content": {"image/png": {}}},
+                       503: {"model": ErrorBody, "description": "no camera (robot mode)"}})
+async def render(controller: ControllerDep,
+                 width: Annotated[int, Query(ge=16, le=1920)] = 640,
+                 height: Annotated[int, Query(ge=16, le=1080)] = 480) -> Response:
+    """A camera image of the virtual scene, seen from the side of the plane P."""
+
+    def shoot(backend: Backend) -> np.ndarray:
+        host = backend.scene_host()
+        if host is None:
+            raise Unavailable("render", "there is no virtual scene in this mode")
+        return host.render(width, height)
+
+    image = await on_loop(controller.call(shoot), "render")
+    return Response(png(image), media_type="image/png")

@@ -1,0 +1,166 @@
+"""Fixtures of the server tests: a real uvicorn serving the Avatar on an ephemeral port, in a
+background thread; a Dynamixel bus emulated on a pseudo-terminal."""
+
+from __future__ import annotations
+
+import threading
+import time
+import tomllib
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import Any
+
+import httpx
+import pytest
+import uvicorn
+from fastapi import FastAPI
+
+from protocol.settings import Settings, parse_settings
+from server.backends import Backend, create_backend
+from server.backends.dynamixel.bus import DynamixelBus
+from server.backends.dynamixel.control_tables import control_table, rad_to_ticks
+from server.controller import Controller
+from server.main import create_app
+from tests.conftest import CONFIG
+from tests.server.dxl_emulator import DxlBusEmulator
+
+# Short enough for quick fault tests, long enough for a loaded two-core machine.
+TEST_TIMEOUT_MS = 25.0
+
+
+def dxl_settings_for(protocol: float, port: str = "/dev/null", **bus: Any) -> Settings:
+    """poppy-torso.toml on the given port; on protocol 2.0 every servo an XM430-W350."""
+    data = tomllib.loads((CONFIG / "poppy-torso.toml").read_text(encoding="utf-8"))
+    data["bus"].update(port=port, protocol=protocol, timeout_ms=TEST_TIMEOUT_MS, retries=1)
+    data["bus"].update(bus)
+    if protocol == 2.0:
+        for joint in data["joints"].values():
+            joint["servo"]["model"] = "XM430-W350"
+    return parse_settings(data, "poppy-torso.toml (test)")
+
+
+def emulator_for(settings: Settings) -> DxlBusEmulator:
+    """An emulator with the settings' servos, each at its joint's home position."""
+    assert settings.bus is not None
+    servos, ticks = {}, {}
+    for (_, j), home in zip(settings.joints.items(), settings.home(), strict=True):
+        assert j.servo is not None
+        servos[j.servo.id] = j.servo.model
+        ticks[j.servo.id] = rad_to_ticks(home, control_table(j.servo.model),
+                                         j.servo.zero_offset_rad, j.servo.direction)
+    return DxlBusEmulator(settings.bus.protocol, servos, ticks)
+
+
+@pytest.fixture(params=[1.0, 2.0], ids=["protocol1", "protocol2"])
+def dxl_protocol(request: pytest.FixtureRequest) -> float:
+    """Protocol 1.0: MX-28, MX-28, AX-12 as poppy-torso.toml; 2.0: three XM430-W350."""
+    value: float = request.param
+    return value
+
+
+@pytest.fixture
+def dxl_emulator(dxl_protocol: float) -> Iterator[DxlBusEmulator]:
+    emu = emulator_for(dxl_settings_for(dxl_protocol))
+    yield emu
+    emu.close()
+
+
+@pytest.fixture
+def dxl_settings(dxl_protocol: float, dxl_emulator: DxlBusEmulator) -> Settings:
+    return dxl_settings_for(dxl_protocol, dxl_emulator.port)
+
+
+@pytest.fixture
+def dxl_bus(dxl_settings: Settings) -> Iterator[DynamixelBus]:
+    """An opened :class:`DynamixelBus` over the real SDK, talking to ``dxl_emulator``."""
+    bus = DynamixelBus(dxl_settings, reconnect_interval_s=0.05)
+    bus.open()
+    yield bus
+    bus.close()
+
+
+# uvicorn's WebSocket implementation: the sans-I/O one uses websockets' current API (the
+# "websockets" one goes through its deprecated legacy module, an error under -W error).
+WS_IMPL = "websockets-sansio"
+
+
+def with_avatar(settings: Settings, **avatar: Any) -> Settings:
+    """The settings with some ``[avatar]`` keys replaced (e.g. ``realtime=False``)."""
+    return settings.model_copy(update={"avatar": settings.avatar.model_copy(update=avatar)})
+
+
+class Avatar(str):
+    """The base URL of a running Avatar (``http://127.0.0.1:PORT``), carrying its app so that a
+    test can check the simulator itself (through ``app.state.controller.call``)."""
+
+    app: FastAPI
+
+    def controller(self) -> Controller:
+        controller: Controller = self.app.state.controller
+        return controller
+
+
+@contextmanager
+def run_avatar(settings: Settings,
+               backend_factory: Callable[[Settings], Backend] = create_backend,
+               token: str | None = None) -> Iterator[Avatar]:
+    """Serve ``create_app(settings)`` on 127.0.0.1 with an ephemeral port; yield its
+    :class:`Avatar` (the base URL). No bearer token unless one is given, whatever the
+    environment holds."""
+    app = create_app(settings, backend_factory, token=token)
+    config = uvicorn.Config(app, host="127.0.0.1", port=0, ws=WS_IMPL, log_level="warning",
+                            lifespan="on", timeout_graceful_shutdown=2)
+    server = uvicorn.Server(config)
+    thread = threading.Thread(target=server.run, name="uvicorn", daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 20
+    while not server.started:
+        if not thread.is_alive() or time.monotonic() > deadline:
+            raise RuntimeError("uvicorn did not start")
+        time.sleep(0.01)
+    port = server.servers[0].sockets[0].getsockname()[1]
+    avatar = Avatar(f"http://127.0.0.1:{port}")
+    avatar.app = app
+    try:
+        yield avatar
+    finally:
+        server.should_exit = True
+        thread.join(timeout=20)
+
+
+@pytest.fixture
+def fast_settings(virtual_settings: Settings) -> Settings:
+    """Virtual mode with the control loop running as fast as it can."""
+    return with_avatar(virtual_settings, realtime=False)
+
+
+@pytest.fixture
+def virtual_avatar(fast_settings: Settings) -> Iterator[Avatar]:
+    """The base URL of a virtual Avatar whose control loop runs as fast as it can."""
+    with run_avatar(fast_settings) as url:
+        yield url
+
+
+@pytest.fixture
+def realtime_avatar(virtual_settings: Settings) -> Iterator[Avatar]:
+    """The base URL of a virtual Avatar running in real time (for timing: the watchdog)."""
+    with run_avatar(virtual_settings) as url:
+        yield url
+
+
+@pytest.fixture
+def client(virtual_avatar: str) -> Iterator[httpx.Client]:
+    with httpx.Client(base_url=virtual_avatar + "/v1", timeout=10) as c:
+        yield c
+
+
+def wait_trajectory(client: httpx.Client, traj_id: str, timeout_s: float = 30) -> dict[str, Any]:
+    """Poll a trajectory until it is no longer running; return its last status."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        status: dict[str, Any] = client.get(f"/arm/trajectories/{traj_id}").json()
+        if status["state"] != "running":
+            return status
+        if time.monotonic() > deadline:
+            raise AssertionError(f"trajectory {traj_id} still running: {status}")
+        time.sleep(0.02)
