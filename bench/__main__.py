@@ -17,6 +17,7 @@ MODULES = [
     "bench.bench_server",
     "bench.bench_dynamixel",
     "bench.bench_robot_mode",
+    "bench.bench_gcm",
 ]
 
 

@@ -18,3 +18,7 @@ DRIVER: dict[str, Any] = {**KERNEL, "parallel": True}
 kernel = numba.njit(**KERNEL)
 driver = numba.njit(**DRIVER)
 prange = numba.prange
+
+# the GCM solvers' names for the same options
+NJIT = KERNEL
+NJIT_PARALLEL = DRIVER
