@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from brain.client import AvatarError
 from protocol.errors import KinematicsError, SettingsError
 from protocol.kinematics import JOINT_NAMES, forward, inverse
 from protocol.settings import load_settings, resolve_settings_path
@@ -230,6 +231,260 @@ def _gcm_figures(result: Any, scenario: Any, occupancy: Any, folder: Any) -> lis
     ]
 
 
+# --------------------------------------------------------------------------- strategies
+
+
+def _lattice_for(args: argparse.Namespace, scenario: Any) -> Any:
+    from brain.lattice import Lattice
+
+    r = getattr(args, "r", None) or scenario.lattice.r
+    k = getattr(args, "k", None) or scenario.lattice.k
+    return Lattice(scenario.limb_model(), r, k)
+
+
+def _progress_bar(total_hint: str) -> Any:
+    """A tqdm bar on stderr for the second-order maps (silent when stderr is not a tty)."""
+    from tqdm import tqdm
+
+    bar: dict[str, Any] = {}
+
+    def update(done: int, total: int) -> None:
+        if "bar" not in bar:
+            bar["bar"] = tqdm(total=total, desc=total_hint, unit="map", file=sys.stderr,
+                              disable=not sys.stderr.isatty(), leave=False)
+        bar["bar"].update(1)
+        if done == total:
+            bar["bar"].close()
+
+    return update
+
+
+def _plan(args: argparse.Namespace, scenario: Any,
+          joint_speed_limits: tuple[float, float, float] | None) -> Any:
+    from brain.fitness import PRESETS, parse_motivation
+    from brain.strategy import parry_riposte
+
+    if args.steps != 2:
+        raise ValueError(f"--steps: {args.steps}: only two-step chains (parry, then riposte) "
+                         "are implemented")
+    motivation = parse_motivation(args.motivation) if args.motivation else PRESETS[args.preset]
+    return parry_riposte(scenario, lattice=_lattice_for(args, scenario), motivation=motivation,
+                         sample=args.sample, whole_chain=args.whole_chain,
+                         threshold=args.threshold, joint_speed_limits=joint_speed_limits,
+                         progress=_progress_bar("second-order maps"))
+
+
+def _settings_speeds(path: str | None) -> tuple[float, float, float]:
+    settings = load_settings(resolve_settings_path(path))
+    sh, el, wr = (j.max_speed_rad_s for _, j in settings.joints.items())
+    return (sh, el, wr)
+
+
+def _strategy_summary(result: Any) -> dict[str, Any]:
+    from brain.strategy import features_at_maximum
+
+    chosen = result.chosen()
+    counts: dict[str, int] = {}
+    for a in result.attributes:
+        counts[a or "-"] = counts.get(a or "-", 0) + 1
+    return {
+        "scenario": result.scenario.name,
+        "lattice": {"r": result.lattice.r, "K": result.lattice.k},
+        "motivation": chosen.get("motivation"),
+        "d1": int(len(result.d1)),
+        "d1_with_ripostes": int((result.features.n_attacks > 0).sum()),
+        "a2_max": int(result.features.n_attacks.max()) if len(result.d1) else 0,
+        "attributes": counts,
+        "maxima": {k: list(v) for k, v in features_at_maximum(result).items()}
+        if len(result.d1) else {},
+        "chain": chosen,
+        "rejected": result.rejected,
+        "timings_s": result.timings,
+        "reaction_occupancies": result.reaction_occupancies,
+    }
+
+
+def _write_strategy_figures(result: Any, out: str) -> list[str]:
+    from pathlib import Path
+
+    from brain.plots import (
+        chain_animation,
+        fitness_figure,
+        semantic_figure,
+        strategy_maps_figure,
+    )
+
+    d = Path(out)
+    paths = [strategy_maps_figure(result, d / "strategy-maps.png"),
+             fitness_figure(result, d / "strategy-fitness.png"),
+             semantic_figure(result, d / "strategy-semantics.png")]
+    if result.trajectory is not None:
+        paths.append(chain_animation(result.scenario, result.lattice.limb, result.trajectory,
+                                     result.trajectory.parry_time_s, d / "chain.gif"))
+        (d / "chain.json").write_text(json.dumps(result.trajectory.to_json()))
+        paths.append(d / "chain.json")
+    return [str(p) for p in paths]
+
+
+def _print_chain(summary: dict[str, Any]) -> None:
+    chain = summary["chain"]
+    t = summary["timings_s"]
+    print(f"scenario   {summary['scenario']}: |D1| = {summary['d1']} parries, "
+          f"{summary['d1_with_ripostes']} with a riposte (|A2| up to {summary['a2_max']})")
+    print(f"time       {t['total_s']:.1f} s in all; {t['per_second_map_s'] * 1e3:.1f} ms per "
+          f"second-order map; {summary['reaction_occupancies']} reaction occupancies")
+    print("attributes " + ", ".join(f"{k}: {v}" for k, v in sorted(summary["attributes"].items())))
+    print("maxima     " + ", ".join(f"{k} at {tuple(v)}" for k, v in summary["maxima"].items()))
+    if not chain["motifs"]:
+        print("chain      none: no parry leads to an executable riposte")
+        for why in summary["rejected"][:5]:
+            print(f"           rejected {why}")
+        return
+    d, a = chain["motifs"]
+    print(f"chain      d1 {tuple(d['cell'])} at {d['time_s']:.3f} s (contact {d['contact_s']:.3f}"
+          f" s; I {d['imminence']:.2f}, L {d['lethality']:.2f}, V {d['versatility']:.2f}: "
+          f"{d['attributes'] or '-'})")
+    print(f"           a2 {tuple(a['cell'])} at {a['time_s']:.3f} s (contact {a['contact_s']:.3f}"
+          f" s; riposte {a['riposte_time_s']:.3f} s, lethality {a['lethality']:.2f})")
+    print(f"fitness    F = {chain['fitness']:.3f} (eq 25)")
+
+
+def _cmd_strategy(args: argparse.Namespace) -> int:
+    from protocol.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    result = _plan(args, scenario, _settings_speeds(args.settings))
+    summary = _strategy_summary(result)
+    if args.out:
+        summary["files"] = _write_strategy_figures(result, args.out)
+    if args.json:
+        print(json.dumps(summary, indent=2, default=float))
+    else:
+        _print_chain(summary)
+        for f in summary.get("files", []):
+            print(f"wrote      {f}")
+    return 0 if result.trajectory is not None else 1
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from brain.client import AvatarClient
+    from brain.run import check_limb, execute
+    from protocol.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    with AvatarClient(args.avatar, token=args.token) as client:
+        health = client.wait_healthy(timeout_s=args.wait)
+        print(f"avatar     {args.avatar}: mode {health.mode}, status {health.status}")
+        check_limb(scenario, client)
+        robot = client.robot()
+        speeds = tuple(j.max_speed_rad_s for j in robot.joints)
+        result = _plan(args, scenario, (speeds[0], speeds[1], speeds[2]))
+        summary = _strategy_summary(result)
+        _print_chain(summary)
+        if result.trajectory is None:
+            print("outcome: nothing to execute", file=sys.stderr)
+            return 1
+        outcome = execute(client, scenario, result.trajectory)
+    for line in outcome.lines():
+        print(line)
+    if args.out:
+        from pathlib import Path
+
+        files = _write_strategy_figures(result, args.out)
+        (Path(args.out) / "outcome.json").write_text(json.dumps(
+            {"strategy": summary, "outcome": outcome.as_dict()}, indent=2, default=float))
+        files.append(str(Path(args.out) / "outcome.json"))
+        for f in files:
+            print(f"wrote      {f}")
+    return 0 if outcome.ok else 1
+
+
+def _cmd_memory(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from brain.fitness import Motivation
+    from brain.memory import (
+        ChainRecord,
+        MapRecord,
+        MotifRecord,
+        SemanticMemory,
+        SituationRecord,
+        canonical_attributes,
+    )
+    from brain.strategy import parry_riposte, rechoose
+    from protocol.scenario import load_scenario
+
+    db = args.db or load_settings(resolve_settings_path(args.settings)).memory.db_path
+    if args.action == "learn":
+        limits = _settings_speeds(args.settings)
+        with SemanticMemory(db) as mem:
+            for path in args.scenarios:
+                scenario = load_scenario(path)
+                best_by: dict[str, ChainRecord] = {}
+                records: list[MotifRecord] = []
+                maps: list[MapRecord] = []
+                first = parry_riposte(scenario, lattice=_lattice_for(args, scenario),
+                                      sample=args.sample, joint_speed_limits=limits,
+                                      progress=_progress_bar("second-order maps"))
+                for combo in ("I", "L", "V", "IL", "IV", "LV", "ILV"):
+                    # the chain for a query: its attributes weighted 1, the others 0
+                    w = Motivation(*(1.0 if c in combo else 0.0 for c in "ILV"))
+                    res = rechoose(first, w, require=combo)
+                    if not records:
+                        maps.append(MapRecord("M1", res.m1.start, 0.0, res.m1.summary()))
+                        for i, cell in enumerate(res.d1):
+                            records.append(MotifRecord(
+                                "defence", (int(cell[0]), int(cell[1]), int(cell[2])),
+                                float(res.parry_times[i]), float(res.features.imminence[i]),
+                                float(res.features.lethality[i]),
+                                float(res.features.versatility[i]), res.attributes[i],
+                                int(res.features.n_attacks[i])))
+                    if res.trajectory is not None:
+                        chosen = res.chosen()
+                        best_by[combo] = ChainRecord(combo, float(chosen["fitness"]),
+                                                     list(chosen["motifs"]),  # type: ignore
+                                                     res.trajectory.to_json())
+                sid = mem.learn(SituationRecord(
+                    name=scenario.name, scenario=scenario.model_dump(mode="json"), maps=maps,
+                    motifs=records, chains=list(best_by.values())))
+                print(f"learned    {scenario.name} (id {sid}): {len(records)} motifs, chains for "
+                      f"{', '.join(best_by) or 'no attribute'} in {db}")
+        return 0
+    wanted = canonical_attributes(args.attributes)
+    situation: str | dict[str, Any] = args.situation
+    if Path(args.situation).exists():
+        situation = load_scenario(args.situation).model_dump(mode="json")
+    with SemanticMemory(db) as mem:
+        try:
+            got = mem.recall(situation, wanted)
+        except LookupError as err:
+            print(f"brain: {err}", file=sys.stderr)
+            return 1
+    print(f"recalled   {got.situation}: chain for {got.attributes}, fitness {got.fitness:.3f}")
+    for m in got.motifs:
+        print(f"           {m['kind']} at {tuple(m['cell'])}, t = {m['time_s']:.3f} s")
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(got.trajectory))
+        print(f"wrote      {args.out} (the joint trajectory, ready to execute)")
+    return 0
+
+
+def _add_strategy_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--motivation", help="weights of eq 25, e.g. imm=1,let=0,ver=1")
+    g.add_argument("--preset", choices=("opening", "closing", "safe"), default="opening",
+                   help="a named motivation (default: opening, imminence and versatility)")
+    p.add_argument("--steps", type=int, default=2, help="motifs per chain (2: parry, riposte)")
+    p.add_argument("--sample", type=int, help="evaluate only N cells of D1 (default: all)")
+    p.add_argument("--whole-chain", action="store_true",
+                   help="imminence from the whole chain's time, not the riposte's alone")
+    p.add_argument("--threshold", type=float, default=0.3,
+                   help="attribute threshold of the semantic labels (default 0.3)")
+    p.add_argument("--r", type=int, help="lattice radius r (default: the scenario's)")
+    p.add_argument("--k", type=int, help="wrist divisions K (default: the scenario's)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="brain", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -269,6 +524,40 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="DIR", help="write Figure 3B/3C/3D-like PNGs to DIR")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=_cmd_gcm)
+
+    p = sub.add_parser("strategy", help="the two-step parry-riposte over D1 (eqs 20-25)")
+    p.add_argument("scenario", help="scenario file (YAML or JSON)")
+    _add_strategy_options(p)
+    p.add_argument("--settings", help="settings whose joint speed limits the chain must keep "
+                   "(default: $AVATAR_SETTINGS, then config/virtual.toml)")
+    p.add_argument("--out", help="write Figure 5A/5C/5D-like PNGs and the chain's GIF here")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=_cmd_strategy)
+
+    p = sub.add_parser("run", help="plan the parry-riposte and execute it on the Avatar")
+    p.add_argument("scenario", help="scenario file (YAML or JSON)")
+    p.add_argument("--avatar", required=True, help="the Avatar's URL, e.g. http://127.0.0.1:8000")
+    p.add_argument("--token", help="bearer token, when the Avatar asks for one")
+    p.add_argument("--wait", type=float, default=30.0, help="seconds to wait for the Avatar")
+    p.add_argument("--out", help="write the figures, the GIF and outcome.json here")
+    _add_strategy_options(p)
+    p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("memory", help="semantic memory: learn situations, recall chains")
+    msub = p.add_subparsers(dest="action", required=True, metavar="ACTION")
+    m = msub.add_parser("learn", help="learn scenarios: motifs, attributes, best chains")
+    m.add_argument("scenarios", nargs="+", help="scenario files")
+    m.add_argument("--sample", type=int, help="evaluate only N cells of D1 (default: all)")
+    m.add_argument("--r", type=int)
+    m.add_argument("--k", type=int)
+    for q in (m, msub.add_parser("recall", help="the best chain with given attributes")):
+        q.add_argument("--db", help="database file (default: memory.db_path of the settings)")
+        q.add_argument("--settings", help="settings file (default: config/virtual.toml)")
+        q.set_defaults(func=_cmd_memory)
+    r = msub.choices["recall"]
+    r.add_argument("situation", help="a learned situation's name, or its scenario file")
+    r.add_argument("--attributes", required=True, help="letters among I, L, V, e.g. IV")
+    r.add_argument("--out", help="write the recalled joint trajectory (JSON) here")
     return parser
 
 
@@ -276,9 +565,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
-    except (SettingsError, KinematicsError) as err:
+    except (SettingsError, KinematicsError, ValueError) as err:
         print(f"brain: error: {err}", file=sys.stderr)
         return 2
+    except AvatarError as err:
+        print(f"brain: error: {err}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -267,3 +267,17 @@ def classify_hulls(corners: Array, axes: Array, tip: Array, scene: SceneState
     for flag, value in ((block, BLOCK), (attack, ATTACK), (defence, DEFENCE), (hit, HIT)):
         label[flag] = value  # later assignments win: hit > defence > attack > block
     return label, height
+
+
+def physical_tolerance() -> Array:
+    """``(N_PIECES,)`` m: each piece's radius plus the blade's — the distance between centre
+    lines at which the Avatar's segments meet its blade (``protocol.bodies``). With it,
+    :func:`classify` on the kinematic lines predicts a parry or a hit no later than the
+    simulator reports it (the segments are cylinders: along their sides this is exact)."""
+    from protocol.bodies import BLADE_RADIUS_M, SEGMENT_RADIUS_M
+
+    r = np.empty(N_PIECES)
+    r[UPPER_ARM:FOREARM] = SEGMENT_RADIUS_M["upper_arm"]
+    r[FOREARM:FOIL_FIRST] = SEGMENT_RADIUS_M["forearm"]
+    r[FOIL_FIRST:] = SEGMENT_RADIUS_M["foil"]
+    return r + BLADE_RADIUS_M

@@ -18,12 +18,11 @@ from __future__ import annotations
 
 import math
 
+from protocol.bodies import SEGMENT_RADIUS_M
 from protocol.kinematics import JOINT_NAMES, Limb
 
 LINK_NAMES: tuple[str, str, str, str] = ("upper_arm", "forearm", "foil", "tip")
 
-# Radii of the segments' collision capsules, m. The foil is thin, like a toy foil.
-SEGMENT_RADIUS_M = {"upper_arm": 0.03, "forearm": 0.025, "foil": 0.005}
 # Masses, kg: enough inertia for stable position control at 100–240 Hz.
 SEGMENT_MASS_KG = {"upper_arm": 0.3, "forearm": 0.2, "foil": 0.05}
 

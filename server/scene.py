@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pybullet
 
+from protocol.bodies import BLADE_RADIUS_M, OBSTACLE_RADIUS_M
 from protocol.kinematics import Limb
 from protocol.messages import ContactEvent, ContactKind, SceneStatus
 from protocol.scenario import Scenario, SceneState, scene_at
@@ -47,10 +48,8 @@ CAMERA_TARGET_X_M = 0.45
 
 TIP_FRACTION = 0.05
 """The tip zone: the last 5 % of the foil (the brain's ``brain.contact.TIP_FRACTION``)."""
-BLADE_RADIUS_M = 0.004
 POINT_BLADE_LENGTH_M = 0.1  # a point blade: the opponent's foil crossing P, along y
 BODY_DEPTH_M = 0.3  # the body's thickness across P
-OBSTACLE_RADIUS_M = 0.01
 EPISODE_GAP_S = 0.05
 # Where an object out of P waits: far from everything.
 PARKED = (0.0, 50.0, -50.0)

@@ -4,9 +4,9 @@ description: An empty scene.
 limb:
   settings: ../virtual.toml
 start:
-  joints_rad: [-0.9, 2.0, 0.59]
+  joints_rad: [-0.9, 2.0, 1.03]
 speeds:
-  hand_m_s: 1.0
-  wrist_rad_s: 6.0
+  hand_m_s: 0.3
+  wrist_rad_s: 2.0
 lattice: {r: 32, k: 32}
-horizon_s: 1.0
+horizon_s: 3.0

@@ -4,13 +4,13 @@ description: The opponent stands still within reach of the foil; no blade.
 limb:
   settings: ../virtual.toml
 start:
-  joints_rad: [-0.9, 2.0, 0.59]
+  joints_rad: [-0.9, 2.0, 1.03]
 speeds:
-  hand_m_s: 1.0
-  wrist_rad_s: 6.0
+  hand_m_s: 0.3
+  wrist_rad_s: 2.0
 lattice: {r: 32, k: 32}
-horizon_s: 1.0
+horizon_s: 3.0
 objects:
   body:
-    x_m: [0.62, 0.86]
+    x_m: [0.66, 0.90]
     y_m: [-1.40, 0.35]
