@@ -121,8 +121,7 @@ class ReactionOccupancies:
 
     def _compute(self, tp: float) -> Occupancy:
         if tp not in self._cache:
-            self._cache[tp] = occupancy(self.scenario, self.lattice, parry_time=tp, t_from=tp,
-                                        horizon=tp + self.span_s)
+            self._cache[tp] = _reaction(self.scenario, self.lattice, tp, self.span_s)
             self.computed += 1
         return self._cache[tp]
 
@@ -140,8 +139,18 @@ class ReactionOccupancies:
         """The reaction occupancy for exactly ``tp`` (never rounded)."""
         if tp >= self.invariant_from:
             return self.at(tp)[0]
-        return occupancy(self.scenario, self.lattice, parry_time=tp, t_from=tp,
-                         horizon=tp + self.span_s)
+        return _reaction(self.scenario, self.lattice, tp, self.span_s)
+
+
+REACTION_START_S = 1e-6
+"""The scene after a parry starts this long after its instant: at the instant itself the
+parried blade is still in the plane (it leaves *at* the parry), and a second map starting there
+must not see it."""
+
+
+def _reaction(scenario: Scenario, lattice: Lattice, tp: float, span: float) -> Occupancy:
+    return occupancy(scenario, lattice, parry_time=tp, t_from=tp + REACTION_START_S,
+                     horizon=tp + span)
 
 
 def start_cell(scenario: Scenario, lattice: Lattice) -> Cell:

@@ -63,6 +63,6 @@ def test_brain_scene_bad_input_is_a_message(tmp_path: Path) -> None:
     res = run("brain", "scene", str(CONFIG / "scenarios" / "parry-riposte.yaml"), "--out",
               str(tmp_path), "--times", "5.0")
     assert res.returncode == 2
-    assert "--times[0]: 5.0 s lies outside [0, 1.2] s" in res.stderr
+    assert "--times[0]: 5.0 s lies outside [0, 4.0] s" in res.stderr
     res = run("brain", "scene", str(tmp_path / "missing.yaml"), "--out", str(tmp_path))
     assert res.returncode == 2 and "no such scenario file" in res.stderr

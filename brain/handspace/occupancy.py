@@ -231,14 +231,18 @@ def _blade_window(scenario: Scenario, parry_time: float | None) -> tuple[float, 
 
 
 def window_scenes(scenario: Scenario, times: NDArray[np.float64], half: float,
-                  parry_time: float | None = None) -> list[SceneState]:
-    """The scene that stands for each window [t − half, t + half]: the objects at t, and the
-    blade, when its presence overlaps the window, at the nearest time it is present."""
+                  parry_time: float | None = None, t_from: float = -math.inf,
+                  horizon: float = math.inf) -> list[SceneState]:
+    """The scene that stands for each window [t − half, t + half] ∩ [t_from, horizon]: the
+    objects at t, and the blade, when its presence overlaps the window, at the nearest time it
+    is present. (The bounds matter after a parry: the blade leaves at the parry instant, and a
+    map starting just after it must not see the blade in its first window.)"""
     win = _blade_window(scenario, parry_time)
     out = []
     for t in times:
         s = scene_at(scenario, float(t), parry_time)
-        if win is not None and s.blade is None and win[0] <= t + half and win[1] >= t - half:
+        lo, hi = max(t - half, t_from), min(t + half, horizon)
+        if win is not None and s.blade is None and win[0] <= hi and win[1] >= lo:
             tb = min(max(float(t), win[0]), win[1])
             s = SceneState(t=s.t, body=s.body, blade=scene_at(scenario, tb, parry_time).blade,
                            obstacles=s.obstacles)
@@ -395,7 +399,7 @@ def occupancy(scenario: Scenario, lattice: Lattice, *, parry_time: float | None 
     half = step / 2
     extra = object_speed(scenario, t_from, end, parry_time) * half
     geo = cell_geometry(lattice)
-    sc = pack_scenes(window_scenes(scenario, times, half, parry_time))
+    sc = pack_scenes(window_scenes(scenario, times, half, parry_time, t_from, end))
     hull, aabb = geo.grown(extra)
     if _body_jumps(scenario, t_from, end, parry_time):
         labels = _kernels.label_grid(hull, geo.axes, aabb, geo.tip_y, sc.blade, sc.n_blade,

@@ -33,13 +33,6 @@ class World:
 
 def make_world(name: str, r: int = SMALL_R, k: int = SMALL_K) -> World:
     scenario = load_scenario(CONFIG / "scenarios" / f"{name}.yaml")
-    if name == "static-target" and scenario.objects.body is not None:
-        # the example's en-garde tip (x1 = 0.662 m) lies inside the body (front at 0.62 m):
-        # the subject would start in contact. Here the body stands 8 cm further off.
-        body = scenario.objects.body
-        moved = body.model_copy(update={"x_m": (body.x_m[0] + 0.08, body.x_m[1] + 0.08)})
-        scenario = scenario.model_copy(
-            update={"objects": scenario.objects.model_copy(update={"body": moved})})
     limb = scenario.limb_model()
     lattice = Lattice(limb, r=r, k=k)
     occupancy = rasterised(scenario, lattice)

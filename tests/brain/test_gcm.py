@@ -302,17 +302,9 @@ def _within_one_cell(ours: np.ndarray, theirs: np.ndarray) -> float:
     return float((ours & grown).sum() / ours.sum())
 
 
-LEAK = ("on parry-riposte the network reaches six times more cells than the fast solver "
-        "(which agrees with a plain heap fast marching): the median |ΔG|/G is 11 %, though "
-        "all the fast solver's A and D cells lie within one cell of the network's; with the "
-        "attack region held static both agree; the cause in the moving scene is not "
-        "established (README, 'Accuracy')")
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("name", [
-    "empty", "static-target",
-    pytest.param("parry-riposte", marks=pytest.mark.xfail(strict=True, reason=LEAK)),
+    "empty", "static-target", "parry-riposte",
 ])
 def test_fast_and_network_agree_on_the_example_scenarios(name: str) -> None:
     w = world(name, 24, 24)

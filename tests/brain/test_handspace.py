@@ -249,7 +249,7 @@ def test_occupancy_equals_the_reference_at_every_sample(seed: int) -> None:
 def test_second_order_occupancy_after_a_parry() -> None:
     s = load_scenario(CONFIG / "scenarios" / "parry-riposte.yaml")
     lat = Lattice(s.limb_model(), 10, 8)
-    tp = 0.4
+    tp = 0.8  # within the blade's window (0.6–2.6 s)
     _check_against_reference(s, lat, tp, tp)
     occ = occupancy(s, lat, parry_time=tp, t_from=tp)
     _, dt = sample_times(s, lat, tp, s.horizon_s, parry_time=tp)
@@ -308,9 +308,10 @@ def test_the_time_step_follows_the_fastest_object_present() -> None:
     assert dt_fast < dt_slow
     # after a parry the blade leaves: a chained map samples at the body's pace
     s = load_scenario(CONFIG / "scenarios" / "parry-riposte.yaml")
-    assert object_speed(s) == s.max_object_speed() == pytest.approx(1.0)
-    assert object_speed(s, 0.5, None, parry_time=0.5) == pytest.approx(0.05 / 0.3)
-    assert object_speed(s, 0.1, None, parry_time=0.5) == pytest.approx(1.0)
+    # the blade's tip: 0.6 rad/s at 0.5 m; the body's step back: 3 cm in 1 s
+    assert object_speed(s) == s.max_object_speed() == pytest.approx(0.3)
+    assert object_speed(s, 1.0, None, parry_time=1.0) == pytest.approx(0.03)
+    assert object_speed(s, 0.7, None, parry_time=1.0) == pytest.approx(0.3)
 
 
 # ----------------------------------------------------------------------- contact classes
