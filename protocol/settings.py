@@ -125,6 +125,12 @@ class ServerSettings(_Strict):
     host: str = "127.0.0.1"
     port: Annotated[int, Field(ge=0, le=65535)] = 8000
     token_env: str = "AVATAR_TOKEN"
+    # origins other than the page's own that browsers may call the API from (CORS)
+    cors_origins: list[str] = []
+    # what one client can make the server hold (see server/limits.py)
+    max_body_bytes: Annotated[int, Field(ge=1024)] = 2 * 1024 * 1024
+    ws_max_message_bytes: Annotated[int, Field(ge=256)] = 64 * 1024
+    ws_max_frames_per_s: PositiveFloat = 500.0
 
 
 class MemorySettings(_Strict):

@@ -1,20 +1,37 @@
-"""Bearer-token check for commands.
+"""Access control: the bearer token for commands, and the origin of browsers' requests.
 
-When the environment variable named by ``server.token_env`` (``AVATAR_TOKEN`` by default) is
-set, every request that commands the robot needs ``Authorization: Bearer <token>``: the HTTP
-methods other than GET/HEAD/OPTIONS under ``/v1``, and the ``/v1/ws/trajectory`` stream (where
-``?token=`` is accepted too, for clients that cannot set headers). Reading — health, joints,
-events, the camera, telemetry, the docs and the page — stays open. Without the variable the
-server asks for nothing (a machine of one's own); the command line says which.
+**The token.** When the environment variable named by ``server.token_env`` (``AVATAR_TOKEN``
+by default) is set, every request that moves the robot or changes the scene needs
+``Authorization: Bearer <token>``: the HTTP methods other than GET/HEAD/OPTIONS under ``/v1``
+(the joints, torque, poses, trajectories and their abort, the scene, releasing the emergency
+stop) and the ``/v1/ws/trajectory`` stream, where ``?token=`` is accepted too (a browser cannot
+set headers on a WebSocket; the live page passes on the ``?token=`` of its own URL). The
+token is compared in constant time (``hmac.compare_digest``).
 
-A pure ASGI middleware, so that it costs a dictionary look-up per request.
+- no token presented: HTTP 401 with ``WWW-Authenticate: Bearer``; WebSocket close 4401;
+- a wrong token: HTTP 403; WebSocket close 4403; both with a reason.
+
+Open whatever the token: reading (health, joints, events, the camera, telemetry, the docs and
+the page), the kinematics that move nothing (``POST /v1/arm/ik``, ``/v1/arm/fk``) and the
+emergency stop ``POST /v1/stop`` — anyone who sees the arm on the page must be able to halt
+it; releasing the stop (``DELETE /v1/stop``) needs the token. Without the variable the server
+asks for nothing, and the command line refuses to listen beyond loopback (``server/cli.py``).
+
+**The origin.** A browser sends ``Origin`` with a WebSocket handshake and with any request but
+a plain GET, and it lets any page open a WebSocket or post a body-less form to the loopback
+address. So a command (or any WebSocket) whose ``Origin`` is neither the page's own (the
+``Host`` it was sent to) nor in ``server.cors_origins`` is refused with 403 / close 4403,
+token or not. Clients that are not browsers send no ``Origin`` and are not concerned.
+
+A pure ASGI middleware, so that it costs a few dictionary look-ups per request.
 """
 
 from __future__ import annotations
 
+import hmac
 import json
-import secrets
-from urllib.parse import parse_qs
+from collections.abc import Iterable
+from urllib.parse import parse_qs, urlsplit
 
 from starlette.types import ASGIApp, Receive, Scope, Send
 
@@ -22,47 +39,111 @@ from protocol.messages import API_PREFIX, ErrorItem
 from server.errors import error_body
 
 OPEN_METHODS = {"GET", "HEAD", "OPTIONS"}
+# commands that move nothing, or that only stop: open to anyone who reaches the server
+OPEN_COMMANDS = {("POST", API_PREFIX + "/stop"), ("POST", API_PREFIX + "/arm/ik"),
+                 ("POST", API_PREFIX + "/arm/fk")}
 COMMAND_STREAMS = {API_PREFIX + "/ws/trajectory"}
 
+# WebSocket close codes (the 4000 range is the application's): HTTP's 401 and 403
+CLOSE_UNAUTHORIZED = 4401
+CLOSE_FORBIDDEN = 4403
 
-class BearerToken:
-    def __init__(self, app: ASGIApp, token: str) -> None:
+MISSING = "a bearer token is required for commands"
+WRONG = "the bearer token is wrong"
+
+
+def _header(scope: Scope, name: bytes) -> bytes | None:
+    for key, value in scope.get("headers", []):
+        if key == name:
+            value_bytes: bytes = value
+            return value_bytes
+    return None
+
+
+class AccessGuard:
+    """Refuses commands without the right token (when there is one) and from foreign origins.
+    ``token`` None: no token asked for."""
+
+    def __init__(self, app: ASGIApp, token: str | None, origins: Iterable[str] = ()) -> None:
         self.app = app
-        self.token = token.encode()
+        self.token = token.encode() if token is not None else None
+        self.origins = {o.rstrip("/").lower() for o in origins}
 
     def _presented(self, scope: Scope) -> bytes | None:
-        for name, value in scope.get("headers", []):
-            if name == b"authorization":
-                scheme, _, credential = value.partition(b" ")
-                if scheme.lower() == b"bearer":
-                    return credential.strip()
+        value = _header(scope, b"authorization")
+        if value is not None:
+            scheme, _, credential = value.partition(b" ")
+            if scheme.lower() == b"bearer":
+                return credential.strip()
         if scope["type"] == "websocket":
             query = parse_qs(scope.get("query_string", b"").decode("latin-1"))
             if "token" in query:
                 return query["token"][0].encode()
         return None
 
-    def _allowed(self, scope: Scope) -> bool:
+    def _token_problem(self, scope: Scope) -> tuple[int, str] | None:
+        """(HTTP status, reason) when the token is missing or wrong, else None."""
+        if self.token is None:
+            return None
         presented = self._presented(scope)
-        return presented is not None and secrets.compare_digest(presented, self.token)
+        if presented is None:
+            return 401, MISSING
+        if not hmac.compare_digest(presented, self.token):
+            return 403, WRONG
+        return None
+
+    def _foreign_origin(self, scope: Scope) -> str | None:
+        """The request's ``Origin`` when it is neither the page's own nor allowed, else None."""
+        origin = _header(scope, b"origin")
+        if origin is None:
+            return None
+        text = origin.decode("latin-1").rstrip("/").lower()
+        host = (_header(scope, b"host") or b"").decode("latin-1").lower()
+        if text in self.origins or (host and urlsplit(text).netloc == host):
+            return None
+        return text
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        path = scope.get("path", "")
+        path: str = scope.get("path", "")
         if scope["type"] == "http" and path.startswith(API_PREFIX) \
-                and scope["method"] not in OPEN_METHODS and not self._allowed(scope):
-            reason = ("a bearer token is required for commands"
-                      if self._presented(scope) is None else "the bearer token is wrong")
-            body = json.dumps(error_body([ErrorItem(field="Authorization",
-                                                    reason=reason)])).encode()
-            await send({"type": "http.response.start", "status": 401, "headers": [
-                (b"content-type", b"application/json"),
-                (b"content-length", str(len(body)).encode()),
-                (b"www-authenticate", b'Bearer realm="avatar"')]})
-            await send({"type": "http.response.body", "body": body})
-            return
-        if scope["type"] == "websocket" and path in COMMAND_STREAMS and not self._allowed(scope):
-            # refuse the handshake (the client sees HTTP 403)
-            await send({"type": "websocket.close", "code": 1008,
-                        "reason": "a valid bearer token is required"})
-            return
+                and scope["method"] not in OPEN_METHODS:
+            origin = self._foreign_origin(scope)
+            if origin is not None:
+                await _refuse_http(send, 403, "Origin", f"{origin} is not allowed to send "
+                                   "commands (server.cors_origins)")
+                return
+            if (scope["method"], path) not in OPEN_COMMANDS:
+                problem = self._token_problem(scope)
+                if problem is not None:
+                    await _refuse_http(send, problem[0], "Authorization", problem[1])
+                    return
+        elif scope["type"] == "websocket":
+            origin = self._foreign_origin(scope)
+            refusal: tuple[int, str] | None = None
+            if origin is not None:
+                refusal = (CLOSE_FORBIDDEN, f"origin {origin} is not allowed")
+            elif path in COMMAND_STREAMS:
+                problem = self._token_problem(scope)
+                if problem is not None:
+                    code = CLOSE_UNAUTHORIZED if problem[0] == 401 else CLOSE_FORBIDDEN
+                    refusal = (code, problem[1])
+            if refusal is not None:
+                # accept, then close: a close before accepting reaches the client as a bare
+                # HTTP 403, without the code and the reason
+                message = await receive()
+                if message["type"] == "websocket.connect":
+                    await send({"type": "websocket.accept"})
+                    await send({"type": "websocket.close", "code": refusal[0],
+                                "reason": refusal[1]})
+                return
         await self.app(scope, receive, send)
+
+
+async def _refuse_http(send: Send, status: int, field: str, reason: str) -> None:
+    body = json.dumps(error_body([ErrorItem(field=field, reason=reason)])).encode()
+    headers = [(b"content-type", b"application/json"),
+               (b"content-length", str(len(body)).encode())]
+    if status == 401:
+        headers.append((b"www-authenticate", b'Bearer realm="avatar"'))
+    await send({"type": "http.response.start", "status": status, "headers": headers})
+    await send({"type": "http.response.body", "body": body})

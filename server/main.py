@@ -10,16 +10,19 @@ import os
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from enum import Enum
+from typing import Any
 
 from fastapi import FastAPI
+from fastapi.middleware.cors import CORSMiddleware
 
 from protocol.messages import API_PREFIX
 from protocol.settings import Settings
 from server.api import arm, health, joints, page, scene, streams
-from server.auth import BearerToken
+from server.auth import AccessGuard
 from server.backends import Backend, create_backend
 from server.controller import Controller
 from server.errors import install_handlers
+from server.limits import BodyLimit
 
 
 class EnvToken(Enum):
@@ -65,6 +68,25 @@ def create_app(settings: Settings,
     app.include_router(page.router)
     app.mount("/static", page.static_files(), name="static")
     app.state.token_required = token is not None
-    if token is not None:
-        app.add_middleware(BearerToken, token=token)
+    s = settings.server
+    # the last added is the outermost: CORS answers preflights, the guard refuses before a
+    # body is read, the body limit before the app buffers one
+    app.add_middleware(BodyLimit, max_bytes=s.max_body_bytes)
+    app.add_middleware(AccessGuard, token=token, origins=s.cors_origins)
+    if s.cors_origins:
+        app.add_middleware(CORSMiddleware, allow_origins=s.cors_origins,
+                           allow_methods=["*"], allow_headers=["Authorization", "Content-Type"])
     return app
+
+
+# uvicorn's sans-I/O WebSocket implementation: the current websockets API, no deprecated
+# legacy module.
+WS_IMPL = "websockets-sansio"
+
+
+def uvicorn_options(settings: Settings) -> dict[str, Any]:
+    """The ``uvicorn.run``/``uvicorn.Config`` options the app needs: the WebSocket
+    implementation, and a backstop on message size (the streams close with a reason at
+    ``ws_max_message_bytes``; uvicorn drops the connection past twice that)."""
+    return {"ws": WS_IMPL, "ws_max_size": 2 * settings.server.ws_max_message_bytes,
+            "timeout_graceful_shutdown": 2}

@@ -14,6 +14,7 @@ from typing import Any, Literal
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from pydantic import ValidationError
+from starlette.types import Message
 
 from protocol.errors import KinematicsError
 from protocol.messages import ErrorItem, StreamAck, StreamFrame
@@ -21,21 +22,42 @@ from server.api.deps import ws_controller
 from server.backends.base import JointFault
 from server.controller import Controller, Trajectory
 from server.errors import ApiError, validation_items
+from server.limits import FrameLimiter
 
 router = APIRouter(tags=["streams"])
 log = logging.getLogger("avatar.streams")
 
 # Close codes: 1000 normal; 4000 the stream was aborted (watchdog, stop); 4009 a conflict
-# when opening (emergency stop, a trajectory running).
+# when opening (emergency stop, a trajectory running); 1009 a message too big and 1008 too
+# many messages per second (server/limits.py); 4401/4403 no token, a wrong one
+# (server/auth.py).
 CLOSE_ABORTED = 4000
 CLOSE_CONFLICT = 4009
 
 
+def _limiter(websocket: WebSocket) -> FrameLimiter:
+    s = ws_controller(websocket).settings.server
+    return FrameLimiter(s.ws_max_message_bytes, s.ws_max_frames_per_s)
+
+
+async def _receive(websocket: WebSocket, limiter: FrameLimiter) -> Message | None:
+    """The next message within the limits; None when the client has gone, or when it broke a
+    limit (the connection is then closed with the code and the reason)."""
+    message = await websocket.receive()
+    if message["type"] == "websocket.disconnect":
+        return None
+    refusal = limiter.check(message)
+    if refusal is not None:
+        with contextlib.suppress(WebSocketDisconnect, OSError, RuntimeError):
+            await websocket.close(code=refusal[0], reason=refusal[1])
+        return None
+    return message
+
+
 async def _until_disconnect(websocket: WebSocket) -> None:
-    while True:
-        message = await websocket.receive()
-        if message["type"] == "websocket.disconnect":
-            return
+    limiter = _limiter(websocket)
+    while await _receive(websocket, limiter) is not None:
+        pass
 
 
 @router.websocket("/ws/telemetry")
@@ -110,9 +132,10 @@ async def trajectory(websocket: WebSocket) -> None:
 
     async def receive_frames() -> None:
         nonlocal traj
+        limiter = _limiter(websocket)
         while True:
-            message = await websocket.receive()
-            if message["type"] == "websocket.disconnect":
+            message = await _receive(websocket, limiter)
+            if message is None:
                 return
             text = message.get("text")
             if text is None:

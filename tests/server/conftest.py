@@ -21,7 +21,7 @@ from server.backends.dynamixel import DynamixelBackend
 from server.backends.dynamixel.bus import DynamixelBus
 from server.backends.dynamixel.control_tables import control_table, rad_to_ticks
 from server.controller import Controller
-from server.main import create_app
+from server.main import create_app, uvicorn_options
 from tests.conftest import CONFIG
 from tests.server.dxl_emulator import DxlBusEmulator
 
@@ -80,11 +80,6 @@ def dxl_bus(dxl_settings: Settings) -> Iterator[DynamixelBus]:
     bus.close()
 
 
-# uvicorn's WebSocket implementation: the sans-I/O one uses websockets' current API (the
-# "websockets" one goes through its deprecated legacy module, an error under -W error).
-WS_IMPL = "websockets-sansio"
-
-
 def with_avatar(settings: Settings, **avatar: Any) -> Settings:
     """The settings with some ``[avatar]`` keys replaced (e.g. ``realtime=False``)."""
     return settings.model_copy(update={"avatar": settings.avatar.model_copy(update=avatar)})
@@ -124,8 +119,8 @@ def run_avatar(settings: Settings,
     :class:`Avatar` (the base URL). No bearer token unless one is given, whatever the
     environment holds."""
     app = create_app(settings, backend_factory, token=token)
-    config = uvicorn.Config(app, host="127.0.0.1", port=0, ws=WS_IMPL, log_level="warning",
-                            lifespan="on", timeout_graceful_shutdown=2)
+    config = uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning", lifespan="on",
+                            **uvicorn_options(settings))
     server = uvicorn.Server(config)
     thread = threading.Thread(target=server.run, name="uvicorn", daemon=True)
     thread.start()

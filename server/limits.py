@@ -1,0 +1,111 @@
+"""Limits on what one client can make the server hold.
+
+- a request body: at most ``server.max_body_bytes`` (2 MiB by default: a trajectory of
+  ``MAX_TRAJECTORY_POINTS`` joint-space points fits), else 413 naming the limit — refused on
+  its ``Content-Length`` before it is read, or as soon as a chunked body passes the limit;
+- a trajectory's points and a scenario's keyframes and obstacles: bounded by their schemas
+  (``MAX_TRAJECTORY_POINTS``, ``MAX_KEYFRAMES``, ``MAX_OBSTACLES``), 422 naming the field;
+- a WebSocket message: at most ``server.ws_max_message_bytes``, else close 1009 with the
+  limit as reason (uvicorn drops anything over twice that before it is even assembled);
+- WebSocket messages per second, per connection: ``server.ws_max_frames_per_s`` on average
+  over a burst of one second's worth, else close 1008 with the limit as reason.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from protocol.messages import ErrorItem
+from server.errors import error_body
+
+CLOSE_TOO_BIG = 1009
+CLOSE_POLICY = 1008
+
+
+def _mib(n: int) -> str:
+    return f"{n / 1024 / 1024:g} MiB" if n >= 1024 * 1024 else f"{n / 1024:g} KiB"
+
+
+class BodyLimit:
+    """Refuses HTTP request bodies over ``max_bytes`` with 413."""
+
+    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
+        self.app = app
+        self.max_bytes = max_bytes
+
+    async def _refuse(self, send: Send, size: str) -> None:
+        reason = f"{size} is over the limit of {_mib(self.max_bytes)} ({self.max_bytes} bytes)"
+        body = json.dumps(error_body([ErrorItem(field="body", reason=reason)])).encode()
+        await send({"type": "http.response.start", "status": 413, "headers": [
+            (b"content-type", b"application/json"),
+            (b"content-length", str(len(body)).encode()), (b"connection", b"close")]})
+        await send({"type": "http.response.body", "body": body})
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        for name, value in scope.get("headers", []):
+            if name == b"content-length":
+                try:
+                    declared = int(value)
+                except ValueError:
+                    declared = 0
+                if declared > self.max_bytes:
+                    await self._refuse(send, f"a body of {declared} bytes")
+                    return
+        # read the body here (bounded), so that a chunked one is refused before the app sees it
+        chunks: list[bytes] = []
+        size = 0
+        while True:
+            message = await receive()
+            if message["type"] != "http.request":
+                chunks = []
+                break
+            chunk: bytes = message.get("body", b"")
+            size += len(chunk)
+            if size > self.max_bytes:
+                await self._refuse(send, f"a body of more than {self.max_bytes} bytes")
+                return
+            chunks.append(chunk)
+            if not message.get("more_body", False):
+                break
+        replayed = False
+
+        async def replay() -> Message:
+            nonlocal replayed
+            if not replayed:
+                replayed = True
+                return {"type": "http.request", "body": b"".join(chunks), "more_body": False}
+            return await receive()
+
+        await self.app(scope, replay, send)
+
+
+class FrameLimiter:
+    """Per WebSocket connection: the size and the rate of received messages. ``check`` answers
+    None, or the (close code, reason) the connection must close with."""
+
+    def __init__(self, max_bytes: int, max_per_s: float) -> None:
+        self.max_bytes = max_bytes
+        self.rate = max_per_s
+        self.burst = max(max_per_s, 1.0)  # one second's worth
+        self.tokens = self.burst
+        self.last = time.monotonic()
+
+    def check(self, message: Message) -> tuple[int, str] | None:
+        data = message.get("text")
+        size = len(data.encode()) if data is not None else len(message.get("bytes") or b"")
+        if size > self.max_bytes:
+            return CLOSE_TOO_BIG, (f"a message of {size} bytes is over the limit of "
+                                   f"{self.max_bytes} bytes")
+        now = time.monotonic()
+        self.tokens = min(self.burst, self.tokens + (now - self.last) * self.rate)
+        self.last = now
+        if self.tokens < 1.0:
+            return CLOSE_POLICY, f"more than {self.rate:g} messages per second"
+        self.tokens -= 1.0
+        return None
