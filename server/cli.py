@@ -11,16 +11,16 @@ the missing ids).
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import logging
+import os
+import signal
 import sys
 from collections.abc import Sequence
 
 from protocol.errors import SettingsError
 from protocol.settings import Settings, load_settings, resolve_settings_path
 
-# uvicorn's sans-I/O WebSocket implementation: the current websockets API, no deprecated
-# legacy module.
-WS_IMPL = "websockets-sansio"
 SWITCH_INTERVAL_S = 0.0005
 
 
@@ -53,6 +53,16 @@ def probe_bus(settings: Settings) -> str | None:
         return str(err)
 
 
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` is a loopback interface (``localhost``, 127.0.0.0/8, ``::1``)."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     path = resolve_settings_path(args.settings)
@@ -73,13 +83,19 @@ def main(argv: Sequence[str] | None = None) -> int:
           f"{limb.upper_arm}/{limb.forearm}/{limb.foil} m, control {a.control_rate_hz:g} Hz"
           f"{'' if a.realtime else ' (as fast as possible)'}, telemetry "
           f"{a.telemetry_rate_hz:g} Hz", flush=True)
+    env = settings.server.token_env
+    if not is_loopback(host) and not os.environ.get(env):
+        print(f"avatar-server: error: --host {host} is beyond loopback: set ${env} to the "
+              "bearer token that commands must present (or listen on 127.0.0.1)",
+              file=sys.stderr)
+        return 2
     if args.check:
         return 0
 
     import uvicorn
 
     from server.backends import BackendError, check_backend
-    from server.main import create_app
+    from server.main import create_app, uvicorn_options
 
     try:
         check_backend(settings)
@@ -97,18 +113,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s %(name)s: %(message)s")
     app = create_app(settings)
-    env = settings.server.token_env
     if app.state.token_required:
         print(f"avatar-server: commands need the bearer token in ${env}", flush=True)
     else:
-        loopback = host in ("127.0.0.1", "localhost", "::1")
-        print(f"avatar-server: ${env} is not set: commands need no token"
-              + ("" if loopback else f" and anyone who reaches {host}:{port} can move the arm"),
+        print(f"avatar-server: ${env} is not set: commands need no token (loopback only)",
               flush=True)
     print(f"avatar-server: listening on http://{host}:{port} (API under /v1, docs at /docs)",
           flush=True)
-    uvicorn.run(app, host=host, port=port, ws=WS_IMPL, log_level=args.log_level,
-                timeout_graceful_shutdown=2)
+    # uvicorn shuts down on SIGINT/SIGTERM (the lifespan halts the arm and releases the bus),
+    # then raises the signal again for the handler that was there before it: make that a no-op,
+    # so that a stop asked for is a normal exit (status 0), not a death by signal
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: None)
+    uvicorn.run(app, host=host, port=port, log_level=args.log_level,
+                **uvicorn_options(settings))
     return 0
 
 

@@ -636,8 +636,16 @@ class Controller:
         finally:
             with self._lock:
                 self._stop.set()  # later calls fail at once instead of waiting for a tick
+                moving = [JOINT_NAMES[i] for i in self.moves] + (
+                    [f"trajectory {self.active.id}"] if self.active else [])
+                if self.active is not None:
+                    self._finish(self.active, "aborted", "the server stopped")
+                self._halt()
+            if moving:
+                log.warning("stopped while the arm moved (%s): the arm is halted",
+                            ", ".join(map(str, moving)))
             self._fail_calls()
-            backend.close()
+            backend.close()  # a real arm: goal := present position, then the port is released
 
     def _step_aside(self) -> None:
         """Let the API threads in: give up the GIL, and wait (up to ~10 ms) while one of them

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import socket
 import subprocess
@@ -11,6 +12,8 @@ from pathlib import Path
 
 import httpx
 
+from server.backends.dynamixel.bus import DynamixelBus
+from server.backends.dynamixel.control_tables import control_table, rad_to_ticks
 from tests.conftest import CONFIG, REPO
 from tests.server.conftest import dxl_settings_for, emulator_for
 from tests.server.dxl_emulator import DxlBusEmulator
@@ -126,3 +129,89 @@ def test_avatar_server_in_robot_mode_serves_the_emulated_arm(tmp_path: Path) -> 
     assert proc.returncode == 0, err
     # the servos were left holding (torque on), not limp
     assert emu.register(54, 24, 1) == 1
+
+
+def test_beyond_loopback_without_a_token_is_one_message_and_status_2() -> None:
+    env = {k: v for k, v in os.environ.items() if k != "AVATAR_TOKEN"}
+    for host in ("0.0.0.0", "192.168.1.20", "::"):
+        res = subprocess.run([str(BIN / "avatar-server"), "--host", host, "--check"],
+                             capture_output=True, text=True, cwd=REPO, timeout=60, env=env)
+        assert res.returncode == 2, res
+        lines = [x for x in res.stderr.splitlines() if not x.startswith("pybullet build time")]
+        assert lines == [f"avatar-server: error: --host {host} is beyond loopback: set "
+                         "$AVATAR_TOKEN to the bearer token that commands must present (or "
+                         "listen on 127.0.0.1)"]
+    # with a token it goes on; on loopback none is needed
+    res = subprocess.run([str(BIN / "avatar-server"), "--host", "0.0.0.0", "--check"],
+                         capture_output=True, text=True, cwd=REPO, timeout=60,
+                         env={**env, "AVATAR_TOKEN": "t0ken"})
+    assert res.returncode == 0, res.stderr
+    res = subprocess.run([str(BIN / "avatar-server"), "--host", "127.0.0.2", "--check"],
+                         capture_output=True, text=True, cwd=REPO, timeout=60, env=env)
+    assert res.returncode == 0, res.stderr
+
+
+def start_server(settings_file: Path, port: int) -> subprocess.Popen[str]:
+    proc = subprocess.Popen([str(BIN / "avatar-server"), "--settings", str(settings_file),
+                             "--port", str(port), "--log-level", "warning"], cwd=REPO,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while True:
+        try:
+            httpx.get(f"http://127.0.0.1:{port}/v1/health", timeout=1)
+            return proc
+        except httpx.TransportError:
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "avatar-server did not start"
+            time.sleep(0.1)
+
+
+def sigterm_mid_motion(proc: subprocess.Popen[str], port: int) -> str:
+    """Start a 3 s shoulder move, SIGTERM the server while it runs; the process must exit 0
+    within 5 s with the halt logged and the TCP port free again. Returns stderr."""
+    url = f"http://127.0.0.1:{port}/v1"
+    try:
+        r = httpx.put(url + "/joints/shoulder", json={"position_rad": 1.2, "duration_s": 3.0})
+        assert r.status_code == 202, r.text
+        time.sleep(0.4)
+        assert httpx.get(url + "/joints/shoulder").json()["moving"] is True
+        proc.send_signal(signal.SIGTERM)
+        sent = time.monotonic()
+        out, err = proc.communicate(timeout=10)
+        took = time.monotonic() - sent
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err
+    assert took < 5.0, took
+    assert "stopped while the arm moved (shoulder): the arm is halted" in err, err
+    with socket.socket() as s:  # the TCP port is released
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        s.bind(("127.0.0.1", port))
+    return err
+
+
+def test_sigterm_mid_motion_halts_the_arm_and_exits_0_virtual() -> None:
+    port = free_port()
+    sigterm_mid_motion(start_server(CONFIG / "virtual.toml", port), port)
+
+
+def test_sigterm_mid_motion_halts_the_servos_and_releases_the_bus(tmp_path: Path) -> None:
+    settings = dxl_settings_for(1.0)
+    with emulator_for(settings) as emu:
+        port = free_port()
+        path = robot_settings_file(tmp_path, emu.port)
+        sigterm_mid_motion(start_server(path, port), port)
+        # the shoulder (id 51, MX-28: goal at 30, present at 36) was halted where it was, far
+        # from the 1.2 rad it was heading to, and stays there
+        goal, present = emu.register(51, 30, 2), emu.register(51, 36, 2)
+        target = rad_to_ticks(1.2, control_table("MX-28"), 0.0, 1)
+        assert abs(goal - present) <= 2, (goal, present)
+        assert abs(present - target) > 50, (present, target)
+        time.sleep(0.3)
+        assert abs(emu.register(51, 36, 2) - present) <= 2
+        # the port is free: another process opens it and finds every servo
+        bus = DynamixelBus(dxl_settings_for(1.0, emu.port))
+        bus.open()
+        bus.close()
