@@ -14,6 +14,7 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from protocol.errors import KinematicsError
 from protocol.messages import ErrorBody, ErrorItem
@@ -115,6 +116,17 @@ def install_handlers(app: FastAPI) -> None:
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:
         return _answer(422, validation_items(exc.errors()))
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        # starlette's own refusals (an unknown path, a method not allowed, a body that is not
+        # even text) in the one error shape; a body FastAPI could not parse is bad input: 422
+        if exc.status_code == 400:
+            return _answer(422, [ErrorItem(field="body", reason=f"not valid JSON ({exc.detail})")])
+        answer = _answer(exc.status_code, [ErrorItem(field="request", reason=str(exc.detail))])
+        for name, value in (exc.headers or {}).items():
+            answer.headers[name] = value
+        return answer
 
     @app.exception_handler(ApiError)
     async def _api(request: Request, exc: ApiError) -> JSONResponse:

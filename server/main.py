@@ -23,6 +23,7 @@ from server.backends import Backend, create_backend
 from server.controller import Controller
 from server.errors import install_handlers
 from server.limits import BodyLimit
+from server.openapi import install_openapi
 
 
 class EnvToken(Enum):
@@ -63,6 +64,7 @@ def create_app(settings: Settings,
     )
     app.state.settings = settings
     install_handlers(app)
+    install_openapi(app)
     for module in (health, joints, arm, scene, streams):
         app.include_router(module.router, prefix=API_PREFIX)
     app.include_router(page.router)

@@ -109,7 +109,7 @@ def test_too_many_websocket_messages_close_1008_and_halt_the_stream(
             assert json.loads(stream.recv(timeout=5))["type"] == "ack"
             time.sleep(0.1)
         # then a burst of 100 without waiting
-        for k in range(100):
+        for _ in range(100):
             try:
                 stream.send(json.dumps({"type": "keepalive"}))
             except ConnectionClosed:
