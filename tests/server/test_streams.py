@@ -4,7 +4,12 @@ every backend (virtual, and robot mode on the emulated bus)."""
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
 import time
+from pathlib import Path
 from typing import Any
 
 import httpx
@@ -139,3 +144,61 @@ def test_stream_refused_while_a_trajectory_runs(avatar: Avatar) -> None:
             except ConnectionClosed as closed:
                 assert closed.rcvd is not None and closed.rcvd.code == 4009
         c.delete(f"/arm/trajectories/{traj['id']}")
+
+
+BRAIN = """
+import sys
+from brain.client import AvatarClient
+from protocol.messages import TrajectoryPoint
+
+# the shoulder rises at 1 rad/s for 4 s, streamed 0.2 s ahead of the arm
+points = [TrajectoryPoint(t_s=0.05 * k + 0.05, joints_rad={"shoulder": -0.6 + 0.05 * k,
+          "elbow": 2.2, "wrist": 0.3}) for k in range(80)]
+with AvatarClient(sys.argv[1]) as client:
+    print("streaming", flush=True)
+    client.stream_trajectory(points, space="joint")
+"""
+
+
+def test_a_brain_killed_mid_stream_leaves_the_arm_halted_within_the_watchdog_time(
+        realtime_avatar: Avatar, record_property: Any) -> None:
+    """A real brain process (``brain.client``) streaming points is SIGKILLed while the arm
+    moves: within the watchdog time (+ 100 ms) the arm is still and the stream aborted."""
+    timeout = realtime_avatar.settings.avatar.watchdog_timeout_s
+    repo = Path(__file__).resolve().parents[2]
+    proc = subprocess.Popen([sys.executable, "-c", BRAIN, realtime_avatar], cwd=repo,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONPATH": str(repo)})
+    try:
+        with httpx.Client(base_url=realtime_avatar + "/v1") as c:
+            assert proc.stdout is not None and proc.stdout.readline() == "streaming\n"
+            deadline = time.monotonic() + 20
+            while c.get("/joints/shoulder").json()["velocity_rad_s"] < 0.5:
+                assert proc.poll() is None, proc.communicate()
+                assert time.monotonic() < deadline, "the arm never moved"
+                time.sleep(0.01)
+            time.sleep(0.3)  # well into the motion
+            proc.send_signal(signal.SIGKILL)
+            killed = time.monotonic()
+            proc.wait(timeout=10)
+            halted = None
+            while time.monotonic() - killed < timeout + 1.0:
+                state = c.get("/joints/shoulder").json()
+                if abs(state["velocity_rad_s"]) < 0.01 and not state["moving"]:
+                    halted = time.monotonic()
+                    break
+                time.sleep(0.005)
+            assert halted is not None, "the arm never halted"
+            assert halted - killed < timeout + 0.1, halted - killed
+            record_property("halted_after_kill_s", round(halted - killed, 3))
+            print(f"\nhalted {halted - killed:.3f} s after the kill", file=sys.stderr)
+            last = c.get("/arm/trajectories").json()[-1]
+            assert last["state"] == "aborted", last
+            a = c.get("/joints/shoulder").json()["position_rad"]
+            assert a < -0.6 + 3.0  # it did not run to its end
+            time.sleep(0.3)
+            assert abs(c.get("/joints/shoulder").json()["position_rad"] - a) < 2e-3
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.communicate()
