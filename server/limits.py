@@ -62,9 +62,8 @@ class BodyLimit:
         size = 0
         while True:
             message = await receive()
-            if message["type"] != "http.request":
-                chunks = []
-                break
+            if message["type"] != "http.request":  # the client went away mid-body
+                return
             chunk: bytes = message.get("body", b"")
             size += len(chunk)
             if size > self.max_bytes:
