@@ -34,22 +34,22 @@ def test_json_and_yaml_are_the_same_scenario(tmp_path: Path) -> None:
 
 def test_parry_riposte_script_plays_as_written() -> None:
     s = load_scenario(CONFIG / "scenarios" / "parry-riposte.yaml")
-    assert scene_at(s, 0.1).blade is None  # before the window
-    # the body steps forward 6 cm in 0.3 s
-    assert scene_at(s, 0.15).body[0] == pytest.approx(0.68 - 0.03)  # type: ignore[index]
-    # the blade swings about the opponent's hand at 2 rad/s: after 0.3 s, 0.6 rad
-    blade = scene_at(s, 0.5).blade
+    assert scene_at(s, 0.5).blade is None  # before the window
+    # the body steps forward 6 cm in 1 s
+    assert scene_at(s, 0.5).body[0] == pytest.approx(0.74 - 0.03)  # type: ignore[index]
+    # the blade swings about the opponent's hand at 0.6 rad/s from 0.6 s: at 1.6 s, 0.6 rad
+    blade = scene_at(s, 1.6).blade
     assert blade is not None
     np.testing.assert_allclose(blade[0], [0.62, 0.15])
     rest = np.array([0.22 - 0.62, 0.45 - 0.15])
     c, sn = np.cos(0.6), np.sin(0.6)
     np.testing.assert_allclose(blade[1] - blade[0], [c * rest[0] - sn * rest[1],
                                                      sn * rest[0] + c * rest[1]], atol=1e-12)
-    # parried at 0.5 s: the blade leaves at once and the body steps back 5 cm in 0.3 s
-    after = scene_at(s, 0.95, parry_time=0.5)
+    # parried at 1.6 s: the blade leaves at once and the body steps back 3 cm in 1 s
+    after = scene_at(s, 2.7, parry_time=1.6)
     assert after.blade is None
-    assert after.body[0] == pytest.approx(0.62 + 0.05)  # type: ignore[index]
-    assert s.max_object_speed() == pytest.approx(2.0 * 0.5)
+    assert after.body[0] == pytest.approx(0.74 - 0.06 + 0.03)  # type: ignore[index]
+    assert s.max_object_speed() == pytest.approx(0.6 * 0.5)
 
 
 def _bad(tmp_path: Path, mutate: object) -> str:

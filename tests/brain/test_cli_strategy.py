@@ -1,0 +1,63 @@
+"""`brain strategy` and `brain memory` as a user runs them."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import CONFIG, REPO
+
+BIN = Path(sys.executable).parent
+SCENARIO = str(CONFIG / "scenarios" / "parry-riposte.yaml")
+
+
+def brain(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([str(BIN / "brain"), *args], capture_output=True, text=True,
+                          cwd=REPO, timeout=600)
+
+
+@pytest.mark.slow
+def test_strategy_json_and_figures(tmp_path: Path) -> None:
+    res = brain("strategy", SCENARIO, "--sample", "80", "--preset", "closing", "--json",
+                "--out", str(tmp_path))
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    assert out["d1"] == 80 and out["motivation"] == {"imminence": 1.0, "lethality": 1.0,
+                                                     "versatility": 0.0}
+    kinds = [m["kind"] for m in out["chain"]["motifs"]]
+    assert kinds == ["defence", "attack"]
+    for f in ("strategy-maps.png", "strategy-fitness.png", "strategy-semantics.png",
+              "chain.gif", "chain.json"):
+        assert (tmp_path / f).stat().st_size > 1000, f
+
+
+def test_strategy_bad_options_are_messages() -> None:
+    res = brain("strategy", SCENARIO, "--steps", "3")
+    assert res.returncode == 2
+    assert "--steps: 3: only two-step chains" in res.stderr and "Traceback" not in res.stderr
+    res = brain("strategy", SCENARIO, "--motivation", "speed=1")
+    assert res.returncode == 2 and "'speed=1' is not imm=W" in res.stderr
+
+
+@pytest.mark.slow
+def test_memory_learn_then_recall(tmp_path: Path) -> None:
+    db = str(tmp_path / "m.db")
+    res = brain("memory", "learn", SCENARIO, "--sample", "60", "--db", db)
+    assert res.returncode == 0, res.stderr
+    assert "learned    parry-riposte" in res.stdout
+    res = brain("memory", "recall", "parry-riposte", "--attributes", "IV", "--db", db,
+                "--out", str(tmp_path / "traj.json"))
+    assert res.returncode == 0, res.stderr
+    assert "recalled   parry-riposte: chain for IV" in res.stdout
+    traj = json.loads((tmp_path / "traj.json").read_text())
+    assert len(traj["t_s"]) == len(traj["joints_rad"]) > 100
+    assert traj["parry_time_s"] < traj["hit_time_s"]
+    # by the scenario file, too
+    res = brain("memory", "recall", SCENARIO, "--attributes", "VI", "--db", db)
+    assert res.returncode == 0, res.stderr
+    res = brain("memory", "recall", "lunge", "--attributes", "I", "--db", db)
+    assert res.returncode == 1 and "'lunge' has not been learned" in res.stderr
