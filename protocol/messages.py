@@ -321,6 +321,30 @@ class TelemetryJoint(_Output):
         default=None, description="why the joint refuses commands, if it does")
 
 
+class BaseState(_Output):
+    """The wheeled base: the shoulder's offset along the piste (x1) from where the base
+    started, its heading and velocity. ``mode`` "none" where the settings have no base."""
+
+    mode: Literal["none", "virtual", "pioneer"]
+    position_m: float = Field(description="offset along x1 from the start, m")
+    heading_rad: float = Field(description="heading, rad (0: facing the opponent, +x1)")
+    velocity_m_s: float = Field(description="velocity along x1, m/s")
+    goal_m: float | None = Field(default=None, description="target of a move, m")
+    commanded_m_s: float = Field(default=0.0, description="velocity the server asks for, m/s")
+    moving: bool = False
+    limits_m: tuple[float, float] = (0.0, 0.0)
+    fault: str | None = None
+
+
+class BaseVelocityCommand(_Input):
+    velocity_m_s: Finite = Field(description="along x1, m/s; within ±max_speed_m_s")
+    duration_s: Positive | None = Field(default=None, description="stop after this long, s")
+
+
+class BaseMoveCommand(_Input):
+    distance_m: Finite = Field(description="along x1 from where the base is, m")
+
+
 class Telemetry(_Output):
     """A frame of /v1/ws/telemetry, sent at ``telemetry_rate_hz``."""
 
@@ -334,6 +358,7 @@ class Telemetry(_Output):
     scene_t_s: float | None = None
     trajectory_id: str | None = None
     estopped: bool = False
+    base: BaseState | None = Field(default=None, description="the wheeled base, if any")
     events: list[ContactEvent] = Field(default=[], description="events since the previous frame")
 
 

@@ -111,6 +111,37 @@ class BusSettings(_Strict):
         return self
 
 
+class BaseSettings(_Strict):
+    """The wheeled base the arm stands on (the paper's Pioneer 3DX), moving along the piste
+    (world x, the plane's x1). ``virtual``: a PyBullet body carrying the limb; ``pioneer``:
+    a Pioneer over its serial P2OS/ARCOS protocol (``port``...).
+
+    Positions are the shoulder's offset along x1 from where the base started (m); the
+    server keeps it within ``limits_m`` and the motion within the speed and acceleration."""
+
+    mode: Literal["virtual", "pioneer"]
+    max_speed_m_s: Annotated[float, Field(gt=0, le=1.5, allow_inf_nan=False)] = 0.5
+    max_accel_m_s2: Annotated[float, Field(gt=0, le=5.0, allow_inf_nan=False)] = 0.5
+    limits_m: tuple[FiniteFloat, FiniteFloat] = (-1.0, 1.0)
+    # pioneer only
+    port: str | None = None
+    baud_rate: Literal[9600, 19200, 38400, 57600, 115200] = 9600
+    timeout_s: PositiveFloat = 0.1
+    retries: Annotated[int, Field(ge=0, le=10)] = 2
+    sip_timeout_s: PositiveFloat = 0.5
+    reconnect_interval_s: PositiveFloat = 0.5
+
+    @model_validator(mode="after")
+    def _valid(self) -> BaseSettings:
+        lo, hi = self.limits_m
+        if not lo <= 0.0 <= hi or lo == hi:
+            raise ValueError(f"limits_m: [{lo}, {hi}] must contain the start position 0 "
+                             "and have a positive span")
+        if self.mode == "pioneer" and not self.port:
+            raise ValueError("port: a pioneer base needs its serial port")
+        return self
+
+
 class AvatarSettings(_Strict):
     mode: Literal["virtual", "robot"]
     control_rate_hz: Annotated[float, Field(gt=0, le=2000, allow_inf_nan=False)] = 100.0
@@ -136,6 +167,7 @@ class Settings(_Strict):
     limb: LimbSettings
     joints: JointsSettings
     bus: BusSettings | None = None
+    base: BaseSettings | None = None
     server: ServerSettings = ServerSettings()
     memory: MemorySettings = MemorySettings()
 
@@ -153,6 +185,8 @@ class Settings(_Strict):
             ids = [j.servo.id for _, j in self.joints.items() if j.servo is not None]
             if len(set(ids)) != len(ids):
                 raise ValueError(f"joints: servo ids must be distinct, got {ids}")
+        if self.base is not None and self.base.mode == "virtual" and self.avatar.mode != "virtual":
+            raise ValueError("base.mode: a virtual base needs avatar.mode = 'virtual'")
         return self
 
     def limb_model(self) -> Limb:

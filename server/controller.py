@@ -40,6 +40,7 @@ from numpy.typing import NDArray
 
 from protocol.kinematics import JOINT_NAMES, forward
 from protocol.messages import (
+    BaseState,
     ContactEvent,
     JointState,
     SceneStatus,
@@ -51,6 +52,8 @@ from protocol.messages import (
 from protocol.scenario import Scenario
 from protocol.settings import Settings
 from server.backends.base import Backend, JointFault, JointReading, LinkPoints
+from server.base.control import BaseControl
+from server.base.drive import create_drive
 from server.errors import Conflict, NotFound, Unavailable
 from server.planning import (
     JointMove,
@@ -183,6 +186,8 @@ class Controller:
         self.loop_error: str | None = None
         # the scene clock and contacts (virtual mode), set once the backend exists
         self.scene: SceneRunner | None = None
+        # the wheeled base (settings [base]), set once the backend exists
+        self.base: BaseControl | None = None
 
     # ------------------------------------------------------------------------ lifecycle
 
@@ -266,6 +271,7 @@ class Controller:
             cursor = events[-1].seq if events else since_seq
             active = self.active.id if self.active is not None else None
             estopped = self.estopped
+        base = self.base.state() if self.base is not None else None
         joints = [TelemetryJoint(name=n, position_rad=r.position_rad,
                                  velocity_rad_s=r.velocity_rad_s, load=r.load,
                                  voltage_v=r.voltage_v, temperature_c=r.temperature_c,
@@ -274,7 +280,7 @@ class Controller:
         return Telemetry(t_s=snap.t_s, wall_time_s=snap.wall_time_s, step=snap.step,
                          joints=joints, hand_m=snap.links.hand_m, tip_m=snap.links.tip_m,
                          scene_t_s=snap.scene_t_s, trajectory_id=active, estopped=estopped,
-                         events=events), cursor
+                         base=base, events=events), cursor
 
     def loop_stats(self, ticks: int = LOOP_STATS_TICKS) -> tuple[int, float, float, float]:
         """``(ticks, p50, p99, max)`` of the wall-clock tick periods (s) over the last
@@ -449,6 +455,8 @@ class Controller:
                 self._finish(self.active, "aborted", "emergency stop")
             self.moves.clear()
             self._halt()
+            if self.base is not None:
+                self.base.halt("emergency stop")
             self._wake.notify_all()
             return aborted
 
@@ -526,6 +534,44 @@ class Controller:
     def scene_status(self) -> SceneStatus:
         return self._runner().status(self.t_s)
 
+    # ------------------------------------------------------------------------ the base
+
+    def _base(self) -> BaseControl:
+        if self.base is None:
+            raise Conflict("base", "these settings have no wheeled base: add a [base] table "
+                           "(see config/virtual.toml)")
+        return self.base
+
+    def base_state(self) -> BaseState:
+        """The base's state; mode "none" (position 0, at rest) where there is no base."""
+        if self.base is None:
+            return BaseState(mode="none", position_m=0.0, heading_rad=0.0, velocity_m_s=0.0)
+        return self.base.state()
+
+    def _check_base_can_move(self) -> BaseControl:
+        base = self._base()
+        with self._api():
+            if self.loop_error is not None:
+                raise Unavailable("backend", self.loop_error)
+            if self.estopped:
+                raise Conflict("stop", "the emergency stop is engaged: DELETE /v1/stop "
+                               "releases it")
+            self._wake.notify_all()
+        return base
+
+    def base_velocity(self, velocity_m_s: float, duration_s: float | None) -> BaseState:
+        return self._check_base_can_move().request_velocity(velocity_m_s, duration_s)
+
+    def base_move(self, distance_m: float) -> BaseState:
+        return self._check_base_can_move().request_move(distance_m)
+
+    def base_stop(self) -> BaseState:
+        """Stop the base (allowed whatever the state: stopping is always safe)."""
+        state = self._base().request_stop()
+        with self._api():
+            self._wake.notify_all()
+        return state
+
     # ------------------------------------------------------------------------ streams
 
     def open_stream(self, space: Literal["hand", "joint"], start_with_scene: bool,
@@ -593,6 +639,9 @@ class Controller:
             self.fault_halts_arm = self._backend.fault_halts_arm
             if self._backend.scene_host() is not None:
                 self.scene = SceneRunner()
+            drive = create_drive(self.settings, self._backend)
+            if drive is not None and self.settings.base is not None:
+                self.base = BaseControl(self.settings.base, drive)
             first = self._read_state(self._backend)
             with self._lock:
                 # start from where the arm is (a real arm is not at home when switched on)
@@ -637,6 +686,8 @@ class Controller:
             with self._lock:
                 self._stop.set()  # later calls fail at once instead of waiting for a tick
             self._fail_calls()
+            if self.base is not None:
+                self.base.close()
             backend.close()
 
     def _step_aside(self) -> None:
@@ -662,6 +713,8 @@ class Controller:
             if self.moves or (self.active is not None and self.active.state == "running"):
                 return False
             if self.scene is not None and self.scene.running(self.t_s):
+                return False
+            if self.base is not None and self.base.moving():
                 return False
             snap = self.snapshot
             if snap is None:
@@ -709,6 +762,9 @@ class Controller:
             state = scene.state_at(t_next)
             if state is not None:
                 host.pose(state)
+        if self.base is not None:
+            # before the physics step: the limb is carried to where the base is at t_next
+            self.base.tick(t_next, dt)
         backend.step()
         with self._lock:
             self.step += 1
@@ -810,6 +866,8 @@ class Controller:
         if silent > self.watchdog_s:
             self._finish(traj, "aborted", f"watchdog: no frame from the streaming client for "
                          f"{silent:.3f} s (watchdog_timeout_s = {self.watchdog_s} s)")
+            if self.base is not None:
+                self.base.halt("watchdog")
 
     def _add_event(self, event: ContactEvent) -> None:
         traj = self.active

@@ -15,7 +15,7 @@ from fastapi import FastAPI
 
 from protocol.messages import API_PREFIX
 from protocol.settings import Settings
-from server.api import arm, health, joints, page, scene, streams
+from server.api import arm, base, health, joints, page, scene, streams
 from server.auth import BearerToken
 from server.backends import Backend, create_backend
 from server.controller import Controller
@@ -60,7 +60,7 @@ def create_app(settings: Settings,
     )
     app.state.settings = settings
     install_handlers(app)
-    for module in (health, joints, arm, scene, streams):
+    for module in (health, joints, arm, scene, streams, base):
         app.include_router(module.router, prefix=API_PREFIX)
     app.include_router(page.router)
     app.mount("/static", page.static_files(), name="static")

@@ -80,6 +80,10 @@ class BulletScene:
         self.client = client
         self.robot = robot
         self.z0 = shoulder_height_m
+        # the shoulder's world x (the wheeled base carries it along the piste): contacts are
+        # reported relative to the shoulder like every point of P on the wire; the ghosts
+        # stay in the piste's frame (scenario coordinates relative to the shoulder at rest)
+        self.x0 = 0.0
         self.limb = limb
         self.bodies: dict[str, int] = {}
         self.blade_shape: str | None = None
@@ -163,8 +167,8 @@ class BulletScene:
                 deepest = min(points, key=lambda p: p[8])  # p[8]: distance, < 0 inside
                 on_limb, on_object = deepest[5], deepest[6]
                 found.append(RawContact(
-                    link, name, (float(on_object[0]), float(on_object[2]) - self.z0),
-                    (float(on_limb[0]), float(on_limb[2]) - self.z0)))
+                    link, name, (float(on_object[0]) - self.x0, float(on_object[2]) - self.z0),
+                    (float(on_limb[0]) - self.x0, float(on_limb[2]) - self.z0)))
         return found
 
     # -- camera ----------------------------------------------------------------------------

@@ -74,6 +74,9 @@ class VirtualBackend(Backend):
         floor = pybullet.createCollisionShape(pybullet.GEOM_PLANE, physicsClientId=c)
         self.floor = pybullet.createMultiBody(0, floor, physicsClientId=c)
         self.scene = BulletScene(self.client, self.body, self.shoulder_height_m, self.limb)
+        # the wheeled base (server/base/virtual.py): the shoulder's offset along world x, m
+        self.base_x_m = 0.0
+        self.base_body: int | None = None
         self._drive()
 
     # -- Backend ---------------------------------------------------------------------------
@@ -116,13 +119,38 @@ class VirtualBackend(Backend):
         hand, tip = (pybullet.getLinkState(self.body, link, computeForwardKinematics=True,
                                            physicsClientId=self.client)[4]
                      for link in (HAND_LINK, TIP_LINK))
-        z0 = self.shoulder_height_m
-        return LinkPoints(hand_m=(float(hand[0]), float(hand[2]) - z0),
-                          tip_m=(float(tip[0]), float(tip[2]) - z0),
+        z0, x0 = self.shoulder_height_m, self.base_x_m
+        # relative to the shoulder (protocol.messages), wherever the base has carried it
+        return LinkPoints(hand_m=(float(hand[0]) - x0, float(hand[2]) - z0),
+                          tip_m=(float(tip[0]) - x0, float(tip[2]) - z0),
                           source="pybullet link state")
 
     def scene_host(self) -> BulletScene:
         return self.scene
+
+    def set_base_x(self, x_m: float) -> None:
+        """Carry the limb on the wheeled base: its shoulder to world x = ``x_m``.
+
+        The limb has a fixed base, so moving it is a reset of the base's pose: the joint
+        states and motors are kept, and the scene's ghosts stay on the piste (world frame)."""
+        from server.base.virtual import PIONEER_SIZE_M
+
+        c = self.client
+        length, width, height = PIONEER_SIZE_M
+        if self.base_body is None:
+            half = [length / 2, width / 2, height / 2]
+            # visual only: the base is below everything the scene's contacts look at
+            visual = pybullet.createVisualShape(pybullet.GEOM_BOX, halfExtents=half,
+                                                rgbaColor=[0.8, 0.1, 0.1, 1], physicsClientId=c)
+            self.base_body = pybullet.createMultiBody(0, -1, visual,
+                                                      basePosition=[x_m, 0, height / 2],
+                                                      physicsClientId=c)
+        self.base_x_m = float(x_m)
+        self.scene.x0 = self.base_x_m
+        pybullet.resetBasePositionAndOrientation(self.base_body, [x_m, 0, height / 2],
+                                                 [0, 0, 0, 1], physicsClientId=c)
+        pybullet.resetBasePositionAndOrientation(self.body, [x_m, 0, self.shoulder_height_m],
+                                                 [0, 0, 0, 1], physicsClientId=c)
 
     # -- internals -------------------------------------------------------------------------
 

@@ -1,0 +1,70 @@
+"""The interface between the control loop and a wheeled base, real or simulated.
+
+Like a :class:`server.backends.base.Backend`, a drive is created, used and closed by the
+control-loop thread only. Positions are along the piste (world x, the plane's x1), m, from
+where the base was when the drive opened; velocities m/s. The drive ramps its velocity at the
+acceleration it was given (a Pioneer does it in its firmware); the limits of the piste are
+the server's business (:mod:`server.base.control`).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+from protocol.settings import BaseSettings, Settings
+from server.backends.base import Backend
+
+
+@dataclass(frozen=True)
+class BaseReading:
+    """The base as read at one instant; ``fault`` set when it cannot be commanded."""
+
+    position_m: float
+    heading_rad: float
+    velocity_m_s: float
+    fault: str | None = None
+
+
+class BaseDrive(ABC):
+    #: "virtual" or "pioneer"
+    mode: str
+    #: how old a reading may be, s (the SIP period for a Pioneer): the server brakes earlier
+    latency_s: float = 0.0
+
+    @abstractmethod
+    def read(self) -> BaseReading: ...
+
+    @abstractmethod
+    def set_velocity(self, velocity_m_s: float) -> None:
+        """Ramp to this velocity along x1 and keep it."""
+
+    @abstractmethod
+    def move(self, distance_m: float) -> None:
+        """Travel this far along x1 from where the base is, then stop."""
+
+    @abstractmethod
+    def stop(self) -> None:
+        """Decelerate to rest now."""
+
+    @abstractmethod
+    def step(self, dt_s: float) -> None:
+        """One control tick: integrate (virtual) or read the serial port (Pioneer)."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Stop and release. Idempotent."""
+
+
+def create_drive(settings: Settings, backend: Backend) -> BaseDrive | None:
+    """The drive ``settings.base`` asks for, or None where there is no ``[base]``."""
+    base: BaseSettings | None = settings.base
+    if base is None:
+        return None
+    if base.mode == "virtual":
+        from server.base.virtual import VirtualBase
+
+        return VirtualBase(base, backend)
+    from server.base.pioneer import PioneerDrive
+
+    return PioneerDrive(base)
