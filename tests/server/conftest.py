@@ -34,6 +34,8 @@ def dxl_settings_for(protocol: float, port: str = "/dev/null", **bus: Any) -> Se
     data = tomllib.loads((CONFIG / "poppy-torso.toml").read_text(encoding="utf-8"))
     data["bus"].update(port=port, protocol=protocol, timeout_ms=TEST_TIMEOUT_MS, retries=1)
     data["bus"].update(bus)
+    # no wheeled base unless a test adds one (tests/server/test_base_pioneer.py)
+    data.pop("base", None)
     if protocol == 2.0:
         for joint in data["joints"].values():
             joint["servo"]["model"] = "XM430-W350"
