@@ -9,7 +9,9 @@ the lattice, a horizon, and the objects of the plane P:
 * ``blade`` — the opponent's foil where it crosses P: a point or a segment (the threat), present
   only during a time window;
 * ``obstacles`` — static points, segments or rectangles;
-* ``after_parry`` — how the opponent reacts once parried, times relative to the parry instant.
+* ``after_parry`` — how the opponent reacts once parried, times relative to the parry instant;
+* ``footwork`` — the subject's own advance or retreat on its wheeled base: the shoulder's
+  offset along x1 by keyframes (m, s).
 
 Every object's geometry is given at rest, in metres relative to the subject's shoulder (x1
 towards the opponent, x2 up), and moved by a rigid *motion*: ``keyframes`` (offset and angle,
@@ -17,7 +19,12 @@ interpolated linearly, held before the first and after the last) or an ``arc`` (
 pivot at constant angular velocity, the paper's "circular displacement").
 
 :func:`scene_at` evaluates where everything is at a time t, with or without a parry; both the
-brain and the Avatar use it, so the opponent moves on the same script on both sides.
+brain and the Avatar use it, so the opponent moves on the same script on both sides. Its
+coordinates are the *piste's*: relative to the shoulder where it stands at rest. With footwork
+the shoulder moves; :func:`scene_relative_to_shoulder` gives the scene as the moving shoulder
+sees it (every object translated by minus the shoulder's offset), which is what the brain's
+maps use. The Avatar plays :func:`scene_at` (its ghosts stand on the piste) while its base
+carries the limb.
 """
 
 from __future__ import annotations
@@ -285,6 +292,36 @@ class LatticeSpec(_Strict):
     k: Annotated[int, Field(ge=4, le=128)] = 32
 
 
+class FootworkFrame(_Strict):
+    t_s: NonNegative
+    offset_m: Finite = Field(description="the shoulder's offset along x1 from rest, m")
+
+
+class Footwork(_Strict):
+    """The subject's advance (positive) or retreat along x1 on its base: the shoulder's offset
+    by keyframes, interpolated linearly, held before the first and after the last."""
+
+    frames: Annotated[list[FootworkFrame], Field(min_length=1, max_length=MAX_KEYFRAMES)]
+
+    @model_validator(mode="after")
+    def _increasing(self) -> Footwork:
+        for i in range(1, len(self.frames)):
+            if not self.frames[i].t_s > self.frames[i - 1].t_s:
+                raise ValueError(f"frames[{i}].t_s: {self.frames[i].t_s} s must be greater "
+                                 f"than frames[{i - 1}].t_s = {self.frames[i - 1].t_s} s")
+        return self
+
+    def offset(self, t: float) -> float:
+        return float(np.interp(t, [f.t_s for f in self.frames],
+                               [f.offset_m for f in self.frames]))
+
+    def max_speed(self) -> float:
+        """The fastest the shoulder moves, m/s."""
+        return max((abs(f1.offset_m - f0.offset_m) / (f1.t_s - f0.t_s)
+                    for f0, f1 in zip(self.frames, self.frames[1:], strict=False)),
+                   default=0.0)
+
+
 class Scenario(_Strict):
     name: str = Field(min_length=1, max_length=200)
     description: str = ""
@@ -295,6 +332,11 @@ class Scenario(_Strict):
     horizon_s: Positive
     objects: Objects = Objects()
     after_parry: AfterParry = AfterParry()
+    footwork: Footwork | None = None
+
+    def shoulder_offset(self, t: float) -> float:
+        """The shoulder's offset along x1 at time t, m (0 without footwork)."""
+        return 0.0 if self.footwork is None else self.footwork.offset(t)
 
     def limb_model(self, base_dir: Path | None = None) -> Limb:
         """The subject's limb; a ``settings`` reference is read relative to ``base_dir``."""
@@ -334,6 +376,12 @@ class Scenario(_Strict):
             if motion is not None:
                 best = max(best, motion.max_speed(0.0))
         return best
+
+    def max_relative_speed(self) -> float:
+        """Upper bound of the speed of any object point relative to the shoulder, m/s: the
+        objects' own speed plus the footwork's."""
+        footwork = 0.0 if self.footwork is None else self.footwork.max_speed()
+        return self.max_object_speed() + footwork
 
 
 def parse_scenario(data: Any, source: str = "<scenario>") -> Scenario:
@@ -427,3 +475,19 @@ def scene_at(scenario: Scenario, t: float, parry_time: float | None = None) -> S
         (str(o.shape), np.asarray(o.points_m, dtype=float)) for o in objs.obstacles
     ]
     return SceneState(t=t, body=body, blade=blade, obstacles=obstacles)
+
+
+def scene_relative_to_shoulder(scenario: Scenario, t: float,
+                               parry_time: float | None = None) -> SceneState:
+    """:func:`scene_at` as the shoulder sees it at time t: every object translated by minus
+    the shoulder's offset (the footwork) along x1. Without footwork, :func:`scene_at`."""
+    state = scene_at(scenario, t, parry_time)
+    dx = scenario.shoulder_offset(t)
+    if dx == 0.0:
+        return state
+    shift = np.array([dx, 0.0])
+    body = None if state.body is None else (state.body[0] - dx, state.body[1] - dx,
+                                            state.body[2], state.body[3])
+    blade = None if state.blade is None else state.blade - shift
+    obstacles = [(kind, pts - shift) for kind, pts in state.obstacles]
+    return SceneState(t=state.t, body=body, blade=blade, obstacles=obstacles)

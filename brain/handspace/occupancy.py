@@ -49,7 +49,7 @@ from brain.contact import N_PIECES, piece_ends
 from brain.handspace import _kernels
 from brain.lattice import OUTSIDE, Lattice, Occupancy
 from protocol.kinematics import Limb, forward, inverse
-from protocol.scenario import Scenario, SceneState, scene_at
+from protocol.scenario import Scenario, SceneState, scene_relative_to_shoulder
 
 MOTION_FRACTION = 0.5
 """An object moves at most this many cells (cell_m) between two time samples."""
@@ -237,11 +237,11 @@ def window_scenes(scenario: Scenario, times: NDArray[np.float64], half: float,
     win = _blade_window(scenario, parry_time)
     out = []
     for t in times:
-        s = scene_at(scenario, float(t), parry_time)
+        s = scene_relative_to_shoulder(scenario, float(t), parry_time)
         if win is not None and s.blade is None and win[0] <= t + half and win[1] >= t - half:
             tb = min(max(float(t), win[0]), win[1])
-            s = SceneState(t=s.t, body=s.body, blade=scene_at(scenario, tb, parry_time).blade,
-                           obstacles=s.obstacles)
+            blade = scene_relative_to_shoulder(scenario, tb, parry_time).blade
+            s = SceneState(t=s.t, body=s.body, blade=blade, obstacles=s.obstacles)
         out.append(s)
     return out
 
@@ -272,6 +272,11 @@ def pack_scenes(scenes: list[SceneState]) -> SceneArrays:
 
 
 def _check_lattice(scenario: Scenario, lattice: Lattice) -> None:
+    if scenario.footwork is not None and scenario.objects.obstacles:
+        # the kernels take the obstacles as static; with footwork they move relative to the
+        # shoulder
+        raise ValueError("footwork: a scenario with footwork cannot have obstacles yet "
+                         "(they would move relative to the shoulder)")
     limb = scenario.limb_model()
     if limb != lattice.limb:
         raise ValueError(f"lattice: built for {lattice.limb}, the scenario's limb is {limb}")
@@ -299,6 +304,12 @@ def object_speeds(scenario: Scenario, t_from: float = 0.0, horizon: float | None
     for motion in motions:
         if motion is not None:
             body = max(body, motion.max_speed(0.0))
+    if scenario.footwork is not None:
+        # the maps see the objects relative to the moving shoulder
+        walk = scenario.footwork.max_speed()
+        body += walk
+        if objs.blade is not None and win is not None and win[0] < end and win[1] > t_from:
+            blade += walk
     return blade, body
 
 
@@ -360,7 +371,7 @@ def labels_at(scenario: Scenario, lattice: Lattice, t: float,
     if not math.isfinite(t):
         raise ValueError(f"t: {t} is not a finite time")
     geo = cell_geometry(lattice)
-    sc = pack_scenes([scene_at(scenario, float(t), parry_time)])
+    sc = pack_scenes([scene_relative_to_shoulder(scenario, float(t), parry_time)])
     lab = _kernels.label_grid(geo.corners, geo.axes, geo.aabb, geo.tip_y, sc.blade, sc.n_blade,
                               sc.body, sc.has_body, sc.obs_kind, sc.obs)
     out = np.full(lattice.size, OUTSIDE, dtype=np.uint8)
