@@ -20,6 +20,7 @@ import websockets
 
 from protocol.messages import (
     API_PREFIX,
+    BaseState,
     ContactEvent,
     Health,
     RobotInfo,
@@ -29,6 +30,7 @@ from protocol.messages import (
     TrajectoryPoint,
     TrajectoryStatus,
 )
+from protocol.scenario import Footwork
 
 
 class AvatarError(RuntimeError):
@@ -177,6 +179,43 @@ class AvatarClient:
     def release(self) -> StopStatus:
         return StopStatus.model_validate(self._request("DELETE", "/stop"))
 
+    # ---------------------------------------------------------------------------- base
+
+    def base(self) -> BaseState:
+        """The wheeled base (mode "none" where the Avatar has none)."""
+        return BaseState.model_validate(self._request("GET", "/base"))
+
+    def base_velocity(self, velocity_m_s: float, duration_s: float | None = None) -> BaseState:
+        body: dict[str, float] = {"velocity_m_s": velocity_m_s}
+        if duration_s is not None:
+            body["duration_s"] = duration_s
+        return BaseState.model_validate(self._request("PUT", "/base/velocity", json_body=body))
+
+    def base_move(self, distance_m: float) -> BaseState:
+        return BaseState.model_validate(self._request("POST", "/base/move",
+                                                      json_body={"distance_m": distance_m}))
+
+    def base_stop(self) -> BaseState:
+        return BaseState.model_validate(self._request("POST", "/base/stop"))
+
+    def play_footwork(self, footwork: Footwork, *, t0: float | None = None) -> list[BaseState]:
+        """Execute a scenario's footwork on the base: each keyframe segment that moves as a
+        move by its distance (:func:`footwork_commands`), sent at the segment's start time from
+        ``t0`` (a ``time.monotonic()`` instant, default now). Blocks until the last is sent;
+        returns the server's answers.
+
+        A move covers its distance exactly, but on the base's own profile (its speed and
+        acceleration limits): a segment faster than the base can go ends late, and a move
+        sent while the previous one still runs replaces it from where the base is."""
+        start = time.monotonic() if t0 is None else t0
+        answers = []
+        for t_s, distance, _ in footwork_commands(footwork):
+            wait = start + t_s - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+            answers.append(self.base_move(distance))
+        return answers
+
     # ------------------------------------------------------------------------- streams
 
     def _ws_url(self, path: str) -> str:
@@ -218,3 +257,14 @@ class AvatarClient:
                           start_with_scene: bool = False) -> list[dict[str, Any]]:
         return asyncio.run(self.stream_trajectory_async(points, space=space,
                                                         start_with_scene=start_with_scene))
+
+
+def footwork_commands(footwork: Footwork) -> list[tuple[float, float, float]]:
+    """``(t_s, distance_m, duration_s)``: one base move per keyframe segment that moves, at
+    the segment's start time (segments at rest send nothing)."""
+    out = []
+    for f0, f1 in zip(footwork.frames, footwork.frames[1:], strict=False):
+        d = f1.offset_m - f0.offset_m
+        if d != 0.0:
+            out.append((f0.t_s, d, f1.t_s - f0.t_s))
+    return out

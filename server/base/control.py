@@ -72,7 +72,8 @@ class BaseControl:
         s = self.settings
         with self.lock:
             self._check_fault()
-            if abs(velocity_m_s) > s.max_speed_m_s:
+            # a rounding error is no excess (0.2 m / 0.4 s = 0.5000000000000001 m/s)
+            if abs(velocity_m_s) > s.max_speed_m_s * (1 + 1e-9):
                 raise FieldError("velocity_m_s", f"{velocity_m_s} m/s is beyond max_speed_m_s "
                                  f"{s.max_speed_m_s} m/s")
             if velocity_m_s != 0.0:

@@ -77,3 +77,27 @@ def test_unreachable_server_is_a_clear_error_after_retries() -> None:
         with pytest.raises(AvatarError, match=f"cannot connect to http://127.0.0.1:{port}"):
             c.health()
     assert time.monotonic() - t0 >= 0.05 * (1 + 2)  # it did retry
+
+
+def test_footwork_becomes_base_commands_that_move_the_base() -> None:
+    from brain.client import footwork_commands
+    from protocol.settings import load_settings
+
+    advance = load_scenario(CONFIG / "scenarios" / "advance.yaml")
+    assert advance.footwork is not None
+    assert footwork_commands(advance.footwork) == [(0.2, pytest.approx(0.2), pytest.approx(0.4))]
+    # real time: the script's times are wall-clock times
+    with run_avatar(load_settings(CONFIG / "virtual.toml")) as url, AvatarClient(url) as c:
+        assert c.base().position_m == 0.0
+        t0 = time.monotonic()
+        [answer] = c.play_footwork(advance.footwork)
+        assert answer.goal_m == pytest.approx(0.2)
+        assert time.monotonic() - t0 == pytest.approx(0.2, abs=0.1)
+        deadline = time.monotonic() + 5
+        while c.base().moving and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert c.base().position_m == pytest.approx(0.2, abs=5e-3)
+        c.base_move(-0.1)
+        time.sleep(0.05)
+        c.base_stop()
+        assert c.base().commanded_m_s == 0.0
