@@ -53,6 +53,20 @@ def probe_bus(settings: Settings) -> str | None:
         return str(err)
 
 
+def probe_base(settings: Settings) -> str | None:
+    """Open the Pioneer, shake hands and close it again (as :func:`probe_bus` does for the
+    servos): the reason it cannot be used, or None."""
+    from server.backends import BackendError
+    from server.base.pioneer import PioneerDrive
+
+    assert settings.base is not None
+    try:
+        PioneerDrive(settings.base).close()
+        return None
+    except BackendError as err:
+        return str(err)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     path = resolve_settings_path(args.settings)
@@ -88,6 +102,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     if settings.avatar.mode == "robot":
         problem = probe_bus(settings)
+        if problem is not None:
+            print(f"avatar-server: error: {problem}", file=sys.stderr)
+            return 2
+    if settings.base is not None and settings.base.mode == "pioneer":
+        problem = probe_base(settings)
         if problem is not None:
             print(f"avatar-server: error: {problem}", file=sys.stderr)
             return 2

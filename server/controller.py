@@ -648,6 +648,8 @@ class Controller:
                 self.goal = np.clip([first.readings[n].position_rad for n in JOINT_NAMES],
                                     self.lower, self.upper)
         except BaseException as err:  # report it to start() and end the thread
+            if self._backend is not None:
+                self._backend.close()  # the base failed after the backend opened
             self._start_error = err
             self._started.set()
             return

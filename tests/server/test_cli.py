@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import signal
 import socket
 import subprocess
@@ -67,6 +68,9 @@ def robot_settings_file(tmp_path: Path, port: str) -> Path:
     text = (CONFIG / "poppy-torso.toml").read_text(encoding="utf-8")
     text = text.replace('port = "/dev/ttyUSB0"', f'port = "{port}"')
     text = text.replace("timeout_ms = 34", "timeout_ms = 25")
+    # without the Pioneer base: these tests are about the servos
+    text = re.sub(r"\n# The Pioneer.*?\n(?=\[server\])", "\n", text, flags=re.S)
+    assert "[base]" not in text
     path = tmp_path / "robot.toml"
     path.write_text(text, encoding="utf-8")
     return path
@@ -126,3 +130,16 @@ def test_avatar_server_in_robot_mode_serves_the_emulated_arm(tmp_path: Path) -> 
     assert proc.returncode == 0, err
     # the servos were left holding (torque on), not limp
     assert emu.register(54, 24, 1) == 1
+
+
+def test_a_pioneer_port_that_cannot_be_opened_is_one_message(tmp_path: Path) -> None:
+    port = str(tmp_path / "ttyUSB1")
+    text = (CONFIG / "virtual.toml").read_text(encoding="utf-8")
+    text = text.replace('[base]\nmode = "virtual"', f'[base]\nmode = "pioneer"\nport = "{port}"')
+    path = tmp_path / "pioneer.toml"
+    path.write_text(text, encoding="utf-8")
+    res = run_robot(path)
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    lines = [x for x in res.stderr.splitlines() if not x.startswith("pybullet build time")]
+    assert len(lines) == 1
+    assert lines[0].startswith(f"avatar-server: error: base.port {port}: cannot open the Pioneer")
