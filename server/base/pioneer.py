@@ -13,10 +13,10 @@ from where the base was at opening; the base is driven straight along the piste.
 Faults, as for the servos (``server/backends/dynamixel/bus.py``): :meth:`PioneerDrive.read`
 never raises, it reports. No SIP for ``sip_timeout_s`` is a fault (the server halts the base
 and refuses commands); it clears when SIPs come again. A port error (the adapter unplugged)
-closes the port; later ticks reopen it every ``reconnect_interval_s`` and shake hands again,
-keeping the position continuous. Writes that time out are retried ``retries`` times.
-Everything runs on the control-loop thread; one lock guards the port anyway (``close`` may
-come from another thread at shutdown).
+closes the port; it is reopened every ``reconnect_interval_s`` with a new handshake, keeping the
+position continuous. Writes that time out are retried ``retries`` times. Everything runs on the
+control-loop thread except a reconnection's handshake (up to a few ``timeout_s``), which runs on
+a thread of its own so that the arm's loop never waits for it; one lock guards the port.
 """
 
 from __future__ import annotations
@@ -63,6 +63,7 @@ class PioneerDrive(BaseDrive):
         self._last_sip = time.monotonic()
         self._last_pulse = 0.0
         self._next_reconnect = 0.0
+        self._reconnecting: threading.Thread | None = None
         self.port_error: str | None = None
         self._closed = False
         try:
@@ -91,15 +92,13 @@ class PioneerDrive(BaseDrive):
         now = time.monotonic()
         with self._lock:
             if self.port is None:
-                if self._closed or now < self._next_reconnect:
-                    return
-                self._next_reconnect = now + self.settings.reconnect_interval_s
-                try:
-                    self._connect()
-                    log.warning("base: port %s reopened", self.settings.port)
-                except (serial.SerialException, OSError, BackendError) as err:
-                    self._drop_port()
-                    self.port_error = f"port {self.settings.port}: {err} (reconnecting)"
+                # the handshake blocks for up to a few timeouts: never on the control loop
+                if not self._closed and now >= self._next_reconnect and (
+                        self._reconnecting is None or not self._reconnecting.is_alive()):
+                    self._next_reconnect = now + self.settings.reconnect_interval_s
+                    self._reconnecting = threading.Thread(target=self._reconnect,
+                                                          name="pioneer-reconnect", daemon=True)
+                    self._reconnecting.start()
                 return
             try:
                 waiting = self.port.in_waiting
@@ -184,42 +183,70 @@ class PioneerDrive(BaseDrive):
         self.port = None
 
     def _connect(self) -> None:
-        """Open the port and shake hands (the lock is held or not needed yet)."""
-        s = self.settings
-        self.port = self._factory(s.port, baudrate=s.baud_rate, timeout=s.timeout_s,
-                                  write_timeout=s.timeout_s)
-        for attempt in range(s.retries + 1):
-            self.parser = p2os.Parser()
-            try:
-                for number in (p2os.SYNC0, p2os.SYNC1, p2os.SYNC2):
-                    reply = self._exchange(number)
-                break
-            except BackendError:
-                if attempt == s.retries:
-                    raise
-                # a robot left open by an earlier client: close it, start over
-                self.port.write(p2os.command(p2os.CLOSE))
-                time.sleep(s.timeout_s)
-                self.port.reset_input_buffer()
-        names = reply[1:].split(b"\0")
-        self.robot_name = " ".join(n.decode(errors="replace") for n in names if n)
-        setup = [(p2os.OPEN, None), (p2os.PULSE, None), (p2os.ENABLE, 1),
-                 (p2os.SETV, round(s.max_speed_m_s * 1000)),
-                 (p2os.SETA, round(s.max_accel_m_s2 * 1000)),
-                 (p2os.SETA, -round(s.max_accel_m_s2 * 1000))]
-        self.port.write(b"".join(p2os.command(n, a) for n, a in setup))
+        """Open the port and shake hands, on this thread (at start)."""
+        self._adopt(*self._open())
+
+    def _reconnect(self) -> None:
+        """Reopen the port on a thread of its own; adopt it under the lock."""
+        try:
+            port, parser, name = self._open()
+        except (serial.SerialException, OSError, BackendError) as err:
+            with self._lock:
+                self.port_error = f"port {self.settings.port}: {err} (reconnecting)"
+            return
+        with self._lock:
+            if self._closed:
+                port.close()
+                return
+            self._adopt(port, parser, name)
+        log.warning("base: port %s reopened", self.settings.port)
+
+    def _adopt(self, port: Any, parser: p2os.Parser, name: str) -> None:
+        self.port, self.parser, self.robot_name = port, parser, name
         self._last_pulse = self._last_sip = time.monotonic()
         # keep the position continuous over a reconnection: the next SIP is the new zero
         self._raw_x = None
         self.port_error = None
 
-    def _exchange(self, number: int) -> bytes:
+    def _open(self) -> tuple[Any, p2os.Parser, str]:
+        """A port opened and shaken hands with, its parser and the robot's name. Touches no
+        state of the driver (it runs on the reconnection thread)."""
+        s = self.settings
+        port = self._factory(s.port, baudrate=s.baud_rate, timeout=s.timeout_s,
+                             write_timeout=s.timeout_s)
+        try:
+            for attempt in range(s.retries + 1):
+                parser = p2os.Parser()
+                try:
+                    for number in (p2os.SYNC0, p2os.SYNC1, p2os.SYNC2):
+                        reply = self._exchange(port, parser, number)
+                    break
+                except BackendError:
+                    if attempt == s.retries:
+                        raise
+                    # a robot left open by an earlier client: close it, start over
+                    port.write(p2os.command(p2os.CLOSE))
+                    time.sleep(s.timeout_s)
+                    port.reset_input_buffer()
+            names = reply[1:].split(b"\0")
+            name = " ".join(n.decode(errors="replace") for n in names if n)
+            setup = [(p2os.OPEN, None), (p2os.PULSE, None), (p2os.ENABLE, 1),
+                     (p2os.SETV, round(s.max_speed_m_s * 1000)),
+                     (p2os.SETA, round(s.max_accel_m_s2 * 1000)),
+                     (p2os.SETA, -round(s.max_accel_m_s2 * 1000))]
+            port.write(b"".join(p2os.command(n, a) for n, a in setup))
+        except BaseException:
+            port.close()
+            raise
+        return port, parser, name
+
+    def _exchange(self, port: Any, parser: p2os.Parser, number: int) -> bytes:
         """Send a SYNC command and wait ``timeout_s`` for its echo."""
-        self.port.write(p2os.command(number))
+        port.write(p2os.command(number))
         deadline = time.monotonic() + self.settings.timeout_s
         while time.monotonic() < deadline:
-            data = self.port.read(self.port.in_waiting or 1)
-            for payload in self.parser.feed(data):
+            data = port.read(port.in_waiting or 1)
+            for payload in parser.feed(data):
                 if payload and payload[0] == number:
                     return payload
         raise BackendError(f"no reply to SYNC{number} within {self.settings.timeout_s} s")

@@ -112,3 +112,23 @@ def test_without_a_base_table_the_base_is_none_at_zero(fast_settings: Settings) 
         assert state["mode"] == "none" and state["position_m"] == 0.0
         r = c.post("/base/move", json={"distance_m": 0.1})
         assert r.status_code == 409 and "[base]" in r.json()["message"]
+
+
+def test_the_watchdog_of_a_silent_stream_halts_the_base(realtime_avatar: Avatar) -> None:
+    from websockets.sync.client import connect
+
+    timeout = realtime_avatar.settings.avatar.watchdog_timeout_s
+    url = realtime_avatar.replace("http://", "ws://") + "/v1/ws/trajectory"
+    with connect(url) as ws, httpx.Client(base_url=realtime_avatar + "/v1") as c:
+        ws.send('{"type": "start", "space": "joint"}')
+        ws.recv(timeout=5)
+        assert c.put("/base/velocity", json={"velocity_m_s": 0.2}).status_code == 202
+        silent_since = time.monotonic()  # the client sends nothing more
+        time.sleep(timeout / 2)
+        assert c.get("/base").json()["commanded_m_s"] == 0.2  # still going
+        deadline = silent_since + timeout + 1.0
+        while c.get("/base").json()["commanded_m_s"] != 0.0:
+            assert time.monotonic() < deadline, "the base never halted"
+            time.sleep(0.005)
+        assert time.monotonic() - silent_since > timeout - 0.02
+        assert "watchdog" in ws.recv(timeout=2)
