@@ -3,8 +3,10 @@ relative to the moving shoulder."""
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
+import httpx
 import numpy as np
 import pytest
 
@@ -12,6 +14,9 @@ from brain.handspace import labels_at, occupancy
 from brain.handspace.occupancy import object_speeds
 from brain.lattice import ATTACK, Lattice
 from protocol.scenario import load_scenario, parse_scenario, scene_at, scene_relative_to_shoulder
+from protocol.settings import load_settings
+from tests.server.conftest import run_avatar, wait_trajectory, with_avatar
+from tests.server.test_scene import en_garde, level
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 
@@ -67,3 +72,33 @@ def test_footwork_with_obstacles_is_refused(advance: tuple) -> None:
         **s.objects.model_dump(), "obstacles": [{"shape": "point", "points_m": [[0.3, 0.5]]}]}})
     with pytest.raises(ValueError, match="footwork"):
         occupancy(with_obstacle, lat)
+
+
+def test_the_avatar_agrees_an_attack_exists_only_after_the_advance(advance: tuple) -> None:
+    """The brain's map (objects relative to the moving shoulder) and the Avatar's scene (the
+    body on the piste, the limb carried by its base) agree on the same configuration."""
+    s, _ = advance
+    limb = s.limb_model(CONFIG / "scenarios")
+    lat = Lattice(limb, 16, 16)
+    # a lunge with the foil held level: the cell nearest hand (0.24, 0), tip near x1 = 0.69 m
+    cell = lat.nearest((0.24, 0.0), level(limb, (0.24, 0.0)))
+    hand, alpha = lat.config(*cell)
+    assert labels_at(s, lat, 0.0)[cell] != ATTACK
+    assert labels_at(s, lat, 1.0)[cell] == ATTACK  # after the 0.2 m advance
+    settings = with_avatar(load_settings(CONFIG / "virtual.toml"), realtime=False)
+    for advance_m, expected in ((0.0, []), (0.2, [("attack", "body")])):
+        with run_avatar(settings) as url, httpx.Client(base_url=url + "/v1", timeout=10) as c:
+            en_garde(c, limb)
+            c.put("/scene", json=s.model_dump(mode="json", exclude={"footwork", "limb"}))
+            c.post("/scene/start")
+            if advance_m:
+                c.post("/base/move", json={"distance_m": advance_m})
+                deadline = time.monotonic() + 10
+                while c.get("/base").json()["moving"]:
+                    assert time.monotonic() < deadline
+                    time.sleep(0.01)
+            r = c.post("/arm/pose", json={"hand_m": [float(hand[0]), float(hand[1])],
+                                          "alpha_rad": alpha})
+            assert wait_trajectory(c, r.json()["id"])["state"] == "done"
+            events = [(e["kind"], e["object"]) for e in c.get("/events").json()]
+            assert events == expected, (advance_m, events)
