@@ -40,7 +40,8 @@ class _Motion:
     kind: str  # "velocity" | "move" | "stop"
     velocity_m_s: float = 0.0
     goal_m: float | None = None
-    until_t_s: float | None = None
+    duration_s: float | None = None
+    until_t_s: float | None = None  # set when the loop applies it: the duration runs from there
 
 
 class BaseControl:
@@ -87,8 +88,7 @@ class BaseControl:
                     raise FieldError("velocity_m_s" if duration_s is None else "duration_s",
                                      f"the base at {x:.3f} m would stop at {end:.3f} m, "
                                      f"beyond the piste limits_m [{lo}, {hi}]")
-            until = None if duration_s is None else self.t_s + duration_s
-            self.motion = _Motion("velocity", velocity_m_s=velocity_m_s, until_t_s=until)
+            self.motion = _Motion("velocity", velocity_m_s=velocity_m_s, duration_s=duration_s)
             self.pending.append(self.motion)
         return self.state()
 
@@ -129,6 +129,9 @@ class BaseControl:
             self.t_s = t_s
             pending, self.pending = self.pending, []
         for m in pending:
+            if m.duration_s is not None:
+                with self.lock:
+                    m.until_t_s = t_s + m.duration_s
             self._apply(m)
         self.drive.step(dt_s)
         reading = self.drive.read()

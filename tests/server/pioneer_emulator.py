@@ -11,7 +11,8 @@ stable path (a symlink to the slave) for pyserial. A thread reads the master sid
 * motion: ENABLE, SETV, SETA (positive: acceleration, negative: deceleration), VEL (mm/s),
   MOVE (mm, relative), STOP; the odometry integrates the commanded velocity in 5 ms steps
   with those limits, by wall time;
-* :attr:`commands`: every (number, argument) received once open, for the tests to inspect;
+* :attr:`commands`: every (number, argument) received once open, and when
+  (:attr:`command_times`), for the tests to inspect;
 * faults: :attr:`silent` (hears, executes, but sends nothing), :meth:`unplug` / :meth:`replug`.
 """
 
@@ -46,6 +47,7 @@ class PioneerEmulator:
         self.lock = threading.Lock()
         self.state = "noconn"  # noconn, sync0, sync1, sync2, open
         self.commands: list[tuple[int, int | None]] = []
+        self.command_times: list[float] = []  # time.monotonic() of each of ``commands``
         self.bad_packets = 0
         self.silent = False
         self.enabled = False
@@ -104,6 +106,12 @@ class PioneerEmulator:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+    def received_at(self, number: int) -> list[float]:
+        """When each command ``number`` arrived, ``time.monotonic()``."""
+        with self.lock:
+            return [t for (n, _), t in zip(self.commands, self.command_times, strict=True)
+                    if n == number]
 
     def received(self, number: int) -> list[int | None]:
         with self.lock:
@@ -183,6 +191,7 @@ class PioneerEmulator:
                 return _frame(b"\x00")
             return b""
         self.commands.append((number, arg))
+        self.command_times.append(time.monotonic())
         if number == 2:  # CLOSE
             self.state = "noconn"
             self.v_target, self.goal_mm = 0.0, None

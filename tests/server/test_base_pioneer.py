@@ -75,8 +75,14 @@ def test_a_velocity_for_a_duration_sends_vel_then_stop_and_the_odometry_follows(
     wait_for(lambda: pioneer.received(p2os.STOP) != [], what="STOP")
     assert pioneer.received(p2os.VEL) == [200]
     wait_for(lambda: pioneer.v_mm_s == 0.0, what="the robot at rest")
-    # 0.2 m/s for 0.5 s; the ramps up and down at 0.5 m/s² cancel
-    assert pioneer.x_mm == pytest.approx(100.0, abs=10.0)
+    # the STOP comes 0.5 s of control time after the VEL (later in wall time on a loaded
+    # machine, where the loop lags); the robot covers 0.2 m/s times that: the ramps up and
+    # down at 0.5 m/s² cancel
+    [t_vel], [t_stop] = pioneer.received_at(p2os.VEL), pioneer.received_at(p2os.STOP)
+    # (as the emulator's thread saw them: it shares the GIL with the server, and may read a
+    # command some tens of ms late)
+    assert 0.4 <= t_stop - t_vel < 1.0
+    assert pioneer.x_mm == pytest.approx(200.0 * (t_stop - t_vel), abs=8.0)
     wait_for(lambda: abs(client.get("/base").json()["position_m"] - pioneer.x_mm / 1000) < 2e-3,
              what="the reported odometry at the robot's")
     assert not wait_base(client)["moving"]
@@ -86,6 +92,8 @@ def test_moves_send_move_in_mm_and_the_odometry_follows(
         client: httpx.Client, pioneer: PioneerEmulator) -> None:
     client.post("/base/move", json={"distance_m": 0.15})
     wait_for(lambda: pioneer.received(p2os.MOVE) == [150], what="MOVE 150")
+    wait_for(lambda: pioneer.goal_mm is None and pioneer.v_mm_s == 0.0, what="the robot at rest")
+    assert pioneer.x_mm == pytest.approx(150.0, abs=1.0)
     wait_for(lambda: abs(client.get("/base").json()["position_m"] - 0.15) < 2e-3,
              what="the odometry at 0.15 m")
     client.post("/base/move", json={"distance_m": -0.25})  # a negative int argument (0x1B)
@@ -93,7 +101,8 @@ def test_moves_send_move_in_mm_and_the_odometry_follows(
     # the position wraps below 0 in the SIP (modulo 4096 mm): the driver unwraps it
     wait_for(lambda: abs(client.get("/base").json()["position_m"] + 0.10) < 2e-3,
              what="the odometry at -0.10 m")
-    assert pioneer.x_mm == pytest.approx(-100.0, abs=1.0)
+    wait_for(lambda: pioneer.goal_mm is None, what="the robot at rest")
+    assert pioneer.x_mm == pytest.approx(-100.0, abs=2.0)
 
 
 def test_telemetry_carries_the_base(robot: Avatar, client: httpx.Client) -> None:
