@@ -26,6 +26,7 @@ from collections import defaultdict
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numba
 import numpy as np
@@ -270,6 +271,7 @@ class ParryRiposte:
     _solver: str = "fast"
     _max_tries: int = 40
     _limits: NDArray[np.float64] | None = None
+    _choices: dict[Any, Any] = field(default_factory=dict)
 
     def chosen(self) -> dict[str, object]:
         """The chosen chain as plain data (for JSON and the semantic memory)."""
@@ -532,7 +534,8 @@ def rechoose(result: ParryRiposte, motivation: Motivation, require: str = "") ->
         result.scenario, result.lattice, result.m1, result._occ1, result.d1, compound,
         result.features, result._reactions, result.scenario.horizon_s, result._solver,
         motivation, result._max_tries, result._limits,
-        np.array([set(require) <= set(a) for a in result.attributes], dtype=bool))
+        np.array([set(require) <= set(a) for a in result.attributes], dtype=bool),
+        result._choices)
     return replace(result, motivation=motivation, compound=compound, best=best,
                    riposte=riposte, m2_best=m2_best, legs=legs, trajectory=joined,
                    rejected=rejected)
@@ -543,14 +546,32 @@ def _choose(scenario: Scenario, lat: Lattice, m1: MapResult, occ1: Occupancy,
             reactions: ReactionOccupancies, span: float, solver: str,
             motivation: Motivation, max_tries: int,
             limits: NDArray[np.float64] | None = None,
-            allowed: NDArray[np.bool_] | None = None
+            allowed: NDArray[np.bool_] | None = None,
+            cache: dict[Any, Any] | None = None
             ) -> tuple[int, tuple[Cell, float, float] | None, MapResult | None, list[Leg],
                        JointTrajectory | None, list[str]]:
     """The best executable chain: parries by compound fitness, then ripostes by
     :func:`riposte_order`, each leg verified in continuous time."""
-    rejected: list[str] = []
     order = [int(i) for i in np.argsort(-compound, kind="stable")
              if feats.n_attacks[i] > 0 and (allowed is None or allowed[i])]
+    # the riposte order depends on the imminence and lethality weights only
+    key = (tuple(order[:max_tries]), motivation.imminence, motivation.lethality)
+    if cache is not None and key in cache:
+        return cache[key]
+    found = _first_executable(scenario, lat, m1, occ1, d1, reactions, span, solver, motivation,
+                              max_tries, limits, order)
+    if cache is not None:
+        cache[key] = found
+    return found
+
+
+def _first_executable(scenario: Scenario, lat: Lattice, m1: MapResult, occ1: Occupancy,
+                      d1: NDArray[np.int64], reactions: ReactionOccupancies, span: float,
+                      solver: str, motivation: Motivation, max_tries: int,
+                      limits: NDArray[np.float64] | None, order: list[int]
+                      ) -> tuple[int, tuple[Cell, float, float] | None, MapResult | None,
+                                 list[Leg], JointTrajectory | None, list[str]]:
+    rejected: list[str] = []
     for i in order[:max_tries]:
         cell1 = (int(d1[i, 0]), int(d1[i, 1]), int(d1[i, 2]))
         first = _leg(m1, cell1, scenario, lat, occ1, DEFENCE, None, limits)

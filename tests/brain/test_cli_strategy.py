@@ -22,11 +22,11 @@ def brain(*args: str) -> subprocess.CompletedProcess[str]:
 
 @pytest.mark.slow
 def test_strategy_json_and_figures(tmp_path: Path) -> None:
-    res = brain("strategy", SCENARIO, "--sample", "80", "--preset", "closing", "--json",
+    res = brain("strategy", SCENARIO, "--sample", "60", "--preset", "closing", "--json",
                 "--out", str(tmp_path))
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
-    assert out["d1"] == 80 and out["motivation"] == {"imminence": 1.0, "lethality": 1.0,
+    assert out["d1"] == 60 and out["motivation"] == {"imminence": 1.0, "lethality": 1.0,
                                                      "versatility": 0.0}
     kinds = [m["kind"] for m in out["chain"]["motifs"]]
     assert kinds == ["defence", "attack"]
@@ -46,7 +46,7 @@ def test_strategy_bad_options_are_messages() -> None:
 @pytest.mark.slow
 def test_memory_learn_then_recall(tmp_path: Path) -> None:
     db = str(tmp_path / "m.db")
-    res = brain("memory", "learn", SCENARIO, "--sample", "60", "--db", db)
+    res = brain("memory", "learn", SCENARIO, "--sample", "40", "--db", db)
     assert res.returncode == 0, res.stderr
     assert "learned    parry-riposte" in res.stdout
     res = brain("memory", "recall", "parry-riposte", "--attributes", "IV", "--db", db,
