@@ -1,6 +1,6 @@
 """Numba kernels of the rasterised occupancy: one cell against one scene instant.
 
-Three tiers (STYLE.md): :func:`classify_cell` (kernel), :func:`label_grid` (parallel driver over
+Three tiers: :func:`classify_cell` (kernel), :func:`label_grid` (parallel driver over
 cells, all time samples) and :func:`label_grid_coherent` (the same labels, skipping the tests
 that an object's speed rules out), :func:`count_runs` / :func:`fill_runs` (parallel drivers that
 merge samples into intervals), :func:`sweep_bounds` (the cell geometry's bounds). The typed,
