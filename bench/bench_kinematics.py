@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 
+from bench._timing import best_of
 from protocol.kinematics import Limb, inverse
 
 LIMB = Limb(0.15, 0.15, 0.45)
@@ -24,14 +24,6 @@ def _loop_ik(hands: np.ndarray, alphas: np.ndarray) -> list[tuple[float, float, 
     return out
 
 
-def _best(fn, repeat: int = 5) -> float:  # type: ignore[no-untyped-def]
-    best = math.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
-
 
 def main() -> None:
     rng = np.random.default_rng(0)
@@ -40,7 +32,7 @@ def main() -> None:
     ang = rng.uniform(-math.pi, math.pi, n)
     hands = np.stack([r * np.cos(ang), r * np.sin(ang)], axis=-1)
     alphas = rng.uniform(-1.5, 1.5, n)
-    t_vec = _best(lambda: inverse(LIMB, hands, alphas))
-    t_loop = _best(lambda: _loop_ik(hands, alphas), repeat=2)
+    t_vec = best_of(lambda: inverse(LIMB, hands, alphas), repeat=5)
+    t_loop = best_of(lambda: _loop_ik(hands, alphas), repeat=2)
     print(f"inverse kinematics, {n} points: vectorised {n / t_vec / 1e6:.2f} M points/s, "
           f"python loop {n / t_loop / 1e6:.3f} M points/s, ratio {t_loop / t_vec:.1f}x")

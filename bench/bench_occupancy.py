@@ -9,12 +9,12 @@ the same cells, hulls and scenes; then the total time of :func:`brain.handspace.
 
 from __future__ import annotations
 
-import math
 import time
 from pathlib import Path
 
 import numba
 
+from bench._timing import best_of
 from brain.contact import classify_hulls
 from brain.handspace import _kernels, cell_geometry, occupancy
 from brain.handspace.occupancy import object_speeds, pack_scenes, sample_times, window_scenes
@@ -22,15 +22,6 @@ from brain.lattice import Lattice
 from protocol.scenario import load_scenario
 
 SCENARIO = Path(__file__).resolve().parents[1] / "config" / "scenarios" / "parry-riposte.yaml"
-
-
-def _best(fn, repeat: int = 3) -> float:  # type: ignore[no-untyped-def]
-    best = math.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def main() -> None:
@@ -46,22 +37,22 @@ def main() -> None:
     args = (hull, geo.axes, aabb, geo.tip_y, sc.blade, sc.n_blade, sc.body, sc.has_body,
             sc.obs_kind, sc.obs)
     _kernels.label_grid(*(a[:1] if i < 4 else a for i, a in enumerate(args)))  # compile
-    t_numba = _best(lambda: _kernels.label_grid(*args))
+    t_numba = best_of(lambda: _kernels.label_grid(*args))
     n_cells, n_t = len(geo.cells), len(times)
     # the reference on a subset of the time samples (it is slow), same cells
     sub = scenes[:: max(1, n_t // 16)]
-    t_ref = _best(lambda: [classify_hulls(hull, geo.axes, geo.points[:, 3], sc_) for sc_ in sub],
-                  repeat=1)
+    t_ref = best_of(lambda: [classify_hulls(hull, geo.axes, geo.points[:, 3], sc_)
+                             for sc_ in sub], repeat=1)
     v_blade, v_body = object_speeds(s)
     coherent = (hull, geo.axes, aabb, sc.blade, sc.n_blade, sc.body, sc.has_body, sc.obs_kind,
                 sc.obs, v_blade * dt, v_body * dt)
     _kernels.label_grid_coherent(*coherent)  # compile
-    t_coh = _best(lambda: _kernels.label_grid_coherent(*coherent))
+    t_coh = best_of(lambda: _kernels.label_grid_coherent(*coherent))
     numba_rate = n_cells * n_t / t_numba
     ref_rate = n_cells * len(sub) / t_ref
     occupancy(s, lat)  # warm
-    t_occ = _best(lambda: occupancy(s, lat))
-    t_m2 = _best(lambda: occupancy(s, lat, parry_time=0.4, t_from=0.4))
+    t_occ = best_of(lambda: occupancy(s, lat))
+    t_m2 = best_of(lambda: occupancy(s, lat, parry_time=0.4, t_from=0.4))
     print(f"occupancy, parry-riposte, r = K = 32: {n_cells} feasible cells × {n_t} time "
           f"samples (dt = {dt * 1e3:.2f} ms), {numba.get_num_threads()} numba threads")
     print(f"  numba label_grid   {numba_rate / 1e6:8.2f} M cell·time/s  ({t_numba:.2f} s)")

@@ -23,6 +23,7 @@ from protocol.messages import (
     BaseState,
     ContactEvent,
     Health,
+    JointState,
     RobotInfo,
     SceneStatus,
     StopStatus,
@@ -131,6 +132,9 @@ class AvatarClient:
 
     def robot(self) -> RobotInfo:
         return RobotInfo.model_validate(self._request("GET", "/robot"))
+
+    def joints(self) -> list[JointState]:
+        return [JointState.model_validate(j) for j in self._request("GET", "/joints")]
 
     def put_scene(self, scenario: dict[str, Any]) -> SceneStatus:
         return SceneStatus.model_validate(self._request("PUT", "/scene", json_body=scenario))

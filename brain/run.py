@@ -107,7 +107,7 @@ def check_limb(scenario: Scenario, client: AvatarClient) -> None:
 def move_to(client: AvatarClient, q: np.ndarray, speed_fraction: float = 0.5) -> None:
     """Bring the arm to the joint configuration ``q`` (rad) at a fraction of its limits."""
     robot = client.robot()
-    now = {j.name: j.position_rad for j in _joints(client)}
+    now = {j.name: j.position_rad for j in client.joints()}
     limits = {j.name: j.max_speed_rad_s for j in robot.joints}
     duration = max(abs(float(q[i]) - now[n]) / (speed_fraction * limits[n])
                    for i, n in enumerate(JOINT_NAMES))
@@ -117,12 +117,6 @@ def move_to(client: AvatarClient, q: np.ndarray, speed_fraction: float = 0.5) ->
     if status.state != "done":
         raise AvatarError(None, f"moving to the start: trajectory {status.state}"
                           + (f" ({status.reason})" if status.reason else ""))
-
-
-def _joints(client: AvatarClient) -> list[Any]:
-    from protocol.messages import JointState
-
-    return [JointState.model_validate(j) for j in client._request("GET", "/joints")]
 
 
 def execute(client: AvatarClient, scenario: Scenario, plan: JointTrajectory,

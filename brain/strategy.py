@@ -22,7 +22,6 @@ from __future__ import annotations
 import math
 import os
 import time
-from collections import defaultdict
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
@@ -615,11 +614,3 @@ def features_at_maximum(result: ParryRiposte) -> dict[str, Cell]:
         i = int(np.argmax(v))
         out[name] = (int(result.d1[i, 0]), int(result.d1[i, 1]), int(result.d1[i, 2]))
     return out
-
-
-def by_attributes(result: ParryRiposte) -> dict[str, list[int]]:
-    """Indices into D1 grouped by their attribute combination (the semantic map, Fig 5D)."""
-    groups: dict[str, list[int]] = defaultdict(list)
-    for i, a in enumerate(result.attributes):
-        groups[a].append(i)
-    return dict(groups)

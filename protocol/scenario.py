@@ -41,7 +41,12 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from protocol.errors import SettingsError
 from protocol.kinematics import Limb
-from protocol.settings import DEFAULT_SETTINGS, format_validation_error, load_settings
+from protocol.settings import (
+    DEFAULT_SETTINGS,
+    format_validation_error,
+    load_settings,
+    read_text_file,
+)
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -399,12 +404,7 @@ def load_scenario(path: str | Path) -> Scenario:
             names the file, the field and the reason.
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SettingsError(f"{p}: no such scenario file") from None
-    except OSError as err:
-        raise SettingsError(f"{p}: cannot read: {err.strerror}") from None
+    text = read_text_file(p, "scenario")
     try:
         data = json.loads(text) if p.suffix == ".json" else yaml.safe_load(text)
     except (json.JSONDecodeError, yaml.YAMLError) as err:

@@ -239,6 +239,18 @@ def parse_settings(data: dict[str, Any], source: str = "<settings>") -> Settings
         raise SettingsError(format_validation_error(source, err)) from None
 
 
+def read_text_file(path: str | os.PathLike[str], what: str) -> str:
+    """The text of a settings or scenario file; a missing or unreadable one is a
+    :class:`SettingsError` naming the file (``what``: "settings", "scenario")."""
+    p = Path(path)
+    try:
+        return p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SettingsError(f"{p}: no such {what} file") from None
+    except OSError as err:
+        raise SettingsError(f"{p}: cannot read: {err.strerror}") from None
+
+
 def load_settings(path: str | os.PathLike[str]) -> Settings:
     """Read and validate a TOML settings file.
 
@@ -247,12 +259,7 @@ def load_settings(path: str | os.PathLike[str]) -> Settings:
             names the file, the key and the reason.
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SettingsError(f"{p}: no such settings file") from None
-    except OSError as err:
-        raise SettingsError(f"{p}: cannot read: {err.strerror}") from None
+    text = read_text_file(p, "settings")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:

@@ -4,7 +4,6 @@ occupancy, and the choice of riposte on a case worked out by hand."""
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -76,7 +75,8 @@ def test_chosen_chain_parries_first_hits_second_touches_nothing_else(
     assert [c[1] for c in contacts][:2] == [DEFENCE, ATTACK], contacts
     assert contacts[0][0] == pytest.approx(plan.parry_time_s, abs=1e-9)
     assert contacts[1][0] == pytest.approx(plan.hit_time_s, abs=2e-3)
-    assert (joint_speeds(replace(result.legs[0].trajectory)) <= LIMITS).all()
+    for leg in result.legs:
+        assert (joint_speeds(leg.trajectory) <= LIMITS).all()
     # one continuous motion: no step faster than the joints allow
     step = np.abs(np.diff(plan.joints_rad, axis=0)).max(axis=0) / np.diff(plan.t_s).min()
     assert (step <= np.array(LIMITS) * 1.001).all(), step
