@@ -30,7 +30,7 @@ from brain.gcm import MapResult, SpeedsLike
 from brain.gcm.fast import occupied_label
 from brain.lattice import FREE, LABEL_NAMES, OUTSIDE, Occupancy
 from protocol.kinematics import check_joint_limits, forward, inverse
-from protocol.scenario import Scenario, scene_at
+from protocol.scenario import Parries, Scenario, scene_at
 
 SAMPLE_DT = 0.001
 """Sampling step of trajectories and of their verification, s."""
@@ -261,7 +261,7 @@ def extract(result: MapResult, target: tuple[int, int, int], speeds: SpeedsLike,
 
 
 def verify(trajectory: Trajectory, scenario: Scenario, limb: object = None, *,
-           parry_time: float | None = None, intended: int | None = None,
+           parry_time: Parries = None, intended: int | None = None,
            tol: float = 0.0) -> Verification:
     """Replay the trajectory every sample against the scene (continuous-time check).
 
@@ -269,7 +269,8 @@ def verify(trajectory: Trajectory, scenario: Scenario, limb: object = None, *,
         trajectory: from :func:`extract`.
         scenario: the scene's script; ``limb`` the subject's :class:`protocol.kinematics.Limb`
             (default: the scenario's own).
-        parry_time: scene time of a parry, s, for the scene after it (``scene_at``).
+        parry_time: scene time of the parry, or of each parry, s, for the scene after them
+            (``scene_at``).
         intended: the label of the intended contact (default: the target's label).
         tol: contact distance, m (0: exact contact).
     """

@@ -368,7 +368,8 @@ class SceneStatus(_Output):
     running: bool = False
     t_s: float = Field(default=0.0, description="scene clock, s")
     horizon_s: float | None = None
-    parry_time_s: float | None = None
+    parry_time_s: float | None = Field(default=None, description="the first parry, s")
+    parry_times_s: list[float] = Field(default=[], description="every parry, in order, s")
     body_m: tuple[float, float, float, float] | None = Field(
         default=None, description="(x front, x back, feet, top) now, m")
     blade_m: list[tuple[float, float]] | None = Field(

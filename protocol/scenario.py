@@ -9,7 +9,8 @@ the lattice, a horizon, and the objects of the plane P:
 * ``blade`` — the opponent's foil where it crosses P: a point or a segment (the threat), present
   only during a time window;
 * ``obstacles`` — static points, segments or rectangles;
-* ``after_parry`` — how the opponent reacts once parried, times relative to the parry instant;
+* ``after_parry`` — how the opponent reacts to each parry, times relative to the parry instant
+  (the blade leaves the plane, the body steps back, and optionally the opponent attacks again);
 * ``footwork`` — the subject's own advance or retreat on its wheeled base: the shoulder's
   offset along x1 by keyframes (m, s).
 
@@ -18,19 +19,20 @@ towards the opponent, x2 up), and moved by a rigid *motion*: ``keyframes`` (offs
 interpolated linearly, held before the first and after the last) or an ``arc`` (rotation about a
 pivot at constant angular velocity, the paper's "circular displacement").
 
-:func:`scene_at` evaluates where everything is at a time t, with or without a parry; both the
-brain and the Avatar use it, so the opponent moves on the same script on both sides. Its
-coordinates are the *piste's*: relative to the shoulder where it stands at rest. With footwork
-the shoulder moves; :func:`scene_relative_to_shoulder` gives the scene as the moving shoulder
-sees it (every object translated by minus the shoulder's offset), which is what the brain's
-maps use. The Avatar plays :func:`scene_at` (its ghosts stand on the piste) while its base
-carries the limb.
+:func:`scene_at` evaluates where everything is at a time t, after none, one or several
+parries; both the brain and the Avatar use it, so the opponent moves on the same script on
+both sides. Its coordinates are the *piste's*: relative to the shoulder where it stands at
+rest. With footwork the shoulder moves; :func:`scene_relative_to_shoulder` gives the scene as
+the moving shoulder sees it (every object translated by minus the shoulder's offset), which is
+what the brain's maps use. The Avatar plays :func:`scene_at` (its ghosts stand on the piste)
+while its base carries the limb.
 """
 
 from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -235,14 +237,27 @@ class Objects(_Strict):
 
 
 class AfterParry(_Strict):
-    """The opponent's reaction to a parry at time t_p (times relative to t_p).
+    """The opponent's reaction to each parry, at t_p (times relative to t_p).
 
-    The blade leaves P ``blade_exit_s`` after the parry (deflected out of the plane); the body's
-    offset becomes its offset at t_p plus ``body_motion`` at t − t_p (e.g. a step back).
+    The blade leaves P ``blade_exit_s`` after the parry (deflected out of the plane). The body
+    stops following its own script at the first parry and, after each parry, adds
+    ``body_motion`` at t − t_p to its offset (e.g. a step back per parry). With
+    ``renewal_s`` the opponent attacks again: that long after each parry the blade plays its own
+    script once more, from the start of its window (a renewed attack, which a chain of several
+    parries meets); without it the blade stays out of P after the first parry.
     """
 
     blade_exit_s: NonNegative = 0.0
     body_motion: Keyframes | None = None
+    renewal_s: Positive | None = None
+
+    @model_validator(mode="after")
+    def _check(self) -> AfterParry:
+        if self.renewal_s is not None and not self.renewal_s > self.blade_exit_s:
+            raise ValueError(f"renewal_s: the renewed attack at {self.renewal_s} s after a "
+                             f"parry must come after the blade has left, at {self.blade_exit_s}"
+                             " s")
+        return self
 
 
 # ---------------------------------------------------------------------------------- scenario
@@ -440,24 +455,78 @@ class SceneState:
     obstacles: list[tuple[str, np.ndarray]]
 
 
-def _body_offset(scenario: Scenario, t: float, parry_time: float | None) -> tuple[float, float]:
+Parries = float | Sequence[float] | None
+"""The parries that have happened: none, one instant, or several instants (s, scene time)."""
+
+
+def parry_instants(parries: Parries) -> tuple[float, ...]:
+    """The parry instants, sorted (``()`` for none)."""
+    if parries is None:
+        return ()
+    if isinstance(parries, (int, float)):
+        return (float(parries),)
+    return tuple(sorted(float(p) for p in parries))
+
+
+@dataclass(frozen=True)
+class BladePass:
+    """One pass of the opponent's blade through P: present from ``start_s`` to ``end_s``
+    (inclusive), where it stands as its script says at t − ``shift_s``."""
+
+    start_s: float
+    end_s: float
+    shift_s: float
+
+
+def blade_passes(scenario: Scenario, parries: Parries = None) -> list[BladePass]:
+    """The blade's passes through P given the parries.
+
+    The first pass is the blade's own window. The j-th parry ends the pass in progress
+    ``after_parry.blade_exit_s`` later (if it is still under way) and, with
+    ``after_parry.renewal_s``, starts the next pass that long after the parry: the script
+    again, shifted. Passes a parry ended before they began are left out."""
+    blade = scenario.objects.blade
+    if blade is None:
+        return []
+    lo, hi = blade.window_s
+    react = scenario.after_parry
+    out = []
+    start = lo
+    for p in parry_instants(parries):
+        end = min(start + (hi - lo), p + react.blade_exit_s)
+        if end >= start:
+            out.append(BladePass(start, end, start - lo))
+        if react.renewal_s is None:
+            return out
+        start = p + react.renewal_s
+    out.append(BladePass(start, start + (hi - lo), start - lo))
+    return out
+
+
+def _body_offset(scenario: Scenario, t: float, parries: Parries) -> tuple[float, float]:
     body = scenario.objects.body
     assert body is not None
-    def base(tt: float) -> tuple[float, float]:
+
+    def own(tt: float) -> tuple[float, float]:
         if body.motion is None:
             return (0.0, 0.0)
         dx, dy, _ = body.motion.pose(tt)
         return (dx, dy)
+
     react = scenario.after_parry.body_motion
-    if parry_time is None or t < parry_time or react is None:
-        return base(t)
-    bx, by = base(parry_time)
-    dx, dy, _ = react.pose(t - parry_time)
-    return (bx + dx, by + dy)
+    done = [p for p in parry_instants(parries) if p <= t]
+    if not done or react is None:
+        return own(t)
+    bx, by = own(done[0])
+    for p in done:
+        dx, dy, _ = react.pose(t - p)
+        bx, by = bx + dx, by + dy
+    return (bx, by)
 
 
-def scene_at(scenario: Scenario, t: float, parry_time: float | None = None) -> SceneState:
-    """The scene at time t (s), optionally after a parry at ``parry_time`` (s)."""
+def scene_at(scenario: Scenario, t: float, parry_time: Parries = None) -> SceneState:
+    """The scene at time t (s), after the parries at ``parry_time`` (one instant or several;
+    those later than t have not happened yet)."""
     objs = scenario.objects
     body = None
     if objs.body is not None:
@@ -466,11 +535,10 @@ def scene_at(scenario: Scenario, t: float, parry_time: float | None = None) -> S
                 objs.body.y_m[0] + dy, objs.body.y_m[1] + dy)
     blade = None
     if objs.blade is not None:
-        lo, hi = objs.blade.window_s
-        if parry_time is not None:
-            hi = min(hi, parry_time + scenario.after_parry.blade_exit_s)
-        if lo <= t <= hi:
-            blade = _apply(objs.blade.motion, t, np.asarray(objs.blade.points_m, dtype=float))
+        for bp in blade_passes(scenario, [p for p in parry_instants(parry_time) if p <= t]):
+            if bp.start_s <= t <= bp.end_s:
+                blade = _apply(objs.blade.motion, t - bp.shift_s,
+                               np.asarray(objs.blade.points_m, dtype=float))
     obstacles: list[tuple[str, np.ndarray]] = [
         (str(o.shape), np.asarray(o.points_m, dtype=float)) for o in objs.obstacles
     ]
@@ -478,7 +546,7 @@ def scene_at(scenario: Scenario, t: float, parry_time: float | None = None) -> S
 
 
 def scene_relative_to_shoulder(scenario: Scenario, t: float,
-                               parry_time: float | None = None) -> SceneState:
+                               parry_time: Parries = None) -> SceneState:
     """:func:`scene_at` as the shoulder sees it at time t: every object translated by minus
     the shoulder's offset (the footwork) along x1. Without footwork, :func:`scene_at`."""
     state = scene_at(scenario, t, parry_time)

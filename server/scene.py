@@ -239,7 +239,7 @@ class SceneRunner:
 
     scenario: Scenario | None = None
     t0_control_s: float | None = None
-    parry_time_s: float | None = None
+    parry_times_s: list[float] = field(default_factory=list)
     started_by: str | None = None
     episodes: dict[tuple[str, str, str], _Episode] = field(default_factory=dict)
     lock: threading.Lock = field(default_factory=threading.Lock)
@@ -259,7 +259,7 @@ class SceneRunner:
         with self.lock:
             self.scenario = scenario
             self.t0_control_s = None
-            self.parry_time_s = None
+            self.parry_times_s = []
             self.started_by = None
             self.episodes.clear()
             self._last_state = None if scenario is None else scene_at(scenario, 0.0)
@@ -267,7 +267,7 @@ class SceneRunner:
     def start_clock(self, control_t_s: float, by: str | None) -> None:
         with self.lock:
             self.t0_control_s = control_t_s
-            self.parry_time_s = None
+            self.parry_times_s = []
             self.started_by = by
             # contact episodes go on across a (re)start: one that is under way is not new
 
@@ -288,7 +288,7 @@ class SceneRunner:
             t = self._clock(control_t_s)
             if self.scenario is None or t is None:
                 return None
-            state = scene_at(self.scenario, t, self.parry_time_s)
+            state = scene_at(self.scenario, t, self.parry_times_s)
             self._last_state = state
             return state
 
@@ -297,10 +297,12 @@ class SceneRunner:
             if self.scenario is None:
                 return SceneStatus(loaded=False)
             t = self._clock(control_t_s) or 0.0
-            state = scene_at(self.scenario, t, self.parry_time_s)
+            state = scene_at(self.scenario, t, self.parry_times_s)
             return SceneStatus(
                 loaded=True, name=self.scenario.name, running=self.t0_control_s is not None,
-                t_s=t, horizon_s=self.scenario.horizon_s, parry_time_s=self.parry_time_s,
+                t_s=t, horizon_s=self.scenario.horizon_s,
+                parry_time_s=self.parry_times_s[0] if self.parry_times_s else None,
+                parry_times_s=list(self.parry_times_s),
                 body_m=state.body,
                 blade_m=None if state.blade is None else [(float(p[0]), float(p[1]))
                                                           for p in state.blade])
@@ -330,10 +332,18 @@ class SceneRunner:
                 if episode is None or control_t_s - episode.last_seen_s > EPISODE_GAP_S:
                     events.append(self._event(KINDS[key[0]], c, t, control_t_s, tip_m, hand_m))
                 self.episodes[key] = _Episode(last_seen_s=control_t_s)
-                if key[0] == "defence" and self.parry_time_s is None:
-                    # the parry: from now on the opponent follows after_parry
-                    self.parry_time_s = t
+                if key[0] == "defence" and self._new_parry(t):
+                    # a parry: from now on the opponent follows after_parry
+                    self.parry_times_s.append(t)
             return events
+
+    def _new_parry(self, t: float) -> bool:
+        """Whether a defence contact at scene time t parries a new pass of the blade (the
+        first, or a renewed attack once the parried blade has left)."""
+        assert self.scenario is not None
+        if not self.parry_times_s:
+            return True
+        return t > self.parry_times_s[-1] + self.scenario.after_parry.blade_exit_s
 
     def _kind(self, c: RawContact, tip_on: set[str]) -> ContactKind | None:
         foil = c.link in (FOIL, TIP)

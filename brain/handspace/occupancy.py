@@ -49,7 +49,14 @@ from brain.contact import N_PIECES, piece_ends
 from brain.handspace import _kernels
 from brain.lattice import OUTSIDE, Lattice, Occupancy
 from protocol.kinematics import Limb, forward, inverse
-from protocol.scenario import Scenario, SceneState, scene_relative_to_shoulder
+from protocol.scenario import (
+    Parries,
+    Scenario,
+    SceneState,
+    blade_passes,
+    parry_instants,
+    scene_relative_to_shoulder,
+)
 
 MOTION_FRACTION = 0.5
 """An object moves at most this many cells (cell_m) between two time samples."""
@@ -220,32 +227,33 @@ class SceneArrays:
     obs: NDArray[np.float64]
 
 
-def _blade_window(scenario: Scenario, parry_time: float | None) -> tuple[float, float] | None:
-    blade = scenario.objects.blade
-    if blade is None:
-        return None
-    lo, hi = blade.window_s
-    if parry_time is not None:
-        hi = min(hi, parry_time + scenario.after_parry.blade_exit_s)
-    return (lo, hi) if hi >= lo else None
+def _blade_windows(scenario: Scenario, parry_time: Parries) -> list[tuple[float, float]]:
+    """The intervals (s) in which the blade is in P, given the parries."""
+    return [(bp.start_s, bp.end_s) for bp in blade_passes(scenario, parry_time)]
+
+
+def _overlaps(windows: list[tuple[float, float]], lo: float, hi: float) -> bool:
+    return any(w0 < hi and w1 > lo for w0, w1 in windows)
 
 
 def window_scenes(scenario: Scenario, times: NDArray[np.float64], half: float,
-                  parry_time: float | None = None, t_from: float = -math.inf,
+                  parry_time: Parries = None, t_from: float = -math.inf,
                   horizon: float = math.inf) -> list[SceneState]:
     """The scene that stands for each window [t − half, t + half] ∩ [t_from, horizon]: the
-    objects at t, and the blade, when its presence overlaps the window, at the nearest time it
-    is present. (The bounds matter after a parry: the blade leaves at the parry instant, and a
-    map starting just after it must not see the blade in its first window.)"""
-    win = _blade_window(scenario, parry_time)
+    objects at t, and the blade, when one of its passes overlaps the window, at the nearest
+    time it is present. (The bounds matter after a parry: the blade leaves at the parry
+    instant, and a map starting just after it must not see the blade in its first window.)"""
+    wins = _blade_windows(scenario, parry_time)
     out = []
     for t in times:
         s = scene_relative_to_shoulder(scenario, float(t), parry_time)
         lo, hi = max(t - half, t_from), min(t + half, horizon)
-        if win is not None and s.blade is None and win[0] <= hi and win[1] >= lo:
-            tb = min(max(float(t), win[0]), win[1])
-            blade = scene_relative_to_shoulder(scenario, tb, parry_time).blade
-            s = SceneState(t=s.t, body=s.body, blade=blade, obstacles=s.obstacles)
+        if s.blade is None:
+            near = [min(max(float(t), w0), w1) for w0, w1 in wins if w0 <= hi and w1 >= lo]
+            if near:
+                tb = min(near, key=lambda x: abs(x - float(t)))
+                blade = scene_relative_to_shoulder(scenario, tb, parry_time).blade
+                s = SceneState(t=s.t, body=s.body, blade=blade, obstacles=s.obstacles)
         out.append(s)
     return out
 
@@ -287,38 +295,41 @@ def _check_lattice(scenario: Scenario, lattice: Lattice) -> None:
 
 
 def object_speeds(scenario: Scenario, t_from: float = 0.0, horizon: float | None = None,
-                  parry_time: float | None = None) -> tuple[float, float]:
+                  parry_time: Parries = None) -> tuple[float, float]:
     """``(blade, body)``: upper bounds of the speed (m/s) of the points of the blade and of the
     body while they are in the plane between ``t_from`` and ``horizon`` (see
     :func:`object_speed`)."""
     end = scenario.horizon_s if horizon is None else horizon
     objs = scenario.objects
     blade = body = 0.0
-    win = _blade_window(scenario, parry_time)
     # a blade present at a single instant of [t_from, horizon] (parried at t_from) is drawn at
     # its exact position there (:func:`window_scenes`): it needs no allowance for motion
-    if objs.blade is not None and objs.blade.motion is not None and win is not None \
-            and win[0] < end and win[1] > t_from:
+    blade_in = _overlaps(_blade_windows(scenario, parry_time), t_from, end)
+    if objs.blade is not None and objs.blade.motion is not None and blade_in:
         pivot = np.asarray(objs.blade.motion.pivot_m)
         reach = max(float(np.hypot(*(np.asarray(p) - pivot))) for p in objs.blade.points_m)
         blade = objs.blade.motion.max_speed(reach)
-    motions = [scenario.after_parry.body_motion if parry_time is not None else None]
-    if parry_time is None or t_from < parry_time or scenario.after_parry.body_motion is None:
-        motions.append(objs.body.motion if objs.body is not None else None)
-    for motion in motions:
-        if motion is not None:
-            body = max(body, motion.max_speed(0.0))
+    parries = [p for p in parry_instants(parry_time) if p <= end]
+    react = scenario.after_parry.body_motion
+    if react is not None and parries:
+        # the reactions to the parries add up while they overlap
+        moving = [p for p in parries if p + react.frames[-1].t_s > t_from]
+        body = len(moving) * react.max_speed(0.0)
+    if not parries or t_from < parries[0] or react is None:
+        own = objs.body.motion if objs.body is not None else None
+        if own is not None:
+            body = max(body, own.max_speed(0.0))
     if scenario.footwork is not None:
         # the maps see the objects relative to the moving shoulder
         walk = scenario.footwork.max_speed()
         body += walk
-        if objs.blade is not None and win is not None and win[0] < end and win[1] > t_from:
+        if objs.blade is not None and blade_in:
             blade += walk
     return blade, body
 
 
 def object_speed(scenario: Scenario, t_from: float = 0.0, horizon: float | None = None,
-                 parry_time: float | None = None) -> float:
+                 parry_time: Parries = None) -> float:
     """Upper bound of the speed (m/s) of any object point present between ``t_from`` and
     ``horizon``: :meth:`Scenario.max_object_speed` without the blade when it is out of the
     plane all that time (a chained map after a parry), and without the body's own motion when
@@ -327,18 +338,18 @@ def object_speed(scenario: Scenario, t_from: float = 0.0, horizon: float | None 
 
 
 def _body_jumps(scenario: Scenario, t_from: float, end: float,
-                parry_time: float | None) -> bool:
-    """Whether the body jumps at the parry (a reaction script that does not start at offset
+                parry_time: Parries) -> bool:
+    """Whether the body jumps at a parry (a reaction script that does not start at offset
     0): then no motion bound holds across that instant."""
     react = scenario.after_parry.body_motion
-    if parry_time is None or react is None or not t_from < parry_time <= end:
+    if react is None or not any(t_from < p <= end for p in parry_instants(parry_time)):
         return False
     dx, dy, _ = react.pose(0.0)
     return bool(dx != 0.0 or dy != 0.0)
 
 
 def time_step(scenario: Scenario, lattice: Lattice, span: float, t_from: float = 0.0,
-              parry_time: float | None = None) -> tuple[float, int]:
+              parry_time: Parries = None) -> tuple[float, int]:
     """``(dt s, N)``: the step of the time samples over ``span`` s from ``t_from`` and their
     number minus one (:func:`object_speed` sets it)."""
     v = object_speed(scenario, t_from, t_from + span, parry_time)
@@ -348,7 +359,7 @@ def time_step(scenario: Scenario, lattice: Lattice, span: float, t_from: float =
 
 
 def sample_times(scenario: Scenario, lattice: Lattice, t_from: float, horizon: float,
-                 dt: float | None = None, parry_time: float | None = None
+                 dt: float | None = None, parry_time: Parries = None
                  ) -> tuple[NDArray[np.float64], float]:
     """``(times (N + 1,) s, dt s)``: the time samples t_n = t_from + n·dt of :func:`occupancy`,
     the last one exactly ``horizon``; ``dt`` by default from :func:`time_step`."""
@@ -365,7 +376,7 @@ def sample_times(scenario: Scenario, lattice: Lattice, t_from: float, horizon: f
 
 
 def labels_at(scenario: Scenario, lattice: Lattice, t: float,
-              parry_time: float | None = None) -> NDArray[np.uint8]:
+              parry_time: Parries = None) -> NDArray[np.uint8]:
     """The label of every cell at the instant t (s): ``(2r+1, 2r+1, K)`` uint8, FREE, ATTACK,
     DEFENCE, HIT or BLOCK on feasible cells and OUTSIDE (255) elsewhere.
 
@@ -383,7 +394,7 @@ def labels_at(scenario: Scenario, lattice: Lattice, t: float,
     return out.reshape(lattice.shape)
 
 
-def occupancy(scenario: Scenario, lattice: Lattice, *, parry_time: float | None = None,
+def occupancy(scenario: Scenario, lattice: Lattice, *, parry_time: Parries = None,
               t_from: float = 0.0, horizon: float | None = None,
               dt: float | None = None) -> Occupancy:
     """The occupancy of every cell from ``t_from`` to ``horizon`` (s) as closed intervals.

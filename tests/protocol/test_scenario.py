@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from protocol.errors import SettingsError
-from protocol.scenario import load_scenario, scene_at
+from protocol.scenario import BladePass, blade_passes, load_scenario, scene_at
 from tests.conftest import CONFIG
 
 SCENARIOS = sorted((CONFIG / "scenarios").glob("*.yaml"))
@@ -50,6 +50,36 @@ def test_parry_riposte_script_plays_as_written() -> None:
     assert after.blade is None
     assert after.body[0] == pytest.approx(0.74 - 0.06 + 0.03)  # type: ignore[index]
     assert s.max_object_speed() == pytest.approx(0.6 * 0.5)
+
+
+def test_renewed_attacks_replay_the_blade_after_each_parry() -> None:
+    s = load_scenario(CONFIG / "scenarios" / "parry-riposte.yaml")
+    r = s.model_copy(update={"after_parry": s.after_parry.model_copy(
+        update={"renewal_s": 0.4})})
+    # without renewals the blade is gone for good after the first parry
+    assert blade_passes(s, [1.0, 2.0]) == [BladePass(0.6, 1.0, 0.0)]
+    # with them, each parry ends a pass and starts the script again 0.4 s later
+    passes = [(p.start_s, p.end_s, p.shift_s) for p in blade_passes(r, [1.0, 2.0])]
+    np.testing.assert_allclose(passes, [(0.6, 1.0, 0.0), (1.4, 2.0, 0.8), (2.4, 4.4, 1.8)])
+    assert blade_passes(r) == [BladePass(0.6, 2.6, 0.0)]
+    assert scene_at(r, 1.2, [1.0]).blade is None
+    # 0.2 s into the renewed pass the blade stands where it stood 0.2 s into the first
+    np.testing.assert_allclose(scene_at(r, 1.6, [1.0]).blade, scene_at(r, 0.8).blade)
+    # a parry that has not happened yet changes nothing
+    np.testing.assert_allclose(scene_at(r, 1.6, [1.0, 2.0]).blade, scene_at(r, 0.8).blade)
+    # the body stops its own script at the first parry and steps back 3 cm after each
+    front = scene_at(r, 4.0, [1.0, 2.0]).body[0]  # type: ignore[index]
+    assert front == pytest.approx(0.74 - 0.06 + 0.03 + 0.03)
+    assert scene_at(r, 2.5, [1.0, 2.0]).body[0] == pytest.approx(  # type: ignore[index]
+        0.74 - 0.06 + 0.03 + 0.015)
+    # one instant is the same as a list of one
+    one, listed = scene_at(s, 2.0, 1.6), scene_at(s, 2.0, [1.6])
+    assert one.body == listed.body and one.blade is None and listed.blade is None
+
+
+def test_a_renewal_must_come_after_the_blade_has_left(tmp_path: Path) -> None:
+    msg = _bad(tmp_path, lambda d: d["after_parry"].update(blade_exit_s=0.3, renewal_s=0.2))
+    assert "after_parry" in msg and "renewal_s" in msg and "after the blade has left" in msg
 
 
 def _bad(tmp_path: Path, mutate: object) -> str:

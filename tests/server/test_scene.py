@@ -128,7 +128,7 @@ def test_scene_errors(client: httpx.Client) -> None:
     assert client.post("/scene/start").status_code == 409
     assert client.get("/scene").json() == {
         "loaded": False, "name": None, "running": False, "t_s": 0.0, "horizon_s": None,
-        "parry_time_s": None, "body_m": None, "blade_m": None}
+        "parry_time_s": None, "parry_times_s": [], "body_m": None, "blade_m": None}
     r = client.get("/render.png", params={"width": 160, "height": 120})
     assert r.status_code == 200 and r.content[:8] == b"\x89PNG\r\n\x1a\n"
 
@@ -164,11 +164,40 @@ def test_runner_classifies_and_counts_one_event_per_episode() -> None:
                  11.0) == [("block", "foil", "body"), ("block", "forearm", "body"),
                            ("block", "upper_arm", "obstacles[0]")]
     # the blade: on the arm a hit, on the foil a parry that switches the scene
-    assert runner.parry_time_s is None
+    assert runner.parry_times_s == []
     assert kinds([contact(0, "blade"), contact(2, "blade")], 11.2) == [
         ("hit", "upper_arm", "blade"), ("defence", "foil", "blade")]
-    assert runner.parry_time_s == pytest.approx(1.2)
+    assert runner.parry_times_s == [pytest.approx(1.2)]
     assert set(KINDS) == {"attack", "defence", "hit", "block"}
+
+
+def test_runner_records_a_parry_per_renewed_attack() -> None:
+    from protocol.scenario import Scenario
+
+    runner = SceneRunner()
+    runner.use(Scenario.model_validate({
+        **scenario(blade={"shape": "point", "points_m": [[0.3, 0.0]], "window_s": [0.0, 0.5]}),
+        "after_parry": {"blade_exit_s": 0.1, "renewal_s": 0.3}}))
+    runner.start_clock(0.0, None)
+    hand, tip = (0.15, 0.0), (0.6, 0.0)
+
+    def kinds(contacts: list[RawContact], t: float) -> list[str]:
+        return [e.kind for e in runner.classify(contacts, t, tip, hand)]
+
+    assert kinds([contact(2, "blade")], 0.2) == ["defence"]
+    assert kinds([], 0.21) == []
+    # the parried blade is still in the plane for 0.1 s: a new touch of it is no new parry
+    assert kinds([contact(2, "blade")], 0.28) == ["defence"]
+    assert runner.parry_times_s == [pytest.approx(0.2)]
+    state = runner.state_at(0.35)
+    assert state is not None and state.blade is None  # gone until the renewal, at 0.5 s
+    state = runner.state_at(0.55)
+    assert state is not None and state.blade is not None
+    assert kinds([], 0.6) == []
+    assert kinds([contact(2, "blade")], 0.7) == ["defence"]
+    assert runner.parry_times_s == [pytest.approx(0.2), pytest.approx(0.7)]
+    status = runner.status(0.8)
+    assert status.parry_time_s == pytest.approx(0.2) and len(status.parry_times_s) == 2
 
 
 def test_obstacles_of_every_shape_and_a_block(client: httpx.Client,
