@@ -261,17 +261,25 @@ def _progress_bar(total_hint: str) -> Any:
 
 def _plan(args: argparse.Namespace, scenario: Any,
           joint_speed_limits: tuple[float, float, float] | None) -> Any:
+    """The two-step strategy over D1 (``--steps 2``, a ParryRiposte), or a chain of another
+    length by beam search (a ChainPlan)."""
+    from brain.chains import MAX_STEPS, beam_chains
     from brain.fitness import PRESETS, parse_motivation
     from brain.strategy import parry_riposte
 
-    if args.steps != 2:
-        raise ValueError(f"--steps: {args.steps}: only two-step chains (parry, then riposte) "
-                         "are implemented")
+    if not 1 <= args.steps <= MAX_STEPS:
+        raise ValueError(f"--steps: {args.steps}: a chain has 1 to {MAX_STEPS} motifs "
+                         "(parries, then an attack)")
+    if args.beam < 1:
+        raise ValueError(f"--beam: {args.beam}: keep at least one prefix")
     motivation = parse_motivation(args.motivation) if args.motivation else PRESETS[args.preset]
-    return parry_riposte(scenario, lattice=_lattice_for(args, scenario), motivation=motivation,
-                         sample=args.sample, whole_chain=args.whole_chain,
-                         threshold=args.threshold, joint_speed_limits=joint_speed_limits,
-                         progress=_progress_bar("second-order maps"))
+    common = dict(lattice=_lattice_for(args, scenario), motivation=motivation,
+                  sample=args.sample, whole_chain=args.whole_chain, threshold=args.threshold,
+                  joint_speed_limits=joint_speed_limits,
+                  progress=_progress_bar("second-order maps"))
+    if args.steps == 2:
+        return parry_riposte(scenario, **common)  # type: ignore[arg-type]
+    return beam_chains(scenario, args.steps, beam=args.beam, **common)  # type: ignore[arg-type]
 
 
 def _settings_speeds(path: str | None) -> tuple[float, float, float]:
@@ -281,32 +289,44 @@ def _settings_speeds(path: str | None) -> tuple[float, float, float]:
 
 
 def _strategy_summary(result: Any) -> dict[str, Any]:
+    from brain.chains import ChainPlan
     from brain.strategy import features_at_maximum
 
-    chosen = result.chosen()
-    counts: dict[str, int] = {}
-    for a in result.attributes:
-        counts[a or "-"] = counts.get(a or "-", 0) + 1
-    return {
+    plan = result if isinstance(result, ChainPlan) else None
+    d1 = plan.first if plan is not None else result
+    summary: dict[str, Any] = {
         "scenario": result.scenario.name,
         "lattice": {"r": result.lattice.r, "K": result.lattice.k},
-        "motivation": chosen.get("motivation"),
-        "d1": int(len(result.d1)),
-        "d1_with_ripostes": int((result.features.n_attacks > 0).sum()),
-        "a2_max": int(result.features.n_attacks.max()) if len(result.d1) else 0,
-        "attributes": counts,
-        "maxima": {k: list(v) for k, v in features_at_maximum(result).items()}
-        if len(result.d1) else {},
-        "chain": chosen,
+        "steps": plan.steps if plan is not None else 2,
+        "chain": result.chosen(),
         "rejected": result.rejected,
         "timings_s": result.timings,
-        "reaction_occupancies": result.reaction_occupancies,
     }
+    summary["motivation"] = summary["chain"].get("motivation")
+    if plan is not None:
+        summary["beam"] = {"width": plan.beam, "prefixes": len(plan.prefixes),
+                           "maps": plan.maps}
+    if d1 is not None:
+        counts: dict[str, int] = {}
+        for a in d1.attributes:
+            counts[a or "-"] = counts.get(a or "-", 0) + 1
+        summary.update({
+            "d1": int(len(d1.d1)),
+            "d1_with_ripostes": int((d1.features.n_attacks > 0).sum()),
+            "a2_max": int(d1.features.n_attacks.max()) if len(d1.d1) else 0,
+            "attributes": counts,
+            "maxima": {k: list(v) for k, v in features_at_maximum(d1).items()}
+            if len(d1.d1) else {},
+            "reaction_occupancies": d1.reaction_occupancies,
+            "per_second_map_s": d1.timings.get("per_second_map_s"),
+        })
+    return summary
 
 
 def _write_strategy_figures(result: Any, out: str) -> list[str]:
     from pathlib import Path
 
+    from brain.chains import ChainPlan
     from brain.plots import (
         chain_animation,
         fitness_figure,
@@ -315,12 +335,13 @@ def _write_strategy_figures(result: Any, out: str) -> list[str]:
     )
 
     d = Path(out)
-    paths = [strategy_maps_figure(result, d / "strategy-maps.png"),
-             fitness_figure(result, d / "strategy-fitness.png"),
-             semantic_figure(result, d / "strategy-semantics.png")]
+    d1 = result.first if isinstance(result, ChainPlan) else result
+    paths = [] if d1 is None else [strategy_maps_figure(d1, d / "strategy-maps.png"),
+                                   fitness_figure(d1, d / "strategy-fitness.png"),
+                                   semantic_figure(d1, d / "strategy-semantics.png")]
     if result.trajectory is not None:
         paths.append(chain_animation(result.scenario, result.lattice.limb, result.trajectory,
-                                     result.trajectory.parry_time_s, d / "chain.gif"))
+                                     result.trajectory.parry_times_s, d / "chain.gif"))
         (d / "chain.json").write_text(json.dumps(result.trajectory.to_json()))
         paths.append(d / "chain.json")
     return [str(p) for p in paths]
@@ -329,23 +350,42 @@ def _write_strategy_figures(result: Any, out: str) -> list[str]:
 def _print_chain(summary: dict[str, Any]) -> None:
     chain = summary["chain"]
     t = summary["timings_s"]
-    print(f"scenario   {summary['scenario']}: |D1| = {summary['d1']} parries, "
-          f"{summary['d1_with_ripostes']} with a riposte (|A2| up to {summary['a2_max']})")
-    print(f"time       {t['total_s']:.1f} s in all; {t['per_second_map_s'] * 1e3:.1f} ms per "
-          f"second-order map; {summary['reaction_occupancies']} reaction occupancies")
-    print("attributes " + ", ".join(f"{k}: {v}" for k, v in sorted(summary["attributes"].items())))
-    print("maxima     " + ", ".join(f"{k} at {tuple(v)}" for k, v in summary["maxima"].items()))
+    if "d1" in summary:
+        print(f"scenario   {summary['scenario']}: |D1| = {summary['d1']} parries, "
+              f"{summary['d1_with_ripostes']} with a riposte (|A2| up to {summary['a2_max']})")
+        print(f"time       {t['total_s']:.1f} s in all; {summary['per_second_map_s'] * 1e3:.1f} "
+              f"ms per second-order map; {summary['reaction_occupancies']} reaction "
+              "occupancies")
+        print("attributes " + ", ".join(f"{k}: {v}"
+                                        for k, v in sorted(summary["attributes"].items())))
+        print("maxima     " + ", ".join(f"{k} at {tuple(v)}"
+                                        for k, v in summary["maxima"].items()))
+    else:
+        print(f"scenario   {summary['scenario']}: a direct attack from the first map; "
+              f"{t['total_s']:.1f} s in all")
+    if "beam" in summary:
+        b = summary["beam"]
+        print(f"beam       width {b['width']}: {b['prefixes']} chains of {summary['steps']} "
+              f"motifs evaluated, {b['maps']} more maps")
     if not chain["motifs"]:
-        print("chain      none: no parry leads to an executable riposte")
+        print(f"chain      none: no chain of {summary['steps']} motifs can be executed")
         for why in summary["rejected"][:5]:
             print(f"           rejected {why}")
         return
-    d, a = chain["motifs"]
-    print(f"chain      d1 {tuple(d['cell'])} at {d['time_s']:.3f} s (contact {d['contact_s']:.3f}"
-          f" s; I {d['imminence']:.2f}, L {d['lethality']:.2f}, V {d['versatility']:.2f}: "
-          f"{d['attributes'] or '-'})")
-    print(f"           a2 {tuple(a['cell'])} at {a['time_s']:.3f} s (contact {a['contact_s']:.3f}"
-          f" s; riposte {a['riposte_time_s']:.3f} s, lethality {a['lethality']:.2f})")
+    n_d = 0
+    for m in chain["motifs"]:
+        head = "chain     " if m is chain["motifs"][0] else "          "
+        if m["kind"] == "defence":
+            n_d += 1
+            feats = (f"; I {m['imminence']:.2f}, L {m['lethality']:.2f}, V "
+                     f"{m['versatility']:.2f}: {m['attributes'] or '-'}"
+                     if "imminence" in m else "")
+            print(f"{head} d{n_d} {tuple(m['cell'])} at {m['time_s']:.3f} s (contact "
+                  f"{m['contact_s']:.3f} s{feats})")
+        else:
+            print(f"{head} a{n_d + 1} {tuple(m['cell'])} at {m['time_s']:.3f} s (contact "
+                  f"{m['contact_s']:.3f} s; {'riposte' if n_d else 'attack'} "
+                  f"{m['riposte_time_s']:.3f} s, lethality {m['lethality']:.2f})")
     print(f"fitness    F = {chain['fitness']:.3f} (eq 25)")
 
 
@@ -475,7 +515,12 @@ def _add_strategy_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--motivation", help="weights of eq 25, e.g. imm=1,let=0,ver=1")
     g.add_argument("--preset", choices=("opening", "closing", "safe"), default="opening",
                    help="a named motivation (default: opening, imminence and versatility)")
-    p.add_argument("--steps", type=int, default=2, help="motifs per chain (2: parry, riposte)")
+    p.add_argument("--steps", type=int, default=2,
+                   help="motifs per chain, 1 to 4 (1: a direct attack; 2, the default: parry, "
+                   "riposte; 3 and 4: more parries of renewed attacks, by beam search)")
+    p.add_argument("--beam", type=int, default=4,
+                   help="beam width for --steps 3 and 4: chains kept per length and defence "
+                   "pieces extended per chain (default 4)")
     p.add_argument("--sample", type=int, help="evaluate only N cells of D1 (default: all)")
     p.add_argument("--whole-chain", action="store_true",
                    help="imminence from the whole chain's time, not the riposte's alone")

@@ -137,14 +137,16 @@ def _draw_scene(ax, scene) -> None:  # type: ignore[no-untyped-def]
         ax.plot(pts[:, 0], pts[:, 1], "s-" if shape != "point" else "s", color="grey")
 
 
-def chain_animation(scenario, limb: Limb, trajectory, parry_time: float | None,  # type: ignore[no-untyped-def]
+def chain_animation(scenario, limb: Limb, trajectory, parry_time,  # type: ignore[no-untyped-def]
                     path: Path, fps: int = 25) -> Path:
     """Figure 5B-like, animated (GIF): the chain executed in the workspace with the scene on
-    its script (the reaction starting at the parry)."""
+    its script (each reaction starting at its parry; ``parry_time`` one instant, several, or
+    None for a direct attack)."""
     from matplotlib.animation import FuncAnimation, PillowWriter
 
-    from protocol.scenario import scene_at
+    from protocol.scenario import parry_instants, scene_at
 
+    parries = parry_instants(parry_time)
     t_end = float(trajectory.t_s[-1]) + 0.3
     frames = np.arange(0.0, t_end, 1.0 / fps)
     fig, ax = plt.subplots(figsize=(5, 5.5))
@@ -158,7 +160,9 @@ def chain_animation(scenario, limb: Limb, trajectory, parry_time: float | None, 
         q = np.array([np.interp(t, trajectory.t_s, trajectory.joints_rad[:, j])
                       for j in range(3)])
         draw_limb(ax, limb, q)
-        what = "parry" if parry_time is not None and t < parry_time else "riposte"
+        done = sum(1 for p in parries if p <= t)
+        what = ("attack" if not parries else "riposte" if done == len(parries)
+                else f"parry {done + 1}" if len(parries) > 1 else "parry")
         ax.set_title(f"t = {t:.2f} s ({what})")
 
     anim = FuncAnimation(fig, frame, frames=frames)

@@ -8,7 +8,8 @@ motifs; an attack motif ends it.
 :func:`parry_riposte` evaluates the two-step strategy d1 → a2 over **every** cell λ1 of D1 (or
 a sample when asked): for each, the second-order map M2(λ1), its attack set A2(λ1), and the
 features of eqs 22–24, then chooses the chain that maximises the compound fitness of eq 25 for
-a motivation. :func:`beam_chains` explores longer chains (up to 4 motifs) by beam search.
+a motivation. :func:`brain.chains.beam_chains` explores other lengths (a direct attack, or
+up to three parries before the attack) by beam search.
 
 Second-order maps need the scene after a parry at their own instant. Once the opponent's own
 script has ended, that scene depends on the instant only through a shift in time, and one
@@ -22,7 +23,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -38,7 +39,7 @@ from brain.handspace import occupancy
 from brain.lattice import ATTACK, DEFENCE, FREE, LABEL_NAMES, Lattice, Occupancy
 from brain.trajectory import Trajectory, Verification, extract, verify
 from protocol.kinematics import JOINT_NAMES, feasible, forward, inverse
-from protocol.scenario import Scenario, scene_at
+from protocol.scenario import Parries, Scenario, scene_at
 
 Cell = tuple[int, int, int]
 
@@ -165,7 +166,7 @@ class Leg:
 
     trajectory: Trajectory
     verification: Verification
-    parry_time: float | None
+    parry_time: Parries
 
     @property
     def contact_time(self) -> float | None:
@@ -180,7 +181,8 @@ class JointTrajectory:
 
     Attributes:
         t_s: ``(n,)`` s; joints_rad ``(n, 3)``; hand_m ``(n, 2)``; alpha_rad ``(n,)``.
-        parry_time_s: planned instant of the parry (first contact of the first leg), s.
+        parry_times_s: planned instants of the parries (first contact of each defence leg), s;
+            empty for a direct attack.
         hit_time_s: planned instant of the hit, s.
     """
 
@@ -188,8 +190,13 @@ class JointTrajectory:
     joints_rad: NDArray[np.float64]
     hand_m: NDArray[np.float64]
     alpha_rad: NDArray[np.float64]
-    parry_time_s: float
+    parry_times_s: tuple[float, ...]
     hit_time_s: float
+
+    @property
+    def parry_time_s(self) -> float | None:
+        """The first parry's planned instant, s (None for a direct attack)."""
+        return self.parry_times_s[0] if self.parry_times_s else None
 
     def decimated(self, step_s: float = 0.01) -> JointTrajectory:
         """Every ``step_s`` (and the last sample), for streaming to the Avatar."""
@@ -197,35 +204,44 @@ class JointTrajectory:
             np.searchsorted(self.t_s, np.arange(0.0, self.t_s[-1], step_s)),
             [len(self.t_s) - 1]]))
         return JointTrajectory(self.t_s[keep], self.joints_rad[keep], self.hand_m[keep],
-                               self.alpha_rad[keep], self.parry_time_s, self.hit_time_s)
+                               self.alpha_rad[keep], self.parry_times_s, self.hit_time_s)
 
     def to_json(self) -> dict[str, object]:
         return {"t_s": self.t_s.tolist(), "joints_rad": self.joints_rad.tolist(),
                 "hand_m": self.hand_m.tolist(), "alpha_rad": self.alpha_rad.tolist(),
-                "parry_time_s": self.parry_time_s, "hit_time_s": self.hit_time_s}
+                "parry_time_s": self.parry_time_s, "parry_times_s": list(self.parry_times_s),
+                "hit_time_s": self.hit_time_s}
 
     @staticmethod
-    def from_json(data: dict[str, object]) -> JointTrajectory:
-        return JointTrajectory(np.asarray(data["t_s"], float), np.asarray(data["joints_rad"],
-                               float), np.asarray(data["hand_m"], float),
+    def from_json(data: dict[str, Any]) -> JointTrajectory:
+        """The inverse of :meth:`to_json` (also reads the two-step format of one parry)."""
+        parries = data.get("parry_times_s")
+        if parries is None:
+            parries = [] if data.get("parry_time_s") is None else [data["parry_time_s"]]
+        return JointTrajectory(np.asarray(data["t_s"], float),
+                               np.asarray(data["joints_rad"], float),
+                               np.asarray(data["hand_m"], float),
                                np.asarray(data["alpha_rad"], float),
-                               float(data["parry_time_s"]),  # type: ignore[arg-type]
-                               float(data["hit_time_s"]))  # type: ignore[arg-type]
+                               tuple(float(p) for p in parries), float(data["hit_time_s"]))
 
 
-def join(first: Trajectory, second: Trajectory, parry_time: float, hit_time: float
+def join(legs: Sequence[Trajectory], parry_times: Sequence[float], hit_time: float
          ) -> JointTrajectory:
-    """Two legs in scene time, the second starting where and when the first ends."""
-    t1 = first.t0 + first.times
-    t2 = second.t0 + second.times
-    if abs(t2[0] - t1[-1]) > 1e-9:
-        raise ValueError(f"join: the second leg starts at {t2[0]:.4f} s, the first ends at "
-                         f"{t1[-1]:.4f} s")
-    return JointTrajectory(np.concatenate([t1, t2[1:]]),
-                           np.concatenate([first.joints, second.joints[1:]]),
-                           np.concatenate([first.hand, second.hand[1:]]),
-                           np.concatenate([first.alpha, second.alpha[1:]]),
-                           parry_time, hit_time)
+    """Legs in scene time, each starting where and when the one before ends."""
+    ts = [legs[0].t0 + legs[0].times]
+    for prev, leg in zip(legs, legs[1:], strict=False):
+        t = leg.t0 + leg.times
+        end = prev.t0 + prev.times[-1]
+        if abs(t[0] - end) > 1e-9:
+            raise ValueError(f"join: a leg starts at {t[0]:.4f} s, the one before ends at "
+                             f"{end:.4f} s")
+        ts.append(t[1:])
+    first, rest = legs[0], legs[1:]
+    return JointTrajectory(np.concatenate(ts),
+                           np.concatenate([first.joints] + [g.joints[1:] for g in rest]),
+                           np.concatenate([first.hand] + [g.hand[1:] for g in rest]),
+                           np.concatenate([first.alpha] + [g.alpha[1:] for g in rest]),
+                           tuple(float(p) for p in parry_times), float(hit_time))
 
 
 @dataclass
@@ -240,6 +256,8 @@ class ParryRiposte:
         features: eqs 22–24 per λ1; ``attributes`` "I", "LV", … per λ1; ``compound`` eq 25.
         best: index into d1 of the chosen parry; −1 when no parry could be executed.
         riposte: the chosen λ2 and its riposte time G_λ1(λ2) (s) and lethality, or None.
+        n_defences: ``(n,)`` |D2(λ1)|: the defence cells of each second-order map (a renewed
+            attack to parry again).
         m2_best: the second-order map of the chosen parry, as executed.
         legs: the chosen chain's two legs with their continuous-time checks.
         trajectory: the legs joined into one executable motion, or None.
@@ -262,6 +280,7 @@ class ParryRiposte:
     legs: list[Leg]
     trajectory: JointTrajectory | None
     reaction_occupancies: int
+    n_defences: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
     timings: dict[str, float] = field(default_factory=dict)
     rejected: list[str] = field(default_factory=list)
     # what a new choice needs (see rechoose)
@@ -374,7 +393,7 @@ def joint_speeds(traj: Trajectory) -> NDArray[np.float64]:
 
 
 def _leg(m: MapResult, cell: Cell, scenario: Scenario, lattice: Lattice, occ: Occupancy,
-         intended: int, parry_time: float | None,
+         intended: int, parry_time: Parries,
          joint_speed_limits: NDArray[np.float64] | None = None) -> Leg | str:
     """Extract, extend by the follow-through, verify in continuous time with the bodies'
     thickness, and cut shortly after the contact; a string says why the leg was rejected."""
@@ -405,8 +424,8 @@ def _leg(m: MapResult, cell: Cell, scenario: Scenario, lattice: Lattice, occ: Oc
 
 
 def _touches_after(traj: Trajectory, scenario: Scenario, lattice: Lattice, t_from: float,
-                   parry_time: float) -> str | None:
-    """What the limb touches after scene time ``t_from`` on the scene after a parry at
+                   parry_time: Parries) -> str | None:
+    """What the limb touches after scene time ``t_from`` on the scene after the parries at
     ``parry_time`` (None: nothing) — the rest of a parry, once the blade has been deflected."""
     pts = forward(lattice.limb, traj.joints).points()
     for i, t in enumerate(traj.t0 + traj.times):
@@ -434,6 +453,7 @@ def parry_riposte(
     seed: int = 0,
     max_tries: int = 40,
     joint_speed_limits: tuple[float, float, float] | None = None,
+    choose: bool = True,
 ) -> ParryRiposte:
     """The two-step parry–riposte over D1 (section 3.3).
 
@@ -455,6 +475,8 @@ def parry_riposte(
         progress: called as ``progress(done, total)`` after each second-order map.
         joint_speed_limits: (shoulder, elbow, wrist) rad/s: legs that would need more are not
             chosen (the Avatar refuses them). None: not checked.
+        choose: False: evaluate D1 only, choose no chain (``best`` −1; see
+            :func:`brain.chains.beam_chains`, which goes on from here).
     """
     timings: dict[str, float] = {}
     t_all = time.perf_counter()
@@ -481,23 +503,24 @@ def parry_riposte(
         reactions.at(tp)  # fill the cache before the threads start
     timings["reaction_occupancy_s"] = time.perf_counter() - t
 
-    def second(i: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def second(i: int) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
         cell = (int(d1[i, 0]), int(d1[i, 1]), int(d1[i, 2]))
         occ, tp = reactions.at(float(t1[i]))
         m2 = compute_map(lat, occ, scenario.speeds, cell, t0=float(t1[i]),
                          horizon=float(t1[i]) + span, solver=solver)
         g = m2.arrival.ravel()[np.flatnonzero(m2.attack.ravel())].astype(np.float64)
-        return g, attack_lethality(m2, occ)
+        return g, attack_lethality(m2, occ), int(m2.defence.sum())
 
     t = time.perf_counter()
     n = len(d1)
     times: list[NDArray[np.float64]] = [np.zeros(0)] * n
     lethal: list[NDArray[np.float64]] = [np.zeros(0)] * n
+    n_defences = np.zeros(n, dtype=np.int64)
     with ThreadPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
-        for done, (i, (g, leth)) in enumerate(
+        for done, (i, (g, leth, nd)) in enumerate(
             zip(range(n), pool.map(second, range(n)), strict=True), start=1
         ):
-            times[i], lethal[i] = g, leth
+            times[i], lethal[i], n_defences[i] = g, leth, nd
             if progress is not None:
                 progress(done, n)
     timings["second_maps_s"] = time.perf_counter() - t
@@ -509,16 +532,18 @@ def parry_riposte(
 
     t = time.perf_counter()
     limits = None if joint_speed_limits is None else np.asarray(joint_speed_limits, float)
-    best, riposte, m2_best, legs, joined, rejected = _choose(
-        scenario, lat, m1, occ1, d1, compound, feats, reactions, span, solver, motivation,
-        max_tries, limits)
+    best, riposte, m2_best, legs, joined, rejected = (
+        _choose(scenario, lat, m1, occ1, d1, compound, feats, reactions, span, solver,
+                motivation, max_tries, limits)
+        if choose else (-1, None, None, [], None, []))
     timings["choice_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t_all
     return ParryRiposte(scenario=scenario, lattice=lat, motivation=motivation,
                         threshold=threshold, m1=m1, d1=d1, parry_times=t1, features=feats,
                         attributes=attrs, compound=compound, best=best, riposte=riposte,
                         m2_best=m2_best, legs=legs, trajectory=joined,
-                        reaction_occupancies=reactions.computed, timings=timings,
+                        reaction_occupancies=reactions.computed, n_defences=n_defences,
+                        timings=timings,
                         rejected=rejected, _occ1=occ1, _reactions=reactions, _solver=solver,
                         _max_tries=max_tries, _limits=limits)
 
@@ -600,7 +625,7 @@ def _first_executable(scenario: Scenario, lat: Lattice, m1: MapResult, occ1: Occ
                 continue
             hit = second.contact_time
             assert hit is not None
-            joined = join(first.trajectory, second.trajectory, tp, hit)
+            joined = join([first.trajectory, second.trajectory], [tp], hit)
             return i, (cell2, g2, leth), m2, [first, second], joined, rejected
         rejected.append(f"parry {cell1}: no riposte passes the verification")
     return -1, None, None, [], None, rejected

@@ -36,11 +36,25 @@ def test_strategy_json_and_figures(tmp_path: Path) -> None:
 
 
 def test_strategy_bad_options_are_messages() -> None:
-    res = brain("strategy", SCENARIO, "--steps", "3")
+    res = brain("strategy", SCENARIO, "--steps", "5")
     assert res.returncode == 2
-    assert "--steps: 3: only two-step chains" in res.stderr and "Traceback" not in res.stderr
+    assert "--steps: 5: a chain has 1 to 4 motifs" in res.stderr and "Traceback" not in res.stderr
+    res = brain("strategy", SCENARIO, "--steps", "3", "--beam", "0")
+    assert res.returncode == 2 and "--beam: 0" in res.stderr
     res = brain("strategy", SCENARIO, "--motivation", "speed=1")
     assert res.returncode == 2 and "'speed=1' is not imm=W" in res.stderr
+
+
+def test_strategy_direct_attack(tmp_path: Path) -> None:
+    res = brain("strategy", str(CONFIG / "scenarios" / "static-target.yaml"), "--steps", "1",
+                "--out", str(tmp_path))
+    assert res.returncode == 0, res.stderr
+    assert "a direct attack from the first map" in res.stdout
+    assert "chain      a1 (" in res.stdout and "fitness    F =" in res.stdout
+    # no D1 to draw: the chain's animation and trajectory only
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["chain.gif", "chain.json"]
+    traj = json.loads((tmp_path / "chain.json").read_text())
+    assert traj["parry_times_s"] == [] and traj["hit_time_s"] > 0
 
 
 @pytest.mark.slow
