@@ -8,8 +8,8 @@ import pytest
 
 from brain.chains import MAX_STEPS, ChainPlan, beam_chains
 from brain.contact import classify, physical_tolerance
-from brain.lattice import ATTACK, DEFENCE, FREE
-from brain.strategy import JointTrajectory, joint_speeds
+from brain.lattice import ATTACK, DEFENCE, FREE, Lattice
+from brain.strategy import JointTrajectory, joint_speeds, parry_riposte
 from protocol.kinematics import forward
 from protocol.scenario import Scenario, load_scenario, scene_at
 from tests.conftest import CONFIG
@@ -120,3 +120,15 @@ def test_joint_trajectory_json_round_trip_and_the_two_step_format() -> None:
     assert JointTrajectory.from_json(old).parry_times_s == (0.4,)
     old["parry_time_s"] = None
     assert JointTrajectory.from_json(old).parry_times_s == ()
+
+
+def test_two_motifs_are_the_parry_riposte() -> None:
+    scenario = load_scenario(CONFIG / "scenarios" / "parry-riposte.yaml")
+    lat = Lattice(scenario.limb_model(), 16, 16)
+    direct = parry_riposte(scenario, lattice=lat, sample=12, joint_speed_limits=LIMITS)
+    plan = beam_chains(scenario, 2, lattice=lat, sample=12, joint_speed_limits=LIMITS)
+    assert plan.steps == 2 and plan.best == direct.best >= 0
+    np.testing.assert_array_equal(plan.compound, direct.compound)
+    assert plan.trajectory is not None and direct.trajectory is not None
+    np.testing.assert_array_equal(plan.trajectory.joints_rad, direct.trajectory.joints_rad)
+    assert [m["kind"] for m in plan.chosen()["motifs"]] == ["defence", "attack"]  # type: ignore[attr-defined]
