@@ -17,7 +17,13 @@ import numba
 from bench._timing import best_of
 from brain.contact import classify_hulls
 from brain.handspace import _kernels, cell_geometry, occupancy
-from brain.handspace.occupancy import object_speeds, pack_scenes, sample_times, window_scenes
+from brain.handspace.occupancy import (
+    object_speeds,
+    obstacle_speed,
+    pack_scenes,
+    sample_times,
+    window_scenes,
+)
 from brain.lattice import Lattice
 from protocol.scenario import load_scenario
 
@@ -45,7 +51,7 @@ def main() -> None:
                              for sc_ in sub], repeat=1)
     v_blade, v_body = object_speeds(s)
     coherent = (hull, geo.axes, aabb, sc.blade, sc.n_blade, sc.body, sc.has_body, sc.obs_kind,
-                sc.obs, v_blade * dt, v_body * dt)
+                sc.obs, v_blade * dt, v_body * dt, obstacle_speed(s) * dt)
     _kernels.label_grid_coherent(*coherent)  # compile
     t_coh = best_of(lambda: _kernels.label_grid_coherent(*coherent))
     numba_rate = n_cells * n_t / t_numba

@@ -15,7 +15,9 @@ agree cell for cell; keep them in step.
 Scene arrays (one row per time sample):
 * ``blade (n, 2, 2)`` m, ``n_blade (n,)`` 0 (absent), 1 (point) or 2 (segment);
 * ``body (n, 4)`` = (x_lo, x_hi, y_lo, y_hi) m, ``has_body (n,)``;
-* obstacles (static): ``obs_kind (m,)`` 0 point, 1 segment, 2 rect; ``obs (m, 2, 2)`` m.
+* obstacles: ``obs_kind (m,)`` 0 point, 1 segment, 2 rect; ``obs (n, m, 2, 2)`` m, their
+  points at each sample (static on the piste, they move relative to a shoulder that the
+  wheeled base carries).
 """
 
 from __future__ import annotations
@@ -157,12 +159,24 @@ def _piece_gap(kind: int, x0: float, y0: float, x1: float, y1: float,
 
 
 @kernel
+def _obstacle(kind: int, pts: np.ndarray) -> tuple[float, float, float, float]:
+    """An obstacle's row ``pts (2, 2)`` as the (x0, y0, x1, y1) of :func:`_vertex`: a
+    rectangle's corners sorted, a point's second corner its first."""
+    if kind == 2:
+        return (min(pts[0, 0], pts[1, 0]), min(pts[0, 1], pts[1, 1]),
+                max(pts[0, 0], pts[1, 0]), max(pts[0, 1], pts[1, 1]))
+    last = 0 if kind == 0 else 1
+    return pts[0, 0], pts[0, 1], pts[last, 0], pts[last, 1]
+
+
+@kernel
 def classify_cell(hull: np.ndarray, axes: np.ndarray, aabb: np.ndarray, tip_y: float,
                   blade: np.ndarray, n_blade: int, body: np.ndarray, has_body: bool,
                   obs_kind: np.ndarray, obs: np.ndarray) -> tuple[int, float]:
     """Label (and the attack's height fraction, NaN otherwise) of one cell, given the hulls of
     its pieces (one cell's rows of :class:`~brain.handspace.occupancy.CellGeometry`, already
-    grown for the time window) and ``tip_y`` the tip's height, m. Semantics and priority of
+    grown for the time window) and ``tip_y`` the tip's height, m; the scene's rows of one
+    sample (``obs (m, 2, 2)``: the obstacles at that sample). Semantics and priority of
     :func:`brain.contact.classify_hulls`."""
     hit = defence = attack = block = False
     if n_blade > 0:
@@ -199,12 +213,7 @@ def classify_cell(hull: np.ndarray, axes: np.ndarray, aabb: np.ndarray, tip_y: f
         return _BLOCK, np.nan
     for o in range(obs_kind.shape[0]):
         k = obs_kind[o]
-        if k == 2:
-            x0, x1 = min(obs[o, 0, 0], obs[o, 1, 0]), max(obs[o, 0, 0], obs[o, 1, 0])
-            y0, y1 = min(obs[o, 0, 1], obs[o, 1, 1]), max(obs[o, 0, 1], obs[o, 1, 1])
-        else:
-            last = 0 if k == 0 else 1
-            x0, y0, x1, y1 = obs[o, 0, 0], obs[o, 0, 1], obs[o, last, 0], obs[o, last, 1]
+        x0, y0, x1, y1 = _obstacle(k, obs[o])
         for p in range(N_PIECES):
             if _piece_hits(k, x0, y0, x1, y1, hull, axes, aabb, p):
                 return _BLOCK, np.nan
@@ -222,7 +231,7 @@ def label_grid(hull: np.ndarray, axes: np.ndarray, aabb: np.ndarray, tip_y: np.n
     for c in prange(n_cells):
         for s in range(n_samples):
             lab, _ = classify_cell(hull[c], axes[c], aabb[c], tip_y[c], blade[s], n_blade[s],
-                                   body[s], has_body[s], obs_kind, obs)
+                                   body[s], has_body[s], obs_kind, obs[s])
             out[c, s] = lab
     return out
 
@@ -244,28 +253,20 @@ def _skip(s: int, gap: float, step: float, n_samples: int) -> int:
 def label_grid_coherent(hull: np.ndarray, axes: np.ndarray, aabb: np.ndarray,
                         blade: np.ndarray, n_blade: np.ndarray, body: np.ndarray,
                         has_body: np.ndarray, obs_kind: np.ndarray, obs: np.ndarray,
-                        blade_step: float, body_step: float) -> np.ndarray:
+                        blade_step: float, body_step: float, obs_step: float) -> np.ndarray:
     """:func:`label_grid` with time coherence: an object found a gap G away from every piece
-    of a cell, and moving at most ``blade_step``/``body_step`` m between samples, is not tested
-    against that cell again for ⌊G / step⌋ samples (while it stays in the plane). The result
-    is the same; the steps must bound the motion between consecutive samples."""
+    of a cell, and moving at most ``blade_step``/``body_step``/``obs_step`` (the obstacles) m
+    between samples, is not tested against that cell again for ⌊G / step⌋ samples (while it
+    stays in the plane); obstacles that do not move (``obs_step`` 0) are tested once per cell.
+    The result is the same; the steps must bound the motion between consecutive samples."""
     n_cells, n_samples = hull.shape[0], n_blade.shape[0]
+    n_obs = obs_kind.shape[0]
     out = np.zeros((n_cells, n_samples), dtype=np.uint8)
     for c in prange(n_cells):
         blade_free_to = -1
         body_free_to = -1
-        static = _FREE
-        for o in range(obs_kind.shape[0]):  # obstacles do not move: once per cell
-            k = obs_kind[o]
-            if k == 2:
-                x0, x1 = min(obs[o, 0, 0], obs[o, 1, 0]), max(obs[o, 0, 0], obs[o, 1, 0])
-                y0, y1 = min(obs[o, 0, 1], obs[o, 1, 1]), max(obs[o, 0, 1], obs[o, 1, 1])
-            else:
-                last = 0 if k == 0 else 1
-                x0, y0, x1, y1 = obs[o, 0, 0], obs[o, 0, 1], obs[o, last, 0], obs[o, last, 1]
-            for p in range(N_PIECES):
-                if _piece_hits(k, x0, y0, x1, y1, hull[c], axes[c], aabb[c], p):
-                    static = _BLOCK
+        obs_free_to = -1 if n_obs > 0 else n_samples
+        obs_block_to = -1  # static obstacles touching the cell: through the last sample
         for s in range(n_samples):
             hit = defence = attack = block = False
             if n_blade[s] == 0:
@@ -310,8 +311,30 @@ def label_grid_coherent(hull: np.ndarray, axes: np.ndarray, aabb: np.ndarray,
                 out[c, s] = _ATTACK
             elif block:
                 out[c, s] = _BLOCK
-            else:
-                out[c, s] = static
+            elif s <= obs_block_to:
+                out[c, s] = _BLOCK
+            elif s > obs_free_to:
+                # obstacles matter only when nothing else touches: tested lazily, and a
+                # promise made at an earlier sample still holds (it is about time)
+                gap = np.inf
+                touch = False
+                for o in range(n_obs):
+                    x0, y0, x1, y1 = _obstacle(obs_kind[o], obs[s, o])
+                    for p in range(N_PIECES):
+                        g = _piece_gap(obs_kind[o], x0, y0, x1, y1, hull[c], axes[c], aabb[c],
+                                       p)
+                        if g == 0.0:
+                            touch = True
+                            break
+                        gap = min(gap, g)
+                    if touch:
+                        break
+                if touch:
+                    out[c, s] = _BLOCK
+                    if obs_step <= 0:
+                        obs_block_to = n_samples
+                else:
+                    obs_free_to = _skip(s, gap, obs_step, n_samples)
     return out
 
 
@@ -361,7 +384,7 @@ def fill_runs(labels: np.ndarray, first: np.ndarray, times: np.ndarray, half: fl
             height[m] = np.nan
             if lab == _ATTACK:
                 _, hgt = classify_cell(hull[c], axes[c], aabb[c], tip_y[c], blade[a],
-                                       n_blade[a], body[a], has_body[a], obs_kind, obs)
+                                       n_blade[a], body[a], has_body[a], obs_kind, obs[a])
                 height[m] = hgt
             m += 1
             s += 1

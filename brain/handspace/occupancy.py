@@ -209,7 +209,8 @@ def cell_geometry(lattice: Lattice) -> CellGeometry:
 
 @dataclass(frozen=True)
 class SceneArrays:
-    """The scene at ``n`` time samples, packed for the kernels (see :mod:`._kernels`)."""
+    """The scene at ``n`` time samples, packed for the kernels (see :mod:`._kernels`):
+    ``obs (n, m, 2, 2)`` holds the ``m`` obstacles at every sample."""
 
     times: NDArray[np.float64]
     blade: NDArray[np.float64]
@@ -263,11 +264,14 @@ def pack_scenes(scenes: list[SceneState]) -> SceneArrays:
         if s.body is not None:
             has_body[i] = True
             body[i] = s.body
-    obstacles = scenes[0].obstacles if scenes else []
-    obs_kind = np.array([_OBS_KIND[k] for k, _ in obstacles], dtype=np.int64)
-    obs = np.zeros((len(obstacles), 2, 2))
-    for i, (_, p) in enumerate(obstacles):
-        obs[i, : len(p)] = p
+    # the obstacles at every sample: static on the piste, they move relative to a shoulder
+    # that footwork carries
+    kinds = [k for k, _ in scenes[0].obstacles] if scenes else []
+    obs_kind = np.array([_OBS_KIND[k] for k in kinds], dtype=np.int64)
+    obs = np.zeros((n, len(kinds), 2, 2))
+    for i, s in enumerate(scenes):
+        for j, (_, p) in enumerate(s.obstacles):
+            obs[i, j, : len(p)] = p
     return SceneArrays(np.array([s.t for s in scenes], dtype=float), blade, n_blade, body,
                        has_body, obs_kind, obs)
 
@@ -276,11 +280,6 @@ def pack_scenes(scenes: list[SceneState]) -> SceneArrays:
 
 
 def _check_lattice(scenario: Scenario, lattice: Lattice) -> None:
-    if scenario.footwork is not None and scenario.objects.obstacles:
-        # the kernels take the obstacles as static; with footwork they move relative to the
-        # shoulder
-        raise ValueError("footwork: a scenario with footwork cannot have obstacles yet "
-                         "(they would move relative to the shoulder)")
     limb = scenario.limb_model()
     if limb != lattice.limb:
         raise ValueError(f"lattice: built for {lattice.limb}, the scenario's limb is {limb}")
@@ -319,11 +318,21 @@ def object_speeds(scenario: Scenario, t_from: float = 0.0, horizon: float | None
 
 def object_speed(scenario: Scenario, t_from: float = 0.0, horizon: float | None = None,
                  parry_time: float | None = None) -> float:
-    """Upper bound of the speed (m/s) of any object point present between ``t_from`` and
-    ``horizon``: :meth:`Scenario.max_object_speed` without the blade when it is out of the
-    plane all that time (a chained map after a parry), and without the body's own motion when
-    the body follows only its reaction to the parry."""
-    return max(object_speeds(scenario, t_from, horizon, parry_time))
+    """Upper bound of the speed (m/s), relative to the shoulder, of any object point present
+    between ``t_from`` and ``horizon``: :meth:`Scenario.max_object_speed` (plus the
+    footwork's speed: :func:`object_speeds`, :func:`obstacle_speed`) without the blade when
+    it is out of the plane all that time (a chained map after a parry), and without the
+    body's own motion when the body follows only its reaction to the parry."""
+    return max(*object_speeds(scenario, t_from, horizon, parry_time),
+               obstacle_speed(scenario))
+
+
+def obstacle_speed(scenario: Scenario) -> float:
+    """Upper bound of the speed (m/s) of the obstacles relative to the shoulder: they stand on
+    the piste, so the footwork's fastest speed when there are obstacles and footwork, else 0."""
+    if scenario.footwork is None or not scenario.objects.obstacles:
+        return 0.0
+    return scenario.footwork.max_speed()
 
 
 def _body_jumps(scenario: Scenario, t_from: float, end: float,
@@ -421,7 +430,8 @@ def occupancy(scenario: Scenario, lattice: Lattice, *, parry_time: float | None 
         v_blade, v_body = object_speeds(scenario, t_from, end, parry_time)
         labels = _kernels.label_grid_coherent(hull, geo.axes, aabb, sc.blade, sc.n_blade,
                                               sc.body, sc.has_body, sc.obs_kind, sc.obs,
-                                              v_blade * step, v_body * step)
+                                              v_blade * step, v_body * step,
+                                              obstacle_speed(scenario) * step)
     counts = _kernels.count_runs(labels)
     offsets = np.zeros(lattice.size + 1, dtype=np.int64)
     per_cell = np.zeros(lattice.size, dtype=np.int64)

@@ -10,11 +10,19 @@ import httpx
 import numpy as np
 import pytest
 
-from brain.handspace import labels_at, occupancy
-from brain.handspace.occupancy import object_speeds
-from brain.lattice import ATTACK, Lattice
-from protocol.scenario import load_scenario, parse_scenario, scene_at, scene_relative_to_shoulder
+from brain.handspace import cell_geometry, labels_at, occupancy
+from brain.handspace.occupancy import object_speed, object_speeds, obstacle_speed, sample_times
+from brain.lattice import ATTACK, BLOCK, FREE, Lattice
+from protocol.scenario import (
+    Scenario,
+    SceneState,
+    load_scenario,
+    parse_scenario,
+    scene_at,
+    scene_relative_to_shoulder,
+)
 from protocol.settings import load_settings
+from tests.brain.naive import naive_labels
 from tests.server.conftest import run_avatar, wait_trajectory, with_avatar
 from tests.server.test_scene import en_garde, level
 
@@ -66,12 +74,97 @@ def test_the_map_equals_the_static_one_with_the_objects_shifted_by_the_displacem
         np.testing.assert_array_equal(labels_at(s, lat, t), labels_at(moved, lat, t))
 
 
-def test_footwork_with_obstacles_is_refused(advance: tuple) -> None:
-    s, lat = advance
-    with_obstacle = parse_scenario({**s.model_dump(), "objects": {
-        **s.objects.model_dump(), "obstacles": [{"shape": "point", "points_m": [[0.3, 0.5]]}]}})
-    with pytest.raises(ValueError, match="footwork"):
-        occupancy(with_obstacle, lat)
+def _walking_among_obstacles(speed: float = 0.5) -> Scenario:
+    """A subject advancing 0.2 m at ``speed`` past three static obstacles (a point ahead of
+    the foil, a segment above, a rectangle at the feet) and a stepping body; no blade, so the
+    scene of each time window is exactly the scene at its sample."""
+    return parse_scenario({
+        "name": "obstacles", "limb": {"upper_arm_m": 0.15, "forearm_m": 0.15, "foil_m": 0.45},
+        "start": {"joints_rad": [-0.9, 2.0, 0.59]},
+        "speeds": {"hand_m_s": 1.0, "wrist_rad_s": 6.0}, "horizon_s": 0.6,
+        "objects": {
+            "body": {"x_m": [0.9, 1.14], "y_m": [-1.4, 0.35], "motion": {
+                "kind": "keyframes", "frames": [{"t_s": 0.0, "offset_m": [0.0, 0.0]},
+                                                {"t_s": 0.6, "offset_m": [-0.03, 0.0]}]}},
+            "obstacles": [{"shape": "point", "points_m": [[0.62, -0.05]]},
+                          {"shape": "segment", "points_m": [[0.2, 0.42], [0.55, 0.3]]},
+                          {"shape": "rect", "points_m": [[0.3, -0.5], [0.45, -0.38]]}]},
+        "footwork": {"frames": [{"t_s": 0.1, "offset_m": 0.0},
+                                {"t_s": 0.1 + 0.2 / speed, "offset_m": 0.2}]}})
+
+
+def _relative_reference(s: Scenario, lat: Lattice, times: np.ndarray, extra: float
+                        ) -> list[np.ndarray]:
+    """The NumPy brute force at each time, on the scene as the shoulder sees it, computed
+    here from the piste's scene and the footwork (not through the occupancy's own scenes)."""
+    geo = cell_geometry(lat)
+    out = []
+    for t in times:
+        piste = scene_at(s, float(t))
+        dx = s.shoulder_offset(float(t))
+        assert piste.body is not None
+        seen = SceneState(t=float(t), body=(piste.body[0] - dx, piste.body[1] - dx,
+                                            piste.body[2], piste.body[3]), blade=None,
+                          obstacles=[(k, p - np.array([dx, 0.0])) for k, p in piste.obstacles])
+        out.append(naive_labels(geo, seen, extra)[0])
+    return out
+
+
+def test_static_obstacles_move_with_the_footwork_and_match_the_reference() -> None:
+    """With footwork an obstacle stands still on the piste and moves relative to the shoulder:
+    the occupancy equals the brute force on the shoulder's scene at every time sample."""
+    s = _walking_among_obstacles()
+    lat = Lattice(s.limb_model(), 10, 8)
+    geo = cell_geometry(lat)
+    # the obstacles move at the footwork's speed, the body at its own plus the footwork's
+    assert obstacle_speed(s) == pytest.approx(0.5)
+    assert object_speed(s) == pytest.approx(0.5 + 0.05)
+    occ = occupancy(s, lat)
+    times, dt = sample_times(s, lat, 0.0, s.horizon_s)
+    want = _relative_reference(s, lat, times, object_speed(s) * dt / 2)
+    changed = 0
+    for t, ref in zip(times, want, strict=True):
+        np.testing.assert_array_equal(occ.labels_at(float(t), lat.shape).ravel()[geo.cells],
+                                      ref, err_msg=f"t = {t}")
+    for a, b in zip(want, want[1:], strict=False):
+        changed += int(((a == BLOCK) != (b == BLOCK)).sum())
+    assert changed > 0, "the obstacles' cells never change: a vacuous comparison"
+    # one instant, no time inflation
+    for t in (0.0, 0.3, 0.6):
+        ref = _relative_reference(s, lat, np.array([t]), 0.0)[0]
+        np.testing.assert_array_equal(labels_at(s, lat, t).ravel()[geo.cells], ref)
+    # the piste's obstacles seen from a shoulder 0.2 m ahead are 0.2 m nearer
+    static = s.model_copy(update={"footwork": None})
+    assert (labels_at(s, lat, 0.6) != labels_at(static, lat, 0.6)).any()
+
+
+def test_obstacles_carried_past_by_a_fast_advance_never_tunnel() -> None:
+    """A 2 m/s advance: brute force with 5 sub-samples per time window (no time inflation)
+    finds no contact the occupancy lacks; the time-coherent driver gives the plain one's
+    labels."""
+    from brain.handspace import _kernels
+    from brain.handspace.occupancy import pack_scenes, window_scenes
+
+    s = _walking_among_obstacles(speed=2.0)
+    lat = Lattice(s.limb_model(), 10, 8)
+    geo = cell_geometry(lat)
+    occ = occupancy(s, lat)
+    times, dt = sample_times(s, lat, 0.0, s.horizon_s)
+    assert dt * object_speed(s) <= 0.5 * lat.cell_m * (1 + 1e-9)
+    for t in times:
+        sub = np.linspace(max(0.0, t - dt / 2), min(s.horizon_s, t + dt / 2), 5)
+        fine = np.any([r != FREE for r in _relative_reference(s, lat, sub, 0.0)], axis=0)
+        assert (occ.labels_at(float(t), lat.shape).ravel()[geo.cells][fine] != FREE).all()
+    sc = pack_scenes(window_scenes(s, times, dt / 2))
+    hull, aabb = geo.grown(object_speed(s) * dt / 2)
+    plain = _kernels.label_grid(hull, geo.axes, aabb, geo.tip_y, sc.blade, sc.n_blade, sc.body,
+                                sc.has_body, sc.obs_kind, sc.obs)
+    v_blade, v_body = object_speeds(s)
+    coherent = _kernels.label_grid_coherent(hull, geo.axes, aabb, sc.blade, sc.n_blade,
+                                            sc.body, sc.has_body, sc.obs_kind, sc.obs,
+                                            v_blade * dt, v_body * dt, obstacle_speed(s) * dt)
+    np.testing.assert_array_equal(coherent, plain)
+    assert (plain == BLOCK).any()
 
 
 def test_the_avatar_agrees_an_attack_exists_only_after_the_advance(advance: tuple) -> None:

@@ -392,7 +392,7 @@ def test_time_coherence_changes_no_label(seed: int) -> None:
     """The coherent driver skips tests an object's speed rules out; the labels stay those of
     the plain driver, sample for sample."""
     from brain.handspace import _kernels
-    from brain.handspace.occupancy import object_speeds
+    from brain.handspace.occupancy import object_speeds, obstacle_speed
 
     s = _random_scenario(seed) if seed else _fast_blade(12.0)
     lat = Lattice(LIMB, 10, 8)
@@ -405,6 +405,7 @@ def test_time_coherence_changes_no_label(seed: int) -> None:
     v_blade, v_body = object_speeds(s)
     coherent = _kernels.label_grid_coherent(hull, geo.axes, aabb, sc.blade, sc.n_blade,
                                             sc.body, sc.has_body, sc.obs_kind, sc.obs,
-                                            v_blade * dt, v_body * dt)
+                                            v_blade * dt, v_body * dt,
+                                            obstacle_speed(s) * dt)
     np.testing.assert_array_equal(coherent, plain)
     assert (plain != FREE).any()
