@@ -57,8 +57,11 @@ class ErrorBody(_Output):
 
 class Health(_Output):
     status: Literal["ok", "stopped", "fault"] = Field(
-        description="ok; stopped while the emergency stop is engaged; fault when a joint reports "
-        "one")
+        description="ok; stopped while the emergency stop is engaged; fault when a joint or the "
+        "wheeled base reports one, or the control loop has stopped")
+    faults: dict[str, str] = Field(
+        default_factory=dict, description="what is faulted and why: a joint's name, or "
+        "\"base\" (a silent Pioneer, its port gone), with the reason; empty when none is")
     mode: Literal["virtual", "robot"]
     uptime_s: float
     control_time_s: float = Field(description="time of the control loop's clock, s")

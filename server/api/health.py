@@ -20,15 +20,20 @@ async def health(controller: ControllerDep, settings: SettingsDep,
                  ticks: Annotated[int, Query(ge=1, le=LOOP_STATS_TICKS,
                                              description="how many recent ticks the loop "
                                              "figures cover")] = LOOP_STATS_TICKS) -> Health:
-    """Status, mode and uptime, and the control loop's tick periods (its jitter; with
+    """Status (with what is faulted: joints and the wheeled base, as their own routes report
+    them), mode and uptime, and the control loop's tick periods (its jitter; with
     ``realtime = false`` they are the time a tick takes)."""
     status: Literal["ok", "stopped", "fault"] = "ok"
-    if controller.faults or controller.loop_error:
+    faults = dict(controller.faults)
+    base_fault = controller.base_state().fault
+    if base_fault is not None:
+        faults["base"] = base_fault
+    if faults or controller.loop_error:
         status = "fault"
     elif controller.estopped:
         status = "stopped"
     ticks, p50, p99, worst = controller.loop_stats(ticks)
-    return Health(status=status, mode=settings.avatar.mode,
+    return Health(status=status, faults=faults, mode=settings.avatar.mode,
                   uptime_s=time.time() - controller.start_wall_s,
                   control_time_s=controller.t_s, control_steps=controller.step,
                   estopped=controller.estopped, control_period_target_s=controller.dt_s,

@@ -115,6 +115,8 @@ def test_telemetry_carries_the_base(robot: Avatar, client: httpx.Client) -> None
 
 def test_a_silent_base_is_a_fault_that_halts_and_recovers(
         client: httpx.Client, pioneer: PioneerEmulator) -> None:
+    health = client.get("/health").json()
+    assert health["status"] == "ok" and health["faults"] == {}
     client.put("/base/velocity", json={"velocity_m_s": 0.2})
     wait_for(lambda: client.get("/base").json()["velocity_m_s"] > 0.05, what="moving")
     pioneer.silent = True
@@ -125,8 +127,16 @@ def test_a_silent_base_is_a_fault_that_halts_and_recovers(
     assert pioneer.received(p2os.STOP) != []
     r = client.post("/base/move", json={"distance_m": 0.1})
     assert r.status_code == 503 and "no SIP" in r.json()["message"]
+    # /v1/health reports it as it reports a servo's fault: status, and what and why
+    health = client.get("/health").json()
+    assert health["status"] == "fault" and list(health["faults"]) == ["base"]
+    assert "no SIP" in health["faults"]["base"]
+    # the arm is another device: it is not halted by the base's fault
+    assert client.put("/joints/wrist", json={"position_rad": 0.1}).status_code == 202
     pioneer.silent = False
     wait_for(lambda: client.get("/base").json()["fault"] is None, what="the recovery")
+    health = client.get("/health").json()
+    assert health["status"] == "ok" and health["faults"] == {}
     assert pioneer.v_target == 0.0
     assert client.post("/base/move", json={"distance_m": 0.05}).status_code == 202
 
@@ -137,6 +147,7 @@ def test_an_unplugged_base_is_a_fault_and_it_reconnects(
     wait_for(lambda: abs(client.get("/base").json()["position_m"] - 0.1) < 2e-3, what="0.1 m")
     pioneer.unplug()
     wait_for(lambda: "port" in (client.get("/base").json()["fault"] or ""), what="the fault")
+    assert "port" in client.get("/health").json()["faults"]["base"]
     pioneer.replug()
     wait_for(lambda: client.get("/base").json()["fault"] is None, what="the reconnection")
     assert pioneer.state == "open"

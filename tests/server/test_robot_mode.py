@@ -171,7 +171,8 @@ def test_a_bus_fault_is_reported_halts_the_arm_refuses_commands_and_recovers(
         assert elbow["fault"] == message and not elbow["moving"]
         if kind not in ("timeout", "corrupt"):
             assert elbow["error"] == kind  # the decoded error bits
-        assert c.get("/health").json()["status"] == "fault"
+        health = c.get("/health").json()
+        assert health["status"] == "fault" and health["faults"] == {"elbow": message}
         if traj is not None:
             status = c.get(f"/arm/trajectories/{traj}").json()
             assert status["state"] == "failed"
