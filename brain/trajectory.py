@@ -14,7 +14,8 @@
 4. *Unfolded* to joint trajectories (φ, θ, α)(t) by eq 16, sampled every millisecond.
 
 :func:`verify` then replays the limb every millisecond against the scene
-(``protocol.scenario.scene_at``, ``brain.contact.classify`` with no tolerance): no contact may
+(``protocol.scenario.scene_relative_to_shoulder`` — the script's scene as the shoulder sees it,
+which with footwork moves — and ``brain.contact.classify`` with no tolerance): no contact may
 come before the intended one, and every joint must stay within its limits.
 """
 
@@ -30,7 +31,7 @@ from brain.gcm import MapResult, SpeedsLike
 from brain.gcm.fast import occupied_label
 from brain.lattice import FREE, LABEL_NAMES, OUTSIDE, Occupancy
 from protocol.kinematics import check_joint_limits, forward, inverse
-from protocol.scenario import Scenario, scene_at
+from protocol.scenario import Scenario, scene_relative_to_shoulder
 
 SAMPLE_DT = 0.001
 """Sampling step of trajectories and of their verification, s."""
@@ -269,7 +270,9 @@ def verify(trajectory: Trajectory, scenario: Scenario, limb: object = None, *,
         trajectory: from :func:`extract`.
         scenario: the scene's script; ``limb`` the subject's :class:`protocol.kinematics.Limb`
             (default: the scenario's own).
-        parry_time: scene time of a parry, s, for the scene after it (``scene_at``).
+        parry_time: scene time of a parry, s, for the scene after it
+            (``scene_relative_to_shoulder``: with footwork, the objects as the moving
+            shoulder sees them).
         intended: the label of the intended contact (default: the target's label).
         tol: contact distance, m (0: exact contact).
     """
@@ -286,7 +289,8 @@ def verify(trajectory: Trajectory, scenario: Scenario, limb: object = None, *,
     first_t: float | None = None
     first_l: int | None = None
     for i, t in enumerate(trajectory.times):
-        scene = scene_at(scenario, trajectory.t0 + float(t), parry_time)
+        # the limb is the shoulder's: the scene as the shoulder sees it (the footwork's)
+        scene = scene_relative_to_shoulder(scenario, trajectory.t0 + float(t), parry_time)
         lab, _ = classify(pts[i], scene, tol)
         if int(lab) != FREE:
             first_t, first_l = float(t), int(lab)
