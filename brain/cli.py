@@ -368,7 +368,7 @@ def _cmd_strategy(args: argparse.Namespace) -> int:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from brain.client import AvatarClient
-    from brain.run import check_limb, execute
+    from brain.run import check_footwork, check_limb, execute
     from protocol.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
@@ -376,6 +376,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         health = client.wait_healthy(timeout_s=args.wait)
         print(f"avatar     {args.avatar}: mode {health.mode}, status {health.status}")
         check_limb(scenario, client)
+        check_footwork(scenario, client.base())  # before the planning: it takes a while
         robot = client.robot()
         speeds = tuple(j.max_speed_rad_s for j in robot.joints)
         result = _plan(args, scenario, (speeds[0], speeds[1], speeds[2]))

@@ -10,13 +10,16 @@ from __future__ import annotations
 
 import asyncio
 import json
+import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from types import TracebackType
 from typing import Any
 
 import httpx
 import websockets
+from websockets.sync.client import connect as ws_connect
 
 from protocol.messages import (
     API_PREFIX,
@@ -27,6 +30,7 @@ from protocol.messages import (
     RobotInfo,
     SceneStatus,
     StopStatus,
+    Telemetry,
     TrajectoryCreate,
     TrajectoryPoint,
     TrajectoryStatus,
@@ -220,6 +224,53 @@ class AvatarClient:
             answers.append(self.base_move(distance))
         return answers
 
+    def follow_footwork(self, footwork: Footwork, t0: float, *, lead_s: float = 0.0,
+                        cancel: threading.Event | None = None,
+                        settle_timeout_s: float = 10.0) -> list[BaseState]:
+        """Make the base follow a footwork script on a clock whose t = 0 is the
+        ``time.monotonic()`` instant ``t0`` (the scene's start): the velocity commands of
+        :func:`footwork_velocities`, each sent ``lead_s`` before its time, then, once the base
+        is at rest, one move by what is left to the script's last offset. The offsets are the
+        base's positions on the piste (``position_m``): the base should stand at the script's
+        offset at t = 0 when the clock starts. Blocks until the base is at rest at the end (or
+        ``cancel`` is set: the base is then stopped); returns the server's answers.
+
+        Raises:
+            ValueError: the base cannot follow the script (:func:`footwork_velocities`).
+            AvatarError: a command was refused (a fault, the emergency stop, the piste).
+        """
+        state = self.base()
+        commands = footwork_velocities(footwork, state.max_speed_m_s, state.max_accel_m_s2)
+        answers: list[BaseState] = []
+
+        def wait_until(t: float) -> bool:
+            delay = t0 + t - time.monotonic()
+            if cancel is not None:
+                return not cancel.wait(max(delay, 0.0))
+            if delay > 0:
+                time.sleep(delay)
+            return True
+
+        for cmd in commands:
+            if not wait_until(cmd.t_s - lead_s):
+                self.base_stop()
+                return answers
+            answers.append(self.base_velocity(cmd.velocity_m_s, cmd.duration_s))
+        deadline = time.monotonic() + settle_timeout_s
+        now = self.base()
+        while now.moving and time.monotonic() < deadline:
+            if cancel is not None and cancel.is_set():
+                self.base_stop()
+                return answers
+            time.sleep(0.02)
+            now = self.base()
+        rest = footwork.frames[-1].offset_m - now.position_m
+        if abs(rest) >= FOOTWORK_CORRECTION_M:
+            answers.append(self.base_move(rest))
+            while self.base().moving and time.monotonic() < deadline:
+                time.sleep(0.02)
+        return answers
+
     # ------------------------------------------------------------------------- streams
 
     def _ws_url(self, path: str) -> str:
@@ -227,10 +278,16 @@ class AvatarClient:
 
     async def stream_trajectory_async(self, points: Sequence[TrajectoryPoint], *,
                                       space: str, start_with_scene: bool = False,
-                                      lead_s: float = 0.2) -> list[dict[str, Any]]:
+                                      lead_s: float = 0.2,
+                                      on_start: Callable[[float], None] | None = None
+                                      ) -> list[dict[str, Any]]:
         """Stream points over ``/v1/ws/trajectory``, keeping about ``lead_s`` ahead of the
         control clock, and return the server's acknowledgements (the last says how the
-        stream ended)."""
+        stream ended).
+
+        The stream's t = 0 (and the scene's, with ``start_with_scene``) is the instant the
+        server takes the ``start`` frame; ``on_start`` is called with the ``time.monotonic()``
+        instant its acknowledgement arrived, the client's best estimate of that t = 0."""
         headers = {"Authorization": f"Bearer {self.token}"} if self.token else None
         acks: list[dict[str, Any]] = []
         async with websockets.connect(self._ws_url("/ws/trajectory"),
@@ -239,6 +296,8 @@ class AvatarClient:
                                       "start_with_scene": start_with_scene}))
             acks.append(json.loads(await ws.recv()))
             t_start = time.monotonic()
+            if on_start is not None and acks[-1].get("type") == "ack":
+                on_start(t_start)
             for p in points:
                 # keep lead_s ahead of the arm: the watchdog wants frames, not a flood
                 wait = p.t_s - lead_s - (time.monotonic() - t_start)
@@ -258,9 +317,61 @@ class AvatarClient:
                     return acks
 
     def stream_trajectory(self, points: Sequence[TrajectoryPoint], *, space: str,
-                          start_with_scene: bool = False) -> list[dict[str, Any]]:
+                          start_with_scene: bool = False,
+                          on_start: Callable[[float], None] | None = None
+                          ) -> list[dict[str, Any]]:
+        """:meth:`stream_trajectory_async`, blocking."""
         return asyncio.run(self.stream_trajectory_async(points, space=space,
-                                                        start_with_scene=start_with_scene))
+                                                        start_with_scene=start_with_scene,
+                                                        on_start=on_start))
+
+
+class TelemetryRecorder:
+    """The Avatar's telemetry frames, recorded on a thread of their own while the ``with``
+    block runs (``/v1/ws/telemetry``).
+
+    Attributes:
+        frames: the frames received, in order.
+        error: why the recording stopped early, or None.
+    """
+
+    def __init__(self, client: AvatarClient, open_timeout_s: float = 10.0) -> None:
+        self.url = client._ws_url("/ws/telemetry")
+        self.headers = {"Authorization": f"Bearer {client.token}"} if client.token else None
+        self.open_timeout_s = open_timeout_s
+        self.frames: list[Telemetry] = []
+        self.error: str | None = None
+        self._stop = threading.Event()
+        self._open = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="telemetry", daemon=True)
+
+    def __enter__(self) -> TelemetryRecorder:
+        self._thread.start()
+        self._open.wait(self.open_timeout_s + 1.0)
+        if self.error is not None:
+            raise AvatarError(None, f"telemetry: {self.error}")
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+
+    def _run(self) -> None:
+        try:
+            with ws_connect(self.url, additional_headers=self.headers,
+                            open_timeout=self.open_timeout_s) as ws:
+                self._open.set()
+                while not self._stop.is_set():
+                    try:
+                        message = ws.recv(timeout=0.1)
+                    except TimeoutError:
+                        continue
+                    self.frames.append(Telemetry.model_validate_json(message))
+        except Exception as err:  # the recording is evidence, not control: say why it ended
+            self.error = f"{type(err).__name__}: {err}"
+        finally:
+            self._open.set()
 
 
 def footwork_commands(footwork: Footwork) -> list[tuple[float, float, float]]:
@@ -272,3 +383,91 @@ def footwork_commands(footwork: Footwork) -> list[tuple[float, float, float]]:
         if d != 0.0:
             out.append((f0.t_s, d, f1.t_s - f0.t_s))
     return out
+
+
+FOOTWORK_CORRECTION_M = 5e-4
+"""After a footwork the base is moved by what is left to its last offset when that is at
+least this far, m (the ramps and the ticks leave a few tenths of a millimetre)."""
+FOOTWORK_SAFETY_S = 0.25
+"""Each velocity command of a footwork lasts until the next one is due plus this long, s: a
+client that dies mid-script leaves a base that stops by itself."""
+
+
+@dataclass(frozen=True)
+class BaseVelocity:
+    """One velocity command of a footwork: sent at ``t_s`` s of the script's clock, for
+    ``duration_s`` s (None: until the next command; the last one, 0 m/s, brings the base to
+    rest)."""
+
+    t_s: float
+    velocity_m_s: float
+    duration_s: float | None
+
+
+def footwork_velocities(footwork: Footwork, max_speed_m_s: float,
+                        max_accel_m_s2: float) -> list[BaseVelocity]:
+    """Velocity commands that make a base with these limits follow a footwork script.
+
+    The script's offset is piecewise linear: its velocity is v_i on the segment from frame i
+    to frame i + 1, and 0 before and after. The base ramps its velocity at ``max_accel_m_s2``
+    (a): a change Δv takes |Δv|/a seconds. Each change is sent |Δv|/(2a) before the frame at
+    which the script makes it, so that the ramp is centred on it: the base's position then
+    equals the script's once each ramp is over, and differs from it by at most Δv²/(8a)
+    during a ramp (:func:`footwork_deviation_bound`). Each command but the last carries a
+    duration to the next one plus :data:`FOOTWORK_SAFETY_S`.
+
+    Raises:
+        ValueError: naming the frame, when a segment is faster than ``max_speed_m_s``, when
+            two ramps would overlap (a segment shorter than the ramps at its ends), or when a
+            ramp would have to start before t = 0.
+    """
+    frames = footwork.frames
+    if max_accel_m_s2 <= 0:
+        raise ValueError("footwork: the Avatar has no wheeled base to follow it")
+    speeds = [(f1.offset_m - f0.offset_m) / (f1.t_s - f0.t_s)
+              for f0, f1 in zip(frames, frames[1:], strict=False)]
+    for i, v in enumerate(speeds):
+        if abs(v) > max_speed_m_s * (1 + 1e-9):
+            raise ValueError(f"footwork.frames[{i + 1}]: the segment from frames[{i}] moves "
+                             f"at {abs(v):.3f} m/s, beyond the base's max_speed_m_s "
+                             f"{max_speed_m_s} m/s")
+    # (frame index, new velocity, half the ramp's time) at every change of velocity
+    changes = []
+    before = 0.0
+    for i in range(len(frames)):
+        v = speeds[i] if i < len(speeds) else 0.0
+        if v != before:
+            changes.append((i, v, abs(v - before) / (2 * max_accel_m_s2)))
+        before = v
+    for (i, _, hi), (j, _, hj) in zip(changes, changes[1:], strict=False):
+        if frames[i].t_s + hi > frames[j].t_s - hj + 1e-9:
+            raise ValueError(
+                f"footwork.frames[{j}]: at {frames[j].t_s} s, {frames[j].t_s - frames[i].t_s:.3f}"
+                f" s after frames[{i}]; the base needs {2 * hi:.3f} s and {2 * hj:.3f} s to "
+                f"change its speed there (max_accel_m_s2 {max_accel_m_s2} m/s²): the ramps "
+                "would overlap")
+    if changes and frames[changes[0][0]].t_s - changes[0][2] < -1e-9:
+        i, _, h = changes[0]
+        raise ValueError(f"footwork.frames[{i}]: the base needs {2 * h:.3f} s to reach its "
+                         f"speed, centred on {frames[i].t_s} s: start the motion at t_s ≥ "
+                         f"{h:.3f} s")
+    out = []
+    for k, (i, v, h) in enumerate(changes):
+        t = max(0.0, frames[i].t_s - h)
+        duration = None
+        if k + 1 < len(changes):
+            j, _, hj = changes[k + 1]
+            duration = frames[j].t_s - hj - t + FOOTWORK_SAFETY_S
+        out.append(BaseVelocity(t, v, None if v == 0.0 else duration))
+    return out
+
+
+def footwork_deviation_bound(footwork: Footwork, max_accel_m_s2: float) -> float:
+    """The most the base's position can differ from the script's when it follows
+    :func:`footwork_velocities` exactly on time: max Δv²/(8a) over the changes of velocity,
+    m (a ramp of |Δv|/a centred on the corner of the script)."""
+    frames = footwork.frames
+    speeds = [0.0] + [(f1.offset_m - f0.offset_m) / (f1.t_s - f0.t_s)
+                      for f0, f1 in zip(frames, frames[1:], strict=False)] + [0.0]
+    return max((b - a) ** 2 / (8 * max_accel_m_s2) for a, b in zip(speeds, speeds[1:],
+                                                                    strict=False))

@@ -336,6 +336,10 @@ class BaseState(_Output):
     commanded_m_s: float = Field(default=0.0, description="velocity the server asks for, m/s")
     moving: bool = False
     limits_m: tuple[float, float] = (0.0, 0.0)
+    max_speed_m_s: float = Field(default=0.0, description="the fastest the server lets it go, "
+                                 "m/s (0 without a base)")
+    max_accel_m_s2: float = Field(default=0.0, description="its ramps and braking, m/s² (0 "
+                                  "without a base)")
     fault: str | None = None
 
 

@@ -67,7 +67,8 @@ class BaseControl:
                              goal_m=m.goal_m if m.kind == "move" else None,
                              commanded_m_s=commanded,
                              moving=self._moving(), limits_m=self.settings.limits_m,
-                             fault=self.fault)
+                             max_speed_m_s=self.settings.max_speed_m_s,
+                             max_accel_m_s2=self.settings.max_accel_m_s2, fault=self.fault)
 
     def request_velocity(self, velocity_m_s: float, duration_s: float | None) -> BaseState:
         s = self.settings

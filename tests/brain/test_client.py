@@ -11,7 +11,7 @@ import pytest
 
 from brain.client import AvatarClient, AvatarError
 from protocol.messages import TrajectoryCreate, TrajectoryPoint
-from protocol.scenario import load_scenario
+from protocol.scenario import Footwork, load_scenario
 from protocol.settings import Settings
 from tests.conftest import CONFIG
 from tests.server.conftest import Avatar, run_avatar, with_avatar
@@ -101,3 +101,77 @@ def test_footwork_becomes_base_commands_that_move_the_base() -> None:
         time.sleep(0.05)
         c.base_stop()
         assert c.base().commanded_m_s == 0.0
+
+
+def _footwork(*frames: tuple[float, float]) -> Footwork:
+    return Footwork.model_validate({"frames": [{"t_s": t, "offset_m": x} for t, x in frames]})
+
+
+def test_footwork_velocities_centre_each_ramp_on_the_scripts_corner() -> None:
+    from brain.client import FOOTWORK_SAFETY_S, footwork_deviation_bound, footwork_velocities
+
+    # 0.15 m/s from 0.8 s to 1.8 s, a = 0.5 m/s²: each ramp takes 0.3 s, sent 0.15 s early
+    fw = _footwork((0.8, 0.0), (1.8, 0.15))
+    go, halt = footwork_velocities(fw, 0.5, 0.5)
+    assert (go.t_s, go.velocity_m_s) == (pytest.approx(0.65), pytest.approx(0.15))
+    assert go.duration_s == pytest.approx(1.65 - 0.65 + FOOTWORK_SAFETY_S)
+    assert (halt.t_s, halt.velocity_m_s, halt.duration_s) == (pytest.approx(1.65), 0.0, None)
+    assert footwork_deviation_bound(fw, 0.5) == pytest.approx(0.15 ** 2 / (8 * 0.5))
+    # an advance then a retreat: three changes of velocity, the middle one of 0.3 m/s
+    fw = _footwork((0.5, 0.0), (1.5, 0.1), (2.0, 0.05), (3.0, 0.05))
+    cmds = footwork_velocities(fw, 0.5, 0.5)
+    assert [c.velocity_m_s for c in cmds] == [pytest.approx(0.1), pytest.approx(-0.1), 0.0]
+    assert [c.t_s for c in cmds] == [pytest.approx(0.4), pytest.approx(1.3), pytest.approx(1.9)]
+    # a script that does not move asks nothing
+    assert footwork_velocities(_footwork((0.0, 0.0), (1.0, 0.0)), 0.5, 0.5) == []
+
+
+@pytest.mark.parametrize(("frames", "message"), [
+    (((0.2, 0.0), (0.6, 0.4)), r"footwork.frames\[1\]: .* 1.000 m/s, beyond the base's "
+                               r"max_speed_m_s 0.5"),
+    (((0.5, 0.0), (0.7, 0.06)), r"footwork.frames\[1\]: .* the ramps would overlap"),
+    (((0.1, 0.0), (1.1, 0.2)), r"footwork.frames\[0\]: the base needs 0.400 s .* start the "
+                               r"motion at t_s ≥ 0.200 s"),
+])
+def test_a_footwork_the_base_cannot_follow_is_refused_naming_the_frame(
+        frames: tuple[tuple[float, float], ...], message: str) -> None:
+    from brain.client import footwork_velocities
+
+    with pytest.raises(ValueError, match=message):
+        footwork_velocities(_footwork(*frames), 0.5, 0.5)
+
+
+def test_check_footwork_names_what_the_base_lacks() -> None:
+    from brain.run import check_footwork
+    from protocol.messages import BaseState
+
+    s = load_scenario(CONFIG / "scenarios" / "advance-riposte.yaml")
+    base = BaseState(mode="virtual", position_m=0.3, heading_rad=0.0, velocity_m_s=0.0,
+                     limits_m=(-1.0, 1.0), max_speed_m_s=0.5, max_accel_m_s2=0.5)
+    check_footwork(s, base)
+    with pytest.raises(ValueError, match="footwork: .* the Avatar has no wheeled base"):
+        check_footwork(s, BaseState(mode="none", position_m=0.0, heading_rad=0.0,
+                                    velocity_m_s=0.0))
+    with pytest.raises(ValueError, match=r"footwork.frames\[1\].offset_m: 0.15 m is beyond"):
+        check_footwork(s, base.model_copy(update={"limits_m": (-0.1, 0.1)}))
+    with pytest.raises(ValueError, match="max_speed_m_s 0.1"):
+        check_footwork(s, base.model_copy(update={"max_speed_m_s": 0.1}))
+    check_footwork(s.model_copy(update={"footwork": None}), base)  # nothing to check
+
+
+def test_the_base_follows_a_footwork_on_a_clock_and_ends_at_its_last_offset() -> None:
+    """Real time (the script's clock is the wall clock): the base gets the velocity commands
+    and a last move, and rests at the script's last offset. How closely it tracked the script
+    in time is measured by `brain run`, not asserted here (it depends on the machine's load)."""
+    from protocol.settings import load_settings
+
+    fw = _footwork((0.3, 0.0), (1.0, 0.1), (1.6, 0.04))
+    with run_avatar(load_settings(CONFIG / "virtual.toml")) as url, AvatarClient(url) as c:
+        answers = c.follow_footwork(fw, time.monotonic())
+        assert [a.commanded_m_s for a in answers[:3]] == [pytest.approx(0.1 / 0.7),
+                                                         pytest.approx(-0.1), 0.0]
+        end = c.base()
+        assert not end.moving
+        # the last move leaves less than FOOTWORK_CORRECTION_M; the virtual base lands on its
+        # goal within 0.1 mm
+        assert end.position_m == pytest.approx(0.04, abs=1e-3)
