@@ -195,3 +195,52 @@ def test_the_avatar_agrees_an_attack_exists_only_after_the_advance(advance: tupl
             assert wait_trajectory(c, r.json()["id"])["state"] == "done"
             events = [(e["kind"], e["object"]) for e in c.get("/events").json()]
             assert events == expected, (advance_m, events)
+
+
+# ------------------------------------------------------------- parry, advance, riposte
+
+
+def _shifted_static(s: Scenario, dx: float) -> Scenario:
+    """``s`` without footwork, with the body and the blade (its points and its pivot) moved by
+    ``dx`` along x1: the scene a motionless subject would see."""
+    objs = s.objects
+    assert objs.body is not None and objs.blade is not None and objs.blade.motion is not None
+    body = objs.body.model_dump()
+    body["x_m"] = [x + dx for x in objs.body.x_m]
+    blade = objs.blade.model_dump()
+    blade["points_m"] = [[p[0] + dx, p[1]] for p in objs.blade.points_m]
+    blade["motion"]["pivot_m"] = [objs.blade.motion.pivot_m[0] + dx,  # type: ignore[union-attr]
+                                  objs.blade.motion.pivot_m[1]]  # type: ignore[union-attr]
+    return parse_scenario({**s.model_dump(exclude={"footwork"}),
+                           "objects": {"body": body, "blade": blade}})
+
+
+def test_advance_riposte_the_advance_brings_the_body_into_reach() -> None:
+    """config/scenarios/advance-riposte.yaml: without the advance the body is never within
+    the foil's reach, before or after a parry, and no cell is ever an attack; with it, the
+    first map and the map after a parry have attack cells. At every instant the labels are
+    those of a motionless subject whose opponent stands nearer by the shoulder's offset."""
+    s = load_scenario(CONFIG / "scenarios" / "advance-riposte.yaml")
+    limb = s.limb_model()
+    reach = limb.upper_arm + limb.forearm + limb.foil
+    static = s.model_copy(update={"footwork": None})
+    for tp in (None, 0.9, 1.2, 1.5):
+        for t in np.linspace(0.0, s.horizon_s, 401):
+            body = scene_at(static, float(t), tp).body
+            assert body is not None and body[0] >= reach + 0.08 - 1e-9
+    lat = Lattice(limb, 10, 8)
+    tp = 1.2  # a parry during the advance (0.8–1.8 s)
+    for label, occ_static, occ in (
+            ("first map", occupancy(static, lat), occupancy(s, lat)),
+            ("after a parry", occupancy(static, lat, parry_time=tp, t_from=tp),
+             occupancy(s, lat, parry_time=tp, t_from=tp))):
+        assert not np.any(occ_static.label == ATTACK), label
+        assert np.any(occ.label == ATTACK), label
+        assert occ.t_start[occ.label == ATTACK].min() > 0.8, label  # not before the advance
+    for t, parry in ((0.5, None), (1.0, None), (1.3, 1.2), (2.5, 1.2)):
+        dx = s.shoulder_offset(t)
+        np.testing.assert_array_equal(labels_at(s, lat, t, parry),
+                                      labels_at(_shifted_static(s, -dx), lat, t, parry),
+                                      err_msg=f"t = {t}")
+    assert (labels_at(s, lat, 2.5, 1.2) == ATTACK).any()
+    assert not (labels_at(static, lat, 2.5, 1.2) == ATTACK).any()

@@ -4,12 +4,14 @@ that PyBullet reported to the Avatar, not from the brain's own prediction."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import signal
 import socket
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
@@ -26,8 +28,9 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-@pytest.mark.slow
-def test_brain_plans_and_the_avatar_parries_then_hits(tmp_path: Path) -> None:
+@contextlib.contextmanager
+def _avatar_server() -> Iterator[str]:
+    """`avatar-server` with config/virtual.toml in its own process; yields its URL."""
     port = _free_port()
     url = f"http://127.0.0.1:{port}"
     server = subprocess.Popen([str(BIN / "avatar-server"), "--settings",
@@ -44,10 +47,28 @@ def test_brain_plans_and_the_avatar_parries_then_hits(tmp_path: Path) -> None:
             assert server.poll() is None, server.communicate()[1]
             assert time.monotonic() < deadline, "avatar-server did not start"
             time.sleep(0.2)
-        brain = subprocess.run([str(BIN / "brain"), "run",
-                                str(CONFIG / "scenarios" / "parry-riposte.yaml"),
-                                "--avatar", url, "--out", str(tmp_path)], cwd=REPO,
-                               capture_output=True, text=True, timeout=900)
+        yield url
+    finally:
+        server.send_signal(signal.SIGINT)
+        try:
+            server.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            server.kill()
+            server.wait()
+        if server.stderr is not None:
+            server.stderr.close()
+
+
+def _brain_run(scenario: str, url: str, out: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([str(BIN / "brain"), "run", str(CONFIG / "scenarios" / scenario),
+                           "--avatar", url, "--out", str(out)], cwd=REPO,
+                          capture_output=True, text=True, timeout=900)
+
+
+@pytest.mark.slow
+def test_brain_plans_and_the_avatar_parries_then_hits(tmp_path: Path) -> None:
+    with _avatar_server() as url:
+        brain = _brain_run("parry-riposte.yaml", url, tmp_path)
         assert brain.returncode == 0, brain.stdout + brain.stderr
         assert "parry at t =" in brain.stdout and "hit at height" in brain.stdout
         assert "the planned parry and riposte happened in the simulation" in brain.stdout
@@ -61,18 +82,50 @@ def test_brain_plans_and_the_avatar_parries_then_hits(tmp_path: Path) -> None:
         assert hit["object"] == "body" and 0.0 < hit["lethality"] <= 1.0
         outcome = json.loads((tmp_path / "outcome.json").read_text())
         assert outcome["outcome"]["ok"] is True
+        assert outcome["outcome"]["footwork"] is None
         for name in ("strategy-maps.png", "strategy-fitness.png", "strategy-semantics.png",
                      "chain.gif"):
             assert (tmp_path / name).stat().st_size > 5_000, name
-    finally:
-        server.send_signal(signal.SIGINT)
-        try:
-            server.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            server.kill()
-            server.wait()
-        if server.stderr is not None:
-            server.stderr.close()
+
+
+@pytest.mark.slow
+def test_the_brain_advances_through_the_parry_and_the_riposte_hits(tmp_path: Path) -> None:
+    """config/scenarios/advance-riposte.yaml: the body is out of the foil's reach unless the
+    subject advances. `brain run` brings the base back to the scenario's start (it is left
+    10 cm behind it here), streams the arm's trajectory and drives the base along the
+    footwork on the scene clock; PyBullet's contacts show the parry, then the hit, and nothing
+    else; the base has travelled the footwork's 0.15 m.
+
+    The distance's tolerance, 1 mm: the brain's last move is sent whenever 0.5 mm or more is
+    left (``brain.client.FOOTWORK_CORRECTION_M``) and the virtual base stops on a move's goal
+    within 0.1 mm, so the base ends within 0.5 mm of the footwork's end, whatever the timing."""
+    with _avatar_server() as url, httpx.Client(base_url=url + "/v1", timeout=10) as c:
+        assert c.post("/base/move", json={"distance_m": -0.1}).status_code == 202
+        deadline = time.monotonic() + 10
+        while c.get("/base").json()["moving"]:
+            assert time.monotonic() < deadline, "the base did not stop"
+            time.sleep(0.05)
+        assert c.get("/base").json()["position_m"] == pytest.approx(-0.1, abs=1e-3)
+        brain = _brain_run("advance-riposte.yaml", url, tmp_path)
+        assert brain.returncode == 0, brain.stdout + brain.stderr
+        assert "the planned parry and riposte happened in the simulation" in brain.stdout
+        assert "footwork   planned +0.1500 m" in brain.stdout
+        # the Avatar's own record: the foil on the blade, then its tip on the body; nothing else
+        events = c.get("/events").json()
+        assert [(e["kind"], e["link"], e["object"]) for e in events] == [
+            ("defence", "foil", "blade"), ("attack", "foil", "body")], events
+        assert 0.0 < events[1]["lethality"] <= 1.0
+        # the base: from the scenario's start (0 on the piste) to the footwork's end
+        base = c.get("/base").json()
+        assert not base["moving"] and base["fault"] is None
+        assert base["position_m"] == pytest.approx(0.15, abs=1e-3)
+        report = json.loads((tmp_path / "outcome.json").read_text())["outcome"]
+        assert report["ok"] is True and report["problems"] == []
+        fw = report["footwork"]
+        assert fw["start_m"] == pytest.approx(0.0, abs=1e-3)
+        assert fw["travelled_m"] == pytest.approx(fw["planned_m"], abs=1e-3)
+        assert fw["planned_m"] == pytest.approx(0.15)
+        assert fw["frames"] > 50 and fw["max_deviation_m"] is not None  # measured, not judged
 
 
 def test_brain_run_against_no_avatar_is_a_message(tmp_path: Path) -> None:
