@@ -12,11 +12,16 @@ at scene time 0 (0 without footwork). The scenario's coordinates are relative to
 at rest, and the Avatar's virtual scene stands its opponent on the piste at those coordinates:
 with the base anywhere else the opponent would be nearer or farther than planned.
 
-Footwork runs on the scene clock. The scene's t = 0 is the control-clock instant at which the
-Avatar takes the stream's ``start`` frame (the trajectory's t = 0 too); the brain's estimate of
-it is the instant the acknowledgement of that frame arrives, and a thread sends the base its
-velocity commands (:func:`brain.client.footwork_velocities`) from there. The telemetry recorded
-meanwhile (scene time and base position in one frame) gives the misalignment actually seen.
+Footwork runs on the scene clock. The scene's t = 0 is the control clock's time when the
+Avatar takes the stream's ``start`` frame (the trajectory's t = 0 too: both are set in the same
+locked step, between two ticks; the scene is first posed one tick later). The brain's estimate
+of it is the instant the acknowledgement of that frame arrives, and a thread sends the base its
+velocity commands (:func:`brain.client.footwork_velocities`) from there, each early by the
+latency measured before the run (:func:`command_latency`: the acknowledgement's way back plus
+the command's way there). The Avatar applies a command at its next tick, so what remains is the
+tick's quantisation: without the lead a command lands one tick late whenever the latency
+carries it past the tick it was meant for. The telemetry recorded meanwhile (scene time and
+base position in one frame) gives the misalignment actually seen (:class:`FootworkReport`).
 """
 
 from __future__ import annotations
@@ -50,8 +55,18 @@ FOOTWORK_TOLERANCE_M = 5e-3
 """A run whose base travels a distance this far from the footwork's, m, is a problem: the
 follower's last move leaves at most 0.5 mm in virtual mode; a real base's odometry and its
 last move add a few millimetres."""
-FOOTWORK_LEAD_S = 0.0
-"""How early each base command is sent, s, to make up for the time it takes to act."""
+
+
+def command_latency(client: AvatarClient, n: int = 5) -> float:
+    """The median round trip of ``GET /v1/base``, s: about the time from the Avatar taking the
+    stream's ``start`` frame to a base command sent on its acknowledgement reaching the Avatar
+    (the acknowledgement's way back, then the command's way there)."""
+    trips = []
+    for _ in range(n):
+        t = time.monotonic()
+        client.base()
+        trips.append(time.monotonic() - t)
+    return float(np.median(trips))
 
 
 @dataclass
@@ -307,12 +322,13 @@ class _Follower(threading.Thread):
 
 
 def execute(client: AvatarClient, scenario: Scenario, plan: JointTrajectory,
-            settle_s: float = 0.5, footwork_lead_s: float = FOOTWORK_LEAD_S) -> Outcome:
+            settle_s: float = 0.5, footwork_lead_s: float | None = None) -> Outcome:
     """Run a planned chain on the Avatar and judge it by the events the Avatar reports.
 
     The base (where the Avatar has one) goes to the scenario's start first; a scenario's
     footwork is played on it on the scene clock (see the module's docstring) and reported in
-    :attr:`Outcome.footwork`.
+    :attr:`Outcome.footwork`. Each base command is sent ``footwork_lead_s`` early (default:
+    :func:`command_latency`, measured before the run).
 
     Raises:
         ValueError: the scenario's footwork is one the Avatar's base cannot play (naming the
@@ -331,7 +347,12 @@ def execute(client: AvatarClient, scenario: Scenario, plan: JointTrajectory,
                                                                  strict=True)))
               for t, q in zip(sent.t_s, sent.joints_rad, strict=True)]
     footwork = scenario.footwork
-    follower = None if footwork is None else _Follower(client, footwork, footwork_lead_s)
+    follower = None
+    if footwork is not None:
+        # each base command goes out early by the latency measured now (the module's
+        # docstring): what is left is the control tick's quantisation
+        lead = command_latency(client) if footwork_lead_s is None else footwork_lead_s
+        follower = _Follower(client, footwork, lead)
     problems = []
     # the telemetry is the evidence of how the base followed the footwork
     recorder = TelemetryRecorder(client) if follower is not None else None
