@@ -180,7 +180,8 @@ def forward(limb: Limb, joints: ArrayLike) -> LimbPose:
 def reachable(limb: Limb, hand: ArrayLike) -> NDArray[np.bool_]:
     """``(...)`` mask of hand points inside the annulus of reach (and off the central line)."""
     xh = np.asarray(hand, dtype=np.float64)
-    r = np.hypot(xh[..., 0], xh[..., 1])
+    with np.errstate(over="ignore"):  # a point too far for a float is beyond reach: inf
+        r = np.hypot(xh[..., 0], xh[..., 1])
     scale = limb.reach_max
     return (
         np.isfinite(r)
@@ -191,7 +192,8 @@ def reachable(limb: Limb, hand: ArrayLike) -> NDArray[np.bool_]:
 
 
 def _check_reach(limb: Limb, xh: FloatArray, field: str) -> None:
-    r = np.hypot(xh[..., 0], xh[..., 1])
+    with np.errstate(over="ignore"):  # as in reachable()
+        r = np.hypot(xh[..., 0], xh[..., 1])
     ok = reachable(limb, xh)
     if ok.all():
         return

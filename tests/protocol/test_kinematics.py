@@ -17,6 +17,7 @@ from protocol.kinematics import (
     forward,
     inverse,
     phi_max,
+    reachable,
     shrink,
     unshrink,
 )
@@ -124,6 +125,15 @@ def test_unreachable_hand_names_index_value_and_bound() -> None:
     assert err.field == "points[1]"
     assert err.bound == pytest.approx(0.305)
     assert "points[1]: hand (0.41, 0.02) m is beyond reach 0.305 m" in str(err)
+
+
+def test_a_hand_too_far_for_a_float_is_beyond_reach_without_a_warning() -> None:
+    # found by the schema fuzzing (POST /v1/arm/ik): hypot overflows to inf; the suite's
+    # warnings are errors, so an overflow warning here would be a 500 in the server's tests
+    huge = 1.7976931348623157e308
+    with pytest.raises(UnreachableError, match=r"hand: .* is beyond reach .* \(distance inf m\)"):
+        inverse(GENERIC, [huge, huge], 1.0e16)
+    assert not reachable(GENERIC, [huge, huge])
 
 
 def test_hand_inside_inner_radius_rejected() -> None:
