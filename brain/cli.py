@@ -535,7 +535,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=_cmd_strategy)
 
-    p = sub.add_parser("run", help="plan the parry-riposte and execute it on the Avatar")
+    p = sub.add_parser("run", help="plan the parry-riposte and execute it on the Avatar (the "
+                       "scenario's footwork on its base)")
     p.add_argument("scenario", help="scenario file (YAML or JSON)")
     p.add_argument("--avatar", required=True, help="the Avatar's URL, e.g. http://127.0.0.1:8000")
     p.add_argument("--token", help="bearer token, when the Avatar asks for one")
