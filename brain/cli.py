@@ -408,7 +408,7 @@ def _cmd_strategy(args: argparse.Namespace) -> int:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from brain.client import AvatarClient
-    from brain.run import check_limb, execute
+    from brain.run import check_footwork, check_limb, execute
     from protocol.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
@@ -416,6 +416,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         health = client.wait_healthy(timeout_s=args.wait)
         print(f"avatar     {args.avatar}: mode {health.mode}, status {health.status}")
         check_limb(scenario, client)
+        check_footwork(scenario, client.base())  # before the planning: it takes a while
         robot = client.robot()
         speeds = tuple(j.max_speed_rad_s for j in robot.joints)
         result = _plan(args, scenario, (speeds[0], speeds[1], speeds[2]))
@@ -579,7 +580,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=_cmd_strategy)
 
-    p = sub.add_parser("run", help="plan the parry-riposte and execute it on the Avatar")
+    p = sub.add_parser("run", help="plan the parry-riposte and execute it on the Avatar (the "
+                       "scenario's footwork on its base)")
     p.add_argument("scenario", help="scenario file (YAML or JSON)")
     p.add_argument("--avatar", required=True, help="the Avatar's URL, e.g. http://127.0.0.1:8000")
     p.add_argument("--token", help="bearer token, when the Avatar asks for one")

@@ -39,7 +39,7 @@ from brain.handspace import occupancy
 from brain.lattice import ATTACK, DEFENCE, FREE, LABEL_NAMES, Lattice, Occupancy
 from brain.trajectory import Trajectory, Verification, extract, verify
 from protocol.kinematics import JOINT_NAMES, feasible, forward, inverse
-from protocol.scenario import Parries, Scenario, scene_at
+from protocol.scenario import Parries, Scenario, scene_relative_to_shoulder
 
 Cell = tuple[int, int, int]
 
@@ -81,22 +81,29 @@ def shifted(occ: Occupancy, dt: float) -> Occupancy:
 def shift_invariant_from(scenario: Scenario) -> float:
     """The earliest parry instant from which the scene after a parry depends on the instant
     only through a shift in time (inf: never): the blade leaves at the parry, the body's own
-    script has ended, and obstacles are static. From then on one reaction occupancy, shifted,
-    serves every parry instant exactly."""
+    script has ended, and so has the subject's footwork (the maps see the objects from the
+    moving shoulder). From then on one reaction occupancy, shifted, serves every parry instant
+    exactly."""
     if scenario.after_parry.blade_exit_s != 0.0:
         return math.inf
+    t = 0.0
     body = scenario.objects.body
     if body is not None and body.motion is not None:
-        return float(body.motion.frames[-1].t_s)
-    return 0.0
+        t = float(body.motion.frames[-1].t_s)
+    if scenario.footwork is not None:
+        t = max(t, float(scenario.footwork.frames[-1].t_s))
+    return t
 
 
 def auto_bin(scenario: Scenario, lattice: Lattice) -> float:
     """The rounding of parry instants before :func:`shift_invariant_from`: the time in which
-    the body's own script moves it by a quarter of a cell (at least 5 ms). The blade plays no
-    part: it leaves the plane at the parry, before the second map starts."""
+    the body's own script and the footwork together move the body by a quarter of a cell
+    relative to the shoulder (at least 5 ms). The blade plays no part: it leaves the plane at
+    the parry, before the second map starts."""
     body = scenario.objects.body
     speed = 0.0 if body is None or body.motion is None else body.motion.max_speed(0.0)
+    if scenario.footwork is not None:
+        speed += scenario.footwork.max_speed()
     if speed == 0.0:
         return 0.05
     return max(0.005, 0.25 * lattice.cell_m / speed)
@@ -426,12 +433,13 @@ def _leg(m: MapResult, cell: Cell, scenario: Scenario, lattice: Lattice, occ: Oc
 def _touches_after(traj: Trajectory, scenario: Scenario, lattice: Lattice, t_from: float,
                    parry_time: Parries) -> str | None:
     """What the limb touches after scene time ``t_from`` on the scene after the parries at
-    ``parry_time`` (None: nothing) — the rest of a parry, once the blade has been deflected."""
+    ``parry_time``, as the (possibly moving) shoulder sees it (None: nothing) — the rest of a
+    parry, once the blade has been deflected."""
     pts = forward(lattice.limb, traj.joints).points()
     for i, t in enumerate(traj.t0 + traj.times):
         if t <= t_from:
             continue
-        label, _ = classify(pts[i], scene_at(scenario, float(t), parry_time),
+        label, _ = classify(pts[i], scene_relative_to_shoulder(scenario, float(t), parry_time),
                             physical_tolerance())
         if int(label) != FREE:
             return f"{LABEL_NAMES[int(label)]} contact at {t:.3f} s after the parry"

@@ -57,8 +57,11 @@ class ErrorBody(_Output):
 
 class Health(_Output):
     status: Literal["ok", "stopped", "fault"] = Field(
-        description="ok; stopped while the emergency stop is engaged; fault when a joint reports "
-        "one")
+        description="ok; stopped while the emergency stop is engaged; fault when a joint or the "
+        "wheeled base reports one, or the control loop has stopped")
+    faults: dict[str, str] = Field(
+        default_factory=dict, description="what is faulted and why: a joint's name, or "
+        "\"base\" (a silent Pioneer, its port gone), with the reason; empty when none is")
     mode: Literal["virtual", "robot"]
     uptime_s: float
     control_time_s: float = Field(description="time of the control loop's clock, s")
@@ -333,6 +336,10 @@ class BaseState(_Output):
     commanded_m_s: float = Field(default=0.0, description="velocity the server asks for, m/s")
     moving: bool = False
     limits_m: tuple[float, float] = (0.0, 0.0)
+    max_speed_m_s: float = Field(default=0.0, description="the fastest the server lets it go, "
+                                 "m/s (0 without a base)")
+    max_accel_m_s2: float = Field(default=0.0, description="its ramps and braking, m/s² (0 "
+                                  "without a base)")
     fault: str | None = None
 
 
