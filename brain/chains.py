@@ -5,26 +5,25 @@ two-step parry–riposte is n = 2, a direct attack n = 1, and when the opponent 
 after a parry (``after_parry.renewal_s``) the subject can parry two or three times before its
 riposte (d1 → d2 → a3, d1 → d2 → d3 → a4).
 
-Every prefix P = (λ1, …, λk) of parries has its map M_{k+1}(P): from λk, at the instant it is
-reached, on the scene after the k parries. Its attack set A_{k+1}(P) gives P the features of
+Every prefix P = (λ1, …, λk) of parries is *executed*: each parry's leg is extracted from its
+map, verified in continuous time (it makes the parry and touches nothing before, nor after
+until the next leg) and cut shortly after its contact, as :func:`brain.strategy.parry_riposte`
+does for its chosen parry; the next map M_{k+1}(P) starts at λk where and when that leg ends,
+on the scene after the parries' contacts. Its attack set A_{k+1}(P) gives P the features of
 eqs 22–24 exactly as A2(λ1) gives them to λ1 — the earliest attack T(P) (or the whole chain's
 time, ``whole_chain``), the mean lethality over A_{k+1}(P) and its size, normalised over the
 prefixes of the same length — and the compound fitness of eq 25 for a motivation. A chain of n
-motifs is its prefix of n − 1 parries and an attack in that prefix's map, the best by
-:func:`brain.strategy.riposte_order`.
+motifs is a prefix of n − 1 parries and an attack of its map, the best by
+:func:`brain.strategy.riposte_order` whose leg passes the same check.
 
-Search. Length 1 is the single map M1. Prefixes of one parry are every cell of D1
-(:func:`brain.strategy.parry_riposte`, as in the two-step strategy). Longer prefixes come by
-beam search: the ``beam`` best prefixes of one length, by compound fitness, among those whose
-map has defence cells, are each extended by one parry per defence piece of their map (the
-piece's earliest cell: the pruning by pieces), at most ``beam`` pieces each, largest first;
-every extension's map is computed.
-
-Choice. Chains are tried best first; each is re-planned leg by leg on the exact scene (a
-parry's instant is its leg's first contact; the next map starts where the leg ends) and
-verified in continuous time, as :func:`brain.strategy.parry_riposte` does for two motifs; an
-intermediate parry must still be a defence cell of its re-planned map. The first chain whose
-every leg passes is chosen.
+Search. Length 1 is the single map M1. For more, every cell of D1 is evaluated as in the
+two-step strategy (:func:`brain.strategy.parry_riposte`); the beam starts with the ``beam`` best
+of them by that fitness whose parry executes and whose re-planned map has defence cells. Each
+prefix in the beam is extended by one parry per defence piece of its map (the ``beam``
+largest pieces; in each, the earliest cell, or the next earliest around it when that parry
+fails: the pruning by pieces), and the ``beam`` best extensions by compound fitness, among
+those with defence cells left, go on to the next length. The chosen chain is the best prefix
+of n − 1 parries with an attack that executes.
 """
 
 from __future__ import annotations
@@ -39,7 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from brain.fitness import ATTRIBUTE_THRESHOLD, PRESETS, Fitness, Motivation, fitness
-from brain.gcm import MapResult, Piece, compute_map
+from brain.gcm import MapResult, compute_map
 from brain.handspace import occupancy
 from brain.lattice import ATTACK, DEFENCE, Lattice, Occupancy
 from brain.strategy import (
@@ -66,13 +65,17 @@ DEFAULT_BEAM = 4
 
 @dataclass
 class _Prefix:
-    """A prefix of parries with its map's attack set (see the module docstring)."""
+    """A prefix of parries, executed: its legs passed the continuous-time check, and its next
+    map starts where and when the last leg ends, on the scene after the parries' contacts."""
 
     cells: tuple[Cell, ...]
-    times: tuple[float, ...]  # planned instant of each parry (the cell's arrival), s
-    attack_times: NDArray[np.float64]  # G over the attack set of its map, s since its start
+    planned: tuple[float, ...]  # the instant each parry cell is reached in its map, s
+    legs: list[Leg]
+    parries: tuple[float, ...]  # the parries' contact instants, s
+    m: MapResult
+    occ: Occupancy
+    attack_times: NDArray[np.float64]  # G over the attack set of m, s since its start
     attack_lethality: NDArray[np.float64]
-    m: MapResult | None = None
 
 
 @dataclass
@@ -90,7 +93,7 @@ class ChainPlan:
         legs: the chosen chain's legs (its parries, then its attack) with their checks.
         attack: the chosen attack cell, its time in its map (s) and its lethality.
         trajectory: the legs joined into one executable motion, or None.
-        maps: second- and higher-order maps computed by the search (beyond ``first``).
+        maps: re-planned maps of executed prefixes computed by the search (beyond ``first``).
     """
 
     scenario: Scenario
@@ -151,21 +154,45 @@ def reaction_occupancy(scenario: Scenario, lattice: Lattice, parries: tuple[floa
                      horizon=tp + span)
 
 
-def _evaluate(scenario: Scenario, lat: Lattice, cells: tuple[Cell, ...],
-              times: tuple[float, ...], solver: str) -> _Prefix:
-    """A prefix's map from its last parry, planned at that cell's arrival instant."""
+def _root(m1: MapResult, occ1: Occupancy) -> _Prefix:
+    g = m1.arrival.ravel()[np.flatnonzero(m1.attack.ravel())].astype(np.float64)
+    return _Prefix((), (), [], (), m1, occ1, g, attack_lethality(m1, occ1))
+
+
+def _extend(scenario: Scenario, lat: Lattice, parent: _Prefix, cell: Cell, solver: str,
+            limits: NDArray[np.float64] | None) -> _Prefix | str:
+    """The parent followed by a parry at ``cell`` of its map, executed and re-planned (as
+    :func:`brain.strategy.parry_riposte` does for its chosen parry); a string says why not."""
+    k = len(parent.cells) + 1
+    if not parent.m.defence[cell]:
+        return f"parry {k} {cell}: not a defence cell of its map"
+    leg = _leg(parent.m, cell, scenario, lat, parent.occ, DEFENCE, parent.parries or None,
+               limits)
+    if isinstance(leg, str):
+        return f"parry {k} {leg}"
+    tp = leg.contact_time
+    assert tp is not None
+    parries = parent.parries + (tp,)
+    after = _touches_after(leg.trajectory, scenario, lat, tp, parries)
+    if after is not None:
+        return f"parry {k} {cell}: {after}"
+    end_cell = lat.nearest(leg.trajectory.hand[-1], float(leg.trajectory.alpha[-1]))
+    if end_cell != cell:
+        return f"parry {k} {cell}: the parry holds at {end_cell}, not at its cell"
+    t_end = leg.trajectory.t0 + float(leg.trajectory.times[-1])
     span = scenario.horizon_s
-    occ = reaction_occupancy(scenario, lat, times, span)
-    m = compute_map(lat, occ, scenario.speeds, cells[-1], t0=times[-1],
-                    horizon=times[-1] + span, solver=solver)
+    occ = reaction_occupancy(scenario, lat, parries, span)
+    m = compute_map(lat, occ, scenario.speeds, cell, t0=t_end, horizon=t_end + span,
+                    solver=solver)
     g = m.arrival.ravel()[np.flatnonzero(m.attack.ravel())].astype(np.float64)
-    return _Prefix(cells, times, g, attack_lethality(m, occ), m)
+    return _Prefix(parent.cells + (cell,),
+                   parent.planned + (parent.m.t0 + float(parent.m.arrival[cell]),),
+                   parent.legs + [leg], parries, m, occ, g, attack_lethality(m, occ))
 
 
 def _features(level: list[_Prefix], whole_chain: bool) -> Fitness:
     return fitness([p.attack_times for p in level], [p.attack_lethality for p in level],
-                   parry_times=np.array([p.times[-1] if p.times else 0.0 for p in level])
-                   if whole_chain else None)
+                   parry_times=np.array([p.m.t0 for p in level]) if whole_chain else None)
 
 
 def beam_chains(
@@ -189,6 +216,7 @@ def beam_chains(
     Args:
         steps: 1 (a direct attack) to :data:`MAX_STEPS`; 2 is the two-step parry–riposte.
         beam: prefixes kept per length, and defence pieces extended per prefix.
+        max_tries: parries tried per place in the beam, and attacks per chain.
         Others: as :func:`brain.strategy.parry_riposte` (``sample`` and ``progress`` apply
             to its evaluation of D1).
     """
@@ -200,17 +228,16 @@ def beam_chains(
     timings: dict[str, float] = {}
     t_all = time.perf_counter()
     lat = lattice or Lattice(scenario.limb_model(), scenario.lattice.r, scenario.lattice.k)
-    span = scenario.horizon_s
     limits = None if joint_speed_limits is None else np.asarray(joint_speed_limits, float)
     first: ParryRiposte | None = None
+    rejected: list[str] = []
     maps = 0
     if steps == 1:
         t = time.perf_counter()
-        occ1 = occupancy(scenario, lat, horizon=span)
+        occ1 = occupancy(scenario, lat, horizon=scenario.horizon_s)
         m1 = compute_map(lat, occ1, scenario.speeds, start_cell(scenario, lat), t0=0.0,
-                         horizon=span, solver=solver)
-        g = m1.arrival.ravel()[np.flatnonzero(m1.attack.ravel())].astype(np.float64)
-        level = [_Prefix((), (), g, attack_lethality(m1, occ1), m1)]
+                         horizon=scenario.horizon_s, solver=solver)
+        level = [_root(m1, occ1)]
         timings["first_map_s"] = time.perf_counter() - t
     else:
         first = parry_riposte(scenario, lattice=lat, motivation=motivation, solver=solver,
@@ -218,128 +245,132 @@ def beam_chains(
                               workers=workers, progress=progress, max_tries=max_tries,
                               joint_speed_limits=joint_speed_limits, choose=steps == 2)
         timings.update({f"d1_{k}": v for k, v in first.timings.items()})
-        m1 = first.m1
-        assert first._occ1 is not None
-        occ1 = first._occ1
         if steps == 2:
             return _from_parry_riposte(first, beam)
-        order = np.argsort(-first.compound, kind="stable")
-        level = [_Prefix(((int(first.d1[i, 0]), int(first.d1[i, 1]), int(first.d1[i, 2])),),
-                         (float(first.parry_times[i]),), np.zeros(0), np.zeros(0))
-                 for i in order if first.n_defences[i] > 0]
+        assert first._occ1 is not None
+        m1 = first.m1
+        root = _root(m1, first._occ1)
         t = time.perf_counter()
+        d1 = [(int(first.d1[i, 0]), int(first.d1[i, 1]), int(first.d1[i, 2]))
+              for i in np.argsort(-first.compound, kind="stable") if first.n_defences[i] > 0]
         with ThreadPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
-            for _depth in range(2, steps):
-                parents, computed = _parents(scenario, lat, level, beam, solver, pool)
-                maps += computed
-                children = [(p.cells + (pc.cell,), p.times + (p.m.t0 + float(p.m.arrival[
-                    pc.cell]),)) for p in parents for pc in _defence_pieces(p.m, beam)
-                            if p.m is not None]
-                level = list(pool.map(lambda c: _evaluate(scenario, lat, c[0], c[1], solver),
-                                      children))
-                maps += len(level)
-                feats = _features(level, whole_chain)
-                order = np.argsort(-feats.compound(motivation), kind="stable")
-                level = [level[i] for i in order]
+            level, maps = _first_parries(scenario, lat, root, d1, beam, max_tries, solver,
+                                         limits, pool, rejected)
+            for depth in range(2, steps):
+                jobs = [(p, group) for p in level for group in _piece_cells(p.m, beam)]
+                found = pool.map(lambda job: _first_passing(scenario, lat, job[0], job[1],
+                                                            solver, limits), jobs)
+                children = []
+                for got, why in found:
+                    rejected.extend(why)
+                    if got is not None:
+                        children.append(got)
+                maps += len(children)
+                order = np.argsort(-_features(children, whole_chain).compound(motivation),
+                                   kind="stable")
+                level = [children[i] for i in order]
+                if depth < steps - 1:
+                    level = [p for p in level if p.m.defence.any()][:beam]
         timings["beam_s"] = time.perf_counter() - t
     feats = _features(level, whole_chain)
     compound = feats.compound(motivation)
     t = time.perf_counter()
-    chosen = _choose(scenario, lat, level, compound, feats, motivation, solver, max_tries,
-                     limits, m1, occ1)
+    best, attack_leg, attack = _choose(scenario, lat, level, compound, feats, motivation,
+                                       max_tries, limits, rejected)
     timings["choice_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t_all
-    best, legs, attack, joined, rejected = chosen
+    legs, joined = [], None
+    if best >= 0 and attack_leg is not None:
+        prefix = level[best]
+        legs = prefix.legs + [attack_leg]
+        hit = attack_leg.contact_time
+        assert hit is not None
+        joined = join([g.trajectory for g in legs], prefix.parries, hit)
     return ChainPlan(scenario=scenario, lattice=lat, motivation=motivation, steps=steps,
                      beam=beam, threshold=threshold, first=first, m1=m1,
-                     prefixes=[p.cells for p in level], prefix_times=[p.times for p in level],
+                     prefixes=[p.cells for p in level], prefix_times=[p.planned for p in level],
                      features=feats, compound=compound, attributes=feats.attributes(threshold),
                      best=best, legs=legs, attack=attack, trajectory=joined, maps=maps,
                      rejected=rejected, timings=timings)
 
 
-def _parents(scenario: Scenario, lat: Lattice, level: list[_Prefix], beam: int, solver: str,
-             pool: ThreadPoolExecutor) -> tuple[list[_Prefix], int]:
-    """The ``beam`` best prefixes of ``level`` (already in order) whose map has defence
-    cells, their maps computed where missing (a few at a time, in order), and the number of
-    maps computed."""
+def _first_parries(scenario: Scenario, lat: Lattice, root: _Prefix, cells: list[Cell],
+                   beam: int, max_tries: int, solver: str,
+                   limits: NDArray[np.float64] | None, pool: ThreadPoolExecutor,
+                   rejected: list[str]) -> tuple[list[_Prefix], int]:
+    """The first ``beam`` cells of D1, in order, whose parry executes and whose re-planned
+    map has parries to make (at most ``max_tries`` tried); and the maps computed."""
     out: list[_Prefix] = []
-    computed = 0
+    maps = 0
+    todo = cells[:max_tries]
     i = 0
-    while len(out) < beam and i < len(level):
-        batch = level[i:i + beam - len(out)]
+    while len(out) < beam and i < len(todo):
+        batch = todo[i:i + beam - len(out)]
         i += len(batch)
-        computed += sum(1 for p in batch if p.m is None)
-        done = pool.map(lambda p: p if p.m is not None else
-                        _evaluate(scenario, lat, p.cells, p.times, solver), batch)
-        for p, q in zip(batch, done, strict=True):
-            p.m = q.m
-            if q.m is not None and q.m.defence.any():
-                out.append(p)
-    return out, computed
+        for got in pool.map(lambda c: _extend(scenario, lat, root, c, solver, limits), batch):
+            if isinstance(got, str):
+                rejected.append(got)
+                continue
+            maps += 1
+            if got.m.defence.any():
+                out.append(got)
+            else:
+                rejected.append(f"parry 1 {got.cells[0]}: nothing to parry after it")
+    return out, maps
 
 
-def _defence_pieces(m: MapResult, beam: int) -> list[Piece]:
-    pieces = [p for p in m.pieces if p.label == DEFENCE]
-    return sorted(pieces, key=lambda p: (-p.size, p.t_min))[:beam]
+def _piece_cells(m: MapResult, beam: int, per_piece: int = 3) -> list[list[Cell]]:
+    """The candidate parries of a map: for each of its ``beam`` largest defence pieces, the
+    piece's earliest cell and the next earliest defence cells around it (within two cells),
+    ``per_piece`` in all."""
+    pieces = sorted((p for p in m.pieces if p.label == DEFENCE),
+                    key=lambda p: (-p.size, p.t_min))[:beam]
+    d = np.argwhere(m.defence)
+    g = m.arrival[m.defence]
+    out = []
+    for p in pieces:
+        near = np.abs(d - np.asarray(p.cell)).max(axis=1) <= 2
+        order = np.argsort(g[near], kind="stable")
+        cells = [p.cell] + [(int(a), int(b), int(k)) for a, b, k in d[near][order]
+                            if (int(a), int(b), int(k)) != p.cell]
+        out.append(cells[:per_piece])
+    return out
+
+
+def _first_passing(scenario: Scenario, lat: Lattice, parent: _Prefix, cells: list[Cell],
+                   solver: str, limits: NDArray[np.float64] | None
+                   ) -> tuple[_Prefix | None, list[str]]:
+    """The parent extended by the first of ``cells`` whose parry executes."""
+    why = []
+    for c in cells:
+        got = _extend(scenario, lat, parent, c, solver, limits)
+        if not isinstance(got, str):
+            return got, why
+        why.append(got)
+    return None, why
 
 
 def _choose(scenario: Scenario, lat: Lattice, level: list[_Prefix],
             compound: NDArray[np.float64], feats: Fitness, motivation: Motivation,
-            solver: str, max_tries: int, limits: NDArray[np.float64] | None, m1: MapResult,
-            occ1: Occupancy) -> tuple[int, list[Leg], tuple[Cell, float, float] | None,
-                                      JointTrajectory | None, list[str]]:
-    """The best prefix whose chain passes leg by leg on the exact scene."""
-    span = scenario.horizon_s
-    rejected: list[str] = []
+            max_tries: int, limits: NDArray[np.float64] | None, rejected: list[str]
+            ) -> tuple[int, Leg | None, tuple[Cell, float, float] | None]:
+    """The best executed prefix with an attack that executes from its map."""
     order = [int(i) for i in np.argsort(-compound, kind="stable") if feats.n_attacks[i] > 0]
     if not order:
         rejected.append(f"{len(level)} chains evaluated, none with an attack in its last map"
                         if level else "no prefix of parries: the maps have no defence cells "
                         "to parry again (a renewed attack needs after_parry.renewal_s)")
     for i in order[:max_tries]:
-        prefix = level[i]
-        legs: list[Leg] = []
-        parries: list[float] = []
-        m, occ = m1, occ1
-        why = None
-        for k, cell in enumerate(prefix.cells):
-            if not m.defence[cell]:
-                why = f"parry {k + 1} {cell}: not a defence cell of its re-planned map"
-                break
-            leg = _leg(m, cell, scenario, lat, occ, DEFENCE, tuple(parries) or None, limits)
+        p = level[i]
+        for cell, g, leth in riposte_order(p.m, attack_lethality(p.m, p.occ), motivation
+                                           )[:max_tries]:
+            leg = _leg(p.m, cell, scenario, lat, p.occ, ATTACK, p.parries or None, limits)
             if isinstance(leg, str):
-                why = f"parry {k + 1} {leg}"
-                break
-            tp = leg.contact_time
-            assert tp is not None
-            parries.append(tp)
-            after = _touches_after(leg.trajectory, scenario, lat, tp, tuple(parries))
-            end_cell = lat.nearest(leg.trajectory.hand[-1], float(leg.trajectory.alpha[-1]))
-            if after is not None or end_cell != cell:
-                why = (f"parry {k + 1} {cell}: "
-                       + (after or f"the parry holds at {end_cell}, not at its cell"))
-                break
-            legs.append(leg)
-            t_end = leg.trajectory.t0 + float(leg.trajectory.times[-1])
-            occ = reaction_occupancy(scenario, lat, tuple(parries), span)
-            m = compute_map(lat, occ, scenario.speeds, cell, t0=t_end, horizon=t_end + span,
-                            solver=solver)
-        if why is not None:
-            rejected.append(why)
-            continue
-        for cell2, g2, leth in riposte_order(m, attack_lethality(m, occ), motivation
-                                             )[:max_tries]:
-            last = _leg(m, cell2, scenario, lat, occ, ATTACK, tuple(parries) or None, limits)
-            if isinstance(last, str):
-                rejected.append(f"attack after {prefix.cells}: {last}")
+                rejected.append(f"attack after {p.cells}: {leg}")
                 continue
-            hit = last.contact_time
-            assert hit is not None
-            joined = join([g.trajectory for g in legs + [last]], parries, hit)
-            return i, legs + [last], (cell2, g2, leth), joined, rejected
-        rejected.append(f"chain {prefix.cells}: no attack passes the verification")
-    return -1, [], None, None, rejected
+            return i, leg, (cell, g, leth)
+        rejected.append(f"chain {p.cells}: no attack passes the verification")
+    return -1, None, None
 
 
 def _from_parry_riposte(first: ParryRiposte, beam: int) -> ChainPlan:
