@@ -43,8 +43,9 @@ def main() -> None:
         devs: dict[str, list[float]] = {"measured lead": [], "no lead": []}
         for lead in [None, 0.0] * RUNS:
             name = "measured lead" if lead is None else "no lead"
-            c.base_move(-0.05)
-            time.sleep(1.0)
+            c.base_move(-0.05 - c.base().position_m)  # 5 cm behind the start
+            while c.base().moving:
+                time.sleep(0.05)
             rtt = command_latency(c)
             o = execute(c, s, plan.trajectory, footwork_lead_s=lead)
             f = o.footwork
