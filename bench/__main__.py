@@ -18,6 +18,7 @@ MODULES = [
     "bench.bench_dynamixel",
     "bench.bench_robot_mode",
     "bench.bench_gcm",
+    "bench.bench_strategy",
     "bench.bench_footwork",
 ]
 

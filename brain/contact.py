@@ -19,6 +19,8 @@ block).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -62,12 +64,17 @@ def segment_distance(p0: Array, p1: Array, q0: Array, q1: Array) -> Array:
     return np.where(segments_intersect(p0, p1, q0, q1), 0.0, d)
 
 
-def segment_rect_distance(p0: Array, p1: Array, rect: tuple[float, float, float, float]
-                          ) -> Array:
+def segment_rect_distance(p0: Array, p1: Array,
+                          rect: tuple[float, float, float, float] | Array) -> Array:
     """Distance from segments ``[p0, p1]`` to an axis-aligned rectangle
-    ``(x_lo, x_hi, y_lo, y_hi)`` (0 when the segment enters it)."""
-    x0, x1, y0, y1 = rect
-    corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+    ``(x_lo, x_hi, y_lo, y_hi)`` (0 when the segment enters it). ``rect`` may also be an array
+    ``(m, 4)`` of rectangles, one per leading row of ``p0``/``p1`` (``(m, ..., 2)``)."""
+    r = np.asarray(rect, dtype=np.float64)
+    x0, x1, y0, y1 = (r[..., i] for i in range(4))
+    if r.ndim > 1:  # one rectangle per row: broadcast over the other axes of the segments
+        extra = (1,) * (np.ndim(p0) - 2)
+        x0, x1, y0, y1 = (v.reshape(v.shape + extra) for v in (x0, x1, y0, y1))
+    corners = [np.stack([x, y], axis=-1) for x, y in ((x0, y0), (x1, y0), (x1, y1), (x0, y1))]
     edges = [segment_distance(p0, p1, corners[i], corners[(i + 1) % 4]) for i in range(4)]
     d = np.minimum.reduce(edges)
     inside = (p0[..., 0] >= x0) & (p0[..., 0] <= x1) & (p0[..., 1] >= y0) & (p0[..., 1] <= y1)
@@ -176,6 +183,74 @@ def classify(points: Array, scene: SceneState, tol: float | Array = 0.0
     for shape, opts in scene.obstacles:
         block |= (_object_distance(start, end, shape, opts) <= tol_p).any(-1)
     label = np.full(batch, FREE, dtype=np.uint8)
+    for flag, value in ((block, BLOCK), (attack, ATTACK), (defence, DEFENCE), (hit, HIT)):
+        label[flag] = value  # later assignments win: hit > defence > attack > block
+    return label, height
+
+
+def classify_series(points: Array, scenes: Sequence[SceneState], tol: float | Array = 0.0
+                    ) -> tuple[NDArray[np.uint8], Array]:
+    """:func:`classify` of limb ``i`` against ``scenes[i]``, for all i at once (a trajectory's
+    samples against the scene at each sample's time): the same geometry, vectorised.
+
+    Args:
+        points: ``(n, 4, 2)`` m, one limb per scene.
+        scenes: ``n`` scenes of one scenario (the same blade shape and obstacles throughout;
+            the blade may be out of P in some).
+        tol: as :func:`classify`: a scalar or ``(N_PIECES,)``.
+
+    Returns:
+        ``(label (n,) uint8, height (n,) float)`` as :func:`classify` gives them one by one.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    n = len(scenes)
+    if pts.shape != (n, 4, 2):
+        raise ValueError(f"points: expected ({n}, 4, 2) for {n} scenes, got {pts.shape}")
+    start, end = pieces(pts)
+    tip = pts[:, 3, :]
+    tol_p = np.broadcast_to(np.asarray(tol, dtype=np.float64), start.shape[:-1])
+    arm = slice(UPPER_ARM, FOIL_FIRST)
+    side = slice(FOIL_FIRST, TIP_ZONE)
+    foil = slice(FOIL_FIRST, N_PIECES)
+    hit = np.zeros(n, bool)
+    defence = np.zeros(n, bool)
+    attack = np.zeros(n, bool)
+    block = np.zeros(n, bool)
+    height = np.full(n, np.nan)
+    with_blade = [i for i, sc in enumerate(scenes) if sc.blade is not None]
+    if with_blade:
+        idx = np.asarray(with_blade)
+        blade = np.stack([np.asarray(scenes[i].blade, dtype=np.float64) for i in with_blade])
+        a, b = start[idx], end[idx]
+        if blade.shape[1] == 1:
+            d = point_segment_distance(blade[:, None, 0], a, b)
+        else:
+            d = segment_distance(a, b, blade[:, None, 0], blade[:, None, 1])
+        near = d <= tol_p[idx]
+        defence[idx] = near[:, foil].any(-1)
+        hit[idx] = near[:, arm].any(-1)
+    with_body = [i for i, sc in enumerate(scenes) if sc.body is not None]
+    if with_body:
+        idx = np.asarray(with_body)
+        body = np.array([scenes[i].body for i in with_body], dtype=np.float64)
+        near = segment_rect_distance(start[idx], end[idx], body) <= tol_p[idx]
+        attack[idx] = near[:, TIP_ZONE]
+        block[idx] = near[:, arm].any(-1) | near[:, side].any(-1)
+        y = np.clip(tip[idx, 1], body[:, 2], body[:, 3])
+        height[idx] = np.where(attack[idx], (y - body[:, 2]) / (body[:, 3] - body[:, 2]),
+                               np.nan)
+    for j, (shape, _) in enumerate(scenes[0].obstacles if n else []):
+        opts = np.stack([np.asarray(sc.obstacles[j][1], dtype=np.float64) for sc in scenes])
+        if shape == "point":
+            d = point_segment_distance(opts[:, None, 0], start, end)
+        elif shape == "segment":
+            d = segment_distance(start, end, opts[:, None, 0], opts[:, None, 1])
+        else:
+            lo, hi = opts.min(axis=1), opts.max(axis=1)
+            d = segment_rect_distance(start, end, np.stack([lo[:, 0], hi[:, 0], lo[:, 1],
+                                                            hi[:, 1]], axis=-1))
+        block |= (d <= tol_p).any(-1)
+    label = np.full(n, FREE, dtype=np.uint8)
     for flag, value in ((block, BLOCK), (attack, ATTACK), (defence, DEFENCE), (hit, HIT)):
         label[flag] = value  # later assignments win: hit > defence > attack > block
     return label, height

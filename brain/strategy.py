@@ -32,7 +32,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from brain.contact import classify, physical_tolerance
+from brain.contact import classify_series, physical_tolerance
 from brain.fitness import ATTRIBUTE_THRESHOLD, PRESETS, Fitness, Motivation, fitness
 from brain.gcm import MapResult, compute_map, scenario_start, start_cell_of
 from brain.handspace import occupancy
@@ -436,13 +436,16 @@ def _touches_after(traj: Trajectory, scenario: Scenario, lattice: Lattice, t_fro
     ``parry_time``, as the (possibly moving) shoulder sees it (None: nothing) — the rest of a
     parry, once the blade has been deflected."""
     pts = forward(lattice.limb, traj.joints).points()
-    for i, t in enumerate(traj.t0 + traj.times):
-        if t <= t_from:
-            continue
-        label, _ = classify(pts[i], scene_relative_to_shoulder(scenario, float(t), parry_time),
-                            physical_tolerance())
-        if int(label) != FREE:
-            return f"{LABEL_NAMES[int(label)]} contact at {t:.3f} s after the parry"
+    times = traj.t0 + traj.times
+    later = np.flatnonzero(times > t_from)
+    if later.size == 0:
+        return None
+    scenes = [scene_relative_to_shoulder(scenario, float(times[i]), parry_time) for i in later]
+    labels, _ = classify_series(pts[later], scenes, physical_tolerance())
+    touched = np.flatnonzero(labels != FREE)
+    if touched.size:
+        i = int(touched[0])
+        return f"{LABEL_NAMES[int(labels[i])]} contact at {times[later[i]]:.3f} s after the parry"
     return None
 
 

@@ -15,7 +15,8 @@
 
 :func:`verify` then replays the limb every millisecond against the scene
 (``protocol.scenario.scene_relative_to_shoulder`` — the script's scene as the shoulder sees it,
-which with footwork moves — and ``brain.contact.classify`` with no tolerance): no contact may
+which with footwork moves — and ``brain.contact.classify_series``, :func:`brain.contact.classify`
+vectorised over the samples, with no tolerance): no contact may
 come before the intended one, and every joint must stay within its limits.
 """
 
@@ -26,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from brain.contact import classify
+from brain.contact import classify_series
 from brain.gcm import MapResult, SpeedsLike
 from brain.gcm.fast import occupied_label
 from brain.lattice import FREE, LABEL_NAMES, OUTSIDE, Occupancy
@@ -35,6 +36,8 @@ from protocol.scenario import Parries, Scenario, scene_relative_to_shoulder
 
 SAMPLE_DT = 0.001
 """Sampling step of trajectories and of their verification, s."""
+VERIFY_CHUNK = 128
+"""Samples classified at once by :func:`verify` (it stops at the chunk of the first contact)."""
 
 
 @dataclass(frozen=True)
@@ -288,12 +291,17 @@ def verify(trajectory: Trajectory, scenario: Scenario, limb: object = None, *,
     pts = forward(lb, trajectory.joints).points()
     first_t: float | None = None
     first_l: int | None = None
-    for i, t in enumerate(trajectory.times):
+    times = trajectory.times
+    for lo in range(0, len(times), VERIFY_CHUNK):
+        hi = min(lo + VERIFY_CHUNK, len(times))
         # the limb is the shoulder's: the scene as the shoulder sees it (the footwork's)
-        scene = scene_relative_to_shoulder(scenario, trajectory.t0 + float(t), parry_time)
-        lab, _ = classify(pts[i], scene, tol)
-        if int(lab) != FREE:
-            first_t, first_l = float(t), int(lab)
+        scenes = [scene_relative_to_shoulder(scenario, trajectory.t0 + float(t), parry_time)
+                  for t in times[lo:hi]]
+        labels, _ = classify_series(pts[lo:hi], scenes, tol)
+        hits = np.flatnonzero(labels != FREE)
+        if hits.size:
+            i = lo + int(hits[0])
+            first_t, first_l = float(times[i]), int(labels[hits[0]])
             break
     made = first_l is not None and first_l == want
     reason = ""

@@ -8,6 +8,8 @@ import pytest
 from brain.contact import (
     classify,
     classify_hulls,
+    classify_series,
+    physical_tolerance,
     pieces,
     segment_distance,
     segment_rect_distance,
@@ -98,3 +100,34 @@ def test_hull_classes_agree_with_the_exact_distances() -> None:
         grown = classify_hulls(corners, axes, tip, sc)[0] != FREE
         assert not ((classify(pts, sc, tol=0.02)[0] != FREE) & ~grown).any()
         assert not (grown & (classify(pts, sc, tol=0.02 * np.sqrt(2) + 1e-12)[0] == FREE)).any()
+
+
+@pytest.mark.parametrize("blade", [None, "point", "segment"])
+def test_a_series_of_scenes_is_classified_as_one_by_one(blade: str | None) -> None:
+    rng = np.random.default_rng(7)
+    n = 200
+    # limbs all over the workspace, against objects that move from sample to sample
+    q = np.stack([rng.uniform(-2.5, 1.0, n), rng.uniform(0.0, 2.6, n),
+                  rng.uniform(-1.5, 1.5, n)], axis=-1)
+    pts = forward(Limb(0.15, 0.15, 0.45), q).points()
+    scenes = []
+    for i in range(n):
+        shift = rng.uniform(-0.3, 0.3, 2)
+        pts_b = None  # in some scenes the blade is out of the plane
+        if blade == "point" and i % 7:
+            pts_b = np.array([[0.3, 0.2]]) + shift
+        elif blade == "segment" and i % 7:
+            pts_b = np.array([[0.45, 0.1], [0.2, 0.35]]) + shift
+        scenes.append(SceneState(
+            t=0.0, body=(0.5 + shift[0], 0.74 + shift[0], -1.4, 0.35) if i % 3 else None,
+            blade=pts_b,
+            obstacles=[("point", np.array([[0.1, 0.3]]) + shift),
+                       ("segment", np.array([[0.0, -0.3], [0.3, -0.25]]) - shift),
+                       ("rect", np.array([[0.2, 0.4], [0.3, 0.5]]) + shift)]))
+    for tol in (0.0, physical_tolerance()):
+        labels, heights = classify_series(pts, scenes, tol)
+        for i in range(n):
+            lab, h = classify(pts[i], scenes[i], tol)
+            assert labels[i] == lab, (i, tol)
+            np.testing.assert_equal(heights[i], h)
+        assert len(set(labels.tolist())) >= 3  # the case exercises several classes

@@ -1,0 +1,81 @@
+"""Benchmark of the strategies (`make bench`).
+
+1. The full two-step parry–riposte on ``config/scenarios/parry-riposte.yaml`` at r = K = 32,
+   every cell of D1, on all cores and, as the baseline, on one thread: |D1|, time per
+   second-order map, the time of each stage and in all, the speed-up of the threads, and the
+   ratio to the target of 1 s in all.
+2. A chain of three motifs by beam search on ``config/scenarios/renewed-attack.yaml`` (the
+   opponent attacks again after each parry), on a sample of D1: its stages and maps.
+
+Each plan runs once, warm (a small plan first compiles the kernels). ``BENCH_STRATEGY_SAMPLE``
+evaluates only that many cells of D1 in part 1 (default: all of them).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+from brain.chains import beam_chains
+from brain.lattice import Lattice
+from brain.strategy import parry_riposte
+from protocol.scenario import load_scenario
+
+LIMITS = (6.0, 6.0, 8.0)  # config/virtual.toml
+TARGET_S = 1.0
+
+
+def _stages(timings: dict[str, float]) -> str:
+    keys = ("first_occupancy_s", "first_map_s", "reaction_occupancy_s", "second_maps_s",
+            "choice_s")
+    return ", ".join(f"{k.removesuffix('_s')} {timings[k]:.2f} s" for k in keys if k in timings)
+
+
+def main() -> None:
+    scenario = load_scenario("config/scenarios/parry-riposte.yaml")
+    sample_env = os.environ.get("BENCH_STRATEGY_SAMPLE")
+    sample = int(sample_env) if sample_env else None
+    # compile (or load from the cache) every kernel on a small lattice first
+    parry_riposte(scenario, lattice=Lattice(scenario.limb_model(), 8, 8), sample=4)
+    cores = os.cpu_count() or 1
+    runs = {}
+    for workers in (1, cores) if cores > 1 else (1,):
+        t = time.perf_counter()
+        res = parry_riposte(scenario, workers=workers, sample=sample,
+                            joint_speed_limits=LIMITS)
+        wall = time.perf_counter() - t
+        runs[workers] = (res, wall)
+        print(f"parry-riposte r = K = 32, {workers} thread(s): |D1| = {len(res.d1)}, "
+              f"{res.timings['per_second_map_s'] * 1e3:.1f} ms per second-order map "
+              f"(wall / maps), {res.reaction_occupancies} reaction occupancies; "
+              f"total {wall:.2f} s ({_stages(res.timings)})")
+    one = runs[1][1]
+    best_workers = max(runs)
+    total = runs[best_workers][1]
+    if best_workers > 1:
+        maps_1 = runs[1][0].timings["second_maps_s"]
+        maps_n = runs[best_workers][0].timings["second_maps_s"]
+        print(f"threads: {best_workers} are {one / total:.2f}x one thread in all, "
+              f"{maps_1 / maps_n:.2f}x on the second-order maps")
+    print(f"target: {TARGET_S:.0f} s in all; measured {total:.2f} s = {total / TARGET_S:.1f}x the "
+          "target" + (" (met)" if total <= TARGET_S else " (not met)"))
+    chosen = runs[best_workers][0]
+    print(f"chosen: parry {tuple(int(v) for v in chosen.d1[chosen.best])} "
+          if chosen.best >= 0 else "chosen: none", end="")
+    print(f"F = {chosen.compound[chosen.best]:.3f}" if chosen.best >= 0 else "")
+
+    renewed = load_scenario("config/scenarios/renewed-attack.yaml")
+    t = time.perf_counter()
+    plan = beam_chains(renewed, 3, beam=2, sample=24, joint_speed_limits=LIMITS)
+    wall = time.perf_counter() - t
+    d1 = plan.first
+    assert d1 is not None
+    print(f"renewed-attack, 3 motifs, beam 2, 24 cells of D1: {wall:.2f} s in all "
+          f"(D1 {d1.timings['total_s']:.2f} s: {_stages(d1.timings)}; beam "
+          f"{plan.timings['beam_s']:.2f} s, {plan.maps} re-planned maps; choice "
+          f"{plan.timings['choice_s']:.2f} s); {len(plan.prefixes)} chains, "
+          + (f"chosen F = {plan.compound[plan.best]:.3f}" if plan.best >= 0 else "none chosen"))
+
+
+if __name__ == "__main__":
+    main()
