@@ -34,7 +34,15 @@ from numpy.typing import NDArray
 
 from brain.contact import classify_series, physical_tolerance
 from brain.fitness import ATTRIBUTE_THRESHOLD, PRESETS, Fitness, Motivation, fitness
-from brain.gcm import MapResult, compute_map, scenario_start, start_cell_of
+from brain.gcm import (
+    MapResult,
+    SpeedsLike,
+    compute_map,
+    fast,
+    scenario_start,
+    spacing,
+    start_cell_of,
+)
 from brain.handspace import occupancy
 from brain.lattice import ATTACK, DEFENCE, FREE, LABEL_NAMES, Lattice, Occupancy
 from brain.trajectory import Trajectory, Verification, extract, verify
@@ -69,6 +77,30 @@ def attack_lethality(m: MapResult, occ: Occupancy) -> NDArray[np.float64]:
     values = _interval_values(occ.offsets, occ.t_start, occ.t_end, occ.lethality,
                               flat.astype(np.int64), times)
     return np.nan_to_num(values, nan=0.0)
+
+
+def second_map_features(lat: Lattice, occ: Occupancy, speeds: SpeedsLike, cell: Cell,
+                        t0: float, horizon: float, solver: str = "fast"
+                        ) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
+    """What eqs 22–24 need of a second-order map: ``(G over A (s since t0), L over A, |D|)``,
+    A in the order of ``np.flatnonzero``. With the fast solver the march is run alone (no
+    pieces, no map object): the same numbers as :func:`brain.gcm.compute_map` gives."""
+    if solver != "fast":
+        m = compute_map(lat, occ, speeds, cell, t0=t0, horizon=horizon, solver=solver)
+        g = m.arrival.ravel()[np.flatnonzero(m.attack.ravel())].astype(np.float64)
+        return g, attack_lethality(m, occ), int(m.defence.sum())
+    h_hand, h_alpha = spacing(lat, speeds)
+    g, lab, _ = fast.march(lat.feasible, h_hand, h_alpha, cell, t0=t0, t_max=horizon - t0,
+                           occupancy=(occ.offsets, occ.t_start, occ.t_end, occ.label))
+    g, lab = g.ravel(), lab.ravel()
+    reached = np.isfinite(g)
+    flat = np.flatnonzero((lab == ATTACK) & reached)
+    n_defences = int(np.count_nonzero((lab == DEFENCE) & reached))
+    if occ.lethality.size == 0 or flat.size == 0:
+        return g[flat], np.zeros(len(flat)), n_defences
+    values = _interval_values(occ.offsets, occ.t_start, occ.t_end, occ.lethality,
+                              flat.astype(np.int64), t0 + g[flat])
+    return g[flat], np.nan_to_num(values, nan=0.0), n_defences
 
 
 def shifted(occ: Occupancy, dt: float) -> Occupancy:
@@ -517,10 +549,8 @@ def parry_riposte(
     def second(i: int) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
         cell = (int(d1[i, 0]), int(d1[i, 1]), int(d1[i, 2]))
         occ, tp = reactions.at(float(t1[i]))
-        m2 = compute_map(lat, occ, scenario.speeds, cell, t0=float(t1[i]),
-                         horizon=float(t1[i]) + span, solver=solver)
-        g = m2.arrival.ravel()[np.flatnonzero(m2.attack.ravel())].astype(np.float64)
-        return g, attack_lethality(m2, occ), int(m2.defence.sum())
+        return second_map_features(lat, occ, scenario.speeds, cell, float(t1[i]),
+                                   float(t1[i]) + span, solver)
 
     t = time.perf_counter()
     n = len(d1)

@@ -10,17 +10,19 @@ import pytest
 
 from brain.contact import classify, physical_tolerance
 from brain.fitness import PRESETS, Motivation
-from brain.gcm import MapResult
+from brain.gcm import MapResult, compute_map
 from brain.handspace import occupancy
 from brain.lattice import ATTACK, DEFENCE, FREE, Lattice
 from brain.strategy import (
     ParryRiposte,
     ReactionOccupancies,
+    attack_lethality,
     features_at_maximum,
     joint_speeds,
     parry_riposte,
     rechoose,
     riposte_order,
+    second_map_features,
     shift_invariant_from,
     shifted,
 )
@@ -128,3 +130,21 @@ def test_riposte_order_by_hand() -> None:
     # both: 1 − G/0.4 + L = 0.95, 1.4, 1.0
     assert [c for c, _, _ in riposte_order(m, leth, Motivation(1, 1, 0))] == [
         cells[1], cells[2], cells[0]]
+
+
+def test_second_map_features_are_those_of_the_whole_map(scenario: Scenario) -> None:
+    lat = Lattice(scenario.limb_model(), 16, 16)
+    occ1 = occupancy(scenario, lat)
+    m1 = compute_map(lat, occ1, scenario.speeds, (25, 12, 9))
+    d1 = np.argwhere(m1.defence)
+    assert len(d1) > 3
+    for cell in d1[:: max(1, len(d1) // 4)]:
+        c = (int(cell[0]), int(cell[1]), int(cell[2]))
+        tp = float(m1.arrival[c])
+        occ = occupancy(scenario, lat, parry_time=tp, t_from=tp + 1e-6, horizon=tp + 2.0)
+        m2 = compute_map(lat, occ, scenario.speeds, c, t0=tp, horizon=tp + 2.0)
+        g, leth, n_d = second_map_features(lat, occ, scenario.speeds, c, tp, tp + 2.0)
+        np.testing.assert_array_equal(g, m2.arrival[m2.attack])
+        np.testing.assert_array_equal(leth, attack_lethality(m2, occ))
+        assert n_d == int(m2.defence.sum())
+        assert len(g) > 0
