@@ -32,12 +32,14 @@ def test_two_parries_then_the_riposte_happen_on_the_avatar(tmp_path: Path) -> No
         assert brain.returncode == 0, brain.stdout + brain.stderr
         assert "the planned 2 parries and riposte happened in the simulation" in brain.stdout
         scene = httpx.get(url + "/v1/scene", timeout=5).json()
-        assert len(scene["parry_times_s"]) == 2
-        p1, p2 = scene["parry_times_s"]
+        # the opponent goes on attacking after the riposte, and its blade may come onto the
+        # foil at rest: any parry after the hit is not the plan's
+        p1, p2 = scene["parry_times_s"][:2]
         assert p2 - p1 >= 0.5  # the renewed attack comes 0.5 s after the first parry
         events = httpx.get(url + "/v1/events", timeout=5).json()
         hit = next(e for e in events if e["kind"] == "attack")
         assert hit["t_s"] > p2 and hit["object"] == "body"
+        assert all(t > hit["t_s"] for t in scene["parry_times_s"][2:])
         assert not [e for e in events if e["kind"] == "hit" and e["seq"] < hit["seq"]]
         outcome = json.loads((tmp_path / "outcome.json").read_text())["outcome"]
         assert outcome["ok"] is True and len(outcome["parries"]) == 2
