@@ -155,9 +155,10 @@ def line_of_sight(medium: NDArray[np.bool_], a0: int, b0: int, k0: int, a1: int,
 @njit(**NJIT)
 def _bucket_push(head: NDArray[np.int32], tail: NDArray[np.int32], nxt: NDArray[np.int32],
                  ncell: NDArray[np.int32], bucket_of: NDArray[np.int32], used: int,
-                 cell: int, bucket: int, nb_ring: int) -> int:
-    """Append ``cell`` to bucket ``bucket`` (FIFO) of the ring; returns the entries used."""
-    slot = bucket % nb_ring
+                 cell: int, bucket: int, ring_mask: int) -> int:
+    """Append ``cell`` to bucket ``bucket`` (FIFO) of the ring (``ring_mask + 1`` buckets, a
+    power of two); returns the entries used."""
+    slot = bucket & ring_mask
     ncell[used] = cell
     nxt[used] = -1
     if tail[slot] < 0:
@@ -195,7 +196,12 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
     w_hand = 1.0 / (h_hand * h_hand)
     w_alpha = 1.0 / (h_alpha * h_alpha)
     delta = BUCKET_FRACTION / np.sqrt(2.0 * w_hand + w_alpha)
-    nb_ring = int(np.ceil(max(h_hand, h_alpha, ball) / delta)) + 3
+    # a power of two, so that a bucket's slot is a mask: the modulo (a 64-bit division per push
+    # and per pop) cost ~20 % of the march
+    nb_ring = 1
+    while nb_ring < int(np.ceil(max(h_hand, h_alpha, ball) / delta)) + 3:
+        nb_ring *= 2
+    ring_mask = nb_ring - 1
     head = np.full(nb_ring, -1, np.int32)
     tail = np.full(nb_ring, -1, np.int32)
     pool = 7 * size_all + 16
@@ -206,7 +212,7 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
         return 0
     g[start] = 0.0
     state[start] = _FIXED
-    used = _bucket_push(head, tail, nxt, ncell, bucket_of, 0, start, 0, nb_ring)
+    used = _bucket_push(head, tail, nxt, ncell, bucket_of, 0, start, 0, ring_mask)
     # the source ball: exact metric distances where the straight line from λ0 is free
     ra = int(np.ceil(ball / h_hand))
     rk = int(np.ceil(ball / h_alpha))
@@ -233,12 +239,12 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
                     g[c] = d
                     state[c] = _FIXED
                     used = _bucket_push(head, tail, nxt, ncell, bucket_of, used, c,
-                                        int(d / delta), nb_ring)
+                                        int(d / delta), ring_mask)
     pending = used
     accepted = 0
     current = 0
     while pending > 0:
-        slot = current % nb_ring
+        slot = current & ring_mask
         e = head[slot]
         if e < 0:
             current += 1
@@ -287,7 +293,7 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
                 bk = max(int(t / delta), current)
                 if bk != bucket_of[nb]:
                     used = _bucket_push(head, tail, nxt, ncell, bucket_of, used, nb, bk,
-                                        nb_ring)
+                                        ring_mask)
                     pending += 1
     # cells still queued (beyond t_max) are unreached
     for c in range(size_all):
