@@ -292,8 +292,18 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
                 state[nb] = _TRIAL
                 bk = max(int(t / delta), current)
                 if bk != bucket_of[nb]:
-                    used = _bucket_push(head, tail, nxt, ncell, bucket_of, used, nb, bk,
-                                        ring_mask)
+                    # _bucket_push, written out: called here, numba increfs and decrefs its
+                    # four arrays (atomic operations) at every push
+                    slot = bk & ring_mask
+                    ncell[used] = nb
+                    nxt[used] = -1
+                    if tail[slot] < 0:
+                        head[slot] = used
+                    else:
+                        nxt[tail[slot]] = used
+                    tail[slot] = used
+                    bucket_of[nb] = bk
+                    used += 1
                     pending += 1
     # cells still queued (beyond t_max) are unreached
     for c in range(size_all):
