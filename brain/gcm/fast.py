@@ -63,7 +63,7 @@ def occupied_label(offsets: NDArray[np.int64], t_start: NDArray[np.float64],
     return 0
 
 
-@njit(**NJIT)
+@njit(inline="always", **NJIT)
 def _update(gf: NDArray[np.float64], c: int, sa: int, sb: int, h_hand: float,
             h_alpha: float, w_hand: float, w_alpha: float) -> float:
     """First-order upwind (fast-marching) value of padded flat cell c: the largest root of
