@@ -262,8 +262,18 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
         bucket_of[c] = -1
         accepted += 1
         # λ0 itself is the subject's configuration at t0: the source, never an effective object
-        lab = 0 if c == start else occupied_label(offsets, t_start, t_end, label,
-                                                  cell_index[c], t0 + key)
+        lab = 0
+        if c != start:
+            # occupied_label, written out: as a call (the four arrays' 28 fields) it cost
+            # ~15 % of the march
+            t_scene = t0 + key
+            ci = cell_index[c]
+            for m in range(offsets[ci], offsets[ci + 1]):
+                if t_start[m] > t_scene:
+                    break
+                if t_scene <= t_end[m]:
+                    lab = label[m]
+                    break
         if lab != 0:
             state[c] = _FROZEN
             out_label[c] = lab
