@@ -146,9 +146,16 @@ def line_of_sight(medium: NDArray[np.bool_], a0: int, b0: int, k0: int, a1: int,
             tm2 += td2
         if not medium[cur0, cur1, cur2]:
             return False
+        # occupied_label, written out (a call per step cost half of the source ball)
         c = (cur0 * n1 + cur1) * nk + cur2
-        if occupied_label(offsets, t_start, t_end, label, c, t0 + min(f, 1.0) * dist) != 0:
-            return False
+        t = t0 + min(f, 1.0) * dist
+        for m in range(offsets[c], offsets[c + 1]):
+            if t_start[m] > t:
+                break
+            if t <= t_end[m]:
+                if label[m] != 0:
+                    return False
+                break
     return True
 
 
