@@ -26,6 +26,9 @@ loop), and :func:`march` (validated, typed).
 
 from __future__ import annotations
 
+import threading
+from dataclasses import dataclass
+
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
@@ -183,14 +186,19 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
                   h_hand: float, h_alpha: float, start: int, t0: float, t_max: float,
                   ball: float, offsets: NDArray[np.int64], t_start: NDArray[np.float64],
                   t_end: NDArray[np.float64], label: NDArray[np.uint8],
-                  g: NDArray[np.float64], out_label: NDArray[np.uint8]) -> int:
-    """Group marching from padded flat cell ``start`` over the padded lattice.
+                  g: NDArray[np.float64], gf: NDArray[np.float64], bucket_of: NDArray[np.int32],
+                  nxt: NDArray[np.int32], ncell: NDArray[np.int32],
+                  g_out: NDArray[np.float64], label_out: NDArray[np.uint8]) -> int:
+    """Group marching from padded flat cell ``start`` (a cell of the medium) over the padded
+    lattice.
 
-    ``medium`` is the unpadded ``(n, n, K)`` medium (for the source ball's line of sight);
-    ``state`` holds _FAR for cells of the medium and _OUT elsewhere (the one-cell border
-    included); ``cell_index`` maps a padded cell to its flat index in the unpadded lattice (for
-    the occupancy). Fills ``g`` (s since t0; +inf unreached) and ``out_label`` (the occupancy
-    label of effective objects; untouched elsewhere). Returns the number of accepted cells.
+    ``medium`` is the unpadded ``(n, n, K)`` medium; ``cell_index`` maps a padded cell to its
+    flat index in the unpadded lattice (for the occupancy). ``state``, ``g``, ``gf`` and
+    ``bucket_of`` (padded size) and the entry pool ``nxt``, ``ncell`` (7 entries a padded cell)
+    are work arrays of any content, reset here: :func:`march` keeps them from one march to the
+    next (see :func:`_work`). Fills the unpadded ``g_out`` (s since t0; +inf unreached) and
+    ``label_out`` (0 free, the occupancy label of effective objects, 255 outside). Returns the
+    number of accepted cells.
 
     Trial cells sit in buckets of width δ = BUCKET_FRACTION/sqrt(Σ_axes 1/h²), a fraction of the
     smallest increment of an upwind update (after Kim's group marching): a bucket is accepted in
@@ -198,8 +206,20 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
     The buckets form a ring (every trial key lies within max(h) of the current bucket),
     each a FIFO linked list; a cell is re-queued only when its value drops to another bucket.
     """
+    n0, n1, nk = medium.shape
+    pn1 = sa // sb
+    # state: _FAR for cells of the medium, _OUT elsewhere (the one-cell border included)
+    state[:] = _OUT
+    for a in range(n0):
+        for b in range(n1):
+            row = ((a + 1) * pn1 + b + 1) * sb + 1
+            for k in range(nk):
+                if medium[a, b, k]:
+                    state[row + k] = _FAR
+    g[:] = np.inf
+    gf[:] = np.inf  # G of accepted free cells, +inf elsewhere
+    bucket_of[:] = -1
     size_all = state.size
-    gf = np.full(size_all, np.inf)  # G of accepted free cells, +inf elsewhere
     w_hand = 1.0 / (h_hand * h_hand)
     w_alpha = 1.0 / (h_alpha * h_alpha)
     delta = BUCKET_FRACTION / np.sqrt(2.0 * w_hand + w_alpha)
@@ -211,12 +231,6 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
     ring_mask = nb_ring - 1
     head = np.full(nb_ring, -1, np.int32)
     tail = np.full(nb_ring, -1, np.int32)
-    pool = 7 * size_all + 16
-    nxt = np.empty(pool, np.int32)
-    ncell = np.empty(pool, np.int32)
-    bucket_of = np.full(size_all, -1, np.int32)
-    if state[start] == _OUT:
-        return 0
     g[start] = 0.0
     state[start] = _FIXED
     used = _bucket_push(head, tail, nxt, ncell, bucket_of, 0, start, 0, ring_mask)
@@ -224,7 +238,6 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
     ra = int(np.ceil(ball / h_hand))
     rk = int(np.ceil(ball / h_alpha))
     pn0 = size_all // sa
-    pn1 = sa // sb
     a0 = start // sa
     b0 = (start // sb) % pn1
     k0 = start % sb
@@ -283,7 +296,7 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
                     break
         if lab != 0:
             state[c] = _FROZEN
-            out_label[c] = lab
+            label_out[ci] = lab
             continue
         state[c] = _FREE
         gf[c] = key
@@ -322,10 +335,19 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
                     bucket_of[nb] = bk
                     used += 1
                     pending += 1
-    # cells still queued (beyond t_max) are unreached
-    for c in range(size_all):
-        if state[c] == _TRIAL or state[c] == _FIXED:
-            g[c] = np.inf
+    # the unpadded results; cells still queued (beyond t_max) are unreached
+    u = 0
+    for a in range(n0):
+        for b in range(n1):
+            row = ((a + 1) * pn1 + b + 1) * sb + 1
+            for k in range(nk):
+                s = state[row + k]
+                g_out[u] = g[row + k] if s == _FREE or s == _FROZEN else np.inf
+                if s == _OUT:
+                    label_out[u] = 255
+                elif s != _FROZEN:
+                    label_out[u] = 0
+                u += 1
     return accepted
 
 
@@ -370,21 +392,57 @@ def march(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
         raise ValueError(f"occupancy: {len(offsets) - 1} cells, the lattice has {med.size}")
     if ball is None:
         ball = DEFAULT_BALL * max(h_hand, h_alpha)
-    # pad by one outside cell on every side: the kernel then needs no bounds tests
-    pn0, pn, pk = n0 + 2, n + 2, nk + 2
-    state = np.full((pn0, pn, pk), _OUT, np.uint8)
-    state[1:-1, 1:-1, 1:-1][med] = _FAR
-    cell_index = np.zeros((pn0, pn, pk), np.int32)
-    cell_index[1:-1, 1:-1, 1:-1] = np.arange(med.size, dtype=np.int32).reshape(med.shape)
-    g = np.full((pn0, pn, pk), np.inf)
-    out = np.zeros((pn0, pn, pk), np.uint8)
-    accepted = _march_kernel(med, state.ravel(), cell_index.ravel(), pn * pk, pk, float(h_hand),
+    if not med[a, b, k]:
+        out = np.zeros(med.shape, np.uint8)
+        out[~med] = 255
+        return np.full(med.shape, np.inf), out, 0
+    g = np.empty(med.shape)
+    out = np.empty(med.shape, np.uint8)
+    # padded by one outside cell on every side: the kernel then needs no bounds tests
+    pn, pk = n + 2, nk + 2
+    w = _work((n0 + 2, pn, pk))
+    accepted = _march_kernel(med, w.state, w.cell_index, pn * pk, pk, float(h_hand),
                              float(h_alpha), ((a + 1) * pn + b + 1) * pk + k + 1, float(t0),
                              float(t_max), float(ball), np.ascontiguousarray(offsets, np.int64),
                              np.ascontiguousarray(ts, np.float64),
                              np.ascontiguousarray(te, np.float64),
-                             np.ascontiguousarray(lab, np.uint8), g.ravel(), out.ravel())
-    g = g[1:-1, 1:-1, 1:-1].copy()
-    out = out[1:-1, 1:-1, 1:-1].copy()
-    out[~med] = 255
+                             np.ascontiguousarray(lab, np.uint8), w.g, w.gf, w.bucket_of, w.nxt,
+                             w.ncell, g.ravel(), out.ravel())
     return g, out, int(accepted)
+
+
+@dataclass
+class _Work:
+    """One thread's work arrays for marches on one padded shape (flat)."""
+
+    shape: tuple[int, int, int]
+    state: NDArray[np.uint8]
+    cell_index: NDArray[np.int32]
+    g: NDArray[np.float64]
+    gf: NDArray[np.float64]
+    bucket_of: NDArray[np.int32]
+    nxt: NDArray[np.int32]
+    ncell: NDArray[np.int32]
+
+
+_thread = threading.local()
+
+
+def _work(padded: tuple[int, int, int]) -> _Work:
+    """This thread's work arrays for the padded shape, kept from its previous march.
+
+    Allocated afresh, the ~10 MB of them (the entry pool, seven entries a cell, is most of it)
+    came back from the allocator as new pages at every map, and the page faults took ~1 ms of a
+    ~6 ms map. One set a thread (maps run on a thread pool; a march runs to its end on its own
+    thread) for the last shape it marched on."""
+    w: _Work | None = getattr(_thread, "work", None)
+    if w is None or w.shape != padded:
+        size = padded[0] * padded[1] * padded[2]
+        cell_index = np.zeros(padded, np.int32)
+        n0, n, nk = padded[0] - 2, padded[1] - 2, padded[2] - 2
+        cell_index[1:-1, 1:-1, 1:-1] = np.arange(n0 * n * nk, dtype=np.int32).reshape(n0, n, nk)
+        w = _Work(padded, np.empty(size, np.uint8), cell_index.ravel(), np.empty(size),
+                  np.empty(size), np.empty(size, np.int32), np.empty(7 * size + 16, np.int32),
+                  np.empty(7 * size + 16, np.int32))
+        _thread.work = w
+    return w
