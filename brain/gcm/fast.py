@@ -229,6 +229,7 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
     while nb_ring < int(np.ceil(max(h_hand, h_alpha, ball) / delta)) + 3:
         nb_ring *= 2
     ring_mask = nb_ring - 1
+    steps = (-sa, sa, -sb, sb, -1, 1)  # the six neighbours' offsets
     head = np.full(nb_ring, -1, np.int32)
     tail = np.full(nb_ring, -1, np.int32)
     g[start] = 0.0
@@ -300,19 +301,8 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
             continue
         state[c] = _FREE
         gf[c] = key
-        for d in range(6):
-            if d == 0:
-                nb = c - sa
-            elif d == 1:
-                nb = c + sa
-            elif d == 2:
-                nb = c - sb
-            elif d == 3:
-                nb = c + sb
-            elif d == 4:
-                nb = c - 1
-            else:
-                nb = c + 1
+        for step in steps:
+            nb = c + step
             s = state[nb]
             if s != _FAR and s != _TRIAL:
                 continue
