@@ -225,8 +225,9 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
     delta = BUCKET_FRACTION / np.sqrt(2.0 * w_hand + w_alpha)
     # a power of two, so that a bucket's slot is a mask: the modulo (a 64-bit division per push
     # and per pop) cost ~20 % of the march
+    nb_needed = int(np.ceil(max(h_hand, h_alpha, ball) / delta)) + 3
     nb_ring = 1
-    while nb_ring < int(np.ceil(max(h_hand, h_alpha, ball) / delta)) + 3:
+    while nb_ring < nb_needed:
         nb_ring *= 2
     ring_mask = nb_ring - 1
     steps = (-sa, sa, -sb, sb, -1, 1)  # the six neighbours' offsets
@@ -421,9 +422,9 @@ _thread = threading.local()
 def _work(padded: tuple[int, int, int]) -> _Work:
     """This thread's work arrays for the padded shape, kept from its previous march.
 
-    Allocated afresh, the ~10 MB of them (the entry pool, seven entries a cell, is most of it)
-    came back from the allocator as new pages at every map, and the page faults took ~1 ms of a
-    ~6 ms map. One set a thread (maps run on a thread pool; a march runs to its end on its own
+    Allocated afresh, the ~10 MB of them at r = K = 32 (the entry pool, seven entries a cell, is
+    most of it) came back from the allocator as new pages at every map: with the padding and
+    unpadding copies in NumPy, ~0.6 ms of a ~6 ms map. One set a thread (maps run on a thread pool; a march runs to its end on its own
     thread) for the last shape it marched on."""
     w: _Work | None = getattr(_thread, "work", None)
     if w is None or w.shape != padded:
