@@ -424,8 +424,8 @@ def _work(padded: tuple[int, int, int]) -> _Work:
 
     Allocated afresh, the ~10 MB of them at r = K = 32 (the entry pool, seven entries a cell, is
     most of it) came back from the allocator as new pages at every map: with the padding and
-    unpadding copies in NumPy, ~0.6 ms of a ~6 ms map. One set a thread (maps run on a thread pool; a march runs to its end on its own
-    thread) for the last shape it marched on."""
+    unpadding copies in NumPy, ~0.6 ms of a ~6 ms map. One set a thread (maps run on a thread
+    pool; a march runs to its end on its own thread), for the last shape it marched on."""
     w: _Work | None = getattr(_thread, "work", None)
     if w is None or w.shape != padded:
         size = padded[0] * padded[1] * padded[2]
