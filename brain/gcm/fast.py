@@ -26,6 +26,9 @@ loop), and :func:`march` (validated, typed).
 
 from __future__ import annotations
 
+import threading
+from dataclasses import dataclass
+
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
@@ -63,7 +66,7 @@ def occupied_label(offsets: NDArray[np.int64], t_start: NDArray[np.float64],
     return 0
 
 
-@njit(**NJIT)
+@njit(inline="always", **NJIT)
 def _update(gf: NDArray[np.float64], c: int, sa: int, sb: int, h_hand: float,
             h_alpha: float, w_hand: float, w_alpha: float) -> float:
     """First-order upwind (fast-marching) value of padded flat cell c: the largest root of
@@ -146,18 +149,26 @@ def line_of_sight(medium: NDArray[np.bool_], a0: int, b0: int, k0: int, a1: int,
             tm2 += td2
         if not medium[cur0, cur1, cur2]:
             return False
+        # occupied_label, written out (a call per step cost half of the source ball)
         c = (cur0 * n1 + cur1) * nk + cur2
-        if occupied_label(offsets, t_start, t_end, label, c, t0 + min(f, 1.0) * dist) != 0:
-            return False
+        t = t0 + min(f, 1.0) * dist
+        for m in range(offsets[c], offsets[c + 1]):
+            if t_start[m] > t:
+                break
+            if t <= t_end[m]:
+                if label[m] != 0:
+                    return False
+                break
     return True
 
 
 @njit(**NJIT)
 def _bucket_push(head: NDArray[np.int32], tail: NDArray[np.int32], nxt: NDArray[np.int32],
                  ncell: NDArray[np.int32], bucket_of: NDArray[np.int32], used: int,
-                 cell: int, bucket: int, nb_ring: int) -> int:
-    """Append ``cell`` to bucket ``bucket`` (FIFO) of the ring; returns the entries used."""
-    slot = bucket % nb_ring
+                 cell: int, bucket: int, ring_mask: int) -> int:
+    """Append ``cell`` to bucket ``bucket`` (FIFO) of the ring (``ring_mask + 1`` buckets, a
+    power of two); returns the entries used."""
+    slot = bucket & ring_mask
     ncell[used] = cell
     nxt[used] = -1
     if tail[slot] < 0:
@@ -175,14 +186,19 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
                   h_hand: float, h_alpha: float, start: int, t0: float, t_max: float,
                   ball: float, offsets: NDArray[np.int64], t_start: NDArray[np.float64],
                   t_end: NDArray[np.float64], label: NDArray[np.uint8],
-                  g: NDArray[np.float64], out_label: NDArray[np.uint8]) -> int:
-    """Group marching from padded flat cell ``start`` over the padded lattice.
+                  g: NDArray[np.float64], gf: NDArray[np.float64], bucket_of: NDArray[np.int32],
+                  nxt: NDArray[np.int32], ncell: NDArray[np.int32],
+                  g_out: NDArray[np.float64], label_out: NDArray[np.uint8]) -> int:
+    """Group marching from padded flat cell ``start`` (a cell of the medium) over the padded
+    lattice.
 
-    ``medium`` is the unpadded ``(n, n, K)`` medium (for the source ball's line of sight);
-    ``state`` holds _FAR for cells of the medium and _OUT elsewhere (the one-cell border
-    included); ``cell_index`` maps a padded cell to its flat index in the unpadded lattice (for
-    the occupancy). Fills ``g`` (s since t0; +inf unreached) and ``out_label`` (the occupancy
-    label of effective objects; untouched elsewhere). Returns the number of accepted cells.
+    ``medium`` is the unpadded ``(n, n, K)`` medium; ``cell_index`` maps a padded cell to its
+    flat index in the unpadded lattice (for the occupancy). ``state``, ``g``, ``gf`` and
+    ``bucket_of`` (padded size) and the entry pool ``nxt``, ``ncell`` (7 entries a padded cell)
+    are work arrays of any content, reset here: :func:`march` keeps them from one march to the
+    next (see :func:`_work`). Fills the unpadded ``g_out`` (s since t0; +inf unreached) and
+    ``label_out`` (0 free, the occupancy label of effective objects, 255 outside). Returns the
+    number of accepted cells.
 
     Trial cells sit in buckets of width δ = BUCKET_FRACTION/sqrt(Σ_axes 1/h²), a fraction of the
     smallest increment of an upwind update (after Kim's group marching): a bucket is accepted in
@@ -190,28 +206,40 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
     The buckets form a ring (every trial key lies within max(h) of the current bucket),
     each a FIFO linked list; a cell is re-queued only when its value drops to another bucket.
     """
+    n0, n1, nk = medium.shape
+    pn1 = sa // sb
+    # state: _FAR for cells of the medium, _OUT elsewhere (the one-cell border included)
+    state[:] = _OUT
+    for a in range(n0):
+        for b in range(n1):
+            row = ((a + 1) * pn1 + b + 1) * sb + 1
+            for k in range(nk):
+                if medium[a, b, k]:
+                    state[row + k] = _FAR
+    g[:] = np.inf
+    gf[:] = np.inf  # G of accepted free cells, +inf elsewhere
+    bucket_of[:] = -1
     size_all = state.size
-    gf = np.full(size_all, np.inf)  # G of accepted free cells, +inf elsewhere
     w_hand = 1.0 / (h_hand * h_hand)
     w_alpha = 1.0 / (h_alpha * h_alpha)
     delta = BUCKET_FRACTION / np.sqrt(2.0 * w_hand + w_alpha)
-    nb_ring = int(np.ceil(max(h_hand, h_alpha, ball) / delta)) + 3
+    # a power of two, so that a bucket's slot is a mask: the modulo (a 64-bit division per push
+    # and per pop) cost ~20 % of the march
+    nb_needed = int(np.ceil(max(h_hand, h_alpha, ball) / delta)) + 3
+    nb_ring = 1
+    while nb_ring < nb_needed:
+        nb_ring *= 2
+    ring_mask = nb_ring - 1
+    steps = (-sa, sa, -sb, sb, -1, 1)  # the six neighbours' offsets
     head = np.full(nb_ring, -1, np.int32)
     tail = np.full(nb_ring, -1, np.int32)
-    pool = 7 * size_all + 16
-    nxt = np.empty(pool, np.int32)
-    ncell = np.empty(pool, np.int32)
-    bucket_of = np.full(size_all, -1, np.int32)
-    if state[start] == _OUT:
-        return 0
     g[start] = 0.0
     state[start] = _FIXED
-    used = _bucket_push(head, tail, nxt, ncell, bucket_of, 0, start, 0, nb_ring)
+    used = _bucket_push(head, tail, nxt, ncell, bucket_of, 0, start, 0, ring_mask)
     # the source ball: exact metric distances where the straight line from λ0 is free
     ra = int(np.ceil(ball / h_hand))
     rk = int(np.ceil(ball / h_alpha))
     pn0 = size_all // sa
-    pn1 = sa // sb
     a0 = start // sa
     b0 = (start // sb) % pn1
     k0 = start % sb
@@ -233,12 +261,12 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
                     g[c] = d
                     state[c] = _FIXED
                     used = _bucket_push(head, tail, nxt, ncell, bucket_of, used, c,
-                                        int(d / delta), nb_ring)
+                                        int(d / delta), ring_mask)
     pending = used
     accepted = 0
     current = 0
     while pending > 0:
-        slot = current % nb_ring
+        slot = current & ring_mask
         e = head[slot]
         if e < 0:
             current += 1
@@ -256,27 +284,26 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
         bucket_of[c] = -1
         accepted += 1
         # λ0 itself is the subject's configuration at t0: the source, never an effective object
-        lab = 0 if c == start else occupied_label(offsets, t_start, t_end, label,
-                                                  cell_index[c], t0 + key)
+        lab = 0
+        if c != start:
+            # occupied_label, written out: as a call (the four arrays' 28 fields) it cost
+            # ~15 % of the march
+            t_scene = t0 + key
+            ci = cell_index[c]
+            for m in range(offsets[ci], offsets[ci + 1]):
+                if t_start[m] > t_scene:
+                    break
+                if t_scene <= t_end[m]:
+                    lab = label[m]
+                    break
         if lab != 0:
             state[c] = _FROZEN
-            out_label[c] = lab
+            label_out[ci] = lab
             continue
         state[c] = _FREE
         gf[c] = key
-        for d in range(6):
-            if d == 0:
-                nb = c - sa
-            elif d == 1:
-                nb = c + sa
-            elif d == 2:
-                nb = c - sb
-            elif d == 3:
-                nb = c + sb
-            elif d == 4:
-                nb = c - 1
-            else:
-                nb = c + 1
+        for step in steps:
+            nb = c + step
             s = state[nb]
             if s != _FAR and s != _TRIAL:
                 continue
@@ -286,13 +313,32 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
                 state[nb] = _TRIAL
                 bk = max(int(t / delta), current)
                 if bk != bucket_of[nb]:
-                    used = _bucket_push(head, tail, nxt, ncell, bucket_of, used, nb, bk,
-                                        nb_ring)
+                    # _bucket_push, written out: called here, numba increfs and decrefs its
+                    # four arrays (atomic operations) at every push
+                    slot = bk & ring_mask
+                    ncell[used] = nb
+                    nxt[used] = -1
+                    if tail[slot] < 0:
+                        head[slot] = used
+                    else:
+                        nxt[tail[slot]] = used
+                    tail[slot] = used
+                    bucket_of[nb] = bk
+                    used += 1
                     pending += 1
-    # cells still queued (beyond t_max) are unreached
-    for c in range(size_all):
-        if state[c] == _TRIAL or state[c] == _FIXED:
-            g[c] = np.inf
+    # the unpadded results; cells still queued (beyond t_max) are unreached
+    u = 0
+    for a in range(n0):
+        for b in range(n1):
+            row = ((a + 1) * pn1 + b + 1) * sb + 1
+            for k in range(nk):
+                s = state[row + k]
+                g_out[u] = g[row + k] if s == _FREE or s == _FROZEN else np.inf
+                if s == _OUT:
+                    label_out[u] = 255
+                elif s != _FROZEN:
+                    label_out[u] = 0
+                u += 1
     return accepted
 
 
@@ -337,21 +383,57 @@ def march(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
         raise ValueError(f"occupancy: {len(offsets) - 1} cells, the lattice has {med.size}")
     if ball is None:
         ball = DEFAULT_BALL * max(h_hand, h_alpha)
-    # pad by one outside cell on every side: the kernel then needs no bounds tests
-    pn0, pn, pk = n0 + 2, n + 2, nk + 2
-    state = np.full((pn0, pn, pk), _OUT, np.uint8)
-    state[1:-1, 1:-1, 1:-1][med] = _FAR
-    cell_index = np.zeros((pn0, pn, pk), np.int32)
-    cell_index[1:-1, 1:-1, 1:-1] = np.arange(med.size, dtype=np.int32).reshape(med.shape)
-    g = np.full((pn0, pn, pk), np.inf)
-    out = np.zeros((pn0, pn, pk), np.uint8)
-    accepted = _march_kernel(med, state.ravel(), cell_index.ravel(), pn * pk, pk, float(h_hand),
+    if not med[a, b, k]:
+        out = np.zeros(med.shape, np.uint8)
+        out[~med] = 255
+        return np.full(med.shape, np.inf), out, 0
+    g = np.empty(med.shape)
+    out = np.empty(med.shape, np.uint8)
+    # padded by one outside cell on every side: the kernel then needs no bounds tests
+    pn, pk = n + 2, nk + 2
+    w = _work((n0 + 2, pn, pk))
+    accepted = _march_kernel(med, w.state, w.cell_index, pn * pk, pk, float(h_hand),
                              float(h_alpha), ((a + 1) * pn + b + 1) * pk + k + 1, float(t0),
                              float(t_max), float(ball), np.ascontiguousarray(offsets, np.int64),
                              np.ascontiguousarray(ts, np.float64),
                              np.ascontiguousarray(te, np.float64),
-                             np.ascontiguousarray(lab, np.uint8), g.ravel(), out.ravel())
-    g = g[1:-1, 1:-1, 1:-1].copy()
-    out = out[1:-1, 1:-1, 1:-1].copy()
-    out[~med] = 255
+                             np.ascontiguousarray(lab, np.uint8), w.g, w.gf, w.bucket_of, w.nxt,
+                             w.ncell, g.ravel(), out.ravel())
     return g, out, int(accepted)
+
+
+@dataclass
+class _Work:
+    """One thread's work arrays for marches on one padded shape (flat)."""
+
+    shape: tuple[int, int, int]
+    state: NDArray[np.uint8]
+    cell_index: NDArray[np.int32]
+    g: NDArray[np.float64]
+    gf: NDArray[np.float64]
+    bucket_of: NDArray[np.int32]
+    nxt: NDArray[np.int32]
+    ncell: NDArray[np.int32]
+
+
+_thread = threading.local()
+
+
+def _work(padded: tuple[int, int, int]) -> _Work:
+    """This thread's work arrays for the padded shape, kept from its previous march.
+
+    Allocated afresh, the ~10 MB of them at r = K = 32 (the entry pool, seven entries a cell, is
+    most of it) came back from the allocator as new pages at every map: with the padding and
+    unpadding copies in NumPy, ~0.6 ms of a ~6 ms map. One set a thread (maps run on a thread
+    pool; a march runs to its end on its own thread), for the last shape it marched on."""
+    w: _Work | None = getattr(_thread, "work", None)
+    if w is None or w.shape != padded:
+        size = padded[0] * padded[1] * padded[2]
+        cell_index = np.zeros(padded, np.int32)
+        n0, n, nk = padded[0] - 2, padded[1] - 2, padded[2] - 2
+        cell_index[1:-1, 1:-1, 1:-1] = np.arange(n0 * n * nk, dtype=np.int32).reshape(n0, n, nk)
+        w = _Work(padded, np.empty(size, np.uint8), cell_index.ravel(), np.empty(size),
+                  np.empty(size), np.empty(size, np.int32), np.empty(7 * size + 16, np.int32),
+                  np.empty(7 * size + 16, np.int32))
+        _thread.work = w
+    return w
