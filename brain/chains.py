@@ -42,16 +42,16 @@ from brain.gcm import MapResult, compute_map
 from brain.handspace import occupancy
 from brain.lattice import ATTACK, DEFENCE, Lattice, Occupancy
 from brain.strategy import (
-    REACTION_START_S,
     Cell,
     JointTrajectory,
     Leg,
     ParryRiposte,
     _leg,
-    _touches_after,
     attack_lethality,
     join,
+    parry_leg,
     parry_riposte,
+    reaction_occupancy,
     riposte_order,
     start_cell,
 )
@@ -145,15 +145,6 @@ class ChainPlan:
                                "versatility": self.motivation.versatility}}
 
 
-def reaction_occupancy(scenario: Scenario, lattice: Lattice, parries: tuple[float, ...],
-                       span: float) -> Occupancy:
-    """The occupancy after the parries, from just after the last of them (see
-    :data:`brain.strategy.REACTION_START_S`) for ``span`` s."""
-    tp = parries[-1]
-    return occupancy(scenario, lattice, parry_time=parries, t_from=tp + REACTION_START_S,
-                     horizon=tp + span)
-
-
 def _root(m1: MapResult, occ1: Occupancy) -> _Prefix:
     g = m1.arrival.ravel()[np.flatnonzero(m1.attack.ravel())].astype(np.float64)
     return _Prefix((), (), [], (), m1, occ1, g, attack_lethality(m1, occ1))
@@ -166,19 +157,12 @@ def _extend(scenario: Scenario, lat: Lattice, parent: _Prefix, cell: Cell, solve
     k = len(parent.cells) + 1
     if not parent.m.defence[cell]:
         return f"parry {k} {cell}: not a defence cell of its map"
-    leg = _leg(parent.m, cell, scenario, lat, parent.occ, DEFENCE, parent.parries or None,
-               limits)
+    leg = parry_leg(parent.m, cell, scenario, lat, parent.occ, parent.parries, limits)
     if isinstance(leg, str):
         return f"parry {k} {leg}"
     tp = leg.contact_time
     assert tp is not None
     parries = parent.parries + (tp,)
-    after = _touches_after(leg.trajectory, scenario, lat, tp, parries)
-    if after is not None:
-        return f"parry {k} {cell}: {after}"
-    end_cell = lat.nearest(leg.trajectory.hand[-1], float(leg.trajectory.alpha[-1]))
-    if end_cell != cell:
-        return f"parry {k} {cell}: the parry holds at {end_cell}, not at its cell"
     t_end = leg.trajectory.t0 + float(leg.trajectory.times[-1])
     span = scenario.horizon_s
     occ = reaction_occupancy(scenario, lat, parries, span)

@@ -117,22 +117,31 @@ class Outcome:
     Attributes:
         ok: the planned parries, then a hit on the opponent's body, and nothing touched the
             subject first.
-        parry: the first parry event, or None; ``parries`` every parry the Avatar recorded, in
-            order; ``hit`` the first attack event after the last parry.
+        hit: the first attack event after the last parry, or None.
         events: every contact event of the run, in order.
         problems: what went wrong, in words.
+        parries: the plan's parries as the Avatar recorded them, in order.
+        planned_parries_s, planned_hit_s: the plan's instants, s.
     """
 
     ok: bool
-    parry: ContactEvent | None
     hit: ContactEvent | None
     events: list[ContactEvent]
     problems: list[str] = field(default_factory=list)
-    planned_parry_s: float | None = None
     planned_hit_s: float | None = None
     parries: list[ContactEvent] = field(default_factory=list)
     planned_parries_s: tuple[float, ...] = ()
     footwork: FootworkReport | None = None
+
+    @property
+    def parry(self) -> ContactEvent | None:
+        """The first parry event, or None."""
+        return self.parries[0] if self.parries else None
+
+    @property
+    def planned_parry_s(self) -> float | None:
+        """The first parry's planned instant, s, or None."""
+        return self.planned_parries_s[0] if self.planned_parries_s else None
 
     def lines(self) -> list[str]:
         out = [] if self.footwork is None else self.footwork.lines()
@@ -208,6 +217,7 @@ def parries_of(events: list[ContactEvent], parry_times: list[float] | None = Non
     """The parry events: those at the Avatar's recorded parry instants, in order (without
     them, the first defence event)."""
     defences = [e for e in events if e.kind == "defence"]
+    # the Avatar stamps a parry with its defence event's own scene time: equal floats
     if parry_times is None:
         return defences[:1]
     return [next(e for e in defences if e.t_s == t) for t in parry_times
@@ -412,7 +422,7 @@ def execute(client: AvatarClient, scenario: Scenario, plan: JointTrajectory,
     events = client.events(since=since)
     parry_times = client.scene().parry_times_s
     n_parries = len(plan.parry_times_s)
-    ok, parry, hit, judged = judge(events, n_parries, parry_times)
+    ok, _, hit, judged = judge(events, n_parries, parry_times)
     problems += judged
     report = None
     if footwork is not None and start is not None and follower is not None:
@@ -434,8 +444,7 @@ def execute(client: AvatarClient, scenario: Scenario, plan: JointTrajectory,
                             f"footwork's {report.planned_m:+.4f} m")
         if recorder.error is not None:
             problems.append(f"telemetry: {recorder.error}")
-    return Outcome(ok=ok and not problems, parry=parry, hit=hit, events=events,
-                   problems=problems, planned_parry_s=plan.parry_time_s,
+    return Outcome(ok=ok and not problems, hit=hit, events=events, problems=problems,
                    planned_hit_s=plan.hit_time_s,
                    parries=parries_of(events, parry_times)[:n_parries],
                    planned_parries_s=plan.parry_times_s, footwork=report)

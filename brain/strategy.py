@@ -47,7 +47,7 @@ from brain.handspace import occupancy
 from brain.lattice import ATTACK, DEFENCE, FREE, LABEL_NAMES, Lattice, Occupancy
 from brain.trajectory import Trajectory, Verification, extract, verify
 from protocol.kinematics import JOINT_NAMES, feasible, forward, inverse
-from protocol.scenario import Parries, Scenario, scene_relative_to_shoulder
+from protocol.scenario import Parries, Scenario, parry_instants, scene_relative_to_shoulder
 
 Cell = tuple[int, int, int]
 
@@ -71,9 +71,15 @@ def attack_lethality(m: MapResult, occ: Occupancy) -> NDArray[np.float64]:
     """L(λ2) (eq 23's operator) of every attack cell of a map, in the order of
     ``np.flatnonzero(m.attack)``: the lethality of the occupancy interval the cell was met in."""
     flat = np.flatnonzero(m.attack.ravel())
+    return _lethality(occ, flat, m.t0 + m.arrival.ravel()[flat].astype(np.float64))
+
+
+def _lethality(occ: Occupancy, flat: NDArray[np.intp], times: NDArray[np.float64]
+               ) -> NDArray[np.float64]:
+    """The lethality of the occupancy interval that flat cell ``flat[i]`` is in at scene time
+    ``times[i]`` (0 where none)."""
     if occ.lethality.size == 0 or flat.size == 0:
         return np.zeros(len(flat))
-    times = m.t0 + m.arrival.ravel()[flat].astype(np.float64)
     values = _interval_values(occ.offsets, occ.t_start, occ.t_end, occ.lethality,
                               flat.astype(np.int64), times)
     return np.nan_to_num(values, nan=0.0)
@@ -96,11 +102,7 @@ def second_map_features(lat: Lattice, occ: Occupancy, speeds: SpeedsLike, cell: 
     reached = np.isfinite(g)
     flat = np.flatnonzero((lab == ATTACK) & reached)
     n_defences = int(np.count_nonzero((lab == DEFENCE) & reached))
-    if occ.lethality.size == 0 or flat.size == 0:
-        return g[flat], np.zeros(len(flat)), n_defences
-    values = _interval_values(occ.offsets, occ.t_start, occ.t_end, occ.lethality,
-                              flat.astype(np.int64), t0 + g[flat])
-    return g[flat], np.nan_to_num(values, nan=0.0), n_defences
+    return g[flat], _lethality(occ, flat, t0 + g[flat]), n_defences
 
 
 def shifted(occ: Occupancy, dt: float) -> Occupancy:
@@ -161,7 +163,7 @@ class ReactionOccupancies:
 
     def _compute(self, tp: float) -> Occupancy:
         if tp not in self._cache:
-            self._cache[tp] = _reaction(self.scenario, self.lattice, tp, self.span_s)
+            self._cache[tp] = reaction_occupancy(self.scenario, self.lattice, tp, self.span_s)
             self.computed += 1
         return self._cache[tp]
 
@@ -179,7 +181,7 @@ class ReactionOccupancies:
         """The reaction occupancy for exactly ``tp`` (never rounded)."""
         if tp >= self.invariant_from:
             return self.at(tp)[0]
-        return _reaction(self.scenario, self.lattice, tp, self.span_s)
+        return reaction_occupancy(self.scenario, self.lattice, tp, self.span_s)
 
 
 REACTION_START_S = 1e-6
@@ -188,8 +190,12 @@ parried blade is still in the plane (it leaves *at* the parry), and a second map
 must not see it."""
 
 
-def _reaction(scenario: Scenario, lattice: Lattice, tp: float, span: float) -> Occupancy:
-    return occupancy(scenario, lattice, parry_time=tp, t_from=tp + REACTION_START_S,
+def reaction_occupancy(scenario: Scenario, lattice: Lattice, parries: Parries,
+                       span: float) -> Occupancy:
+    """The occupancy after the parries (one instant or several), from just after the last of
+    them (:data:`REACTION_START_S`) for ``span`` s."""
+    tp = max(parry_instants(parries))
+    return occupancy(scenario, lattice, parry_time=parries, t_from=tp + REACTION_START_S,
                      horizon=tp + span)
 
 
@@ -481,6 +487,25 @@ def _touches_after(traj: Trajectory, scenario: Scenario, lattice: Lattice, t_fro
     return None
 
 
+def parry_leg(m: MapResult, cell: Cell, scenario: Scenario, lattice: Lattice, occ: Occupancy,
+              parries: tuple[float, ...], limits: NDArray[np.float64] | None) -> Leg | str:
+    """A parry at ``cell`` of map ``m``, after the earlier ``parries``: its leg (:func:`_leg`),
+    which must also touch nothing after its contact, on the scene after it, and hold at its
+    cell (the next leg starts there); a string says why not."""
+    leg = _leg(m, cell, scenario, lattice, occ, DEFENCE, parries or None, limits)
+    if isinstance(leg, str):
+        return leg
+    tp = leg.contact_time
+    assert tp is not None
+    after = _touches_after(leg.trajectory, scenario, lattice, tp, parries + (tp,))
+    if after is not None:
+        return f"{cell}: {after}"
+    end = lattice.nearest(leg.trajectory.hand[-1], float(leg.trajectory.alpha[-1]))
+    if end != cell:
+        return f"{cell}: the parry holds at {end}, not at its cell"
+    return leg
+
+
 def parry_riposte(
     scenario: Scenario,
     *,
@@ -639,22 +664,14 @@ def _first_executable(scenario: Scenario, lat: Lattice, m1: MapResult, occ1: Occ
     rejected: list[str] = []
     for i in order[:max_tries]:
         cell1 = (int(d1[i, 0]), int(d1[i, 1]), int(d1[i, 2]))
-        first = _leg(m1, cell1, scenario, lat, occ1, DEFENCE, None, limits)
+        first = parry_leg(m1, cell1, scenario, lat, occ1, (), limits)
         if isinstance(first, str):
             rejected.append(f"parry {first}")
             continue
         # the reaction starts at the parry's first contact; the riposte where the parry ends
         tp = first.contact_time
         assert tp is not None
-        after = _touches_after(first.trajectory, scenario, lat, tp, tp)
-        if after is not None:
-            rejected.append(f"parry {cell1}: {after}")
-            continue
         t_end = first.trajectory.t0 + float(first.trajectory.times[-1])
-        cell_end = lat.nearest(first.trajectory.hand[-1], float(first.trajectory.alpha[-1]))
-        if cell_end != cell1:
-            rejected.append(f"parry {cell1}: the parry holds at {cell_end}, not at its cell")
-            continue
         occ2 = reactions.exact(tp)
         m2 = compute_map(lat, occ2, scenario.speeds, cell1, t0=t_end, horizon=t_end + span,
                          solver=solver)

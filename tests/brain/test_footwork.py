@@ -23,6 +23,7 @@ from protocol.scenario import (
 )
 from protocol.settings import load_settings
 from tests.brain.naive import naive_labels
+from tests.brain.test_handspace import plain_and_coherent_labels
 from tests.server.conftest import run_avatar, wait_trajectory, with_avatar
 from tests.server.test_scene import en_garde, level
 
@@ -142,9 +143,6 @@ def test_obstacles_carried_past_by_a_fast_advance_never_tunnel() -> None:
     """A 2 m/s advance: brute force with 5 sub-samples per time window (no time inflation)
     finds no contact the occupancy lacks; the time-coherent driver gives the plain one's
     labels."""
-    from brain.handspace import _kernels
-    from brain.handspace.occupancy import pack_scenes, window_scenes
-
     s = _walking_among_obstacles(speed=2.0)
     lat = Lattice(s.limb_model(), 10, 8)
     geo = cell_geometry(lat)
@@ -155,14 +153,7 @@ def test_obstacles_carried_past_by_a_fast_advance_never_tunnel() -> None:
         sub = np.linspace(max(0.0, t - dt / 2), min(s.horizon_s, t + dt / 2), 5)
         fine = np.any([r != FREE for r in _relative_reference(s, lat, sub, 0.0)], axis=0)
         assert (occ.labels_at(float(t), lat.shape).ravel()[geo.cells][fine] != FREE).all()
-    sc = pack_scenes(window_scenes(s, times, dt / 2))
-    hull, aabb = geo.grown(object_speed(s) * dt / 2)
-    plain = _kernels.label_grid(hull, geo.axes, aabb, geo.tip_y, sc.blade, sc.n_blade, sc.body,
-                                sc.has_body, sc.obs_kind, sc.obs)
-    v_blade, v_body = object_speeds(s)
-    coherent = _kernels.label_grid_coherent(hull, geo.axes, aabb, sc.blade, sc.n_blade,
-                                            sc.body, sc.has_body, sc.obs_kind, sc.obs,
-                                            v_blade * dt, v_body * dt, obstacle_speed(s) * dt)
+    plain, coherent = plain_and_coherent_labels(s, lat)
     np.testing.assert_array_equal(coherent, plain)
     assert (plain == BLOCK).any()
 

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
+from numpy.typing import NDArray
 
 from brain.handspace import (
     cell_geometry,
@@ -391,11 +392,19 @@ def test_shapes_extend_by_their_boundary(shape: str, points: list[list[float]]) 
 def test_time_coherence_changes_no_label(seed: int) -> None:
     """The coherent driver skips tests an object's speed rules out; the labels stay those of
     the plain driver, sample for sample."""
+    s = _random_scenario(seed) if seed else _fast_blade(12.0)
+    plain, coherent = plain_and_coherent_labels(s, Lattice(LIMB, 10, 8))
+    np.testing.assert_array_equal(coherent, plain)
+    assert (plain != FREE).any()
+
+
+def plain_and_coherent_labels(s: Scenario, lat: Lattice
+                              ) -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
+    """The labels of the scenario's time samples by the plain and by the time-coherent
+    driver (the occupancy's time inflation, no runs)."""
     from brain.handspace import _kernels
     from brain.handspace.occupancy import object_speeds, obstacle_speed
 
-    s = _random_scenario(seed) if seed else _fast_blade(12.0)
-    lat = Lattice(LIMB, 10, 8)
     geo = cell_geometry(lat)
     times, dt = sample_times(s, lat, 0.0, s.horizon_s)
     sc = pack_scenes(window_scenes(s, times, dt / 2))
@@ -407,5 +416,4 @@ def test_time_coherence_changes_no_label(seed: int) -> None:
                                             sc.body, sc.has_body, sc.obs_kind, sc.obs,
                                             v_blade * dt, v_body * dt,
                                             obstacle_speed(s) * dt)
-    np.testing.assert_array_equal(coherent, plain)
-    assert (plain != FREE).any()
+    return plain, coherent

@@ -4,31 +4,19 @@ parries its renewed attack, then ripostes. The Avatar records both parries and t
 from __future__ import annotations
 
 import json
-import signal
-import subprocess
 from pathlib import Path
 
 import httpx
 import pytest
 
-from tests.conftest import CONFIG, REPO
-from tests.e2e.test_end_to_end import BIN, _free_port
+from tests.e2e.test_end_to_end import _avatar_server, _brain_run
 
 
 @pytest.mark.slow
 def test_two_parries_then_the_riposte_happen_on_the_avatar(tmp_path: Path) -> None:
-    port = _free_port()
-    url = f"http://127.0.0.1:{port}"
-    server = subprocess.Popen([str(BIN / "avatar-server"), "--settings",
-                               str(CONFIG / "virtual.toml"), "--port", str(port)], cwd=REPO,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        # `brain run` waits for the Avatar's health itself (--wait)
-        brain = subprocess.run([str(BIN / "brain"), "run",
-                                str(CONFIG / "scenarios" / "renewed-attack.yaml"),
-                                "--avatar", url, "--wait", "60", "--steps", "3", "--beam", "2",
-                                "--sample", "24", "--out", str(tmp_path)], cwd=REPO,
-                               capture_output=True, text=True, timeout=900)
+    with _avatar_server() as url:
+        brain = _brain_run("renewed-attack.yaml", url, tmp_path, "--steps", "3", "--beam", "2",
+                           "--sample", "24")
         assert brain.returncode == 0, brain.stdout + brain.stderr
         assert "the planned 2 parries and riposte happened in the simulation" in brain.stdout
         scene = httpx.get(url + "/v1/scene", timeout=5).json()
@@ -46,10 +34,3 @@ def test_two_parries_then_the_riposte_happen_on_the_avatar(tmp_path: Path) -> No
         assert len(outcome["planned_parries_s"]) == 2
         for (planned, got) in zip(outcome["planned_parries_s"], (p1, p2), strict=True):
             assert abs(got - planned) < 0.05  # within the Avatar's tracking lag
-    finally:
-        server.send_signal(signal.SIGINT)
-        try:
-            server.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            server.kill()
-            server.wait()

@@ -59,9 +59,10 @@ def _avatar_server() -> Iterator[str]:
             server.stderr.close()
 
 
-def _brain_run(scenario: str, url: str, out: Path) -> subprocess.CompletedProcess[str]:
+def _brain_run(scenario: str, url: str, out: Path, *options: str
+               ) -> subprocess.CompletedProcess[str]:
     return subprocess.run([str(BIN / "brain"), "run", str(CONFIG / "scenarios" / scenario),
-                           "--avatar", url, "--out", str(out)], cwd=REPO,
+                           "--avatar", url, "--out", str(out), *options], cwd=REPO,
                           capture_output=True, text=True, timeout=900)
 
 
