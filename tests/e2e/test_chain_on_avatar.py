@@ -23,7 +23,9 @@ def test_two_parries_then_the_riposte_happen_on_the_avatar(tmp_path: Path) -> No
         # the opponent goes on attacking after the riposte, and its blade may come onto the
         # foil at rest: any parry after the hit is not the plan's
         p1, p2 = scene["parry_times_s"][:2]
-        assert p2 - p1 >= 0.5  # the renewed attack comes 0.5 s after the first parry
+        # the renewed attack comes 0.5 s after the first parry (the scene clock is a sum of
+        # 10 ms ticks: 1.59 - 1.09 may come out 1e-15 short of 0.5)
+        assert p2 - p1 >= 0.5 - 1e-9
         events = httpx.get(url + "/v1/events", timeout=5).json()
         hit = next(e for e in events if e["kind"] == "attack")
         assert hit["t_s"] > p2 and hit["object"] == "body"
