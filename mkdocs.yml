@@ -1,0 +1,40 @@
+# The reference in docs/, built by `make docs` (mkdocs build --strict) into out/site/.
+site_name: Fencing Avatar
+site_description: Generalized cognitive maps for a fencing limb (the brain) and the robot that embodies it (the Avatar).
+docs_dir: docs
+site_dir: out/site
+theme:
+  name: mkdocs
+strict: true
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
+markdown_extensions:
+  - toc:
+      permalink: true
+  - tables
+  - fenced_code
+# One page per part. A new page: add a line to its group (a page in docs/ but not here is
+# still built, and mkdocs lists it at INFO level).
+nav:
+  - Home: index.md
+  - The contract:
+      - The limb and the settings: limb-and-settings.md
+  - The Avatar:
+      - API: avatar-api.md
+      - OpenAPI: openapi.md
+      - The live page: live-page.md
+      - Robot mode: robot-mode.md
+      - Wiring the Dynamixel arm: dynamixel.md
+      - Wheeled base: wheeled-base.md
+  - The brain:
+      - Hand-space: handspace.md
+      - Generalized cognitive maps: gcm.md
+      - Strategies and semantics: strategies.md
+      - Semantic memory: memory.md
+  - Quality:
+      - Reliability: reliability.md
+      - Benchmarks: benchmarks.md
+      - Tests: tests.md
