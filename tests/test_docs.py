@@ -322,7 +322,17 @@ def stop_avatar(avatar: Avatar) -> str:
 
 
 SESSION_SERVER = ".venv/bin/avatar-server"  # what each curl session starts, on a free port
-SESSIONS = sorted({c.page for c in all_commands() if classify(c) == "curl"})
+AVATAR_URL = re.compile(r"\b(localhost|127\.0\.0\.1):8000\b")
+
+
+def python_blocks(path: Path) -> list[str]:
+    """The ```python blocks of a page that talk to the Avatar (they name its URL)."""
+    blocks = re.findall(r"^```python\n(.*?)^```$", path.read_text(encoding="utf-8"), re.M | re.S)
+    return [b for b in blocks if AVATAR_URL.search(b)]
+
+
+SESSIONS = sorted({c.page for c in all_commands() if classify(c) == "curl"}
+                  | {str(p.relative_to(REPO)) for p in pages() if python_blocks(p)})
 
 
 @pytest.mark.parametrize("key", sorted({c.key for c in all_commands() if classify(c) == "serve"}
@@ -357,7 +367,8 @@ def _settle(url: str) -> None:
 def test_curl_session_against_a_fresh_avatar(page: str, tmp_path: Path) -> None:
     """A page's curl commands in order against a fresh ``avatar-server``: each answers 2xx, or
     the status its comment begins with and the text after it (``...`` for anything); ``"key":
-    "value"`` pairs of a comment are in the answer."""
+    "value"`` pairs of a comment are in the answer. Then the page's Python blocks that talk to
+    the Avatar, each in a Python of its own: it must exit 0."""
     assert shutil.which("curl"), "the curl sessions need curl"
     cmds = [c for c in commands_of(REPO / page) if classify(c) == "curl"]
     avatar = start_avatar(SESSION_SERVER)
@@ -381,6 +392,15 @@ def test_curl_session_against_a_fresh_avatar(page: str, tmp_path: Path) -> None:
                 assert status.startswith("2"), (where, status, body)
             for k, v in re.findall(r'"(\w+)": "([^"]*)"', c.comment):
                 assert re.search(rf'"{k}"\s*:\s*"{re.escape(v)}"', body), (where, k, v, body)
+        for block in python_blocks(REPO / page):
+            _settle(avatar.url)
+            res = subprocess.run([sys.executable, "-c", AVATAR_URL.sub(f"127.0.0.1:{port}", block)],
+                                 capture_output=True, text=True, cwd=tmp_path, timeout=60)
+            assert res.returncode == 0, (page, block, res.stdout, res.stderr)
+            # what the comments say it prints: {"type": "ack", ...} is printed as a dict
+            for k, v in re.findall(r'#.*?"(\w+)": "([^"]*)"', block):
+                assert f"'{k}': '{v}'" in res.stdout, (page, k, v, res.stdout)
+            assert "'type': 'error'" not in res.stdout, res.stdout
     finally:
         out = stop_avatar(avatar)
     assert "avatar-server: listening on http://" in out
