@@ -6,8 +6,7 @@ site_dir: out/site
 theme:
   name: mkdocs
 strict: true
-validation:
-  omitted_files: warn
+validation:  # broken links and anchors fail the strict build
   absolute_links: warn
   unrecognized_links: warn
   anchors: warn
@@ -16,8 +15,9 @@ markdown_extensions:
       permalink: true
   - tables
   - fenced_code
-# One page per part. A new page: add a line to its group (a page in docs/ but not here is
-# still built, and mkdocs lists it at INFO level).
+# One page per part. A new page: add a line to its group. A page in docs/ but not here is
+# still built and reachable by its links; mkdocs lists it at INFO level ("exist in the docs
+# directory, but are not included in the nav").
 nav:
   - Home: index.md
   - The contract:
