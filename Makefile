@@ -5,7 +5,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: demo test bench lint docs clean
+.PHONY: demo test bench bench-pypot bench-loop lint docs clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -20,8 +20,17 @@ test: $(STAMP)
 	@scripts/ensure-chromium.sh
 	$(PY) -m pytest
 
+# BENCH_PYPOT=1 make bench also installs pypot (its own venv, cached) for bench_pypot's column
 bench: $(STAMP)
 	$(PY) -m bench
+
+# the Avatar's REST beside pypot's dummy Poppy Torso, pypot installed first when missing
+bench-pypot: $(STAMP)
+	$(PY) -m bench.bench_pypot --install
+
+# the control loop's period and telemetry gaps while the web side is saturated
+bench-loop: $(STAMP)
+	$(PY) -m bench.bench_loop
 
 # the reference in docs/ (mkdocs.yml) into out/site/, with the Avatar's OpenAPI schema
 # written from the code first

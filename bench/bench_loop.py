@@ -1,0 +1,279 @@
+"""Does the Avatar's control loop keep time while its web side is saturated? (issue 17)
+
+Starts ``avatar-server`` from the command line as its own process (so it measures whatever the
+server is: the loop in a thread or in a process of its own), with telemetry at 100 Hz, in
+virtual mode (``config/virtual.toml``) and in robot mode (``config/poppy-torso.toml``, its bus
+on the servo emulator ``tests/server/dxl_emulator.py`` on a pseudo-terminal in this process).
+In each mode, three phases:
+
+* **idle**: nothing but the server;
+* **reads + goals**: wrk (or a Python load generator when wrk is missing) flat out with 4
+  connections on ``GET /v1/joints/shoulder`` and 4 on ``PUT /v1/joints/wrist``, while 10
+  telemetry clients (``/v1/ws/telemetry``, 100 Hz) listen;
+* **reads + stream**: 8 connections of reads, the 10 telemetry clients, and a legitimate
+  trajectory stream (``/v1/ws/trajectory``, a point every 20 ms, so never near the 0.25 s
+  watchdog): is it aborted? (issue 18 item 9 asks for 500 reads/s; the achieved rate is printed.)
+
+Figures: the control period's p50 / p99 / max over the phase's ticks (``GET /v1/health?ticks=N``,
+the server's own wall-clock tick periods), and per telemetry client the frames dropped
+(expected at 100 Hz over the time it listened, minus received) and the largest gap between
+arrivals. The WebSocket clients run in a child process (``--clients``), so that they do not
+share a GIL with the servo emulator. Targets (issue 17) are printed beside each figure with
+pass / miss; nothing is asserted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+from websockets.asyncio.client import connect
+
+from bench import _load
+from bench.bench_server import _serve
+
+REPO = Path(__file__).resolve().parents[1]
+SERVER = [str(Path(sys.executable).parent / "avatar-server"), "--log-level", "warning"]
+TELEMETRY_HZ = 100
+TELEMETRY_CLIENTS = 10
+PHASE_S = 8.0  # each loaded phase; the loop stats hold the last 1000 ticks (10 s)
+STREAM_PERIOD_S = 0.02
+STREAM_LEAD_S = 0.1  # each point is this far ahead of the stream's clock
+TARGET_PERIOD_S = 0.010
+TARGET_P99_SLACK_S = 0.001
+TARGET_MAX_S = 0.015
+TARGET_GAP_S = 0.030
+GOALS = ({"position_rad": 0.2}, {"position_rad": 0.4})
+
+
+def _mark(ok: bool) -> str:
+    return "pass" if ok else "MISS"
+
+
+# ---------------------------------------------------------------- WebSocket clients (child)
+
+
+async def _telemetry_client(ws_url: str, seconds: float) -> dict[str, float]:
+    gaps_max, n, t_first, t_last = 0.0, 0, math.nan, math.nan
+    async with connect(ws_url + f"/v1/ws/telemetry?rate_hz={TELEMETRY_HZ}",
+                       max_size=2**20) as ws:
+        end = time.perf_counter() + seconds
+        while (left := end - time.perf_counter()) > 0:
+            try:
+                await asyncio.wait_for(ws.recv(), timeout=left)
+            except TimeoutError:
+                break
+            now = time.perf_counter()
+            if n:
+                gaps_max = max(gaps_max, now - t_last)
+            else:
+                t_first = now
+            t_last, n = now, n + 1
+    span = (t_last - t_first) if n > 1 else 0.0
+    expected = span * TELEMETRY_HZ + 1 if n else seconds * TELEMETRY_HZ
+    return {"frames": n, "dropped": max(0.0, round(expected) - n), "max_gap_s": gaps_max,
+            "span_s": span}
+
+
+async def _stream_client(ws_url: str, seconds: float) -> dict[str, object]:
+    """Stream a slow shoulder/elbow wave, a point every 20 ms, then ``end``; what came back."""
+    outcome: dict[str, object] = {"result": "none", "message": "", "points": 0,
+                                  "max_send_gap_s": 0.0}
+    async with connect(ws_url + "/v1/ws/trajectory") as ws:
+        await ws.send(json.dumps({"type": "start", "space": "joint"}))
+
+        async def sender() -> None:
+            t0 = time.perf_counter()
+            last = t0
+            k = 0
+            while (t := time.perf_counter() - t0) < seconds:
+                s = t + STREAM_LEAD_S
+                point = {"type": "point", "t_s": s, "joints_rad": {
+                    "shoulder": -0.6 + 0.2 * math.sin(2 * math.pi * 0.5 * s),
+                    "elbow": 2.2 + 0.2 * math.sin(2 * math.pi * 0.3 * s),
+                    "wrist": 0.3}}
+                await ws.send(json.dumps(point))
+                now = time.perf_counter()
+                outcome["max_send_gap_s"] = max(float(outcome["max_send_gap_s"]),  # type: ignore[arg-type]
+                                                now - last)
+                last, k = now, k + 1
+                await asyncio.sleep(max(0.0, t0 + k * STREAM_PERIOD_S - time.perf_counter()))
+            outcome["points"] = k
+            await ws.send(json.dumps({"type": "end"}))
+
+        async def receiver() -> None:
+            async for raw in ws:
+                ack = json.loads(raw)
+                if ack["type"] in ("aborted", "done"):
+                    outcome["result"] = ack["type"]
+                    outcome["message"] = ack.get("message", "")
+                    return
+                if ack["type"] == "error" and not outcome["message"]:
+                    outcome["message"] = f"error ack: {ack.get('message')}"
+
+        send_task = asyncio.ensure_future(sender())
+        try:
+            await asyncio.wait_for(receiver(), timeout=seconds + 5 + STREAM_LEAD_S)
+        except TimeoutError:
+            outcome["result"] = "no answer"
+        except Exception as err:  # noqa: BLE001 - the close reason is the figure
+            outcome["result"] = f"closed: {err}"
+        send_task.cancel()
+        with contextlib.suppress(asyncio.CancelledError, Exception):
+            await send_task
+    return outcome
+
+
+async def _clients(url: str, seconds: float, stream: bool) -> dict[str, object]:
+    ws_url = url.replace("http://", "ws://")
+    jobs = [_telemetry_client(ws_url, seconds) for _ in range(TELEMETRY_CLIENTS)]
+    if stream:
+        jobs.append(_stream_client(ws_url, seconds))  # type: ignore[arg-type]
+    results = await asyncio.gather(*jobs, return_exceptions=True)
+    tele = [r for r in results[:TELEMETRY_CLIENTS] if isinstance(r, dict)]
+    failed = [repr(r) for r in results if isinstance(r, BaseException)]
+    out: dict[str, object] = {"telemetry": tele, "failed": failed}
+    if stream and isinstance(results[-1], dict):
+        out["stream"] = results[-1]
+    return out
+
+
+@contextlib.contextmanager
+def _clients_process(url: str, seconds: float, stream: bool) -> Iterator[subprocess.Popen[str]]:
+    proc = subprocess.Popen([sys.executable, "-m", "bench.bench_loop", "--clients", url,
+                             "--seconds", str(seconds), *(["--stream"] if stream else [])],
+                            cwd=REPO, stdout=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONPATH": str(REPO)})
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+# ------------------------------------------------------------------------- the bench (parent)
+
+
+def _health(c: httpx.Client, ticks: int | None = None) -> dict[str, float]:
+    params = {"ticks": ticks} if ticks else {}
+    data: dict[str, float] = c.get("/v1/health", params=params, timeout=10).json()
+    return data
+
+
+def _loop_line(h: dict[str, float]) -> str:
+    p50, p99, worst = (h[f"control_period_{k}_s"] for k in ("p50", "p99", "max"))
+    ok99 = abs(p99 - TARGET_PERIOD_S) <= TARGET_P99_SLACK_S
+    return (f"control period over {int(h['control_period_ticks'])} ticks: "
+            f"p50 {p50 * 1e3:6.2f} ms, p99 {p99 * 1e3:6.2f} ms [{_mark(ok99)}: 10 +/- 1 ms], "
+            f"max {worst * 1e3:6.2f} ms [{_mark(worst <= TARGET_MAX_S)}: <= 15 ms]")
+
+
+def _phase(url: str, seconds: float, name: str, reads: int, goals: int,
+           stream: bool) -> dict[str, object]:
+    with httpx.Client(base_url=url) as c:
+        s0 = _health(c)["control_steps"]
+        with contextlib.ExitStack() as stack:
+            clients = stack.enter_context(_clients_process(url, seconds, stream))
+            time.sleep(0.3)  # the WebSocket clients connect before the load starts
+            runs = []
+            if reads:
+                runs.append(("reads", stack.enter_context(
+                    _load.start(url, "/v1/joints/shoulder", reads, seconds))))
+            if goals:
+                runs.append(("goals", stack.enter_context(
+                    _load.start(url, "/v1/joints/wrist", goals, seconds, GOALS))))
+            loads = {what: r.result() for what, r in runs}
+            out, _ = clients.communicate(timeout=seconds + 30)
+        s1 = _health(c)["control_steps"]
+        # the ticks of the phase (a few after it, while the health request is answered)
+        h = _health(c, ticks=int(max(2, min(1000, s1 - s0))))
+    ws: Any = json.loads(out) if out.strip() else {"telemetry": [], "failed": ["no output"]}
+    print(f"  {name}:")
+    for what, load in loads.items():
+        print(f"    {what:5s} {load.line()}")
+    print(f"    {_loop_line(h)}")
+    tele = ws["telemetry"]
+    if tele:
+        dropped = sum(int(t["dropped"]) for t in tele)
+        gap = max(float(t["max_gap_s"]) for t in tele)
+        frames = sum(int(t["frames"]) for t in tele)
+        span = max(float(t["span_s"]) for t in tele)
+        print(f"    telemetry, {len(tele)} clients at {TELEMETRY_HZ} Hz: {frames} frames in "
+              f"{span:.1f} s, dropped {dropped} [{_mark(dropped == 0)}: 0], largest gap "
+              f"{gap * 1e3:6.1f} ms [{_mark(gap <= TARGET_GAP_S)}: <= 30 ms]")
+    if ws["failed"]:
+        print(f"    client failures: {ws['failed']}")
+    if "stream" in ws:
+        st = ws["stream"]
+        aborted = st["result"] != "done"
+        print(f"    trajectory stream: {st['points']} points, 1 every "
+              f"{STREAM_PERIOD_S * 1e3:.0f} ms (largest send gap "
+              f"{st['max_send_gap_s'] * 1e3:.1f} ms): {st['result']} "
+              f"{st['message'] or ''}[{_mark(not aborted)}: not aborted]")
+    return {"loop": h, "loads": loads, "ws": ws}
+
+
+def _settings(folder: Path, source: Path, port: str | None) -> Path:
+    text = source.read_text(encoding="utf-8")
+    text = text.replace("telemetry_rate_hz = 50", f"telemetry_rate_hz = {TELEMETRY_HZ}")
+    if port is not None:
+        text = text.replace('port = "/dev/ttyUSB0"', f'port = "{port}"')
+    path = folder / source.name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def run_mode(mode: str, seconds: float, folder: Path) -> None:
+    source = "virtual.toml" if mode == "virtual" else "poppy-torso.toml"
+    print(f"{mode} mode (config/{source}, telemetry {TELEMETRY_HZ} Hz), "
+          f"load average {os.getloadavg()[0]:.2f}:")
+    with contextlib.ExitStack() as stack:
+        if mode == "virtual":
+            settings = _settings(folder, REPO / "config" / "virtual.toml", None)
+        else:
+            from tests.server.conftest import dxl_settings_for, emulator_for
+            emu = stack.enter_context(emulator_for(dxl_settings_for(1.0)))
+            settings = _settings(folder, REPO / "config" / "poppy-torso.toml", emu.port)
+        url = stack.enter_context(_serve([*SERVER, "--settings", str(settings)], "/v1/health"))
+        with httpx.Client(base_url=url) as c:
+            time.sleep(min(2.0, seconds))
+            print(f"  idle: {_loop_line(_health(c, ticks=int(min(2.0, seconds) * 100)))}")
+        _phase(url, seconds, "reads + goals (4 + 4 connections) + 10 telemetry clients",
+               reads=4, goals=4, stream=False)
+        _phase(url, seconds, "reads (8 connections) + 10 telemetry clients + a trajectory "
+               "stream", reads=8, goals=0, stream=True)
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--seconds", type=float, default=PHASE_S, help="each loaded phase, s")
+    p.add_argument("--modes", default="virtual,robot", help="comma-separated: virtual,robot")
+    p.add_argument("--clients", metavar="URL", help=argparse.SUPPRESS)
+    p.add_argument("--stream", action="store_true", help=argparse.SUPPRESS)
+    args = p.parse_args(argv if argv is not None else [])
+    if args.clients:
+        print(json.dumps(asyncio.run(_clients(args.clients, args.seconds, args.stream))))
+        return
+    print(f"load generator: {'wrk ' + str(_load.wrk_path()) if _load.wrk_path() else 'Python'}"
+          f"; load average at start {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (a "
+          "shared machine makes every figure indicative)")
+    with tempfile.TemporaryDirectory(prefix="bench-loop-") as tmp:
+        for mode in args.modes.split(","):
+            run_mode(mode.strip(), args.seconds, Path(tmp))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
