@@ -71,8 +71,9 @@ def _wrk_seconds(text: str) -> float:
 def parse_wrk(out: str) -> Load:
     """Requests/s, p50, p99 and non-2xx count from ``wrk --latency`` output."""
     rps = float(re.search(r"Requests/sec:\s+([\d.]+)", out).group(1))  # type: ignore[union-attr]
-    p50 = _wrk_seconds(re.search(r"\b50%\s+(\S+)", out).group(1))  # type: ignore[union-attr]
-    p99 = _wrk_seconds(re.search(r"\b99%\s+(\S+)", out).group(1))  # type: ignore[union-attr]
+    # the lines of the "Latency Distribution" (a "+/- Stdev" column can read "91.99%" too)
+    p50 = _wrk_seconds(re.search(r"^\s+50%\s+(\S+)$", out, re.M).group(1))  # type: ignore[union-attr]
+    p99 = _wrk_seconds(re.search(r"^\s+99%\s+(\S+)$", out, re.M).group(1))  # type: ignore[union-attr]
     bad = re.search(r"Non-2xx or 3xx responses:\s+(\d+)", out)
     return Load("wrk", rps, p50, p99, int(bad.group(1)) if bad else 0)
 
@@ -128,6 +129,9 @@ class Running:
         if self._proc.poll() is None:
             self._proc.kill()
             self._proc.wait()
+        for pipe in (self._proc.stdout, self._proc.stderr):
+            if pipe is not None:
+                pipe.close()
         self._tmp.cleanup()
 
 

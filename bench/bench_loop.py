@@ -15,11 +15,13 @@ In each mode, three phases:
   watchdog): is it aborted? (issue 18 item 9 asks for 500 reads/s; the achieved rate is printed.)
 
 Figures: the control period's p50 / p99 / max over the phase's ticks (``GET /v1/health?ticks=N``,
-the server's own wall-clock tick periods), and per telemetry client the frames dropped
-(expected at 100 Hz over the time it listened, minus received) and the largest gap between
-arrivals. The WebSocket clients run in a child process (``--clients``), so that they do not
-share a GIL with the servo emulator. Targets (issue 17) are printed beside each figure with
-pass / miss; nothing is asserted.
+the server's own wall-clock tick periods, over the ticks from the clients' start to the
+load's end), and per telemetry client the frames dropped (expected at 100 Hz over the time it
+listened, minus received) and the largest gap between arrivals; beside it the largest gap
+between consecutive frames' ``wall_time_s`` (the server's clock), which tells a server that
+sent late from a client that read late. The WebSocket clients run in a child process
+(``--clients``), so that they do not share a GIL with the servo emulator. Targets (issue 17)
+are printed beside each figure with pass / miss; nothing is asserted.
 """
 
 from __future__ import annotations
@@ -67,24 +69,28 @@ def _mark(ok: bool) -> str:
 
 async def _telemetry_client(ws_url: str, seconds: float) -> dict[str, float]:
     gaps_max, n, t_first, t_last = 0.0, 0, math.nan, math.nan
+    state_gap, wall_last = 0.0, math.nan
     async with connect(ws_url + f"/v1/ws/telemetry?rate_hz={TELEMETRY_HZ}",
                        max_size=2**20) as ws:
         end = time.perf_counter() + seconds
         while (left := end - time.perf_counter()) > 0:
             try:
-                await asyncio.wait_for(ws.recv(), timeout=left)
+                raw = await asyncio.wait_for(ws.recv(), timeout=left)
             except TimeoutError:
                 break
             now = time.perf_counter()
+            wall = float(json.loads(raw)["wall_time_s"])
             if n:
                 gaps_max = max(gaps_max, now - t_last)
+                state_gap = max(state_gap, wall - wall_last)
             else:
                 t_first = now
+            wall_last = wall
             t_last, n = now, n + 1
     span = (t_last - t_first) if n > 1 else 0.0
     expected = span * TELEMETRY_HZ + 1 if n else seconds * TELEMETRY_HZ
     return {"frames": n, "dropped": max(0.0, round(expected) - n), "max_gap_s": gaps_max,
-            "span_s": span}
+            "max_state_gap_s": state_gap, "span_s": span}
 
 
 async def _stream_client(ws_url: str, seconds: float) -> dict[str, object]:
@@ -162,6 +168,8 @@ def _clients_process(url: str, seconds: float, stream: bool) -> Iterator[subproc
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+        if proc.stdout is not None:
+            proc.stdout.close()
 
 
 # ------------------------------------------------------------------------- the bench (parent)
@@ -211,9 +219,11 @@ def _phase(url: str, seconds: float, name: str, reads: int, goals: int,
         gap = max(float(t["max_gap_s"]) for t in tele)
         frames = sum(int(t["frames"]) for t in tele)
         span = max(float(t["span_s"]) for t in tele)
+        state = max(float(t["max_state_gap_s"]) for t in tele)
         print(f"    telemetry, {len(tele)} clients at {TELEMETRY_HZ} Hz: {frames} frames in "
               f"{span:.1f} s, dropped {dropped} [{_mark(dropped == 0)}: 0], largest gap "
-              f"{gap * 1e3:6.1f} ms [{_mark(gap <= TARGET_GAP_S)}: <= 30 ms]")
+              f"{gap * 1e3:6.1f} ms [{_mark(gap <= TARGET_GAP_S)}: <= 30 ms]; largest gap "
+              f"between the frames' server times {state * 1e3:.1f} ms")
     if ws["failed"]:
         print(f"    client failures: {ws['failed']}")
     if "stream" in ws:
@@ -231,6 +241,11 @@ def _settings(folder: Path, source: Path, port: str | None) -> Path:
     text = text.replace("telemetry_rate_hz = 50", f"telemetry_rate_hz = {TELEMETRY_HZ}")
     if port is not None:
         text = text.replace('port = "/dev/ttyUSB0"', f'port = "{port}"')
+        # no Pioneer base (its serial port does not exist here): the arm's loop alone
+        start = text.find("\n[base]")
+        if start >= 0:
+            end = text.find("\n[", start + 1)
+            text = text[:start] + (text[end:] if end >= 0 else "\n")
     path = folder / source.name
     path.write_text(text, encoding="utf-8")
     return path

@@ -29,6 +29,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import time
 import venv
 from collections.abc import Callable, Iterator
@@ -98,8 +99,9 @@ def _pypot_version() -> str | None:
 def _pypot() -> Iterator[str]:
     port = _free_port()
     url = f"http://127.0.0.1:{port}"
+    log = tempfile.TemporaryFile(mode="w+")  # noqa: SIM115 - closed in the finally
     proc = subprocess.Popen([str(_venv_python()), "-c", _LAUNCHER, str(port)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.DEVNULL, stderr=log, text=True)
     try:
         deadline = time.monotonic() + 60
         while True:
@@ -109,7 +111,9 @@ def _pypot() -> Iterator[str]:
             except httpx.TransportError:
                 pass
             if proc.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError("pypot's dummy Poppy Torso did not start")
+                log.seek(0)
+                raise RuntimeError("pypot's dummy Poppy Torso did not start: "
+                                   f"{log.read()[-300:].strip()}")
             time.sleep(0.2)
         yield url
     finally:
@@ -119,6 +123,7 @@ def _pypot() -> Iterator[str]:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+        log.close()
 
 
 def _sequential(url: str, method: str, path: str, bodies: tuple[object, object] | None,

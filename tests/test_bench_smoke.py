@@ -1,0 +1,91 @@
+"""The issue-17 benchmarks run against a real ``avatar-server`` for a second and print their
+figures (no timing is asserted: figures go to ``make bench``); wrk's output is parsed right;
+the Python load generator (used where wrk is missing) counts its requests and their answers."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from bench import _load, bench_loop, bench_pypot
+from bench.bench_server import _serve
+
+REPO = Path(__file__).resolve().parents[1]
+
+WRK_OUTPUT = """Running 5s test @ http://127.0.0.1:8000/v1/joints/shoulder
+  2 threads and 8 connections
+  Thread Stats   Avg      Stdev     Max   +/- Stdev
+    Latency     4.61ms    3.02ms  41.20ms   91.99%
+    Req/Sec     0.90k   120.00     1.10k    70.50%
+  Latency Distribution
+     50%    3.95ms
+     75%    4.80ms
+     90%    6.51ms
+     99%    1.02s
+  8990 requests in 5.01s, 2.10MB read
+  Non-2xx or 3xx responses: 12
+Requests/sec:   1794.41
+Transfer/sec:    429.42KB
+"""
+
+
+def test_parse_wrk() -> None:
+    load = _load.parse_wrk(WRK_OUTPUT)
+    assert load.requests_per_s == pytest.approx(1794.41)
+    assert load.p50_s == pytest.approx(3.95e-3)
+    assert load.p99_s == pytest.approx(1.02)
+    assert load.non_2xx == 12
+    no_errors = WRK_OUTPUT.replace("  Non-2xx or 3xx responses: 12\n", "").replace(
+        "99%    1.02s", "99%  850.00us")
+    assert _load.parse_wrk(no_errors).non_2xx == 0
+    assert _load.parse_wrk(no_errors).p99_s == pytest.approx(850e-6)
+
+
+@pytest.fixture(scope="module")
+def avatar() -> object:
+    server = [str(Path(bench_loop.sys.executable).parent / "avatar-server"),
+              "--log-level", "warning", "--settings", str(REPO / "config" / "virtual.toml")]
+    with _serve(server, "/v1/health") as url:
+        yield url
+
+
+def test_python_load_generator_counts(avatar: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(_load, "wrk_path", lambda: None)
+    with _load.start(avatar, "/v1/joints/shoulder", 2, 1.0) as run:
+        reads = run.result()
+    with _load.start(avatar, "/v1/joints/wrist", 2, 1.0,
+                     ({"position_rad": 0.2}, {"position_rad": 0.4})) as run:
+        goals = run.result()
+    with _load.start(avatar, "/v1/joints/nope", 1, 1.0) as run:
+        missing = run.result()
+    for load in (reads, goals, missing):
+        assert load.tool == "python"
+        assert load.requests_per_s > 0
+        assert 0 < load.p50_s <= load.p99_s
+    assert reads.non_2xx == 0 and goals.non_2xx == 0
+    assert missing.non_2xx > 0  # a 404 is counted, not taken for a success
+
+
+def test_bench_pypot_skips_without_its_venv(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setattr(bench_pypot, "VENV", tmp_path / "no-venv")
+    monkeypatch.setattr(bench_pypot, "SEQUENTIAL", 30)
+    bench_pypot.main(["--seconds", "1"])
+    out = capsys.readouterr().out
+    assert "pypot skipped: pypot is not installed in" in out
+    assert "one client, sequential, read one joint: p50 / p99 |" in out
+    assert out.count("| skipped |") == 4
+    assert not (tmp_path / "no-venv").exists()  # nothing installed unless asked
+
+
+@pytest.mark.slow
+def test_bench_loop_prints_its_figures(capsys: pytest.CaptureFixture[str]) -> None:
+    bench_loop.main(["--seconds", "1", "--modes", "virtual,robot"])
+    out = capsys.readouterr().out
+    for mode in ("virtual", "robot"):
+        assert f"{mode} mode (config/" in out
+    assert out.count("control period over") == 6  # idle + two loaded phases, two modes
+    assert out.count("telemetry, 10 clients at 100 Hz") == 4
+    assert out.count("trajectory stream:") == 2
+    assert "client failures" not in out
