@@ -4,6 +4,7 @@ the Python load generator (used where wrk is missing) counts its requests and th
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -87,5 +88,5 @@ def test_bench_loop_prints_its_figures(capsys: pytest.CaptureFixture[str]) -> No
         assert f"{mode} mode (config/" in out
     assert out.count("control period over") == 6  # idle + two loaded phases, two modes
     assert out.count("telemetry, 10 clients at 100 Hz") == 4
-    assert out.count("trajectory stream:") == 2
+    assert len(re.findall(r"trajectory stream: \d+ points", out)) == 2
     assert "client failures" not in out
