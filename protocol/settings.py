@@ -158,6 +158,10 @@ class ServerSettings(_Strict):
     token_env: str = "AVATAR_TOKEN"
     # origins other than the page's own that browsers may call the API from (CORS)
     cors_origins: list[str] = []
+    # names other than the listening address that requests may give as their Host (a DNS
+    # name of the lab's, a compose service's name): every other Host is refused, against DNS
+    # rebinding (see server/auth.py)
+    allowed_hosts: list[str] = []
     # what one client can make the server hold (see server/limits.py)
     max_body_bytes: Annotated[int, Field(ge=1024)] = 2 * 1024 * 1024
     ws_max_message_bytes: Annotated[int, Field(ge=256)] = 64 * 1024

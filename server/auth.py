@@ -23,12 +23,26 @@ address. So a command (or any WebSocket) whose ``Origin`` is neither the page's 
 ``Host`` it was sent to) nor in ``server.cors_origins`` is refused with 403 / close 4403,
 token or not. Clients that are not browsers send no ``Origin`` and are not concerned.
 
+**The host.** The origin check trusts ``Host``, and a page can make ``Host`` its own: under
+DNS rebinding, ``attacker.example`` first resolves to the attacker's server (which serves the
+page) and then to 127.0.0.1, so that the page's requests reach the Avatar with
+``Host: attacker.example`` and ``Origin: http://attacker.example`` — the same origin, in the
+browser's eyes and in the origin check's. So every request (HTTP and WebSocket, reads
+included: the page would read the telemetry too) must name in ``Host`` an address the server
+listens on: the interface it was started on; ``localhost``, ``127.0.0.1`` and ``[::1]`` when
+that is loopback; any IP literal when it is a wildcard (``0.0.0.0``, ``::``: an IP literal
+cannot be rebound); plus the names in ``server.allowed_hosts`` (a DNS name the lab uses, a
+compose service's name). Anything else is HTTP 400 / WebSocket close 4400, naming the host.
+The port is not compared: a proxy may forward another one. A request without ``Host``
+(HTTP/1.0, not a browser) is let through.
+
 A pure ASGI middleware, so that it costs a few dictionary look-ups per request.
 """
 
 from __future__ import annotations
 
 import hmac
+import ipaddress
 import json
 from collections.abc import Iterable
 from urllib.parse import parse_qs, urlsplit
@@ -45,11 +59,55 @@ OPEN_COMMANDS = {("POST", API_PREFIX + "/stop"), ("POST", API_PREFIX + "/arm/ik"
 COMMAND_STREAMS = {API_PREFIX + "/ws/trajectory"}
 
 # WebSocket close codes (the 4000 range is the application's): HTTP's 401 and 403
+CLOSE_BAD_HOST = 4400
 CLOSE_UNAUTHORIZED = 4401
 CLOSE_FORBIDDEN = 4403
 
 MISSING = "a bearer token is required for commands"
 WRONG = "the bearer token is wrong"
+
+
+LOOPBACK_NAMES = frozenset({"localhost", "127.0.0.1", "::1"})
+WILDCARDS = frozenset({"0.0.0.0", "::", ""})
+
+
+def _ip(text: str) -> ipaddress.IPv4Address | ipaddress.IPv6Address | None:
+    try:
+        return ipaddress.ip_address(text)
+    except ValueError:
+        return None
+
+
+def host_name(value: str) -> str:
+    """The host of a ``Host`` header (or of a listening address), lower case, without the
+    port and the brackets of an IPv6 literal: ``[::1]:8000`` → ``::1``."""
+    text = value.strip().lower()
+    if text.startswith("["):
+        return text[1:].partition("]")[0]
+    if text.count(":") == 1:  # name:port (an IPv6 literal has several colons, and brackets)
+        text = text.partition(":")[0]
+    return text.rstrip(".")  # "example.com." is example.com
+
+
+class HostPolicy:
+    """Which ``Host`` names the server answers to, from the address it listens on
+    (``listen``) and the configured names (``allowed``); see the module's docstring."""
+
+    def __init__(self, listen: str, allowed: Iterable[str] = ()) -> None:
+        bound = host_name(listen)
+        self.any_ip = bound in WILDCARDS
+        ip = _ip(bound)
+        loopback = bound == "localhost" or (ip is not None and ip.is_loopback)
+        names = {bound} | {host_name(a) for a in allowed}
+        if loopback:
+            names |= LOOPBACK_NAMES
+        self.names = frozenset(names - {""})
+
+    def allows(self, host: str) -> bool:
+        name = host_name(host)
+        if name in self.names:
+            return True
+        return self.any_ip and _ip(name) is not None
 
 
 def _header(scope: Scope, name: bytes) -> bytes | None:
@@ -64,10 +122,22 @@ class AccessGuard:
     """Refuses commands without the right token (when there is one) and from foreign origins.
     ``token`` None: no token asked for."""
 
-    def __init__(self, app: ASGIApp, token: str | None, origins: Iterable[str] = ()) -> None:
+    def __init__(self, app: ASGIApp, token: str | None, origins: Iterable[str] = (),
+                 hosts: HostPolicy | None = None) -> None:
         self.app = app
         self.token = token.encode() if token is not None else None
         self.origins = {o.rstrip("/").lower() for o in origins}
+        self.hosts = hosts
+
+    def _foreign_host(self, scope: Scope) -> str | None:
+        """The request's ``Host`` when the server does not answer to it, else None."""
+        if self.hosts is None:
+            return None
+        value = _header(scope, b"host")
+        if value is None:
+            return None
+        host = value.decode("latin-1")
+        return None if self.hosts.allows(host) else host
 
     def _presented(self, scope: Scope) -> bytes | None:
         value = _header(scope, b"authorization")
@@ -105,6 +175,17 @@ class AccessGuard:
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         path: str = scope.get("path", "")
+        if scope["type"] in ("http", "websocket"):
+            host = self._foreign_host(scope)
+            if host is not None:
+                reason = (f"{host} is not an address of this server (DNS rebinding?): use the "
+                          "address it listens on, or add the name to server.allowed_hosts")
+                if scope["type"] == "http":
+                    await _refuse_http(send, 400, "Host", reason)
+                else:
+                    await _refuse_ws(receive, send, CLOSE_BAD_HOST, f"host {host[:40]} is not "
+                                     "an address of this server (server.allowed_hosts)")
+                return
         if scope["type"] == "http" and path.startswith(API_PREFIX) \
                 and scope["method"] not in OPEN_METHODS:
             origin = self._foreign_origin(scope)
@@ -128,15 +209,23 @@ class AccessGuard:
                     code = CLOSE_UNAUTHORIZED if problem[0] == 401 else CLOSE_FORBIDDEN
                     refusal = (code, problem[1])
             if refusal is not None:
-                # accept, then close: a close before accepting reaches the client as a bare
-                # HTTP 403, without the code and the reason
-                message = await receive()
-                if message["type"] == "websocket.connect":
-                    await send({"type": "websocket.accept"})
-                    await send({"type": "websocket.close", "code": refusal[0],
-                                "reason": refusal[1]})
+                await _refuse_ws(receive, send, *refusal)
                 return
         await self.app(scope, receive, send)
+
+
+async def _refuse_ws(receive: Receive, send: Send, code: int, reason: str) -> None:
+    # accept, then close: a close before accepting reaches the client as a bare HTTP 403,
+    # without the code and the reason
+    message = await receive()
+    if message["type"] == "websocket.connect":
+        await send({"type": "websocket.accept"})
+        await send({"type": "websocket.close", "code": code, "reason": _close_reason(reason)})
+
+
+def _close_reason(reason: str) -> str:
+    """At most the 123 bytes of UTF-8 a close frame's reason may hold."""
+    return reason.encode()[:123].decode(errors="ignore")
 
 
 async def _refuse_http(send: Send, status: int, field: str, reason: str) -> None:

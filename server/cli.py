@@ -1,6 +1,6 @@
 """``avatar-server``: run the Avatar (REST and WebSocket API, SPEC section 10).
 
-    avatar-server [--settings FILE] [--host H] [--port P] [--check]
+    avatar-server [--settings FILE] [--host H] [--port P] [--allowed-host NAME] [--check]
 
 The settings come from ``--settings``, else ``$AVATAR_SETTINGS``, else ``config/virtual.toml``.
 A bad settings file prints one message and exits with status 2; so does robot mode when the
@@ -33,6 +33,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "settings)")
     parser.add_argument("--port", type=int, help="TCP port (default: server.port of the "
                         "settings)")
+    parser.add_argument("--allowed-host", action="append", default=[], metavar="NAME",
+                        help="a name requests may give as their Host besides the listening "
+                        "address (repeatable; added to server.allowed_hosts), e.g. a compose "
+                        "service's name")
     parser.add_argument("--check", action="store_true",
                         help="validate the settings, print a summary and exit")
     parser.add_argument("--log-level", default="info",
@@ -105,6 +109,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     if args.check:
         return 0
+    # the app checks each request's Host against the address it really listens on
+    s = settings.server
+    settings = settings.model_copy(update={"server": s.model_copy(update={
+        "host": host, "allowed_hosts": [*s.allowed_hosts, *args.allowed_host]})})
 
     import uvicorn
 

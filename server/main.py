@@ -17,8 +17,9 @@ from fastapi.middleware.cors import CORSMiddleware
 
 from protocol.messages import API_PREFIX
 from protocol.settings import Settings
+from server import redact
 from server.api import arm, base, health, joints, page, scene, streams
-from server.auth import AccessGuard
+from server.auth import AccessGuard, HostPolicy
 from server.backends import Backend, create_backend
 from server.controller import Controller
 from server.errors import install_handlers
@@ -44,6 +45,9 @@ def create_app(settings: Settings,
     None for none."""
     if isinstance(token, EnvToken):
         token = os.environ.get(settings.server.token_env) or None
+    # no log line of this process may carry a credential (uvicorn's access log writes
+    # /?token=... in full): see server/redact.py
+    redact.install(token)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -74,7 +78,10 @@ def create_app(settings: Settings,
     # the last added is the outermost: CORS answers preflights, the guard refuses before a
     # body is read, the body limit before the app buffers one
     app.add_middleware(BodyLimit, max_bytes=s.max_body_bytes)
-    app.add_middleware(AccessGuard, token=token, origins=s.cors_origins)
+    # the Host names the server answers to: its listening address (server.host; the command
+    # line puts its --host there) and server.allowed_hosts
+    app.add_middleware(AccessGuard, token=token, origins=s.cors_origins,
+                       hosts=HostPolicy(s.host, s.allowed_hosts))
     if s.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=s.cors_origins,
                            allow_methods=["*"], allow_headers=["Authorization", "Content-Type"])
