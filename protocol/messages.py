@@ -6,7 +6,11 @@ import it, neither imports the other. Units are SI and every field states its un
 ``(x1, x2)`` in metres relative to the shoulder: x1 towards the opponent, x2 up.
 
 Input models refuse NaN and infinity and unknown keys, so that a typo is a 422 naming the field
-rather than a silently ignored option.
+rather than a silently ignored option. Their numbers and flags are strict: a JSON number for a
+number (``true`` is not 1.0, ``"2.5"`` is not 2.5), a JSON boolean for a flag (``1`` and
+``"yes"`` are not true) — a command that moves hardware must mean what it says. Times and
+durations are bounded by :data:`MAX_MOTION_S`, so that no motion ends beyond any horizon the
+hardware has.
 """
 
 from __future__ import annotations
@@ -15,12 +19,23 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
-Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+API_PREFIX = "/v1"
+# The longest motion a command may describe, s: a trajectory's last point, a duration, the
+# time a low-level rotation takes at the speed asked for. Ten minutes: far beyond a bout (a
+# scene's horizon is seconds) and a 10,000-point trajectory at 100 Hz (100 s), short enough
+# that a typo or an attack (t_s = 1e308) cannot hold the arm for ever.
+MAX_MOTION_S = 600.0
+
+# strict: an int is a number, a bool or a string is not (pydantic's lax mode takes both)
+Finite = Annotated[float, Field(strict=True, allow_inf_nan=False)]
+Positive = Annotated[float, Field(strict=True, gt=0, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(strict=True, ge=0, allow_inf_nan=False)]
+# a time or a duration of a motion, s
+TimeS = Annotated[float, Field(strict=True, ge=0, le=MAX_MOTION_S, allow_inf_nan=False)]
+DurationS = Annotated[float, Field(strict=True, gt=0, le=MAX_MOTION_S, allow_inf_nan=False)]
+Flag = Annotated[bool, Field(strict=True)]
 PointM = tuple[Finite, Finite]
 
-API_PREFIX = "/v1"
 # The most points one trajectory request may hold: 100 s at 100 Hz. Longer motions stream
 # over /v1/ws/trajectory.
 MAX_TRAJECTORY_POINTS = 10_000
@@ -127,7 +142,7 @@ class JointCommand(_Input):
     ``speed_rad_s``; with neither, at the joint's maximum speed."""
 
     position_rad: Finite
-    duration_s: Positive | None = None
+    duration_s: DurationS | None = None
     speed_rad_s: Positive | None = None
 
     @model_validator(mode="after")
@@ -138,7 +153,7 @@ class JointCommand(_Input):
 
 
 class TorqueCommand(_Input):
-    enabled: bool
+    enabled: Flag
 
 
 class MotionAccepted(_Output):
@@ -190,15 +205,16 @@ class PoseCommand(_Input):
 
     hand_m: PointM
     alpha_rad: Finite
-    duration_s: Positive | None = None
-    start_with_scene: bool = False
+    duration_s: DurationS | None = None
+    start_with_scene: Flag = False
 
 
 class TrajectoryPoint(_Input):
     """One point of a trajectory: a hand-space point (``hand_m`` and ``alpha_rad``) or a
     joint-space one (``joints_rad``, every joint by name)."""
 
-    t_s: NonNegative = Field(description="time from the trajectory's start, s")
+    t_s: TimeS = Field(description="time from the trajectory's start, s (at most "
+                       "MAX_MOTION_S)")
     hand_m: PointM | None = Field(default=None, description="hand position xh = (x1, x2), m")
     alpha_rad: Finite | None = Field(default=None, description="wrist angle α, rad")
     joints_rad: dict[str, Finite] | None = Field(
@@ -228,7 +244,7 @@ class TrajectoryCreate(_Input):
     space: Literal["hand", "joint"]
     points: Annotated[list[TrajectoryPoint],
                       Field(min_length=1, max_length=MAX_TRAJECTORY_POINTS)]
-    start_with_scene: bool = Field(
+    start_with_scene: Flag = Field(
         default=False, description="start the scene's clock at this trajectory's t = 0 (the "
         "shared scene clock); needs a scene (PUT /v1/scene)")
 
@@ -268,8 +284,8 @@ class StreamFrame(_Input):
 
     type: Literal["start", "point", "keepalive", "end"] = "point"
     space: Literal["hand", "joint"] | None = None
-    start_with_scene: bool = False
-    t_s: NonNegative | None = None
+    start_with_scene: Flag = False
+    t_s: TimeS | None = None
     hand_m: PointM | None = None
     alpha_rad: Finite | None = None
     joints_rad: dict[str, Finite] | None = None
@@ -345,7 +361,7 @@ class BaseState(_Output):
 
 class BaseVelocityCommand(_Input):
     velocity_m_s: Finite = Field(description="along x1, m/s; within ±max_speed_m_s")
-    duration_s: Positive | None = Field(default=None, description="stop after this long, s")
+    duration_s: DurationS | None = Field(default=None, description="stop after this long, s")
 
 
 class BaseMoveCommand(_Input):

@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from protocol.errors import JointLimitError, KinematicsError
 from protocol.kinematics import JOINT_NAMES, Limb, check_joint_limits, inverse
-from protocol.messages import TrajectoryPoint
+from protocol.messages import MAX_MOTION_S, TrajectoryPoint
 from server.errors import FieldError, NotFound
 
 FloatArray = NDArray[np.float64]
@@ -239,6 +239,13 @@ def plan_joint_move(limb: Limb, max_speed: FloatArray, name: str, start: float, 
         if speed > vmax * (1 + _SPEED_RTOL):
             raise FieldError("speed_rad_s", f"{speed} rad/s is above the {name}'s limit "
                              f"{vmax:.3f} rad/s")
+        # a speed so low that the move would outlast any horizon (5e-324 rad/s: an infinite
+        # duration) would keep the joint "moving" for ever
+        if delta > speed * MAX_MOTION_S:
+            raise FieldError("speed_rad_s", f"{speed:g} rad/s is too slow: moving the {name} by "
+                             f"{delta:.4f} rad would take more than {MAX_MOTION_S:g} s "
+                             f"(the longest motion); give at least "
+                             f"{delta / MAX_MOTION_S:.3g} rad/s")
         duration = delta / speed
     elif duration is not None:
         if delta / duration > vmax * (1 + _SPEED_RTOL):
