@@ -495,7 +495,7 @@ def _cmd_memory(args: argparse.Namespace) -> int:
     situation: str | dict[str, Any] = args.situation
     if Path(args.situation).exists():
         situation = load_scenario(args.situation).model_dump(mode="json")
-    with SemanticMemory(db) as mem:
+    with SemanticMemory(db, readonly=True) as mem:  # a recall writes nothing
         try:
             got = mem.recall(situation, wanted)
         except LookupError as err:

@@ -9,7 +9,11 @@ situation" (``attributes="IV"``) and gets that chain back.
 The database is an embedded SQLite file: WAL journal (a reader in another process does not
 block a writer), a versioned schema (``PRAGMA user_version``), and one transaction per learned
 situation, so that a process killed mid-learn leaves every committed situation intact and no
-half-written one.
+half-written one. A file is checked before anything is written to it: a directory, random or
+truncated bytes, a damaged database, another program's SQLite file and a newer schema are each
+refused with one message (:class:`MemoryDatabaseError`), the file untouched. Reads open it
+read-only (``SemanticMemory(path, readonly=True)``); processes creating one database at once
+create its schema once.
 """
 
 from __future__ import annotations
@@ -133,37 +137,139 @@ class Recalled:
     trajectory: dict[str, Any]
 
 
-class MemoryDatabaseError(RuntimeError):
-    """A database that cannot be used (newer schema, not a memory file)."""
+class MemoryDatabaseError(ValueError):
+    """A database that cannot be used: a directory, an unreadable or unwritable path, not an
+    SQLite file (random bytes, truncated), a damaged one, another program's SQLite file, a
+    newer schema. The message names the path and says which; the command line prints it
+    (``brain: error: ...``, status 2)."""
+
+
+# the first 16 bytes of every SQLite 3 database file
+SQLITE_HEADER = b"SQLite format 3\x00"
+_TABLES = ("situations", "maps", "motifs", "chains")
 
 
 class SemanticMemory:
-    """The semantic memory in one SQLite file. Use as a context manager."""
+    """The semantic memory in one SQLite file. Use as a context manager.
 
-    def __init__(self, path: str | Path) -> None:
+    ``readonly=True`` (recall, listing) opens the file read-only and never creates, migrates
+    or switches it to WAL: a file that does not exist is an empty memory. Otherwise the file
+    is created if need be, with its schema, in one transaction that any number of processes
+    may race for. Either way a file that exists is checked before anything is written to it
+    (:meth:`_inspect`): a foreign or damaged file is refused untouched.
+
+    Raises:
+        MemoryDatabaseError: the path cannot be used; the message says why.
+    """
+
+    def __init__(self, path: str | Path, readonly: bool = False) -> None:
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._db = sqlite3.connect(self.path, timeout=30.0, isolation_level=None)
-        self._db.execute("PRAGMA foreign_keys = ON")
+        self.readonly = readonly
+        version = self._inspect()
+        if readonly:
+            if version:
+                self._db = self._connect_ro()
+            else:
+                # no file, or no schema yet: an empty memory, and nothing written to the path
+                self._db = sqlite3.connect(":memory:", isolation_level=None)
+                self._db.executescript(_SCHEMA)
+            self.journal_mode = str(self._db.execute("PRAGMA journal_mode").fetchone()[0])
+            return
         try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise MemoryDatabaseError(f"{self.path}: cannot create its folder: "
+                                      f"{err.strerror or err}") from None
+        try:
+            self._db = sqlite3.connect(self.path, timeout=30.0, isolation_level=None)
+        except sqlite3.Error as err:
+            raise MemoryDatabaseError(f"{self.path}: cannot open for writing: {err}") from None
+        try:
+            self._db.execute("PRAGMA foreign_keys = ON")
+            self._create_schema()
             mode = self._db.execute("PRAGMA journal_mode = WAL").fetchone()[0]
-        except sqlite3.DatabaseError as err:
+            self.journal_mode = str(mode)
+            self._db.execute("PRAGMA synchronous = NORMAL")
+        except sqlite3.Error as err:
             self._db.close()
-            raise MemoryDatabaseError(
-                f"{self.path}: not a semantic-memory database ({err})"
-            ) from None
-        self.journal_mode = str(mode)
-        self._db.execute("PRAGMA synchronous = NORMAL")
-        self._migrate()
+            raise MemoryDatabaseError(f"{self.path}: cannot write: {err}") from None
+        except MemoryDatabaseError:
+            self._db.close()
+            raise
 
-    def _migrate(self) -> None:
-        version = self._db.execute("PRAGMA user_version").fetchone()[0]
+    # ---------------------------------------------------------------------- opening, checks
+
+    def _connect_ro(self) -> sqlite3.Connection:
+        try:
+            return sqlite3.connect(f"{self.path.resolve().as_uri()}?mode=ro", uri=True,
+                                   timeout=30.0, isolation_level=None)
+        except sqlite3.Error as err:
+            raise MemoryDatabaseError(f"{self.path}: cannot open: {err}") from None
+
+    def _inspect(self) -> int | None:
+        """Check the file without changing it: its schema version (0: an SQLite file with no
+        table yet, as another process has just created it), None when there is no file or
+        an empty one. Refuses what is not a semantic memory this program can read."""
+        p = self.path
+        if p.is_dir():
+            raise MemoryDatabaseError(f"{p}: is a directory, not a semantic-memory database")
+        try:
+            with p.open("rb") as f:
+                head = f.read(len(SQLITE_HEADER))
+        except (FileNotFoundError, NotADirectoryError):
+            return None  # nothing there (a write says why it cannot create it)
+        except OSError as err:
+            raise MemoryDatabaseError(f"{p}: cannot read: {err.strerror or err}") from None
+        if not head:
+            return None  # created by a process that has not written its schema yet
+        if head != SQLITE_HEADER:
+            raise MemoryDatabaseError(f"{p}: not a semantic-memory database (not an SQLite "
+                                      "file: random or truncated content)")
+        db = self._connect_ro()
+        try:
+            version = int(db.execute("PRAGMA user_version").fetchone()[0])
+            tables = {r[0] for r in db.execute(
+                "SELECT name FROM sqlite_master WHERE type = 'table'").fetchall()}
+            problems = [r[0] for r in db.execute("PRAGMA quick_check").fetchall()]
+        except sqlite3.DatabaseError as err:
+            raise MemoryDatabaseError(f"{p}: not a semantic-memory database (a damaged or "
+                                      f"truncated SQLite file: {err})") from None
+        finally:
+            db.close()
+        if problems != ["ok"]:
+            lines = [line.strip() for text in problems for line in str(text).splitlines()
+                     if line.strip() and not line.startswith("***")]
+            raise MemoryDatabaseError(f"{p}: a damaged semantic-memory database (SQLite's "
+                                      f"check found {len(lines)} problems, the first: "
+                                      f"{lines[0] if lines else problems[0]})")
         if version > SCHEMA_VERSION:
-            self._db.close()
-            raise MemoryDatabaseError(f"{self.path}: schema version {version} is newer than this "
-                               f"program's {SCHEMA_VERSION}")
-        if version == 0:
-            with self._transaction():
+            raise MemoryDatabaseError(f"{p}: schema version {version} is newer than this "
+                                      f"program's {SCHEMA_VERSION}")
+        if version == 0 and tables:
+            raise MemoryDatabaseError(
+                f"{p}: not a semantic-memory database (an SQLite file of another program, "
+                f"tables {', '.join(sorted(tables))}); left untouched")
+        if version > 0 and not set(_TABLES) <= tables:
+            raise MemoryDatabaseError(
+                f"{p}: not a semantic-memory database (schema version {version} but tables "
+                f"{', '.join(sorted(tables)) or 'none'}); left untouched")
+        return version
+
+    def _create_schema(self) -> None:
+        """Create the schema unless it is there, in one immediate transaction: of processes
+        creating one database at once, the first creates it and the others find it."""
+        with self._transaction():
+            version = int(self._db.execute("PRAGMA user_version").fetchone()[0])
+            tables = {r[0] for r in self._db.execute(
+                "SELECT name FROM sqlite_master WHERE type = 'table'").fetchall()}
+            if version > SCHEMA_VERSION:
+                raise MemoryDatabaseError(f"{self.path}: schema version {version} is newer "
+                                          f"than this program's {SCHEMA_VERSION}")
+            if version == 0:
+                if tables:
+                    raise MemoryDatabaseError(
+                        f"{self.path}: not a semantic-memory database (an SQLite file of "
+                        f"another program, tables {', '.join(sorted(tables))}); left untouched")
                 for statement in filter(str.strip, _SCHEMA.split(";")):
                     self._db.execute(statement)
                 self._db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
