@@ -411,17 +411,49 @@ def parse_scenario(data: Any, source: str = "<scenario>") -> Scenario:
         raise SettingsError(format_validation_error(source, err)) from None
 
 
+# The largest scenario file read, bytes: the examples are 2-6 KB, MAX_KEYFRAMES keyframes with
+# their obstacles some hundred KB.
+MAX_SCENARIO_BYTES = 1024 * 1024
+
+
+class _NoAliasLoader(yaml.SafeLoader):
+    """PyYAML's safe loader without aliases: ``*name`` repeats a node without copying its text,
+    so that nested aliases expand exponentially (a 1 KB "billion laughs" file holds 10⁹
+    values). A scenario has no use for them."""
+
+    def compose_node(self, parent: yaml.Node | None, index: object) -> yaml.Node | None:
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()
+            raise yaml.composer.ComposerError(
+                None, None, f"YAML aliases (*{event.anchor}) are not allowed in a scenario: "
+                "write the value out", event.start_mark)
+        node: yaml.Node | None = super().compose_node(parent, index)  # type: ignore[misc]
+        return node
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Read a scenario from YAML (``.yaml``/``.yml``) or JSON, with its limb resolved inline.
+    YAML aliases are refused, and files over :data:`MAX_SCENARIO_BYTES`.
 
     Raises:
-        SettingsError: missing file, bad syntax, or a field that fails validation; the message
-            names the file, the field and the reason.
+        SettingsError: missing or oversized file, bad syntax, an alias, or a field that fails
+            validation; the message names the file, the field and the reason.
     """
     p = Path(path)
-    text = read_text_file(p, "scenario")
     try:
-        data = json.loads(text) if p.suffix == ".json" else yaml.safe_load(text)
+        size = p.stat().st_size
+    except OSError:
+        size = 0  # read_text_file says why
+    if size > MAX_SCENARIO_BYTES:
+        raise SettingsError(f"{p}: {size} bytes is over the limit of {MAX_SCENARIO_BYTES} "
+                            "bytes for a scenario file")
+    text = read_text_file(p, "scenario")
+    if len(text) > MAX_SCENARIO_BYTES:  # grown since, or not a regular file
+        raise SettingsError(f"{p}: over the limit of {MAX_SCENARIO_BYTES} bytes for a "
+                            "scenario file")
+    try:
+        data = json.loads(text) if p.suffix == ".json" else yaml.load(  # noqa: S506
+            text, Loader=_NoAliasLoader)
     except (json.JSONDecodeError, yaml.YAMLError) as err:
         raise SettingsError(f"{p}: not valid {'JSON' if p.suffix == '.json' else 'YAML'}: "
                             f"{err}") from None
