@@ -14,9 +14,11 @@ Faults, as for the servos (``server/backends/dynamixel/bus.py``): :meth:`Pioneer
 never raises, it reports. No SIP for ``sip_timeout_s`` is a fault (the server halts the base
 and refuses commands); it clears when SIPs come again. A port error (the adapter unplugged)
 closes the port; it is reopened every ``reconnect_interval_s`` with a new handshake, keeping the
-position continuous. Writes that time out are retried ``retries`` times. Everything runs on the
-control-loop thread except a reconnection's handshake (up to a few ``timeout_s``), which runs on
-a thread of its own so that the arm's loop never waits for it; one lock guards the port.
+position continuous: the base stays faulted (refuses motion) until the first SIP after the
+handshake, which is the new zero of the robot's odometry. Writes that time out are retried
+``retries`` times. Everything runs on the control-loop thread except a reconnection's
+handshake (up to a few ``timeout_s``), which runs on a thread of its own so that the arm's
+loop never waits for it; one lock guards the port.
 """
 
 from __future__ import annotations
@@ -142,6 +144,12 @@ class PioneerDrive(BaseDrive):
         self._last_sip = time.monotonic()
         if self._raw_x is not None:
             self.x_mm += p2os.position_change(self._raw_x, sip.x_raw)
+        else:
+            # the first SIP of a connection: the zero is taken, motion may resume (the fault
+            # of a port that failed again meanwhile is a new one, set by _lost)
+            with self._lock:
+                if self.port_error is not None and self.port_error.endswith("first SIP"):
+                    self.port_error = None
         self._raw_x = sip.x_raw
         if self._heading0 is None:
             self._heading0 = sip.heading_rad
@@ -183,8 +191,17 @@ class PioneerDrive(BaseDrive):
         self.port = None
 
     def _connect(self) -> None:
-        """Open the port and shake hands, on this thread (at start)."""
+        """Open the port, shake hands and wait for the first SIP, on this thread (at start):
+        the base is ready, not faulted, when the server starts serving."""
         self._adopt(*self._open())
+        deadline = time.monotonic() + self.settings.sip_timeout_s
+        while self._raw_x is None:
+            if time.monotonic() > deadline:
+                raise BackendError(f"no SIP within {self.settings.sip_timeout_s} s of OPEN "
+                                   "(sip_timeout_s)")
+            data = self.port.read(self.port.in_waiting or 1)
+            for payload in self.parser.feed(data):
+                self._handle(payload)
 
     def _reconnect(self) -> None:
         """Reopen the port on a thread of its own; adopt it under the lock."""
@@ -204,9 +221,13 @@ class PioneerDrive(BaseDrive):
     def _adopt(self, port: Any, parser: p2os.Parser, name: str) -> None:
         self.port, self.parser, self.robot_name = port, parser, name
         self._last_pulse = self._last_sip = time.monotonic()
-        # keep the position continuous over a reconnection: the next SIP is the new zero
+        # keep the position continuous over a reconnection: the position carries on from
+        # x_mm, and the next SIP is the new zero of the robot's odometry. Until that SIP the
+        # base stays faulted, so that no motion is commanded (and lost to the odometry)
+        # before the zero is taken (issue 18, item 13)
         self._raw_x = None
-        self.port_error = None
+        self.port_error = (f"port {self.settings.port}: reopened, waiting for the robot's "
+                           "first SIP")
 
     def _open(self) -> tuple[Any, p2os.Parser, str]:
         """A port opened and shaken hands with, its parser and the robot's name. Touches no

@@ -42,8 +42,12 @@ def _frame(payload: bytes) -> bytes:
 
 
 class PioneerEmulator:
-    def __init__(self, sip_period_s: float = 0.1, x_mm: float = 0.0) -> None:
+    def __init__(self, sip_period_s: float = 0.1, x_mm: float = 0.0,
+                 first_sip_delay_s: float = 0.0) -> None:
         self.sip_period_s = sip_period_s
+        # a real robot's SIP clock runs free: its first SIP comes up to a period after OPEN
+        self.first_sip_delay_s = first_sip_delay_s
+        self.opened_at = 0.0
         self.lock = threading.Lock()
         self.state = "noconn"  # noconn, sync0, sync1, sync2, open
         self.commands: list[tuple[int, int | None]] = []
@@ -139,7 +143,8 @@ class PioneerEmulator:
                 while last + STEP_S <= now:
                     self._integrate(STEP_S)
                     last += STEP_S
-                if self.state == "open" and now >= next_sip:
+                if self.state == "open" and now >= next_sip \
+                        and now >= self.opened_at + self.first_sip_delay_s:
                     next_sip = now + self.sip_period_s
                     if not self.silent:
                         out += _frame(self._sip())
@@ -186,6 +191,7 @@ class PioneerEmulator:
                 return _frame(bytes([number]))
             if self.state == "sync2" and number == 1:
                 self.state = "open"
+                self.opened_at = time.monotonic()
             elif number == 0 and self.state != "noconn":
                 self.state = "sync0"
                 return _frame(b"\x00")
