@@ -421,13 +421,13 @@ class _NoAliasLoader(yaml.SafeLoader):
     so that nested aliases expand exponentially (a 1 KB "billion laughs" file holds 10⁹
     values). A scenario has no use for them."""
 
-    def compose_node(self, parent: yaml.Node | None, index: object) -> yaml.Node | None:
+    def compose_node(self, parent: yaml.Node | None, index: int) -> yaml.Node | None:
         if self.check_event(yaml.AliasEvent):
             event = self.peek_event()
             raise yaml.composer.ComposerError(
                 None, None, f"YAML aliases (*{event.anchor}) are not allowed in a scenario: "
                 "write the value out", event.start_mark)
-        node: yaml.Node | None = super().compose_node(parent, index)  # type: ignore[misc]
+        node: yaml.Node | None = super().compose_node(parent, index)
         return node
 
 
