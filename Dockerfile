@@ -1,22 +1,47 @@
-# One image for both halves of the system: the Avatar (server) and the brain (client).
-FROM python:3.11-slim
+# One image for both halves of the system: the Avatar (avatar-server) and the brain (brain).
+#
+# It installs offline from a wheelhouse in build/wheels: `python scripts/build_image.py` makes
+# the wheelhouse and builds the image (docs/compose.md). BASE is any image with Python 3.11 and
+# its venv module: python:3.11-slim from a registry by default; `build_image.py --local-base`
+# passes a Debian made by debootstrap where no registry is reachable.
+ARG BASE=python:3.11-slim
 
-ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 MPLBACKEND=Agg
+# --- the dependencies in a virtual environment: reused until the wheelhouse changes ---
+FROM ${BASE} AS deps
+COPY build/wheels /wheels
+RUN python3 -m venv /opt/venv \
+    && /opt/venv/bin/pip install --no-cache-dir --no-index /wheels/*.whl
+
+# --- the project in a folder of its own, so that a change of code leaves the venv's layer be ---
+FROM deps AS app
+COPY pyproject.toml README.md /src/
+COPY protocol /src/protocol
+COPY server /src/server
+COPY brain /src/brain
+RUN /opt/venv/bin/pip install --no-cache-dir --no-index --no-deps --no-build-isolation \
+        --target /opt/app /src \
+    && PYTHONPATH=/opt/app /opt/venv/bin/pip check
+
+# --- the image: the venv, the project, the settings and scenarios, a user without privileges ---
+FROM ${BASE}
+ENV PATH=/opt/app/bin:/opt/venv/bin:$PATH PYTHONPATH=/opt/app \
+    PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 MPLBACKEND=Agg
+# uid 10001: no user of the host's by chance; /app/out is where the brain writes its figures
+RUN useradd --uid 10001 --user-group --create-home --home-dir /home/avatar \
+        --shell /usr/sbin/nologin avatar \
+    && mkdir -p /app/out && chown avatar:avatar /app/out
+COPY --from=deps /opt/venv /opt/venv
+COPY --from=app /opt/app /opt/app
+COPY config /app/config
+COPY scripts/docker-entrypoint.py /app/docker-entrypoint.py
 WORKDIR /app
-
-# dependencies first, so that code changes reuse the cached layer
-COPY pyproject.toml README.md ./
-RUN mkdir -p protocol server brain \
-    && touch protocol/__init__.py server/__init__.py brain/__init__.py \
-    && pip install --no-cache-dir -e . \
-    && rm -rf protocol server brain
-
-COPY protocol protocol
-COPY server server
-COPY brain brain
-COPY config config
-COPY scripts scripts
-RUN pip install --no-cache-dir --no-deps -e .
-
+USER avatar
 EXPOSE 8000
-CMD ["avatar-server", "--settings", "config/virtual.toml", "--host", "0.0.0.0", "--port", "8000"]
+# the Avatar answers /v1/health on its port ($AVATAR_PORT, 8000 by default); the brain's
+# container (same image) turns this off in docker-compose.yml
+HEALTHCHECK --interval=2s --timeout=3s --start-period=10s --retries=30 \
+    CMD python -c "import os, sys, urllib.request; port = os.environ.get('AVATAR_PORT', '8000'); \
+sys.exit(urllib.request.urlopen(f'http://127.0.0.1:{port}/v1/health', timeout=2).status != 200)"
+ENTRYPOINT ["python", "/app/docker-entrypoint.py"]
+CMD ["avatar-server", "--settings", "config/virtual.toml", "--host", "127.0.0.1", \
+     "--port", "8000"]

@@ -18,6 +18,7 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	@scripts/ensure-chromium.sh
+	@scripts/ensure-docker.sh
 	$(PY) -m pytest
 
 bench: $(STAMP)
