@@ -12,26 +12,27 @@ COPY build/wheels /wheels
 RUN python3 -m venv /opt/venv \
     && /opt/venv/bin/pip install --no-cache-dir --no-index /wheels/*.whl
 
-# --- the project in a folder of its own, so that a change of code leaves the venv's layer be ---
+# --- the project in a folder of its own (/app, laid out as the repository: its config/ beside
+# the packages), so that a change of code leaves the venv's layer be ---
 FROM deps AS app
 COPY pyproject.toml README.md /src/
 COPY protocol /src/protocol
 COPY server /src/server
 COPY brain /src/brain
 RUN /opt/venv/bin/pip install --no-cache-dir --no-index --no-deps --no-build-isolation \
-        --target /opt/app /src \
-    && PYTHONPATH=/opt/app /opt/venv/bin/pip check
+        --target /app /src \
+    && PYTHONPATH=/app /opt/venv/bin/pip check
 
 # --- the image: the venv, the project, the settings and scenarios, a user without privileges ---
 FROM ${BASE}
-ENV PATH=/opt/app/bin:/opt/venv/bin:$PATH PYTHONPATH=/opt/app \
+ENV PATH=/app/bin:/opt/venv/bin:$PATH PYTHONPATH=/app \
     PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 MPLBACKEND=Agg
 # uid 10001: no user of the host's by chance; /app/out is where the brain writes its figures
 RUN useradd --uid 10001 --user-group --create-home --home-dir /home/avatar \
         --shell /usr/sbin/nologin avatar \
     && mkdir -p /app/out && chown avatar:avatar /app/out
 COPY --from=deps /opt/venv /opt/venv
-COPY --from=app /opt/app /opt/app
+COPY --from=app /app /app
 COPY config /app/config
 COPY scripts/docker-entrypoint.py /app/docker-entrypoint.py
 WORKDIR /app

@@ -217,7 +217,7 @@ def test_compose_up_runs_the_parry_riposte(engine: None, tmp_path: Path) -> None
             assert info["Config"]["User"] not in ("", "root", "0"), service
             argv = [info["Path"], *info["Args"]]
             assert token not in " ".join(argv), service
-        top = _docker("top", ids["avatar"], "-o", "args")
+        top = _docker("top", ids["avatar"], "-o", "pid,args")
         assert top.returncode == 0 and "avatar-server" in top.stdout, top.stderr
         assert token not in top.stdout
 
