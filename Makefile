@@ -18,6 +18,7 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	@scripts/ensure-chromium.sh
+	@scripts/ensure-docker.sh
 	$(PY) -m pytest
 
 # BENCH_PYPOT=1 make bench also installs pypot (its own venv, cached) for bench_pypot's column
