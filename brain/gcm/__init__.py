@@ -87,6 +87,9 @@ class MapResult:
         wall_s: wall-clock time of the solver, s.
         pieces: the connected components of A and of D, earliest first.
         info: solver details (the network's calibration, step counts).
+        states: for the network with ``snapshots_s``, its state u at those times,
+            ``(len(snapshots_s), 2r+1, 2r+1, K)`` (NaN outside Λ or after the run ended).
+        states_s: the times of ``states``, s since ``t0``.
     """
 
     lattice: Lattice
@@ -99,6 +102,8 @@ class MapResult:
     wall_s: float
     pieces: list[Piece] = field(default_factory=list)
     info: dict[str, Any] = field(default_factory=dict)
+    states: NDArray[np.float64] | None = None
+    states_s: tuple[float, ...] = ()
 
     @property
     def reached(self) -> NDArray[np.bool_]:
@@ -219,7 +224,8 @@ def spacing(lattice: Lattice, speeds: SpeedsLike) -> tuple[float, float]:
 def compute_map(lattice: Lattice, occupancy: Occupancy, speeds: SpeedsLike,
                 start_cell: tuple[int, int, int], *, t0: float = 0.0,
                 horizon: float | None = None, solver: str = "fast",
-                calibration: wave.Calibration | None = None) -> MapResult:
+                calibration: wave.Calibration | None = None,
+                snapshots_s: tuple[float, ...] = ()) -> MapResult:
     """The GCM from λ0 = ``start_cell`` at scene time ``t0`` (eqs 15, 17–19).
 
     Args:
@@ -230,7 +236,11 @@ def compute_map(lattice: Lattice, occupancy: Occupancy, speeds: SpeedsLike,
         t0: scene time of the map's start, s.
         horizon: scene time at which the map stops, s; default the occupancy's horizon.
         solver: ``"fast"`` (default) or ``"wave"`` (the network of eq 15).
-        calibration: for ``"wave"``, a :class:`brain.gcm.wave.Calibration` to reuse.
+        calibration: for ``"wave"``, a :class:`brain.gcm.wave.Calibration` to reuse (by
+            default the network is calibrated on the empty feasible lattice from λ0: one more
+            network run per new λ0, cached).
+        snapshots_s: for ``"wave"``, times since t0 (s) at which to keep the network's state
+            u (Figure 3B); in ``MapResult.states``.
 
     Returns:
         :class:`MapResult` with arrival in seconds since t0.
@@ -259,22 +269,54 @@ def compute_map(lattice: Lattice, occupancy: Occupancy, speeds: SpeedsLike,
                                       t_max=horizon - t0, occupancy=occ)
         info["accepted"] = accepted
     else:
-        g, lab, steps, cal = wave.network(lattice.feasible, h_hand, h_alpha, (a, b, k), t0=t0,
-                                          t_max=horizon - t0, occupancy=occ,
-                                          calibration=calibration)
+        g, lab, steps, cal, states = wave.network_states(
+            lattice.feasible, h_hand, h_alpha, (a, b, k), t0=t0, t_max=horizon - t0,
+            occupancy=occ, calibration=calibration, snapshots_s=tuple(snapshots_s))
         info.update(steps=steps, d_hand=cal.d_hand, d_alpha=cal.d_alpha, d0=cal.d0,
                     gamma=cal.gamma, dt=cal.dt, spheroid_cells=cal.radius,
                     front_speed_hand=cal.speed_hand, front_speed_alpha=cal.speed_alpha,
                     continuum_speed_hand=cal.theory_hand,
                     continuum_speed_alpha=cal.theory_alpha,
-                    seconds_per_tau=cal.seconds_per_tau)
+                    seconds_per_tau=cal.seconds_per_tau,
+                    calibration_classes=len(cal.plane_off) - 1 if cal.classes_for else 1,
+                    **paper_bias(lattice, speeds))
     wall = time.perf_counter() - clock
     arrival = np.where(np.isfinite(g), g, np.nan)
     label = lab.astype(np.uint8)
     label[~np.isfinite(g) & (label != OUTSIDE)] = FREE
+    if solver == "wave" and snapshots_s:
+        states[:, ~lattice.feasible] = np.nan
     return MapResult(lattice=lattice, arrival=arrival, label=label, start=(a, b, k), t0=t0,
                      horizon=horizon, solver=solver, wall_s=wall,
-                     pieces=find_pieces(lattice, arrival, label), info=info)
+                     pieces=find_pieces(lattice, arrival, label), info=info,
+                     states=states if solver == "wave" and snapshots_s else None,
+                     states_s=tuple(float(t) for t in snapshots_s) if solver == "wave" else ())
+
+
+def paper_bias(lattice: Lattice, speeds: SpeedsLike) -> dict[str, float]:
+    """The paper's c and γ0 (eq 13) and its lattice bias γ for a subject (SPEC section 6).
+
+    With hand lengths in forearms (the lattice's unit: the hand disc has radius (1 + ρ)),
+    v = v_max / forearm and ω = ω_max: v = c·sqrt(1 − γ0), ω = c·sqrt(γ0), so
+    c = sqrt(v² + ω²) and γ0 = ω² / (v² + ω²); the paper's bias is
+    γ = γ0 (ρ + 1)² K² / (r² |J|²), |J| the wrist range (rad). The calibrated network's γ
+    (D_α / d0, :class:`brain.gcm.wave.Calibration`) comes from the measured front speeds
+    instead: the printed formula neither accounts for the discrete front being slower than the
+    continuum one nor for the front speed's sqrt(D) (it makes D_α/D_hand proportional to the
+    speed ratio, not to its square) — both are reported, side by side."""
+    limb = lattice.limb
+    v = float(speeds.hand_m_s) / limb.forearm
+    w = float(speeds.wrist_rad_s)
+    lo, hi = limb.wrist_range
+    span = hi - lo
+    c = float(np.hypot(v, w))
+    gamma0 = w * w / (v * v + w * w)
+    gamma_paper = gamma0 * (limb.rho + 1) ** 2 * lattice.k**2 / (lattice.r**2 * span**2)
+    # the continuum network's γ for the same subject: speeds in cells per second stand as
+    # sqrt(D), so D_α / D_hand = (ω K/|J|)² / (v r/(1 + ρ))²
+    ratio = (w * lattice.k / span) ** 2 / (v * lattice.r / (1 + limb.rho)) ** 2
+    return {"paper_c": c, "paper_gamma0": gamma0, "paper_gamma_formula": float(gamma_paper),
+            "gamma_continuum": float(ratio / (1 + ratio))}
 
 
 # ------------------------------------------------------------------------------- files
@@ -368,5 +410,5 @@ def empty_occupancy(lattice: Lattice, horizon: float) -> Occupancy:
 
 
 __all__ = ["SOLVERS", "MapResult", "Piece", "components", "compute_map", "empty_occupancy",
-           "find_pieces", "load_map", "save_map", "scenario_start", "spacing",
+           "find_pieces", "load_map", "paper_bias", "save_map", "scenario_start", "spacing",
            "start_cell_of"]

@@ -36,6 +36,7 @@ mental time. Cells of the spheroid get their exact metric distance from λ0.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -131,32 +132,88 @@ def _wave_kernel(state: NDArray[np.uint8], u: NDArray[np.float64], sa: int, sb: 
                  d_hand: float, d_alpha: float, dt: float, a: float,
                  cell_index: NDArray[np.int32], offsets: NDArray[np.int64],
                  t_start: NDArray[np.float64], t_end: NDArray[np.float64],
-                 label: NDArray[np.uint8], tau_grid: NDArray[np.float64],
-                 sec_grid: NDArray[np.float64], t0: float, t_max: float, max_steps: int,
-                 patience: int, g_tau: NDArray[np.float64], out_label: NDArray[np.uint8]
-                 ) -> int:
+                 label: NDArray[np.uint8], curve_of: NDArray[np.int32],
+                 grid_off: NDArray[np.int64],
+                 tau_all: NDArray[np.float64], sec_all: NDArray[np.float64], t0: float,
+                 t_max: float, max_steps: int,
+                 patience: int, g_tau: NDArray[np.float64], out_label: NDArray[np.uint8],
+                 snap_tau: NDArray[np.float64], snaps: NDArray[np.float64]) -> int:
     """Explicit Euler steps of eq 15 over the padded lattice until no front remains, no cell
     has arrived or frozen for ``patience`` steps (a front pinned for good, e.g. a source too
     small to ignite), the map's time passes ``t_max`` (s) or ``max_steps``. Fills ``g_tau``
-    (mental time of arrival, NaN unreached) and ``out_label``; returns the number of steps."""
-    size = state.size
-    # double buffers, swapped every step, so that one parallel pass per step suffices: the
-    # next u and the next flux mask are written, the current ones only read
+    (mental time of arrival, NaN unreached) and ``out_label``; returns the number of steps.
+
+    No flux (Neumann) across the faces of the cells that are not in the medium: outside the
+    lattice, frozen, and — eq 15's "Neumann boundary conditions on ... extended objects" —
+    occupied by an object at the current step. An occupied cell still takes flux from its free
+    neighbours (so that the front reaches it and it can freeze), but gives none back: without
+    this, a cell covered by a moving object passed the wave on until the moment it froze, and
+    the network leaked through walls of defence cells (issue 14, item 1).
+
+    Mental time becomes seconds per class of cells: padded cell c reads its curve
+    j = ``curve_of[c]`` in ``tau_all[grid_off[j]:grid_off[j + 1]]`` → ``sec_all[...]`` (see
+    :func:`_calibrate_cached`).
+
+    ``snaps`` ``(len(snap_tau), size)`` receives u at the first step at or after each mental
+    time of ``snap_tau`` (increasing; Figure 3B's instants), NaN rows for instants not reached.
+    """
+    # only the cells of the medium are visited: a compact list (the padded box holds the
+    # lattice's infeasible cells and its border, about half of it at r = K = 32)
+    n_cells = 0
+    for c in range(state.size):
+        if state[c] == _ACTIVE:
+            n_cells += 1
+    cells = np.empty(n_cells, np.int64)
+    n_occ = 0
+    i = 0
+    for c in range(state.size):
+        if state[c] == _ACTIVE:
+            cells[i] = c
+            i += 1
+            ci = cell_index[c]
+            if offsets[ci + 1] > offsets[ci]:
+                n_occ += 1
+    # the cells an object ever covers: only their flux mask can change during the run
+    occ_cells = np.empty(n_occ, np.int64)
+    i = 0
+    for j in range(n_cells):
+        ci = cell_index[cells[j]]
+        if offsets[ci + 1] > offsets[ci]:
+            occ_cells[i] = cells[j]
+            i += 1
+    # double buffer of u, swapped every step, so that one parallel pass per step suffices
     u_next = u.copy()
-    medium = np.zeros(size, np.float64)  # 1 where flux flows: active or clamped cells
-    for c in range(size):
+    medium = np.zeros(state.size, np.float64)  # 1 where flux flows: free active or clamped
+    for c in range(state.size):
         if state[c] == _ACTIVE or state[c] == _CLAMPED:
             medium[c] = 1.0
-    medium_next = medium.copy()
-    lo, hi = 0.4, 0.7
+    n_curves = len(grid_off) - 1
+    t_curve = np.zeros(n_curves)  # seconds since t0 of this step, per class of cells
+    lo, hi = FRONT
     steps = 0
     last_event = 0
+    next_snap = 0
     for n in range(max_steps):
         tau = (n + 1) * dt
-        t_now = np.interp(tau, tau_grid, sec_grid)
+        t_now = np.inf  # the earliest plane's time: the run ends when all pass t_max
+        for j in range(n_curves):
+            gl, gh = grid_off[j], grid_off[j + 1]
+            t_curve[j] = np.interp(tau, tau_all[gl:gh], sec_all[gl:gh])
+            t_now = min(t_now, t_curve[j])
+        # the flux mask of this step: frozen cells and cells occupied now pass no flux
+        for j in range(n_occ):
+            c = occ_cells[j]
+            if state[c] != _ACTIVE:
+                medium[c] = 0.0
+            elif occupied_label(offsets, t_start, t_end, label, cell_index[c],
+                                t0 + t_curve[curve_of[c]]) != 0:
+                medium[c] = 0.0
+            else:
+                medium[c] = 1.0
         front = 0
         events = 0
-        for c in prange(size):
+        for j in prange(n_cells):
+            c = cells[j]
             if state[c] != _ACTIVE:
                 continue
             old = u[c]
@@ -167,13 +224,13 @@ def _wave_kernel(state: NDArray[np.uint8], u: NDArray[np.float64], sa: int, sb: 
             lap += d_alpha * ((u[c - 1] - old) * medium[c - 1] + (u[c + 1] - old) * medium[c + 1])
             new = old + dt * (old * (old - a) * (1.0 - old) + lap)
             # the front passes through [0.4, 0.7] during this step: an occupied cell freezes
-            if new >= lo and old <= hi:
-                lab = occupied_label(offsets, t_start, t_end, label, cell_index[c], t0 + t_now)
+            if new >= lo and old <= hi and medium[c] == 0.0:
+                lab = occupied_label(offsets, t_start, t_end, label, cell_index[c],
+                                     t0 + t_curve[curve_of[c]])
                 if lab != 0:
                     state[c] = _FROZEN
                     out_label[c] = lab
                     g_tau[c] = tau  # the effective object's time: when it froze
-                    medium_next[c] = 0.0
                     u_next[c] = old  # frozen at its value, in both buffers
                     events += 1
                     continue
@@ -183,12 +240,10 @@ def _wave_kernel(state: NDArray[np.uint8], u: NDArray[np.float64], sa: int, sb: 
             if new > 0.05 and new < 0.95:
                 front += 1
             u_next[c] = new
-        # the cells frozen this step leave the flux mask of the next one
         u, u_next = u_next, u
-        medium, medium_next = medium_next, medium
-        for c in prange(size):
-            if medium[c] != medium_next[c]:
-                medium_next[c] = medium[c]
+        while next_snap < len(snap_tau) and tau >= snap_tau[next_snap]:
+            snaps[next_snap, :] = u
+            next_snap += 1
         steps = n + 1
         if events > 0:
             last_event = n
@@ -210,7 +265,14 @@ class Calibration:
         speed_hand, speed_alpha: measured planar front speeds, cells/τ.
         theory_hand, theory_alpha: continuum speeds sqrt(2D)(1/2 − a), cells/τ.
         seconds_per_tau: S, seconds of the subject's metric per unit τ for a planar front.
-        tau_grid, sec_grid: the empty-scene arrival curve, mental time → seconds (increasing).
+        tau_grid, sec_grid: the empty-scene arrival curve, mental time → seconds (increasing),
+            over the whole calibration medium.
+        plane_off, plane_tau, plane_sec: the same curve per class of cells (CSR: class j's
+            points are ``[plane_off[j], plane_off[j + 1])``); a cell's class is its wrist plane
+            and the sector of its hand direction from λ0 (:func:`curve_classes`); empty when
+            the calibration ran on a box (one curve for every cell). See
+            :func:`_calibrate_cached`.
+        classes_for: the lattice shape and λ0 the classes were made for.
     """
 
     h_hand: float
@@ -226,6 +288,11 @@ class Calibration:
     seconds_per_tau: float
     tau_grid: NDArray[np.float64]
     sec_grid: NDArray[np.float64]
+    plane_off: NDArray[np.int64] = dataclasses.field(
+        default_factory=lambda: np.zeros(1, np.int64))
+    plane_tau: NDArray[np.float64] = dataclasses.field(default_factory=lambda: np.zeros(0))
+    plane_sec: NDArray[np.float64] = dataclasses.field(default_factory=lambda: np.zeros(0))
+    classes_for: tuple[tuple[int, int, int], tuple[int, int, int]] | None = None
 
     @property
     def d0(self) -> float:
@@ -237,8 +304,35 @@ class Calibration:
         return self.d_alpha / self.d0
 
     def seconds(self, tau: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Mental time τ to seconds of the subject's metric."""
+        """Mental time τ to seconds of the subject's metric (the whole medium's curve)."""
         return np.interp(tau, self.tau_grid, self.sec_grid)
+
+    def curves(self, shape: tuple[int, int, int], start: tuple[int, int, int]
+               ) -> tuple[NDArray[np.int32], NDArray[np.int64], NDArray[np.float64],
+                          NDArray[np.float64]]:
+        """``(class of each cell (n, n, K), CSR offsets, τ points, s points)``, as the kernel
+        reads them: the calibrated classes when the calibration was made for this lattice
+        shape and λ0, else the whole medium's curve for every cell."""
+        if self.classes_for == (tuple(shape), tuple(start)):
+            return (curve_classes(shape, start), self.plane_off, self.plane_tau,
+                    self.plane_sec)
+        n = len(self.tau_grid)
+        return (np.zeros(shape, np.int32), np.array([0, n], np.int64),
+                np.asarray(self.tau_grid, float), np.asarray(self.sec_grid, float))
+
+    def to_seconds(self, g_tau: NDArray[np.float64], start: tuple[int, int, int]
+                   ) -> NDArray[np.float64]:
+        """``(n, n, K)`` mental arrival times to seconds, each cell by its class's curve."""
+        cls, off, tg, sg = self.curves(g_tau.shape, start)  # type: ignore[arg-type]
+        out = np.empty_like(g_tau)
+        for j in range(len(off) - 1):
+            m = cls == j
+            out[m] = np.interp(g_tau[m], tg[off[j]:off[j + 1]], sg[off[j]:off[j + 1]])
+        return out
+
+    def tau_at(self, seconds: float) -> float:
+        """The mental time at which the whole medium's curve reaches ``seconds``."""
+        return float(np.interp(seconds, self.sec_grid, self.tau_grid))
 
     def spheroid(self, shape: tuple[int, int, int], start: tuple[int, int, int]
                  ) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
@@ -252,6 +346,19 @@ class Calibration:
     def radius_s(self) -> float:
         """The spheroid's radius in seconds of the metric."""
         return self.radius * min(self.h_hand, self.h_alpha)
+
+
+SECTORS = 8
+"""Hand-plane direction sectors (of 45°) per wrist plane in the calibration's classes."""
+
+
+def curve_classes(shape: tuple[int, int, int], start: tuple[int, int, int]) -> NDArray[np.int32]:
+    """The calibration class of every cell: ``k · SECTORS + sector``, where the sector is the
+    direction of the cell's hand from λ0's in the hand plane (λ0's own column: sector 0)."""
+    a, b, k = np.indices(shape)
+    ang = np.arctan2(b - start[1], a - start[0])
+    sector = np.floor((ang + np.pi) / (2 * np.pi) * SECTORS).astype(np.int32) % SECTORS
+    return (k * SECTORS + sector).astype(np.int32)
 
 
 def _pad_state(medium: NDArray[np.bool_]) -> tuple[NDArray[np.uint8], NDArray[np.int32]]:
@@ -270,12 +377,22 @@ def _run(medium: NDArray[np.bool_], cal: Calibration, start: tuple[int, int, int
          t_max: float, occupancy: tuple[NDArray[np.int64], NDArray[np.float64],
                                         NDArray[np.float64], NDArray[np.uint8]] | None,
          tau_grid: NDArray[np.float64], sec_grid: NDArray[np.float64], max_steps: int,
-         clamp: bool = True) -> tuple[NDArray[np.float64], NDArray[np.float64],
-                                      NDArray[np.uint8], int, NDArray[np.bool_]]:
-    """One network run; returns (g_tau, exact distance, label, steps, spheroid mask).
+         clamp: bool = True, snap_tau: NDArray[np.float64] | None = None,
+         curves: tuple[NDArray[np.int32], NDArray[np.int64], NDArray[np.float64],
+                       NDArray[np.float64]] | None = None
+         ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.uint8], int,
+                    NDArray[np.bool_], NDArray[np.float64]]:
+    """One network run; returns (g_tau, exact distance, label, steps, spheroid mask,
+    snapshots): the snapshots ``(len(snap_tau), n, n, K)`` are u at the first step at or after
+    each mental time of ``snap_tau`` (NaN where the run ended before it).
 
     ``clamp=False`` starts from u = 1 on the spheroid without holding it there (a free
-    nucleus, which dies below the critical radius), instead of eq 15's clamped source."""
+    nucleus, which dies below the critical radius), instead of eq 15's clamped source.
+    ``curves`` (classes and CSR curves, :meth:`Calibration.curves`) replaces ``tau_grid`` and
+    ``sec_grid`` (one curve for every cell) when given."""
+    if curves is None:
+        curves = (np.zeros(medium.shape, np.int32), np.array([0, len(tau_grid)], np.int64),
+                  np.asarray(tau_grid, float), np.asarray(sec_grid, float))
     if occupancy is None:
         occupancy = (np.zeros(medium.size + 1, np.int64),) + _NO_OCC[1:]
     offsets, ts, te, lab = occupancy
@@ -324,21 +441,30 @@ def _run(medium: NDArray[np.bool_], cal: Calibration, start: tuple[int, int, int
     pn, pk = state.shape[1], state.shape[2]
     # give up after the time a planar front needs to cross 20 cells of the slower axis
     patience = int(20.0 / max(min(cal.speed_hand, cal.speed_alpha), 1e-3) / cal.dt) + 10
+    curve_of = np.zeros(state.shape, np.int32)
+    curve_of[1:-1, 1:-1, 1:-1] = curves[0]
+    snap_t = np.sort(np.asarray([] if snap_tau is None else snap_tau, np.float64))
+    snaps = np.full((len(snap_t), state.size), np.nan)
     steps = _wave_kernel(state.ravel(), u.ravel(), pn * pk, pk, cal.d_hand, cal.d_alpha,
                          cal.dt, A_THRESHOLD, cell_index.ravel(),
                          np.ascontiguousarray(offsets, np.int64),
                          np.ascontiguousarray(ts, np.float64),
                          np.ascontiguousarray(te, np.float64),
-                         np.ascontiguousarray(lab, np.uint8), tau_grid, sec_grid, float(t0),
-                         float(t_max), int(max_steps), patience, g_tau.ravel(), out.ravel())
+                         np.ascontiguousarray(lab, np.uint8),
+                         curve_of.ravel(), np.ascontiguousarray(curves[1], np.int64),
+                         np.ascontiguousarray(curves[2], np.float64),
+                         np.ascontiguousarray(curves[3], np.float64), float(t0),
+                         float(t_max), int(max_steps), patience, g_tau.ravel(), out.ravel(),
+                         snap_t, snaps)
+    snaps_inner = snaps.reshape((len(snap_t),) + state.shape)[:, 1:-1, 1:-1, 1:-1].copy()
     return (g_tau[1:-1, 1:-1, 1:-1].copy(), dist, out[1:-1, 1:-1, 1:-1].copy(), int(steps),
-            ball)
+            ball, snaps_inner)
 
 
 @lru_cache(maxsize=16)
-def _calibrate_cached(h_hand: float, h_alpha: float, d0: float, dt: float, radius: float,
-                      box: int, shape: tuple[int, int, int] | None,
-                      start: tuple[int, int, int] | None) -> Calibration:
+def _planar_calibration(h_hand: float, h_alpha: float, d0: float, dt: float, radius: float
+                        ) -> Calibration:
+    """Step 1: the diffusion coefficients from the measured planar speeds; a linear τ→s."""
     a = A_THRESHOLD
     fast_hand = h_hand <= h_alpha  # the faster axis in cells per second gets D = d0
     c_fast = planar_speed(d0, dt)
@@ -361,60 +487,95 @@ def _calibrate_cached(h_hand: float, h_alpha: float, d0: float, dt: float, radiu
     d_hand, d_alpha = (d0, d_slow) if fast_hand else (d_slow, d0)
     s_hand, s_alpha = (c_fast, c_slow) if fast_hand else (c_slow, c_fast)
     seconds_per_tau = c_fast * min(h_hand, h_alpha)
-    partial = Calibration(h_hand, h_alpha, d_hand, d_alpha, dt, radius, s_hand, s_alpha,
-                          continuum_speed(d_hand, a), continuum_speed(d_alpha, a),
-                          seconds_per_tau, np.array([0.0, 1.0]),
-                          np.array([0.0, seconds_per_tau]))
-    # an empty box (convex: the exact metric distance is the straight line) with the spheroid:
-    # mental arrival against the exact metric distance
+    return Calibration(h_hand, h_alpha, d_hand, d_alpha, dt, radius, s_hand, s_alpha,
+                       continuum_speed(d_hand, a), continuum_speed(d_alpha, a),
+                       seconds_per_tau, np.array([0.0, 1.0]), np.array([0.0, seconds_per_tau]))
+
+
+def _envelope(g_tau: NDArray[np.float64], dist: NDArray[np.float64], seconds_per_tau: float
+              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The least increasing τ→s curve that puts no cell of a calibration run before its
+    straight-line metric distance: s(τ) = max{dist(λ) : τ(λ) ≤ τ}, kept at its record points
+    (linear interpolation between two records stays above the step function), then extended
+    with the planar front's S seconds per τ (beyond the lattice's own arrivals: detours)."""
+    m = np.isfinite(g_tau)
+    t, d = g_tau[m], dist[m]
+    order = np.lexsort((d, t))
+    t, d = t[order], np.maximum.accumulate(d[order])
+    # one point per τ (the largest distance: the last after the sort), records only
+    last = np.concatenate([t[1:] > t[:-1], [True]])
+    t, d = t[last], d[last]
+    rec = np.concatenate([[True], d[1:] > d[:-1]])
+    t, d = t[rec], d[rec]
+    if t[0] > 0:
+        t, d = np.concatenate([[0.0], t]), np.concatenate([[0.0], d])
+    far = 1e9
+    return (np.concatenate([t, [t[-1] + far]]),
+            np.concatenate([d, [d[-1] + far * seconds_per_tau]]))
+
+
+@lru_cache(maxsize=16)
+def _calibrate_cached(h_hand: float, h_alpha: float, d0: float, dt: float, radius: float,
+                      box: int, shape: tuple[int, int, int] | None,
+                      start: tuple[int, int, int] | None, medium_bytes: bytes | None
+                      ) -> Calibration:
+    partial = _planar_calibration(h_hand, h_alpha, d0, dt, radius)
+    seconds_per_tau = partial.seconds_per_tau
+    # step 2: the same network, with the same spheroid, on the empty medium the maps run on
+    # (or an empty box): mental arrival against the straight-line metric distance
     if shape is None or start is None:
         t_box = box * min(h_hand, h_alpha)
         mh = int(np.ceil(t_box / h_hand)) + 1
         ma = int(np.ceil(t_box / h_alpha)) + 1
         shape = (2 * mh + 1, 2 * mh + 1, 2 * ma + 1)
         start = (mh, mh, ma)
-    medium = np.ones(shape, bool)
+    if medium_bytes is None:
+        medium = np.ones(shape, bool)
+    else:
+        medium = np.frombuffer(medium_bytes, np.bool_).reshape(shape).copy()
     lin_tau = np.array([0.0, 1e9])
     lin_sec = np.array([0.0, 1e9 * seconds_per_tau])
-    g_tau, dist, _, _, ball = _run(medium, partial, start, 0.0, np.inf, None,
-                                   lin_tau, lin_sec, 10**7)
-    t_box = float(dist[np.isfinite(g_tau)].max())
-    sel = ~ball & (dist <= t_box) & np.isfinite(g_tau)
-    if np.isfinite(g_tau).mean() < 0.9:
+    g_tau, dist, _, _, ball, _ = _run(medium, partial, start, 0.0, np.inf, None,
+                                      lin_tau, lin_sec, 10**7)
+    reach = np.isfinite(g_tau[medium]).mean()
+    if medium_bytes is None and reach < 0.9:
         raise ValueError(f"network: the spheroid of radius {radius} cells does not ignite a "
                          "wave (below the critical nucleus)")
-    d_sel, t_sel = dist[sel], g_tau[sel]
-    width = 0.5 * min(h_hand, h_alpha)
-    edges = np.arange(partial.radius_s, t_box + width, width)
-    idx = np.digitize(d_sel, edges)
-    d_tab, t_tab = [partial.radius_s], [0.0]
-    for i in range(1, len(edges)):
-        m = idx == i
-        if m.any():
-            d_tab.append(float(d_sel[m].mean()))
-            t_tab.append(float(t_sel[m].mean()))
-    d_arr = np.array(d_tab)
-    t_arr = np.maximum.accumulate(np.array(t_tab))
-    # asymptotic extension: τ(d) = d/S + k·ln d + b on the outer half
-    outer = d_arr >= 0.5 * t_box
-    basis = np.stack([np.log(d_arr[outer]), np.ones(outer.sum())], axis=1)
-    coef, *_ = np.linalg.lstsq(basis, t_arr[outer] - d_arr[outer] / seconds_per_tau,
-                               rcond=None)
-    d_ext = np.linspace(d_arr[-1], 200 * t_box, 400)[1:]
-    t_ext = d_ext / seconds_per_tau + coef[0] * np.log(d_ext) + coef[1]
-    t_ext += t_arr[-1] - (d_arr[-1] / seconds_per_tau + coef[0] * np.log(d_arr[-1]) + coef[1])
-    tau_grid = np.concatenate([t_arr, t_ext])
-    sec_grid = np.concatenate([d_arr, d_ext])
-    keep = np.concatenate([[True], np.diff(tau_grid) > 1e-12])
-    return Calibration(h_hand, h_alpha, d_hand, d_alpha, dt, radius, s_hand, s_alpha,
-                       partial.theory_hand, partial.theory_alpha, seconds_per_tau,
-                       tau_grid[keep], sec_grid[keep])
+    if not np.isfinite(g_tau[medium & ~ball]).any():
+        raise ValueError(f"network: the spheroid of radius {radius} cells does not ignite a "
+                         "wave (below the critical nucleus)")
+    g_cal = np.where(ball, np.nan, g_tau)  # the spheroid's cells get their exact distance
+    tau_grid, sec_grid = _envelope(g_cal, dist, seconds_per_tau)
+    if medium_bytes is None:
+        return dataclasses.replace(partial, tau_grid=tau_grid, sec_grid=sec_grid)
+    # on the lattice, one curve per class of cells (wrist plane × hand direction from λ0): the
+    # front's speed depends on its direction on the lattice — it runs ahead along the lattice's
+    # walls (a Neumann wall flattens it), most near the α limits — so one curve for every cell,
+    # held above the metric bound where the front is fastest, put the others late. Measured at
+    # r = K = 24 from en garde (median over the straight-line bound; static-target, median
+    # |G_wave − G_fast| / G_fast): one curve 6.55 % (9 %); per plane 3.24 % (5.5 %); per plane
+    # and 8 sectors 1.33 % (3.95 %); the box's single curve of before: 0.73 % *below* the bound,
+    # and 45 % of the cells more than 1 % below it (issue 14, item 2)
+    cls = curve_classes(shape, start)
+    off, taus, secs = [0], [], []
+    for j in range(shape[2] * SECTORS):
+        m = cls == j
+        tg, sg = ((tau_grid, sec_grid) if not np.isfinite(g_cal[m]).any()
+                  else _envelope(np.where(m, g_cal, np.nan), dist, seconds_per_tau))
+        taus.append(tg)
+        secs.append(sg)
+        off.append(off[-1] + len(tg))
+    return dataclasses.replace(partial, tau_grid=tau_grid, sec_grid=sec_grid,
+                               plane_off=np.array(off, np.int64),
+                               plane_tau=np.concatenate(taus), plane_sec=np.concatenate(secs),
+                               classes_for=(tuple(shape), tuple(start)))  # type: ignore[arg-type]
 
 
 def calibrate(h_hand: float, h_alpha: float, *, d0: float = DEFAULT_D0,
               dt: float = DEFAULT_DT, radius: float = DEFAULT_RADIUS, box: int = 24,
               shape: tuple[int, int, int] | None = None,
-              start: tuple[int, int, int] | None = None) -> Calibration:
+              start: tuple[int, int, int] | None = None,
+              medium: NDArray[np.bool_] | None = None) -> Calibration:
     """Set the network up for a subject whose hand step takes ``h_hand`` s and wrist step
     ``h_alpha`` s (see the module's docstring). Cached: a repeated call costs nothing.
 
@@ -424,19 +585,29 @@ def calibrate(h_hand: float, h_alpha: float, *, d0: float = DEFAULT_D0,
         radius: the spheroid's radius in cells of the faster axis (the critical nucleus at
             D = 1, dt = 0.1 lies between 3 and 4 cells, and scales as sqrt(D)).
         box: the calibration box's half width, cells of the faster axis, centred on λ0.
-        shape, start: instead, the calibration box's shape and λ0 in it: the lattice's bounding
-            box, so that the front meets the same walls along α and the hand axes as it does
-            in the lattice (a front confined between walls is less curved, hence faster, than
-            a free spherical one).
+        shape, start: instead, the calibration box's shape and λ0 in it.
+        medium: with ``start``, the calibration runs on this medium itself (the empty feasible
+            lattice the maps run on: its walls flatten the front and make it faster than in a
+            box, so a box's curve put the network ahead of the subject on the lattice).
     """
     if not (h_hand > 0 and h_alpha > 0):
         raise ValueError(f"spacing: h_hand {h_hand} s and h_alpha {h_alpha} s must be > 0")
     if not dt * (6 * d0 + 0.25) < 1.0:
         raise ValueError(f"dt: {dt} τ is beyond the stability limit for d0 = {d0}")
+    med_bytes = None
+    if medium is not None:
+        med = np.ascontiguousarray(medium, dtype=np.bool_)
+        if start is None:
+            raise ValueError("start: the calibration on a medium needs λ0")
+        if not med[tuple(start)]:
+            raise ValueError(f"start: {start} is not a cell of the medium")
+        shape = med.shape  # type: ignore[assignment]
+        med_bytes = med.tobytes()
     return _calibrate_cached(round(float(h_hand), 15), round(float(h_alpha), 15), float(d0),
                              float(dt), float(radius), int(box),
                              None if shape is None else tuple(int(v) for v in shape),
-                             None if start is None else tuple(int(v) for v in start))
+                             None if start is None else tuple(int(v) for v in start),
+                             med_bytes)
 
 
 def network(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
@@ -447,13 +618,34 @@ def network(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
             ) -> tuple[NDArray[np.float64], NDArray[np.uint8], int, Calibration]:
     """Run the network of eq 15 from λ0 = ``start`` and return the map in seconds.
 
+    See :func:`network_states`, which also returns the network's state u at given times."""
+    g, out, steps, cal, _ = network_states(medium, h_hand, h_alpha, start, t0=t0, t_max=t_max,
+                                           occupancy=occupancy, calibration=calibration,
+                                           max_steps=max_steps)
+    return g, out, steps, cal
+
+
+def network_states(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
+                   start: tuple[int, int, int], *, t0: float = 0.0, t_max: float = np.inf,
+                   occupancy: tuple[NDArray[np.int64], NDArray[np.float64],
+                                    NDArray[np.float64], NDArray[np.uint8]] | None = None,
+                   calibration: Calibration | None = None, max_steps: int = 200_000,
+                   snapshots_s: tuple[float, ...] = ()
+                   ) -> tuple[NDArray[np.float64], NDArray[np.uint8], int, Calibration,
+                              NDArray[np.float64]]:
+    """Run the network of eq 15 from λ0 = ``start`` and return the map in seconds.
+
     Args: as :func:`brain.gcm.fast.march`; ``calibration`` defaults to :func:`calibrate` with
         its defaults.
 
+        snapshots_s: times since t0 (s, the whole medium's calibration curve read backwards
+            into mental time) at which to keep the network's state u (Figure 3B).
+
     Returns:
-        ``(g, label, steps, calibration)``: ``g`` ``(n, n, K)`` seconds since t0 (inf where
-        unreached), ``label`` uint8 (0 free, effective-object label, 255 outside), the number of
-        Euler steps.
+        ``(g, label, steps, calibration, states)``: ``g`` ``(n, n, K)`` seconds since t0 (inf
+        where unreached), ``label`` uint8 (0 free, effective-object label, 255 outside), the
+        number of Euler steps, and ``states`` ``(len(snapshots_s), n, n, K)``: u at the first
+        step at or after each time (in their order; NaN where the run ended before it).
     """
     med = np.ascontiguousarray(medium, dtype=np.bool_)
     if med.ndim != 3:
@@ -461,15 +653,21 @@ def network(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
     a, b, k = (int(v) for v in start)
     if not (0 <= a < med.shape[0] and 0 <= b < med.shape[1] and 0 <= k < med.shape[2]):
         raise ValueError(f"start: {start} is outside the lattice {med.shape}")
-    cal = calibration or calibrate(h_hand, h_alpha, shape=med.shape, start=(a, b, k))
+    cal = calibration or calibrate(h_hand, h_alpha, medium=med, start=(a, b, k))
     if occupancy is not None and len(occupancy[0]) != med.size + 1:
         raise ValueError(f"occupancy: {len(occupancy[0]) - 1} cells, the lattice has {med.size}")
-    g_tau, dist, out, steps, ball = _run(med, cal, (a, b, k), t0, t_max, occupancy,
-                                         cal.tau_grid, cal.sec_grid, max_steps)
-    g = np.where(np.isfinite(g_tau), cal.seconds(np.nan_to_num(g_tau)), np.inf)
+    snap_tau = np.array([cal.tau_at(float(t)) for t in snapshots_s], float)
+    order = np.argsort(snap_tau, kind="stable")
+    g_tau, dist, out, steps, ball, snaps = _run(med, cal, (a, b, k), t0, t_max, occupancy,
+                                                cal.tau_grid, cal.sec_grid, max_steps,
+                                                snap_tau=snap_tau[order],
+                                                curves=cal.curves(med.shape, (a, b, k)))
+    states = np.empty_like(snaps)
+    states[order] = snaps
+    g = np.where(np.isfinite(g_tau), cal.to_seconds(np.nan_to_num(g_tau), (a, b, k)), np.inf)
     g[ball] = dist[ball]
     g[g > t_max] = np.inf
     out[g == np.inf] = np.where(out[g == np.inf] == 255, 255, 0)
     out[~med] = 255
     g[~med] = np.inf
-    return g, out, steps, cal
+    return g, out, steps, cal, states

@@ -95,6 +95,57 @@ def test_network_on_an_empty_box_follows_the_metric() -> None:
     assert np.median(rel) < 0.02 and np.percentile(rel, 95) < 0.06
 
 
+def test_network_on_the_empty_lattice_never_arrives_before_the_subject_could(
+        paper_limb: Limb) -> None:
+    # Issue 14, item 2: calibrated on a box, the network ran ahead of the straight-line metric
+    # bound on the lattice's own walls (r = K = 24: 45 % of the cells more than 1 % early,
+    # 5th percentile −5.9 %). Calibrated on the empty feasible lattice, G ≥ the bound everywhere
+    # and stays close to it.
+    lat = Lattice(paper_limb, r=16, k=16)
+    speeds = Speeds(hand_m_s=0.3, wrist_rad_s=2.0)
+    start = gcm.start_cell_of(lat, forward(paper_limb, [-0.9, 2.0, 1.03]).hand, 1.03)
+    m = gcm.compute_map(lat, gcm.empty_occupancy(lat, 5.0), speeds, start, solver="wave")
+    hh, ha = gcm.spacing(lat, speeds)
+    d = exact(lat.shape, start, hh, ha)
+    sel = m.reached & (d > 0)
+    rel = m.arrival[sel] / d[sel] - 1
+    assert m.reached.sum() > 0.99 * lat.feasible.sum()
+    assert rel.min() >= -1e-9
+    assert np.median(rel[d[sel] > 5 * max(hh, ha)]) < 0.04
+    # the paper's c and γ0 (eq 13) and its γ formula are reported beside the calibrated γ
+    info = m.info
+    v = speeds.hand_m_s / paper_limb.forearm
+    assert info["paper_c"] * np.sqrt(1 - info["paper_gamma0"]) == pytest.approx(v)
+    assert info["paper_c"] * np.sqrt(info["paper_gamma0"]) == pytest.approx(2.0)
+    lo, hi = paper_limb.wrist_range
+    assert info["paper_gamma_formula"] == pytest.approx(
+        info["paper_gamma0"] * (paper_limb.rho + 1) ** 2 * 16**2 / (16**2 * (hi - lo) ** 2))
+    assert 0 < info["gamma"] < 1 and 0 < info["gamma_continuum"] < 1
+
+
+def test_network_states_are_the_networks_own_u_at_the_asked_times(paper_limb: Limb) -> None:
+    lat = Lattice(paper_limb, r=10, k=10)
+    speeds = Speeds(hand_m_s=0.3, wrist_rad_s=2.0)
+    start = gcm.start_cell_of(lat, forward(paper_limb, [-0.9, 2.0, 1.03]).hand, 1.03)
+    times = (0.3, 0.1, 0.2)
+    m = gcm.compute_map(lat, gcm.empty_occupancy(lat, 2.0), speeds, start, solver="wave",
+                        snapshots_s=times)
+    assert m.states is not None and m.states.shape == (3,) + lat.shape
+    assert m.states_s == times
+    u = {t: m.states[i] for i, t in enumerate(times)}
+    feas = lat.feasible
+    assert np.isnan(u[0.1][~feas]).all() and np.isfinite(u[0.1][feas]).all()
+    # the excited region grows with time, and the cells above 1/2 at t are those the map
+    # says were reached by about t (the state is taken at the first step at or after t)
+    excited = [(u[t][feas] >= 0.5).sum() for t in (0.1, 0.2, 0.3)]
+    assert 0 < excited[0] < excited[1] < excited[2]
+    for t in (0.1, 0.2):
+        on = feas & (np.nan_to_num(u[t]) >= 0.5)
+        assert (m.arrival[on] <= t + 0.02).all()
+        early = feas & (m.arrival <= t - 0.02)
+        assert (u[t][early] >= 0.5).all()
+
+
 # ------------------------------------------------------------------------------- fast
 
 
@@ -307,15 +358,51 @@ def _within_one_cell(ours: np.ndarray, theirs: np.ndarray) -> float:
     "empty", "static-target", "parry-riposte",
 ])
 def test_fast_and_network_agree_on_the_example_scenarios(name: str) -> None:
+    # Both ways: each solver's A and D (and hit cells) within one cell of the other's, and
+    # their reach within 8 %. One way only ("fast within the network") hid the network's leak
+    # through the moving wall of defence cells (issue 14, item 1): before the no-flux rule on
+    # occupied cells, on parry-riposte the network reached 19992 cells (fast 4751), D 5127
+    # (376), 1350 hit cells (0), and only 26 % of its D lay within one cell of the fast D.
     w = world(name, 24, 24)
     f = gcm.compute_map(w.lattice, w.occupancy, w.scenario.speeds, w.start)
     n = gcm.compute_map(w.lattice, w.occupancy, w.scenario.speeds, w.start, solver="wave")
     both = f.reached & n.reached & (f.arrival > 0)
     rel = np.abs(n.arrival[both] - f.arrival[both]) / f.arrival[both]
-    assert both.sum() > 0.5 * f.reached.sum()
+    assert both.sum() > 0.9 * max(f.reached.sum(), n.reached.sum())
+    assert abs(int(n.reached.sum()) - int(f.reached.sum())) <= 0.08 * f.reached.sum()
     assert np.median(rel) <= 0.05
-    assert _within_one_cell(f.attack, n.attack) >= 0.95
-    assert _within_one_cell(f.defence, n.defence) >= 0.95
+    for ours, theirs in ((f, n), (n, f)):
+        assert _within_one_cell(ours.attack, theirs.attack) >= 0.99
+        assert _within_one_cell(ours.defence, theirs.defence) >= 0.99
+        hit = lambda m: (m.label == 3) & m.reached  # noqa: E731
+        assert _within_one_cell(hit(ours), hit(theirs)) >= 0.99
+    # the counts themselves: the network's sets are thicker (its front is wider than a cell)
+    # but of the same extent
+    for attr in ("attack", "defence"):
+        nf, nn = int(getattr(f, attr).sum()), int(getattr(n, attr).sum())
+        assert (nf == 0) == (nn == 0)
+        assert nn <= 2.5 * nf + 5 and nf <= 2.5 * nn + 5
+
+
+def test_an_occupied_cell_passes_no_flux_to_its_neighbours() -> None:
+    # Eq 15's Neumann condition on extended objects: a static one-cell wall across the whole
+    # box (occupied from the start): the cells behind it never see any u, not even the
+    # sub-threshold rise that an occupied but not yet frozen cell passed on before the fix.
+    shape = (30, 9, 9)
+    medium = np.ones(shape, bool)
+    wall = np.zeros(shape, bool)
+    wall[15] = True
+    occ = naive.occupancy_from_masks(shape, [(wall, 0.0, 10.0, BLOCK)], 10.0)
+    o = (occ.offsets, occ.t_start, occ.t_end, occ.label)
+    cal = wave.calibrate(H_HAND, H_HAND, shape=shape, start=(5, 4, 4))
+    snaps_at = np.array([20.0, 60.0, 200.0])
+    g_tau, _, label, _, _, snaps = wave._run(medium, cal, (5, 4, 4), 0.0, np.inf, o,
+                                             cal.tau_grid, cal.sec_grid, 10**6,
+                                             snap_tau=snaps_at)
+    assert np.isfinite(snaps[0]).all() and (snaps[0][:15] > 0).any()
+    assert (label[15] == BLOCK).any()
+    assert (snaps[np.isfinite(snaps[:, 0, 0, 0])][:, 16:] == 0.0).all()
+    assert not np.isfinite(g_tau[16:]).any()
 
 
 # ------------------------------------------------------------------------------- results
