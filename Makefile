@@ -5,7 +5,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: demo test bench lint clean
+.PHONY: demo test bench lint clean figures
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -22,6 +22,10 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m bench
+
+# the paper's Figures 3, 5 and 6A with the network of eq 15 (docs/figures.md); slow
+figures: $(STAMP)
+	$(VENV)/bin/brain figures --out out/figures
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check protocol server brain tests bench scripts

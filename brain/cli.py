@@ -605,6 +605,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("situation", help="a learned situation's name, or its scenario file")
     r.add_argument("--attributes", required=True, help="letters among I, L, V, e.g. IV")
     r.add_argument("--out", help="write the recalled joint trajectory (JSON) here")
+    from brain import figures  # the paper's Figures 3, 5 and 6A (brain/figures.py)
+
+    figures.add_arguments(sub.add_parser("figures", help="regenerate the paper's Figures 3, 5 "
+                                         "and 6A with the network"))
     return parser
 
 

@@ -197,17 +197,20 @@ def draw_scene(ax: plt.Axes, scene: SceneState) -> None:
 def workspace_figure(limb: Limb, scenes: Sequence[SceneState], joints: ArrayLike, path: Path,
                      title: str = "") -> Path:
     """The workspace at several instants (as the paper's Figures 1C and 3A): one panel per
-    scene, with the subject's limb at ``joints`` (φ, θ, α) and its reach."""
+    scene, with the subject's limb at ``joints`` (φ, θ, α), one configuration for every panel
+    or ``(len(scenes), 3)``, one per panel, and its reach."""
     n = len(scenes)
+    q = np.asarray(joints, dtype=float)
+    per_panel = q.reshape(-1, 3) if q.ndim == 2 else np.repeat(q.reshape(1, 3), n, axis=0)
     cols = min(n, 4)
     rows = -(-n // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.6 * rows), squeeze=False)
     ring = np.linspace(0, 2 * np.pi, 256)
     reach = limb.reach_max + limb.foil
-    for ax, scene in zip(axes.ravel(), scenes, strict=False):
+    for ax, scene, qi in zip(axes.ravel(), scenes, per_panel, strict=False):
         ax.plot(reach * np.cos(ring), reach * np.sin(ring), ":", color="grey", lw=0.8)
         draw_scene(ax, scene)
-        draw_limb(ax, limb, joints)
+        draw_limb(ax, limb, qi)
         ax.set_xlim(-0.35, 1.0)
         ax.set_ylim(-0.75, 0.75)
         ax.set_aspect("equal")
@@ -464,5 +467,67 @@ def workspace_unfoldings(limb: Limb, scenario: Scenario, trajectories: list[Traj
         ax.set_title(f"{label}: {tr.times[-1] * 1000:.0f} ms", fontsize=10)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def network_states_figure(result: MapResult, occupancy: Occupancy | None, path: Path,
+                          title: str = "") -> Path:
+    """Figure 3B from the network itself: its state u(τ) at the instants of ``result.states``
+    (a map of the ``"wave"`` solver made with ``snapshots_s``), and the final map G.
+
+    Top row: the hand plane at λ0's wrist angle; bottom row: the largest u over all wrist
+    angles. u in a blue scale (0 resting, 1 excited), the objects' extension at that instant
+    in grey where u is still at rest, and the effective objects frozen so far in pink (A),
+    green (D), orange (hit) or dark grey (block). The last column is the final map G.
+    """
+    if result.states is None or not result.states_s:
+        raise ValueError("result: a map of the wave solver made with snapshots_s is needed")
+    lat = result.lattice
+    lab = result.label
+    k0 = result.start[2]
+    extent = (-lat.limb.reach_max, lat.limb.reach_max, -lat.limb.reach_max, lat.limb.reach_max)
+    n = len(result.states_s)
+    fig, axes = plt.subplots(2, n + 1, figsize=(3.8 * (n + 1), 7.5), constrained_layout=True)
+    cmap = plt.get_cmap("Blues")
+    for row, view in enumerate(("slice", "max over α")):
+        for col, (t, u) in enumerate(zip(result.states_s, result.states, strict=True)):
+            ax = axes[row, col]
+            uu = u[:, :, k0] if view == "slice" else np.where(
+                np.isfinite(u).any(axis=2), np.nanmax(np.nan_to_num(u, nan=-1.0), axis=2),
+                np.nan)
+            img = np.zeros(lat.shape[:2] + (4,))
+            feas = np.isfinite(uu)
+            img[feas] = cmap(np.clip(np.nan_to_num(uu[feas]), 0.0, 1.0) * 0.85 + 0.05)
+            if occupancy is not None:
+                occ = occupancy.labels_at(result.t0 + t, lat.shape)
+                occ2 = occ[:, :, k0] if view == "slice" else occ.max(axis=2)
+                img[(occ2 != 0) & feas & (np.nan_to_num(uu) < 0.05)] = (0.74, 0.74, 0.74, 1.0)
+            with np.errstate(invalid="ignore"):
+                frozen = np.where(result.effective_objects & (result.arrival <= t), lab, 0)
+            fz = frozen[:, :, k0] if view == "slice" else frozen.max(axis=2)
+            li = _label_image(fz)
+            img[li[..., 3] > 0] = li[li[..., 3] > 0]
+            ax.imshow(np.transpose(img, (1, 0, 2)), origin="lower", extent=extent)
+            ax.set_title(f"u at t = {t * 1000:.0f} ms ({view})", fontsize=9)
+        ax = axes[row, n]
+        g = result.arrival
+        gg = g[:, :, k0] if view == "slice" else np.where(
+            np.isfinite(g).any(axis=2), np.where(np.isfinite(g), g, np.inf).min(axis=2), np.nan)
+        im = ax.imshow(gg.T, origin="lower", extent=extent, cmap="Blues_r")
+        fz = lab * result.effective_objects
+        fz2 = fz[:, :, k0] if view == "slice" else fz.max(axis=2)
+        ax.imshow(np.transpose(_label_image(fz2), (1, 0, 2)), origin="lower", extent=extent)
+        ax.set_title(f"final map G ({view})", fontsize=9)
+        fig.colorbar(im, ax=ax, label="G (s)", shrink=0.8)
+    for ax in axes.flat:
+        a0, b0, _ = result.start
+        hx, hy = lat.hand_grid[a0, b0]
+        ax.plot(hx, hy, "o", color="navy", ms=5)
+        ax.set_xlabel("xh1 (m)")
+        ax.set_ylabel("xh2 (m)")
+    fig.suptitle(title or "GCM: the network's state u(τ) at three instants, and the final map")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

@@ -1,0 +1,187 @@
+"""The paper's Figures 3, 5 and 6A, regenerated with one command (``brain figures``).
+
+* Figure 3 (emergence of the GCM): A the scene, B the network's own state u(τ) at three instants
+  and the final map, C a defence and an attack trajectory in the hand-space, D both unfolded in
+  the workspace. Default scenario ``around-the-blade`` (the attack must go around the
+  opponent's blade, as in the paper's 3D).
+* Figure 5 (semantics of parry-riposte): A M1 with D1 and A1 and the chosen parry's M2, C the
+  fitness features over D1, D the semantic map (attributes I, L, V). Default scenario
+  ``dangerous-ripostes`` (parries whose ripostes differ in lethality and versatility).
+* Figure 6A (the chosen chain in the virtual environment): the chain of Figure 5 at the
+  moments of the parry and of the hit, and its animation (GIF).
+
+Every map is made by the network of eq 15 (``solver="wave"``) unless ``--solver fast``; docs
+page ``docs/figures.md`` puts each figure beside the paper's caption.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+CONFIG = Path(__file__).resolve().parent.parent / "config" / "scenarios"
+FIGURES = ("3", "5", "6a")
+
+
+def _scenario_path(name: str) -> Path:
+    p = Path(name)
+    if p.suffix in (".yaml", ".yml", ".json") and p.exists():
+        return p
+    q = CONFIG / f"{name}.yaml"
+    if q.exists():
+        return q
+    raise ValueError(f"scenario: {name!r} is neither a file nor one of "
+                     f"{', '.join(sorted(x.stem for x in CONFIG.glob('*.yaml')))}")
+
+
+def figure3(scenario_name: str, out: Path, *, solver: str = "wave", r: int | None = None,
+            k: int | None = None) -> dict[str, Any]:
+    """Figure 3A–D on a scenario; returns the files written and the map's summary."""
+    from brain import gcm, plots, trajectory
+    from brain.handspace import occupancy as rasterised
+    from brain.lattice import Lattice
+    from protocol.scenario import load_scenario, scene_at
+
+    path = _scenario_path(scenario_name)
+    sc = load_scenario(path)
+    limb = sc.limb_model()
+    lat = Lattice(limb, r=r or sc.lattice.r, k=k or sc.lattice.k)
+    occ = rasterised(sc, lat)
+    hand, alpha = gcm.scenario_start(sc, limb)
+    start = gcm.start_cell_of(lat, hand, alpha)
+    # the three instants of 3B: a quarter, a half and three quarters of the time the fast
+    # solver's map needs to cover what it reaches (cheap, and the same for either solver)
+    quick = gcm.compute_map(lat, occ, sc.speeds, start, horizon=sc.horizon_s)
+    t_end = float(np.nanmax(quick.arrival)) if quick.reached.any() else sc.horizon_s
+    instants = tuple(round(t_end * f, 3) for f in (0.15, 0.35, 0.6))
+    m = gcm.compute_map(lat, occ, sc.speeds, start, horizon=sc.horizon_s, solver=solver,
+                        snapshots_s=instants if solver == "wave" else ())
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    q0 = np.asarray(sc.start.joints_rad if sc.start.joints_rad is not None else
+                    lat.joints[start], float)
+    files.append(plots.workspace_figure(limb, [scene_at(sc, t) for t in (0.0,) + instants], q0,
+                                        out / "fig3a-scene.png", title=f"Fig 3A: {sc.name}"))
+    if m.states is not None:
+        files.append(plots.network_states_figure(m, occ, out / "fig3b-network.png",
+                                                 f"Fig 3B: {sc.name}, the network's u(τ)"))
+    else:
+        files.append(plots.wave_snapshots(m, occ, out / "fig3b-map.png",
+                                          f"Fig 3B: {sc.name} ({solver} solver)"))
+    chosen, names = [], []
+    for label, name in ((2, "defence"), (1, "attack")):
+        pieces = [p for p in m.pieces if p.label == label]
+        if pieces:
+            best = max(pieces, key=lambda p: p.size)
+            chosen.append(trajectory.extract(m, best.cell, sc.speeds, occupancy=occ))
+            names.append(name)
+    files.append(plots.handspace_trajectories(m, chosen, out / "fig3c-trajectories.png",
+                                              f"Fig 3C: {sc.name}, trajectories"))
+    files.append(plots.workspace_unfoldings(limb, sc, chosen, out / "fig3d-unfoldings.png",
+                                            names))
+    summary = {k2: v for k2, v in m.summary().items() if k2 != "pieces"}
+    return {"figure": "3", "scenario": sc.name, "files": [str(f) for f in files],
+            "instants_s": list(instants), "map": summary,
+            "trajectories": [{"kind": n, "end_s": float(t.t_s[-1])}
+                             for n, t in zip(names, chosen, strict=True)]}
+
+
+def figure5_6a(scenario_name: str, out: Path, *, solver: str = "wave", r: int | None = None,
+               k: int | None = None, which: tuple[str, ...] = ("5", "6a"),
+               motivation: str = "opening") -> list[dict[str, Any]]:
+    """Figures 5A/5C/5D and 6A from one parry-riposte strategy over D1."""
+    from brain import plots
+    from brain.fitness import parse_motivation
+    from brain.lattice import Lattice
+    from brain.strategy import parry_riposte
+    from protocol.scenario import load_scenario, scene_at
+
+    sc = load_scenario(_scenario_path(scenario_name))
+    lat = Lattice(sc.limb_model(), r=r or sc.lattice.r, k=k or sc.lattice.k)
+    res = parry_riposte(sc, lattice=lat, solver=solver, motivation=parse_motivation(motivation))
+    out.mkdir(parents=True, exist_ok=True)
+    counts: dict[str, int] = {}
+    for a in res.attributes:
+        counts[a or "-"] = counts.get(a or "-", 0) + 1
+    reports = []
+    if "5" in which:
+        files = [plots.strategy_maps_figure(res, out / "fig5a-maps.png"),
+                 plots.fitness_figure(res, out / "fig5c-fitness.png"),
+                 plots.semantic_figure(res, out / "fig5d-semantics.png")]
+        feats = res.features
+        reports.append({"figure": "5", "scenario": sc.name, "files": [str(f) for f in files],
+                        "d1": int(len(res.d1)), "attributes": counts,
+                        "lethality_range": [float(np.min(feats.lethality)),
+                                            float(np.max(feats.lethality))],
+                        "versatility_range": [float(np.min(feats.versatility)),
+                                              float(np.max(feats.versatility))]})
+    if "6a" in which:
+        files = []
+        if res.trajectory is not None:
+            tr = res.trajectory
+            parry = tr.parry_times_s
+            tp = float(parry[0]) if np.ndim(parry) else float(parry)
+            moments = [0.0, tp, float(tr.t_s[-1])]
+            joints = np.array([[np.interp(t, tr.t_s, tr.joints_rad[:, j]) for j in range(3)]
+                               for t in moments])
+            files.append(plots.workspace_figure(
+                lat.limb, [scene_at(sc, t, parry) for t in moments], joints,
+                out / "fig6a-chain.png", title=f"Fig 6A: {sc.name}, start / parry / hit"))
+            files.append(plots.chain_animation(sc, lat.limb, tr, parry, out / "fig6a-chain.gif"))
+        reports.append({"figure": "6a", "scenario": sc.name, "files": [str(f) for f in files],
+                        "chain": None if res.best < 0 else {
+                            "parry_attributes": res.attributes[res.best],
+                            "parry_cell": [int(v) for v in res.d1[res.best]]}})
+    return reports
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of ``brain figures`` (registered by :mod:`brain.cli`)."""
+    p.add_argument("which", nargs="*", default=list(FIGURES), metavar="FIGURE",
+                   help=f"figures to make, of {', '.join(FIGURES)} (default: all)")
+    p.add_argument("--out", default="out/figures", help="output directory (default: "
+                   "out/figures)")
+    p.add_argument("--solver", choices=("wave", "fast"), default="wave",
+                   help="wave: the network of eq 15 (default, the paper's mechanism; slow); "
+                   "fast: group marching")
+    p.add_argument("--r", type=int, help="lattice resolution in the hand plane (default: the "
+                   "scenario's)")
+    p.add_argument("--k", type=int, help="lattice resolution in α (default: the scenario's)")
+    p.add_argument("--fig3-scenario", default="around-the-blade")
+    p.add_argument("--fig5-scenario", default="dangerous-ripostes")
+    p.add_argument("--motivation", default="opening", help="eq 25's weights for the chain of "
+                   "Figures 5 and 6A: a preset or imm=W,let=W,ver=W")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """``brain figures``: regenerate the paper's figures; prints what was written."""
+    which = [w.lower() for w in args.which]
+    bad = [w for w in which if w not in FIGURES]
+    if bad:
+        raise ValueError(f"figures: {', '.join(bad)} not among {', '.join(FIGURES)}")
+    if args.r is not None and args.r < 2 or args.k is not None and args.k < 1:
+        raise ValueError(f"--r {args.r} / --k {args.k}: the lattice needs r ≥ 2 and K ≥ 1")
+    out = Path(args.out)
+    reports: list[dict[str, Any]] = []
+    if "3" in which:
+        reports.append(figure3(args.fig3_scenario, out, solver=args.solver, r=args.r, k=args.k))
+    later = tuple(w for w in which if w in ("5", "6a"))
+    if later:
+        reports += figure5_6a(args.fig5_scenario, out, solver=args.solver, r=args.r, k=args.k,
+                              which=later, motivation=args.motivation)
+    if args.json:
+        print(json.dumps(reports, indent=2, default=float))
+    else:
+        for rep in reports:
+            print(f"Figure {rep['figure']} ({rep['scenario']}):")
+            for f in rep["files"]:
+                print(f"  {f}")
+            if "attributes" in rep:
+                print(f"  attributes over D1 ({rep['d1']} motifs): {rep['attributes']}")
+    return 0
