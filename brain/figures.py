@@ -74,11 +74,18 @@ def figure3(scenario_name: str, out: Path, *, solver: str = "wave", r: int | Non
                                           f"Fig 3B: {sc.name} ({solver} solver)"))
     chosen, names = [], []
     for label, name in ((2, "defence"), (1, "attack")):
-        pieces = [p for p in m.pieces if p.label == label]
-        if pieces:
-            best = max(pieces, key=lambda p: p.size)
-            chosen.append(trajectory.extract(m, best.cell, sc.speeds, occupancy=occ))
+        # the set's cells in order of arrival (40 of them): the first with a descent through
+        # free cells back to λ0 (the network's thicker sets hold cells without one)
+        cells = np.argwhere((m.label == label) & m.reached)
+        cells = cells[np.argsort(m.arrival[tuple(cells.T)], kind="stable")]
+        for c in cells[:: max(1, len(cells) // 40)]:
+            try:
+                tr = trajectory.extract(m, tuple(int(v) for v in c), sc.speeds, occupancy=occ)
+            except ValueError:
+                continue
+            chosen.append(tr)
             names.append(name)
+            break
     files.append(plots.handspace_trajectories(m, chosen, out / "fig3c-trajectories.png",
                                               f"Fig 3C: {sc.name}, trajectories"))
     files.append(plots.workspace_unfoldings(limb, sc, chosen, out / "fig3d-unfoldings.png",

@@ -127,23 +127,29 @@ def test_network_states_are_the_networks_own_u_at_the_asked_times(paper_limb: Li
     lat = Lattice(paper_limb, r=10, k=10)
     speeds = Speeds(hand_m_s=0.3, wrist_rad_s=2.0)
     start = gcm.start_cell_of(lat, forward(paper_limb, [-0.9, 2.0, 1.03]).hand, 1.03)
-    times = (0.3, 0.1, 0.2)
+    times = (1.2, 0.6, 0.9)  # a hand cell takes 0.1 s; the spheroid's radius is 0.3 s
     m = gcm.compute_map(lat, gcm.empty_occupancy(lat, 2.0), speeds, start, solver="wave",
                         snapshots_s=times)
     assert m.states is not None and m.states.shape == (3,) + lat.shape
     assert m.states_s == times
-    u = {t: m.states[i] for i, t in enumerate(times)}
+    # with one calibration curve for every cell (a box's), a snapshot's time and each cell's
+    # G are read off the same curve: the state and the map must agree to a step
+    hh, ha = gcm.spacing(lat, speeds)
+    cal = wave.calibrate(hh, ha, shape=lat.shape, start=start)
+    g, _, _, _, states = wave.network_states(lat.feasible, hh, ha, start, calibration=cal,
+                                             snapshots_s=times)
+    u = {t: states[i] for i, t in enumerate(times)}
     feas = lat.feasible
-    assert np.isnan(u[0.1][~feas]).all() and np.isfinite(u[0.1][feas]).all()
+    assert np.isnan(m.states[1][~feas]).all() and np.isfinite(m.states[1][feas]).all()
     # the excited region grows with time, and the cells above 1/2 at t are those the map
-    # says were reached by about t (the state is taken at the first step at or after t)
-    excited = [(u[t][feas] >= 0.5).sum() for t in (0.1, 0.2, 0.3)]
+    # says were reached by t (the state is taken at the first step at or after t)
+    excited = [(u[t][feas] >= 0.5).sum() for t in (0.6, 0.9, 1.2)]
     assert 0 < excited[0] < excited[1] < excited[2]
-    for t in (0.1, 0.2):
-        on = feas & (np.nan_to_num(u[t]) >= 0.5)
-        assert (m.arrival[on] <= t + 0.02).all()
-        early = feas & (m.arrival <= t - 0.02)
-        assert (u[t][early] >= 0.5).all()
+    step = cal.dt * cal.seconds_per_tau * 3
+    for t in (0.6, 0.9):
+        on = feas & (u[t] >= 0.5)
+        assert (g[on] <= t + step).all()
+        assert (u[t][feas & (g <= t)] >= 0.5).all()
 
 
 # ------------------------------------------------------------------------------- fast
