@@ -93,7 +93,7 @@ def figure3(scenario_name: str, out: Path, *, solver: str = "wave", r: int | Non
     summary = {k2: v for k2, v in m.summary().items() if k2 != "pieces"}
     return {"figure": "3", "scenario": sc.name, "files": [str(f) for f in files],
             "instants_s": list(instants), "map": summary,
-            "trajectories": [{"kind": n, "end_s": float(t.t_s[-1])}
+            "trajectories": [{"kind": n, "arrival_s": float(t.arrival_s)}
                              for n, t in zip(names, chosen, strict=True)]}
 
 
