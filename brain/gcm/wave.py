@@ -189,6 +189,7 @@ def _wave_kernel(state: NDArray[np.uint8], u: NDArray[np.float64], sa: int, sb: 
             medium[c] = 1.0
     n_curves = len(grid_off) - 1
     t_curve = np.zeros(n_curves)  # seconds since t0 of this step, per class of cells
+    seg = grid_off[:-1].copy()  # per curve, the start of the segment holding this step's τ
     lo, hi = FRONT
     steps = 0
     last_event = 0
@@ -197,8 +198,19 @@ def _wave_kernel(state: NDArray[np.uint8], u: NDArray[np.float64], sa: int, sb: 
         tau = (n + 1) * dt
         t_now = np.inf  # the earliest plane's time: the run ends when all pass t_max
         for j in range(n_curves):
-            gl, gh = grid_off[j], grid_off[j + 1]
-            t_curve[j] = np.interp(tau, tau_all[gl:gh], sec_all[gl:gh])
+            # τ only grows: each curve's segment is found by moving its pointer forward (an
+            # np.interp per curve and step cost as much as the whole update at r = K = 16)
+            gh = grid_off[j + 1]
+            p = seg[j]
+            while p + 2 < gh and tau_all[p + 1] <= tau:
+                p += 1
+            seg[j] = p
+            if p + 1 >= gh:
+                t_curve[j] = sec_all[p]
+            else:
+                x0, x1 = tau_all[p], tau_all[p + 1]
+                w = 0.0 if tau <= x0 else min((tau - x0) / (x1 - x0), 1.0)
+                t_curve[j] = sec_all[p] + w * (sec_all[p + 1] - sec_all[p])
             t_now = min(t_now, t_curve[j])
         # the flux mask of this step: frozen cells and cells occupied now pass no flux
         for j in range(n_occ):
