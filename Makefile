@@ -5,7 +5,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: demo test bench bench-pypot bench-loop lint docs clean
+.PHONY: demo test bench bench-pypot bench-loop lint docs figures clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -38,6 +38,10 @@ bench-loop: $(STAMP)
 docs: $(STAMP)
 	$(PY) scripts/write_openapi.py
 	$(VENV)/bin/mkdocs build --strict
+
+# the paper's Figures 3, 5 and 6A with the network of eq 15 (docs/figures.md); slow
+figures: $(STAMP)
+	$(VENV)/bin/brain figures --out out/figures
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check protocol server brain tests bench scripts
