@@ -91,6 +91,15 @@ COVERED: dict[str, tuple[str, ...]] = {
         "tests/test_docs.py::test_openapi_json_is_current",),
     "AVATAR_DXL_SETTINGS=config/poppy-torso.toml .venv/bin/pytest -m hardware "
     "tests/server/test_dynamixel_hardware.py": ("tests/server/test_dynamixel_hardware.py",),
+    # docs/compose.md: what the compose test does, step by step (build_image, up, cp, down)
+    "make .venv/.installed-stamp": (".ci/run",),
+    ".venv/bin/python scripts/build_image.py": ("tests/e2e/test_compose.py::test_compose_up_runs_the_parry_riposte",),
+    ".venv/bin/python scripts/build_image.py --local-base": ("tests/e2e/test_compose.py::test_compose_up_runs_the_parry_riposte",),
+    "export AVATAR_TOKEN=$(python3 -c 'import secrets; print(secrets.token_urlsafe(24))')": (
+        "tests/e2e/test_compose.py::test_compose_up_runs_the_parry_riposte",),
+    "docker compose up --abort-on-container-exit --exit-code-from brain": ("tests/e2e/test_compose.py::test_compose_up_runs_the_parry_riposte",),
+    "docker compose cp brain:/app/out ./out": ("tests/e2e/test_compose.py::test_compose_up_runs_the_parry_riposte",),
+    "docker compose down": ("tests/e2e/test_compose.py::test_compose_up_runs_the_parry_riposte",),
     "cat /sys/bus/usb-serial/devices/ttyUSB0/latency_timer": (
         "hardware: reads the FTDI latency timer of a plugged-in U2D2",),
     "echo 1 | sudo tee /sys/bus/usb-serial/devices/ttyUSB0/latency_timer": (
