@@ -41,7 +41,7 @@ from brain.client import (
     footwork_deviation_bound,
     footwork_velocities,
 )
-from brain.strategy import JointTrajectory
+from brain.planning.result import ChainTrajectory as JointTrajectory
 from protocol.kinematics import JOINT_NAMES
 from protocol.messages import BaseState, ContactEvent, Telemetry, TrajectoryCreate, TrajectoryPoint
 from protocol.scenario import Footwork, Scenario

@@ -386,3 +386,79 @@ class SceneStatus(_Output):
 class StopStatus(_Output):
     estopped: bool
     aborted: list[str] = Field(default=[], description="ids of the trajectories the stop aborted")
+
+
+# ------------------------------------------------------------------ planned chains (the brain)
+
+
+class _Plan(BaseModel):
+    """A planned chain as the brain writes it (``chain.json``, the semantic memory, ``brain
+    strategy --json``) and reads it back: strict, so that a file written by another version
+    is refused naming the field rather than misread."""
+
+    model_config = ConfigDict(extra="forbid")
+
+
+class JointTrajectoryPointMsg(_Plan):
+    """One point of :class:`ChainTrajectoryMsg`, as ``trajectory_msgs/JointTrajectoryPoint``."""
+
+    positions: list[Finite] = Field(description="joint angles in the order of joint_names, rad")
+    velocities: list[Finite] | None = Field(
+        default=None, description="joint velocities in the order of joint_names, rad/s")
+    time_from_start_s: NonNegative = Field(description="time from the chain's start, s")
+
+
+class ChainTrajectoryMsg(_Plan):
+    """A chain's joint motion shaped like ROS ``trajectory_msgs/JointTrajectory``: the joint
+    names once, then points with positions (rad), optional velocities (rad/s) and their time
+    from the start (s, scene time: the scene starts with the trajectory) — plus the planned
+    instants of the parries and of the hit."""
+
+    joint_names: Annotated[list[str], Field(min_length=1)]
+    points: Annotated[list[JointTrajectoryPointMsg], Field(min_length=1)]
+    parry_times_s: list[NonNegative] = Field(
+        default=[], description="planned instants of the parries' contacts, s")
+    hit_time_s: NonNegative = Field(description="planned instant of the hit, s")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> ChainTrajectoryMsg:
+        n = len(self.joint_names)
+        for i, p in enumerate(self.points):
+            if len(p.positions) != n:
+                raise ValueError(f"points[{i}].positions: {len(p.positions)} values for "
+                                 f"{n} joint_names")
+            if p.velocities is not None and len(p.velocities) != n:
+                raise ValueError(f"points[{i}].velocities: {len(p.velocities)} values for "
+                                 f"{n} joint_names")
+            if i and not p.time_from_start_s > self.points[i - 1].time_from_start_s:
+                raise ValueError(f"points[{i}].time_from_start_s: {p.time_from_start_s} s must "
+                                 "be greater than the point before's")
+        return self
+
+
+class PlannedMotif(_Plan):
+    """One motif of a planned chain: a parry ("defence") or the attack that ends it."""
+
+    kind: Literal["defence", "attack"]
+    cell: tuple[int, int, int] = Field(description="lattice cell (a, b, k)")
+    time_s: float = Field(description="scene time its map reaches the cell, s")
+    contact_s: float = Field(description="scene time of its planned contact, s")
+    imminence: float | None = None
+    lethality: float | None = Field(default=None, description="eq 23 for the last parry; "
+                                    "L of the cell for the attack")
+    versatility: float | None = None
+    attributes: str | None = Field(default=None, description="semantic attributes, e.g. 'IV'")
+    riposte_time_s: float | None = Field(default=None,
+                                         description="the attack's G in its own map, s")
+
+
+class PlannedChain(_Plan):
+    """The chain a strategy chose (eqs 20–25): its motifs, its fitness for the motivation,
+    and its joint trajectory; no motifs when none could be executed."""
+
+    steps: int = Field(ge=1, le=4, description="motifs per chain")
+    motifs: list[PlannedMotif] = []
+    fitness: float = Field(default=0.0, description="eq 25 of the chain")
+    features: dict[str, float | str] | None = None
+    motivation: dict[str, float] | None = None
+    trajectory: ChainTrajectoryMsg | None = None

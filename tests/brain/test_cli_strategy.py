@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from protocol.messages import ChainTrajectoryMsg
 from tests.conftest import CONFIG, REPO
 
 BIN = Path(sys.executable).parent
@@ -67,9 +68,11 @@ def test_memory_learn_then_recall(tmp_path: Path) -> None:
                 "--out", str(tmp_path / "traj.json"))
     assert res.returncode == 0, res.stderr
     assert "recalled   parry-riposte: chain for IV" in res.stdout
-    traj = json.loads((tmp_path / "traj.json").read_text())
-    assert len(traj["t_s"]) == len(traj["joints_rad"]) > 100
-    assert traj["parry_time_s"] < traj["hit_time_s"]
+    # the wire format, shaped like ROS trajectory_msgs/JointTrajectory, validated by its model
+    traj = ChainTrajectoryMsg.model_validate_json((tmp_path / "traj.json").read_text())
+    assert traj.joint_names == ["shoulder", "elbow", "wrist"] and len(traj.points) > 100
+    assert all(len(p.positions) == 3 for p in traj.points)
+    assert len(traj.parry_times_s) == 1 and traj.parry_times_s[0] < traj.hit_time_s
     # by the scenario file, too
     res = brain("memory", "recall", SCENARIO, "--attributes", "VI", "--db", db)
     assert res.returncode == 0, res.stderr

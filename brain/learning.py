@@ -1,0 +1,63 @@
+"""Learning situations into the semantic memory, and reading recalled chains (section 3.3.2).
+
+To learn a situation is to evaluate D1 once (:func:`brain.planning.evaluate_d1`) and, for each
+of the seven combinations of attributes, choose the chain that a query for them would want:
+its attributes weighted 1 in eq 25, the others 0, among the parries that have all of them
+(:func:`brain.planning.choose_two_step`, from the same evaluation). The record holds M1's
+summary, every motif of D1 with its features, and each combination's chain with its
+trajectory in the wire format (:class:`protocol.messages.ChainTrajectoryMsg`). The storage is
+:class:`brain.memory.SemanticMemory`.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from brain.fitness import Motivation
+from brain.lattice import Lattice
+from brain.memory import ChainRecord, MapRecord, MotifRecord, SituationRecord
+from brain.planning import PlanningContext, choose_two_step, evaluate_d1
+from brain.planning.result import ChainTrajectory
+from protocol.messages import ChainTrajectoryMsg
+from protocol.scenario import Scenario
+
+log = logging.getLogger(__name__)
+
+COMBINATIONS = ("I", "L", "V", "IL", "IV", "LV", "ILV")
+"""The queries a situation is learned for."""
+
+
+def learn_situation(scenario: Scenario, lattice: Lattice | None = None, *,
+                    solver: str = "fast", sample: int | None = None,
+                    joint_speed_limits: Sequence[float] | None = None,
+                    progress: Callable[[int, int], None] | None = None) -> SituationRecord:
+    """What the memory keeps of ``scenario`` (the module's docstring)."""
+    ctx = PlanningContext.compile(scenario, lattice, solver=solver,
+                                  joint_speed_limits=joint_speed_limits)
+    ev = evaluate_d1(ctx, sample=sample, progress=progress)
+    maps = [MapRecord("M1", ev.m1.start, 0.0, ev.m1.summary())]
+    motifs = [MotifRecord("defence", ev.cell(i), float(ev.parry_times[i]),
+                          float(ev.features.imminence[i]), float(ev.features.lethality[i]),
+                          float(ev.features.versatility[i]), ev.attributes[i],
+                          int(ev.features.n_attacks[i])) for i in range(len(ev.d1))]
+    chains = []
+    for combo in COMBINATIONS:
+        # the chain for a query: its attributes weighted 1, the others 0
+        w = Motivation(*(1.0 if c in combo else 0.0 for c in "ILV"))
+        plan = choose_two_step(ev, w, require=combo)
+        if plan.trajectory is None:
+            log.info("%s: no chain for %s", scenario.name, combo)
+            continue
+        chosen = plan.chosen()
+        chains.append(ChainRecord(combo, float(chosen["fitness"]), list(chosen["motifs"]),
+                                  plan.trajectory.to_message().model_dump(mode="json")))
+    return SituationRecord(name=scenario.name, scenario=scenario.model_dump(mode="json"),
+                           maps=maps, motifs=motifs, chains=chains)
+
+
+def recalled_trajectory(data: dict[str, Any]) -> ChainTrajectoryMsg:
+    """A stored chain's trajectory in the wire format, validated; chains learned before the
+    wire format (arrays of ``t_s``, ``joints_rad``, …) are converted."""
+    return ChainTrajectory.wire(data)

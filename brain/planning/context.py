@@ -1,0 +1,269 @@
+"""The planning context: what every map of a strategy shares, compiled once.
+
+A :class:`PlanningContext` holds, for one (scenario, lattice, parries) situation, the limb
+(resolved once), the lattice, the start cell λ0, the first occupancy and the reaction
+occupancies after parries (:class:`ReactionOccupancies`, which owns its cache), the solver and
+the joint speed limits. Every stage of the pipeline (legs, the evaluation of D1, the chooser)
+reads them from here rather than asking the scenario again.
+
+Second-order maps need the scene after a parry at their own instant. Once the opponent's own
+script has ended, that scene depends on the instant only through a shift in time, and one
+reaction occupancy serves them all exactly (:func:`shift_invariant_from`). Before that, parry
+instants are rounded down to bins in which the body moves by at most a quarter of a cell
+(:func:`auto_bin`); the chosen chain is always re-planned on the exact reaction
+(:meth:`ReactionOccupancies.exact`).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from brain.gcm import MapResult, compute_map, scenario_start, start_cell_of
+from brain.handspace import occupancy
+from brain.lattice import Lattice, Occupancy
+from protocol.errors import SettingsError
+from protocol.kinematics import Limb
+from protocol.scenario import Scenario, parry_instants
+
+log = logging.getLogger(__name__)
+
+Cell = tuple[int, int, int]
+SOLVERS = ("fast", "wave")
+
+REACTION_START_S = 1e-6
+"""The scene after a parry starts this long after its instant: at the instant itself the
+parried blade is still in the plane (it leaves *at* the parry), and a second map starting there
+must not see it."""
+
+MAX_LATTICE_SIDE = 128
+"""The largest r and K a scenario file may ask for (``LatticeSpec``); the CLI's options obey
+the same bound and the memory bound of :func:`check_lattice_size`."""
+BYTES_PER_CELL = 64
+"""What one cell of the lattice costs a map and its occupancy, bytes, counted generously: the
+arrival (8), the label (1), the feasibility (1), the march's work arrays (~24) and about two
+occupancy intervals (offsets, start, end, label, height, lethality: ~30)."""
+
+
+def memory_bytes() -> int | None:
+    """Physical memory of this machine, bytes (None where the OS does not say)."""
+    try:
+        import os
+
+        return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_lattice_size(r: int, k: int, *, workers: int = 1, memory: int | None = None) -> None:
+    """The one validation of a lattice's size (r, K), before anything is allocated.
+
+    A lattice has (2r + 1)² · K cells (:class:`brain.lattice.Lattice`). Both sides must lie
+    in 4 .. :data:`MAX_LATTICE_SIDE` (a smaller r cannot resolve the limb's reach, and the
+    scenario files have the same bound), and the maps that run at once (``workers``) must fit
+    in a quarter of the physical memory at :data:`BYTES_PER_CELL` bytes per cell.
+
+    Raises:
+        SettingsError: naming the option and the bound it breaks.
+    """
+    for name, value in (("r", r), ("K", k)):
+        if not isinstance(value, int | np.integer) or not 4 <= value <= MAX_LATTICE_SIDE:
+            raise SettingsError(f"lattice {name}: {value} must be an integer in 4 .. "
+                                f"{MAX_LATTICE_SIDE}")
+    cells = (2 * r + 1) ** 2 * k
+    total = memory_bytes() if memory is None else memory
+    if total is not None:
+        need = cells * BYTES_PER_CELL * max(1, workers)
+        if need > total // 4:
+            raise SettingsError(
+                f"lattice r = {r}, K = {k}: {cells:,} cells need about {need / 2**30:.1f} GiB "
+                f"for {max(1, workers)} map(s) at once, more than a quarter of this machine's "
+                f"{total / 2**30:.1f} GiB; use a smaller r or K")
+
+
+def make_lattice(scenario: Scenario, r: int | None = None, k: int | None = None, *,
+                 workers: int = 1) -> Lattice:
+    """The scenario's lattice (its own r and K unless given), validated by
+    :func:`check_lattice_size`. ``r = 0`` is refused, never taken for the default."""
+    r = scenario.lattice.r if r is None else r
+    k = scenario.lattice.k if k is None else k
+    check_lattice_size(r, k, workers=workers)
+    return Lattice(scenario.limb_model(), r, k)
+
+
+def as_parries(parries: float | Sequence[float] | None) -> tuple[float, ...]:
+    """Parries as a tuple of instants, s (none: the empty tuple)."""
+    return tuple(float(p) for p in parry_instants(parries))
+
+
+def shifted(occ: Occupancy, dt: float) -> Occupancy:
+    """The same occupancy ``dt`` seconds later."""
+    return Occupancy(offsets=occ.offsets, t_start=occ.t_start + dt, t_end=occ.t_end + dt,
+                     label=occ.label, horizon=occ.horizon + dt, height=occ.height,
+                     lethality=occ.lethality)
+
+
+def shift_invariant_from(scenario: Scenario) -> float:
+    """The earliest parry instant from which the scene after a parry depends on the instant
+    only through a shift in time (inf: never): the blade leaves at the parry, the body's own
+    script has ended, and so has the subject's footwork (the maps see the objects from the
+    moving shoulder). From then on one reaction occupancy, shifted, serves every parry instant
+    exactly."""
+    if scenario.after_parry.blade_exit_s != 0.0:
+        return math.inf
+    t = 0.0
+    body = scenario.objects.body
+    if body is not None and body.motion is not None:
+        t = float(body.motion.frames[-1].t_s)
+    if scenario.footwork is not None:
+        t = max(t, float(scenario.footwork.frames[-1].t_s))
+    return t
+
+
+def auto_bin(scenario: Scenario, lattice: Lattice) -> float:
+    """The rounding of parry instants before :func:`shift_invariant_from`: the time in which
+    the body's own script and the footwork together move the body by a quarter of a cell
+    relative to the shoulder (at least 5 ms). The blade plays no part: it leaves the plane at
+    the parry, before the second map starts."""
+    body = scenario.objects.body
+    speed = 0.0 if body is None or body.motion is None else body.motion.max_speed(0.0)
+    if scenario.footwork is not None:
+        speed += scenario.footwork.max_speed()
+    if speed == 0.0:
+        return 0.05
+    return max(0.005, 0.25 * lattice.cell_m / speed)
+
+
+def reaction_occupancy(scenario: Scenario, lattice: Lattice,
+                       parries: float | Sequence[float], span: float) -> Occupancy:
+    """The occupancy after the parries (one instant or several), from just after the last of
+    them (:data:`REACTION_START_S`) for ``span`` s."""
+    tp = max(parry_instants(parries))
+    return occupancy(scenario, lattice, parry_time=parries, t_from=tp + REACTION_START_S,
+                     horizon=tp + span)
+
+
+class ReactionOccupancies:
+    """The occupancy after a parry at t_p, for many t_p, computed as few times as possible.
+
+    For t_p at or after :func:`shift_invariant_from` one occupancy is computed and shifted,
+    exactly. Before it, parry instants are rounded down to a grid of ``bin_s`` and one
+    occupancy is computed per bin.
+    """
+
+    def __init__(self, scenario: Scenario, lattice: Lattice, span_s: float,
+                 bin_s: float | None = None) -> None:
+        if bin_s is None:
+            bin_s = auto_bin(scenario, lattice)
+        self.scenario, self.lattice, self.span_s, self.bin_s = scenario, lattice, span_s, bin_s
+        self.invariant_from = shift_invariant_from(scenario)
+        self._cache: dict[float, Occupancy] = {}
+        self._reference: float | None = None
+        self.computed = 0
+
+    def _compute(self, tp: float) -> Occupancy:
+        if tp not in self._cache:
+            self._cache[tp] = reaction_occupancy(self.scenario, self.lattice, tp, self.span_s)
+            self.computed += 1
+        return self._cache[tp]
+
+    def at(self, tp: float) -> tuple[Occupancy, float]:
+        """``(occupancy, parry time it stands for)`` for a parry at ``tp``."""
+        if tp >= self.invariant_from:
+            if self._reference is None:
+                self._reference = tp
+            base = self._compute(self._reference)
+            return shifted(base, tp - self._reference), tp
+        b = math.floor(tp / self.bin_s) * self.bin_s
+        return self._compute(b), b
+
+    def exact(self, tp: float) -> Occupancy:
+        """The reaction occupancy for exactly ``tp`` (never rounded)."""
+        if tp >= self.invariant_from:
+            return self.at(tp)[0]
+        return reaction_occupancy(self.scenario, self.lattice, tp, self.span_s)
+
+
+def start_cell(scenario: Scenario, lattice: Lattice) -> Cell:
+    """λ0: the feasible cell nearest to the scenario's start configuration."""
+    hand, alpha = scenario_start(scenario, lattice.limb)
+    return start_cell_of(lattice, hand, alpha)
+
+
+@dataclass
+class PlanningContext:
+    """Everything the maps of one strategy share (see the module's docstring).
+
+    Build it with :meth:`compile`. ``parries`` are the parries that have already happened
+    before the first map (always a tuple; empty for the offline strategy); ``span_s`` is how
+    far each map looks ahead of its own start.
+
+    Attributes:
+        scenario, lattice, limb: the situation, Λ, and its limb (resolved once).
+        solver: "fast" or "wave" for every map.
+        limits: ``(3,)`` joint speed limits, rad/s, that every leg must keep (None: unchecked).
+        start: λ0; occ1: the first occupancy (from ``t0`` for ``span_s``); t0: its start, s.
+        reactions: the reaction occupancies after one parry.
+    """
+
+    scenario: Scenario
+    lattice: Lattice
+    limb: Limb
+    solver: str
+    span_s: float
+    parries: tuple[float, ...]
+    start: Cell
+    t0: float
+    occ1: Occupancy
+    reactions: ReactionOccupancies
+    limits: NDArray[np.float64] | None = None
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @classmethod
+    def compile(cls, scenario: Scenario, lattice: Lattice | None = None, *,
+                parries: float | Sequence[float] | None = None, solver: str = "fast",
+                joint_speed_limits: Sequence[float] | None = None,
+                parry_bin_s: float | None = None, t0: float = 0.0,
+                start: Cell | None = None) -> PlanningContext:
+        """The context of ``scenario`` on ``lattice`` (default: the scenario's r and K)."""
+        import time
+
+        if solver not in SOLVERS:
+            raise ValueError(f"solver: {solver!r} is not one of {', '.join(SOLVERS)}")
+        lat = lattice if lattice is not None else make_lattice(scenario)
+        done = as_parries(parries)
+        t = time.perf_counter()
+        occ1 = (occupancy(scenario, lat, horizon=t0 + scenario.horizon_s) if not done else
+                occupancy(scenario, lat, parry_time=done, t_from=t0,
+                          horizon=t0 + scenario.horizon_s))
+        timings = {"first_occupancy_s": time.perf_counter() - t}
+        limits = (None if joint_speed_limits is None
+                  else np.asarray(joint_speed_limits, dtype=float))
+        return cls(scenario=scenario, lattice=lat, limb=lat.limb, solver=solver,
+                   span_s=scenario.horizon_s, parries=done,
+                   start=start if start is not None else start_cell(scenario, lat), t0=t0,
+                   occ1=occ1,
+                   reactions=ReactionOccupancies(scenario, lat, scenario.horizon_s, parry_bin_s),
+                   limits=limits, timings=timings)
+
+    def map_from(self, cell: Cell, occ: Occupancy, t0: float) -> MapResult:
+        """The map from ``cell`` at scene time ``t0`` on ``occ``, ``span_s`` ahead."""
+        return compute_map(self.lattice, occ, self.scenario.speeds, cell, t0=t0,
+                           horizon=t0 + self.span_s, solver=self.solver)
+
+    def first_map(self) -> MapResult:
+        """M1: the map from λ0 at ``t0``."""
+        return self.map_from(self.start, self.occ1, self.t0)
+
+    def reaction(self, parries: tuple[float, ...]) -> Occupancy:
+        """The exact occupancy after ``parries`` (every parry so far, the context's own
+        included): one parry through :attr:`reactions` (shifted where that is exact),
+        several computed."""
+        if len(parries) == 1:
+            return self.reactions.exact(parries[0])
+        return reaction_occupancy(self.scenario, self.lattice, parries, self.span_s)

@@ -1,0 +1,205 @@
+"""Legs: one motif made executable — extract, follow through, verify, cut.
+
+A leg is the trajectory of one motif of a chain, from the cell where its map starts to the cell
+of the motif, extended by a follow-through to make the contact, verified in continuous time
+against the exact limb and the scene (with the bodies' thickness), and cut shortly after its
+contact, where the next leg starts. :func:`make_leg` does that for any motif;
+:func:`parry_leg` adds what a parry must also satisfy (touch nothing after its contact, hold
+at its cell). Each refusal is a :class:`Rejection` naming the check that failed, so that a
+user can count them (``brain strategy`` prints the counts when no chain executes).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from brain.contact import classify_series, physical_tolerance
+from brain.gcm import MapResult
+from brain.lattice import ATTACK, DEFENCE, FREE, LABEL_NAMES, Lattice, Occupancy
+from brain.planning.context import Cell, PlanningContext
+from brain.trajectory import Trajectory, Verification, extract, verify
+from protocol.kinematics import JOINT_NAMES, feasible, forward, inverse
+from protocol.scenario import Scenario, scene_relative_to_shoulder
+
+FOLLOW_THROUGH_S = {DEFENCE: 0.15, ATTACK: 0.2}
+"""How long a leg may go on after reaching its cell to make the contact: a parry holds its
+position and lets the blade come onto the foil; an attack carries on in its last direction."""
+AFTER_CONTACT_S = {DEFENCE: 0.01, ATTACK: 0.1}
+"""How long a leg goes on after its contact: the riposte starts 10 ms after the parry's
+contact; the attack presses for 100 ms (the arm's tracking lags the plan by about 10 ms)."""
+
+CHECKS = {
+    "extract": "no trajectory to the cell",
+    "verify": "an unintended contact or a joint limit on the way",
+    "contact": "the limb never makes the intended contact",
+    "speed": "a joint would exceed its speed limit",
+    "after": "the parry touches something after its contact",
+    "hold": "the parry does not hold at its cell",
+    "map": "not a defence cell of its map",
+    "no-riposte": "no riposte (attack) of its map passes the checks",
+    "nothing-to-parry": "nothing to parry after it",
+}
+"""The checks a motif can fail, by key (:attr:`Rejection.check`), in words."""
+
+
+@dataclass(frozen=True)
+class Rejection:
+    """Why a motif was not chosen: ``stage`` ("parry 1", "riposte after (a, b, k)", …), the
+    motif's cell, the key of the check it failed (:data:`CHECKS`) and the details."""
+
+    stage: str
+    cell: Cell
+    check: str
+    detail: str
+
+    def __str__(self) -> str:
+        return f"{self.stage} {self.cell}: {self.detail}"
+
+
+@dataclass
+class Leg:
+    """One motif of a chain: its trajectory and its continuous-time check.
+
+    ``parry_time`` is the parries that happened before it (a tuple, empty for the first)."""
+
+    trajectory: Trajectory
+    verification: Verification
+    parry_time: tuple[float, ...]
+
+    @property
+    def contact_time(self) -> float | None:
+        """Scene time of the leg's first contact, s."""
+        v = self.verification
+        return None if v.first_contact_s is None else self.trajectory.t0 + v.first_contact_s
+
+    @property
+    def end_time(self) -> float:
+        """Scene time of the leg's last sample (where the next leg starts), s."""
+        return self.trajectory.t0 + float(self.trajectory.times[-1])
+
+
+def follow_through(traj: Trajectory, intended: int, lattice: Lattice) -> Trajectory:
+    """The leg extended by its follow-through (:data:`FOLLOW_THROUGH_S`), sampled as the leg."""
+    dt = float(traj.times[1] - traj.times[0]) if len(traj.times) > 1 else 0.001
+    n = int(round(FOLLOW_THROUGH_S[intended] / dt))
+    hand = np.repeat(traj.hand[-1:], n, axis=0)
+    alpha = np.repeat(traj.alpha[-1:], n)
+    if intended == ATTACK and len(traj.times) > 1:
+        # carry on at the leg's last velocity, as far as the limb stays feasible
+        k = max(1, min(len(traj.times) - 1, int(round(0.02 / dt))))
+        vh = (traj.hand[-1] - traj.hand[-1 - k]) / (k * dt)
+        va = (traj.alpha[-1] - traj.alpha[-1 - k]) / (k * dt)
+        steps = np.arange(1, n + 1)[:, None] * dt
+        hand = traj.hand[-1] + steps * vh
+        alpha = traj.alpha[-1] + steps[:, 0] * va
+        ok = feasible(lattice.limb, hand, alpha)
+        stop = int(np.argmin(ok)) if not ok.all() else n
+        hand, alpha = hand[:stop], alpha[:stop]
+        hold = n - stop
+        hand = np.concatenate([hand, np.repeat((hand[-1:] if stop else traj.hand[-1:]), hold,
+                                                 axis=0)])
+        alpha = np.concatenate([alpha, np.repeat(alpha[-1:] if stop else traj.alpha[-1:],
+                                                 hold)])
+    joints = inverse(lattice.limb, hand, alpha, check_limits=False, field="follow-through")
+    times = traj.times[-1] + dt * np.arange(1, n + 1)
+    return replace(traj, times=np.concatenate([traj.times, times]),
+                   hand=np.concatenate([traj.hand, hand]),
+                   alpha=np.concatenate([traj.alpha, alpha]),
+                   joints=np.concatenate([traj.joints, joints]))
+
+
+def truncated(traj: Trajectory, t_end: float) -> Trajectory:
+    """The leg up to ``t_end`` (s since the map's start)."""
+    keep = traj.times <= t_end + 1e-12
+    return replace(traj, times=traj.times[keep], hand=traj.hand[keep],
+                   alpha=traj.alpha[keep], joints=traj.joints[keep])
+
+
+def joint_speeds(traj: Trajectory) -> NDArray[np.float64]:
+    """``(3,)`` the largest speed of each joint along a trajectory, rad/s."""
+    dt = np.diff(traj.times)
+    ok = dt > 0
+    if not ok.any():
+        return np.zeros(3)
+    return np.abs(np.diff(traj.joints, axis=0)[ok] / dt[ok, None]).max(axis=0)
+
+
+def make_leg(ctx: PlanningContext, m: MapResult, cell: Cell, occ: Occupancy, intended: int,
+             parries: tuple[float, ...], stage: str) -> Leg | Rejection:
+    """Extract, extend by the follow-through, verify in continuous time with the bodies'
+    thickness, and cut shortly after the contact; a :class:`Rejection` says why not."""
+    scenario, lattice, limb = ctx.scenario, ctx.lattice, ctx.limb
+    parry_time = parries or None
+    try:
+        traj = extract(m, cell, scenario.speeds, occupancy=occ)
+    except ValueError as err:
+        return Rejection(stage, cell, "extract", str(err))
+    traj = follow_through(traj, intended, lattice)
+    check = verify(traj, scenario, limb, parry_time=parry_time, intended=intended,
+                   tol=physical_tolerance())
+    if not check.ok:
+        return Rejection(stage, cell, "verify", check.reason)
+    if intended == ATTACK and check.intended_made:
+        # the hit itself is timed on the bare lines: the foil is a cylinder with a flat end, so
+        # its tip touches the body no later than the line does (and possibly not before)
+        check = verify(traj, scenario, limb, parry_time=parry_time, intended=intended)
+    if not check.intended_made or check.first_contact_s is None:
+        return Rejection(stage, cell, "contact", CHECKS["contact"])
+    # never before the cell is reached: the next leg starts there
+    traj = truncated(traj, max(traj.arrival_s, check.first_contact_s + AFTER_CONTACT_S[intended]))
+    if ctx.limits is not None:
+        speeds = joint_speeds(traj)
+        fast = speeds > ctx.limits
+        if fast.any():
+            j = int(np.argmax(fast))
+            return Rejection(stage, cell, "speed",
+                             f"the {JOINT_NAMES[j]} would need {speeds[j]:.2f} rad/s, above its "
+                             f"limit {ctx.limits[j]:.2f} rad/s")
+    return Leg(traj, check, parries)
+
+
+def touches_after(traj: Trajectory, scenario: Scenario, lattice: Lattice, t_from: float,
+                  parries: tuple[float, ...]) -> str | None:
+    """What the limb touches after scene time ``t_from`` on the scene after ``parries``, as
+    the (possibly moving) shoulder sees it (None: nothing) — the rest of a parry, once the
+    blade has been deflected."""
+    pts = forward(lattice.limb, traj.joints).points()
+    times = traj.t0 + traj.times
+    later = np.flatnonzero(times > t_from)
+    if later.size == 0:
+        return None
+    scenes = [scene_relative_to_shoulder(scenario, float(times[i]), parries) for i in later]
+    labels, _ = classify_series(pts[later], scenes, physical_tolerance())
+    touched = np.flatnonzero(labels != FREE)
+    if touched.size:
+        i = int(touched[0])
+        return f"{LABEL_NAMES[int(labels[i])]} contact at {times[later[i]]:.3f} s after the parry"
+    return None
+
+
+def parry_leg(ctx: PlanningContext, m: MapResult, cell: Cell, occ: Occupancy,
+              parries: tuple[float, ...], stage: str = "parry") -> Leg | Rejection:
+    """A parry at ``cell`` of map ``m``, after the earlier ``parries``: its leg
+    (:func:`make_leg`), which must also touch nothing after its contact, on the scene after
+    it, and hold at its cell (the next leg starts there)."""
+    leg = make_leg(ctx, m, cell, occ, DEFENCE, parries, stage)
+    if isinstance(leg, Rejection):
+        return leg
+    tp = leg.contact_time
+    assert tp is not None
+    after = touches_after(leg.trajectory, ctx.scenario, ctx.lattice, tp, parries + (tp,))
+    if after is not None:
+        return Rejection(stage, cell, "after", after)
+    end = ctx.lattice.nearest(leg.trajectory.hand[-1], float(leg.trajectory.alpha[-1]))
+    if end != cell:
+        return Rejection(stage, cell, "hold", f"the parry holds at {end}, not at its cell")
+    return leg
+
+
+def attack_leg(ctx: PlanningContext, m: MapResult, cell: Cell, occ: Occupancy,
+               parries: tuple[float, ...], stage: str = "attack") -> Leg | Rejection:
+    """An attack (a riposte after ``parries``) at ``cell`` of map ``m`` (:func:`make_leg`)."""
+    return make_leg(ctx, m, cell, occ, ATTACK, parries, stage)
