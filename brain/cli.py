@@ -31,7 +31,7 @@ def _cmd_limb(args: argparse.Namespace) -> int:
     else:
         q = np.array(settings.home())
     pose = forward(limb, q)
-    out = {
+    out: dict[str, Any] = {
         "settings": str(path),
         "geometry_m": {"upper_arm": limb.upper_arm, "forearm": limb.forearm, "foil": limb.foil},
         "paper_units": {"rho": limb.rho, "h": limb.h},
@@ -240,8 +240,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from protocol.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
-    text = [] if args.json else None
-    say = print if text is None else text.append
+    text: list[str] | None = [] if args.json else None
+    say: Any = print if text is None else text.append
     with AvatarClient(args.avatar, token=args.token) as client:
         health = client.wait_healthy(timeout_s=args.wait)
         say(f"avatar     {args.avatar}: mode {health.mode}, status {health.status}")
@@ -261,7 +261,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         outcome = execute(client, scenario, plan.trajectory)
     for line in outcome.lines():
         say(line)
-    result = {"strategy": summary, "outcome": outcome.as_dict()}
+    result: dict[str, Any] = {"strategy": summary, "outcome": outcome.as_dict()}
     if args.out:
         files = report.write_files(plan, args.out)
         (Path(args.out) / "outcome.json").write_text(report.dumps(result))

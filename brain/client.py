@@ -9,18 +9,24 @@ carrying what the server said (its status, its one-line message, and the per-fie
 from __future__ import annotations
 
 import asyncio
-import json
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from types import TracebackType
-from typing import Any
+from typing import Any, Literal
 
 import httpx
 import websockets
 from websockets.sync.client import connect as ws_connect
 
+from brain.footwork import (  # noqa: F401 - the footwork's names, as the client had them
+    FOOTWORK_CORRECTION_M,
+    FOOTWORK_SAFETY_S,
+    BaseVelocity,
+    footwork_commands,
+    footwork_deviation_bound,
+    footwork_velocities,
+)
 from protocol.messages import (
     API_PREFIX,
     BaseState,
@@ -30,6 +36,8 @@ from protocol.messages import (
     RobotInfo,
     SceneStatus,
     StopStatus,
+    StreamAck,
+    StreamFrame,
     Telemetry,
     TrajectoryCreate,
     TrajectoryPoint,
@@ -91,14 +99,19 @@ class AvatarClient:
 
     def _request(self, method: str, path: str, *, json_body: Any = None,
                  params: dict[str, Any] | None = None) -> Any:
+        """One request; a GET (idempotent) is retried while the server cannot be reached (it
+        may be starting), a command (POST, PUT, DELETE) is sent once: after a dropped
+        connection it may have been executed, and sending it again could execute it twice."""
         last: Exception | None = None
-        for attempt in range(max(1, self.connect_retries)):
+        tries = max(1, self.connect_retries) if method == "GET" else 1
+        for attempt in range(tries):
             try:
                 res = self._http.request(method, path, json=json_body, params=params)
                 break
             except (httpx.ConnectError, httpx.RemoteProtocolError) as err:
                 last = err
-                time.sleep(self.retry_delay_s * min(4, 1 + attempt))
+                if attempt + 1 < tries:
+                    time.sleep(self.retry_delay_s * min(4, 1 + attempt))
             except httpx.TimeoutException as err:
                 raise AvatarError(None, f"{method} {path}: no answer within "
                                   f"{self._http.timeout.read} s") from err
@@ -277,49 +290,56 @@ class AvatarClient:
         return ("ws" + self.base_url.removeprefix("http")) + API_PREFIX + path
 
     async def stream_trajectory_async(self, points: Sequence[TrajectoryPoint], *,
-                                      space: str, start_with_scene: bool = False,
-                                      lead_s: float = 0.2,
+                                      space: Literal["hand", "joint"],
+                                      start_with_scene: bool = False, lead_s: float = 0.2,
                                       on_start: Callable[[float], None] | None = None
-                                      ) -> list[dict[str, Any]]:
+                                      ) -> list[StreamAck]:
         """Stream points over ``/v1/ws/trajectory``, keeping about ``lead_s`` ahead of the
         control clock, and return the server's acknowledgements (the last says how the
-        stream ended).
+        stream ended). Frames are built as :class:`protocol.messages.StreamFrame` and answers
+        read as :class:`protocol.messages.StreamAck`.
 
         The stream's t = 0 (and the scene's, with ``start_with_scene``) is the instant the
         server takes the ``start`` frame; ``on_start`` is called with the ``time.monotonic()``
         instant its acknowledgement arrived, the client's best estimate of that t = 0."""
         headers = {"Authorization": f"Bearer {self.token}"} if self.token else None
-        acks: list[dict[str, Any]] = []
+        acks: list[StreamAck] = []
+
+        def frame(f: StreamFrame) -> str:
+            return f.model_dump_json(exclude_none=True)
+
         async with websockets.connect(self._ws_url("/ws/trajectory"),
                                       additional_headers=headers, open_timeout=10) as ws:
-            await ws.send(json.dumps({"type": "start", "space": space,
-                                      "start_with_scene": start_with_scene}))
-            acks.append(json.loads(await ws.recv()))
+            await ws.send(frame(StreamFrame(type="start", space=space,
+                                            start_with_scene=start_with_scene)))
+            acks.append(StreamAck.model_validate_json(await ws.recv()))
             t_start = time.monotonic()
-            if on_start is not None and acks[-1].get("type") == "ack":
+            if on_start is not None and acks[-1].type == "ack":
                 on_start(t_start)
             for p in points:
                 # keep lead_s ahead of the arm: the watchdog wants frames, not a flood
                 wait = p.t_s - lead_s - (time.monotonic() - t_start)
                 if wait > 0:
                     await asyncio.sleep(wait)
-                frame = {"type": "point", **p.model_dump(mode="json", exclude_none=True)}
-                await ws.send(json.dumps(frame))
-                ack = json.loads(await ws.recv())
+                await ws.send(frame(StreamFrame(type="point", t_s=p.t_s, hand_m=p.hand_m,
+                                                alpha_rad=p.alpha_rad,
+                                                joints_rad=p.joints_rad)))
+                ack = StreamAck.model_validate_json(await ws.recv())
                 acks.append(ack)
-                if ack.get("type") in ("error", "aborted"):
+                if ack.type in ("error", "aborted"):
                     return acks
-            await ws.send(json.dumps({"type": "end"}))
+            await ws.send(frame(StreamFrame(type="end")))
             while True:
-                ack = json.loads(await asyncio.wait_for(ws.recv(), timeout=points[-1].t_s + 30))
+                ack = StreamAck.model_validate_json(
+                    await asyncio.wait_for(ws.recv(), timeout=points[-1].t_s + 30))
                 acks.append(ack)
-                if ack.get("type") in ("done", "aborted", "error"):
+                if ack.type in ("done", "aborted", "error"):
                     return acks
 
-    def stream_trajectory(self, points: Sequence[TrajectoryPoint], *, space: str,
-                          start_with_scene: bool = False,
+    def stream_trajectory(self, points: Sequence[TrajectoryPoint], *,
+                          space: Literal["hand", "joint"], start_with_scene: bool = False,
                           on_start: Callable[[float], None] | None = None
-                          ) -> list[dict[str, Any]]:
+                          ) -> list[StreamAck]:
         """:meth:`stream_trajectory_async`, blocking."""
         return asyncio.run(self.stream_trajectory_async(points, space=space,
                                                         start_with_scene=start_with_scene,
@@ -372,102 +392,3 @@ class TelemetryRecorder:
             self.error = f"{type(err).__name__}: {err}"
         finally:
             self._open.set()
-
-
-def footwork_commands(footwork: Footwork) -> list[tuple[float, float, float]]:
-    """``(t_s, distance_m, duration_s)``: one base move per keyframe segment that moves, at
-    the segment's start time (segments at rest send nothing)."""
-    out = []
-    for f0, f1 in zip(footwork.frames, footwork.frames[1:], strict=False):
-        d = f1.offset_m - f0.offset_m
-        if d != 0.0:
-            out.append((f0.t_s, d, f1.t_s - f0.t_s))
-    return out
-
-
-FOOTWORK_CORRECTION_M = 5e-4
-"""After a footwork the base is moved by what is left to its last offset when that is at
-least this far, m (the ramps and the ticks leave a few tenths of a millimetre)."""
-FOOTWORK_SAFETY_S = 0.25
-"""Each velocity command of a footwork lasts until the next one is due plus this long, s: a
-client that dies mid-script leaves a base that stops by itself."""
-
-
-@dataclass(frozen=True)
-class BaseVelocity:
-    """One velocity command of a footwork: sent at ``t_s`` s of the script's clock, for
-    ``duration_s`` s (None: until the next command; the last one, 0 m/s, brings the base to
-    rest)."""
-
-    t_s: float
-    velocity_m_s: float
-    duration_s: float | None
-
-
-def footwork_velocities(footwork: Footwork, max_speed_m_s: float,
-                        max_accel_m_s2: float) -> list[BaseVelocity]:
-    """Velocity commands that make a base with these limits follow a footwork script.
-
-    The script's offset is piecewise linear: its velocity is v_i on the segment from frame i
-    to frame i + 1, and 0 before and after. The base ramps its velocity at ``max_accel_m_s2``
-    (a): a change Δv takes |Δv|/a seconds. Each change is sent |Δv|/(2a) before the frame at
-    which the script makes it, so that the ramp is centred on it: the base's position then
-    equals the script's once each ramp is over, and differs from it by at most Δv²/(8a)
-    during a ramp (:func:`footwork_deviation_bound`). Each command but the last carries a
-    duration to the next one plus :data:`FOOTWORK_SAFETY_S`.
-
-    Raises:
-        ValueError: naming the frame, when a segment is faster than ``max_speed_m_s``, when
-            two ramps would overlap (a segment shorter than the ramps at its ends), or when a
-            ramp would have to start before t = 0.
-    """
-    frames = footwork.frames
-    if max_accel_m_s2 <= 0:
-        raise ValueError("footwork: the Avatar has no wheeled base to follow it")
-    speeds = [(f1.offset_m - f0.offset_m) / (f1.t_s - f0.t_s)
-              for f0, f1 in zip(frames, frames[1:], strict=False)]
-    for i, v in enumerate(speeds):
-        if abs(v) > max_speed_m_s * (1 + 1e-9):
-            raise ValueError(f"footwork.frames[{i + 1}]: the segment from frames[{i}] moves "
-                             f"at {abs(v):.3f} m/s, beyond the base's max_speed_m_s "
-                             f"{max_speed_m_s} m/s")
-    # (frame index, new velocity, half the ramp's time) at every change of velocity
-    changes = []
-    before = 0.0
-    for i in range(len(frames)):
-        v = speeds[i] if i < len(speeds) else 0.0
-        if v != before:
-            changes.append((i, v, abs(v - before) / (2 * max_accel_m_s2)))
-        before = v
-    for (i, _, hi), (j, _, hj) in zip(changes, changes[1:], strict=False):
-        if frames[i].t_s + hi > frames[j].t_s - hj + 1e-9:
-            raise ValueError(
-                f"footwork.frames[{j}]: at {frames[j].t_s} s, {frames[j].t_s - frames[i].t_s:.3f}"
-                f" s after frames[{i}]; the base needs {2 * hi:.3f} s and {2 * hj:.3f} s to "
-                f"change its speed there (max_accel_m_s2 {max_accel_m_s2} m/s²): the ramps "
-                "would overlap")
-    if changes and frames[changes[0][0]].t_s - changes[0][2] < -1e-9:
-        i, _, h = changes[0]
-        raise ValueError(f"footwork.frames[{i}]: the base needs {2 * h:.3f} s to reach its "
-                         f"speed, centred on {frames[i].t_s} s: start the motion at t_s ≥ "
-                         f"{h:.3f} s")
-    out = []
-    for k, (i, v, h) in enumerate(changes):
-        t = max(0.0, frames[i].t_s - h)
-        duration = None
-        if k + 1 < len(changes):
-            j, _, hj = changes[k + 1]
-            duration = frames[j].t_s - hj - t + FOOTWORK_SAFETY_S
-        out.append(BaseVelocity(t, v, None if v == 0.0 else duration))
-    return out
-
-
-def footwork_deviation_bound(footwork: Footwork, max_accel_m_s2: float) -> float:
-    """The most the base's position can differ from the script's when it follows
-    :func:`footwork_velocities` exactly on time: max Δv²/(8a) over the changes of velocity,
-    m (a ramp of |Δv|/a centred on the corner of the script)."""
-    frames = footwork.frames
-    speeds = [0.0] + [(f1.offset_m - f0.offset_m) / (f1.t_s - f0.t_s)
-                      for f0, f1 in zip(frames, frames[1:], strict=False)] + [0.0]
-    return max((b - a) ** 2 / (8 * max_accel_m_s2) for a, b in zip(speeds, speeds[1:],
-                                                                    strict=False))

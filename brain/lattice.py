@@ -77,7 +77,7 @@ class Lattice:
     def alphas(self) -> NDArray[np.float64]:
         """``(K,)`` wrist angles of the cells, rad (centres of K equal parts of J)."""
         lo, _ = self.limb.wrist_range
-        return lo + (np.arange(self.k) + 0.5) * self.alpha_step
+        return np.asarray(lo + (np.arange(self.k) + 0.5) * self.alpha_step, dtype=np.float64)
 
     @cached_property
     def feasible(self) -> NDArray[np.bool_]:

@@ -59,14 +59,14 @@ ATTRIBUTE_COLOURS = {"": "#cccccc", "I": "#1f77b4", "L": "#d62728", "V": "#2ca02
                      "IL": "#9467bd", "IV": "#17becf", "LV": "#ff7f0e", "ILV": "#000000"}
 
 
-def _cells_xyz(lattice, cells: np.ndarray) -> np.ndarray:  # type: ignore[no-untyped-def]
+def _cells_xyz(lattice, cells: np.ndarray) -> np.ndarray:
     """``(n, 3)``: hand x1, hand x2 (m) and α (rad) of lattice cells ``(n, 3)``."""
     c = np.asarray(cells, dtype=int).reshape(-1, 3)
     hands = lattice.hand_grid[c[:, 0], c[:, 1]]
     return np.column_stack([hands, lattice.alphas[c[:, 2]]])
 
 
-def _hand_space_axes(fig, pos: int | tuple[int, int, int], title: str):  # type: ignore[no-untyped-def]
+def _hand_space_axes(fig, pos: int | tuple[int, int, int], title: str):
     ax = fig.add_subplot(*pos, projection="3d") if isinstance(pos, tuple) else \
         fig.add_subplot(pos, projection="3d")
     ax.set_xlabel("xh1 (m)")
@@ -76,7 +76,7 @@ def _hand_space_axes(fig, pos: int | tuple[int, int, int], title: str):  # type:
     return ax
 
 
-def strategy_maps_figure(result, path: Path) -> Path:  # type: ignore[no-untyped-def]
+def strategy_maps_figure(result, path: Path) -> Path:
     """Figure 5A-like: M1 with D1 (green) and A1 (pink), the chosen parry in red; and the
     chosen parry's second-order map M2 with its attack set A2."""
     lat = result.lattice
@@ -100,7 +100,7 @@ def strategy_maps_figure(result, path: Path) -> Path:  # type: ignore[no-untyped
     return _save(fig, path)
 
 
-def fitness_figure(result, path: Path) -> Path:  # type: ignore[no-untyped-def]
+def fitness_figure(result, path: Path) -> Path:
     """Figure 5C-like: imminence, lethality and versatility over D1."""
     xyz = _cells_xyz(result.lattice, result.d1)
     fig = plt.figure(figsize=(14, 4.6))
@@ -112,7 +112,7 @@ def fitness_figure(result, path: Path) -> Path:  # type: ignore[no-untyped-def]
     return _save(fig, path)
 
 
-def semantic_figure(result, path: Path) -> Path:  # type: ignore[no-untyped-def]
+def semantic_figure(result, path: Path) -> Path:
     """Figure 5D-like: each motif of D1 coloured by its attributes (I, L, V)."""
     xyz = _cells_xyz(result.lattice, result.d1)
     fig = plt.figure(figsize=(6.5, 5.5))
@@ -126,7 +126,7 @@ def semantic_figure(result, path: Path) -> Path:  # type: ignore[no-untyped-def]
     return _save(fig, path)
 
 
-def _draw_scene(ax, scene) -> None:  # type: ignore[no-untyped-def]
+def _draw_scene(ax, scene) -> None:
     if scene.body is not None:
         x0, x1, y0, y1 = scene.body
         ax.add_patch(plt.Rectangle((x0, y0), x1 - x0, y1 - y0, color="tab:pink", alpha=0.5))
@@ -137,7 +137,7 @@ def _draw_scene(ax, scene) -> None:  # type: ignore[no-untyped-def]
         ax.plot(pts[:, 0], pts[:, 1], "s-" if shape != "point" else "s", color="grey")
 
 
-def chain_animation(scenario, limb: Limb, trajectory, parry_time,  # type: ignore[no-untyped-def]
+def chain_animation(scenario, limb: Limb, trajectory, parry_time,
                     path: Path, fps: int = 25) -> Path:
     """Figure 5B-like, animated (GIF): the chain executed in the workspace with the scene on
     its script (each reaction starting at its parry; ``parry_time`` one instant, several, or
@@ -308,7 +308,7 @@ def extension_figure(limb: Limb, x: ArrayLike, path: Path, n: int = 48, title: s
     return path
 
 
-def _save(fig, path: Path) -> Path:  # type: ignore[no-untyped-def]
+def _save(fig, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)

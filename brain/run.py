@@ -34,16 +34,18 @@ from typing import Any
 
 import numpy as np
 
-from brain.client import (
-    AvatarClient,
-    AvatarError,
-    TelemetryRecorder,
-    footwork_deviation_bound,
-    footwork_velocities,
-)
+from brain.client import AvatarClient, AvatarError, TelemetryRecorder
+from brain.footwork import footwork_deviation_bound, footwork_velocities
 from brain.planning.result import ChainTrajectory as JointTrajectory
 from protocol.kinematics import JOINT_NAMES
-from protocol.messages import BaseState, ContactEvent, Telemetry, TrajectoryCreate, TrajectoryPoint
+from protocol.messages import (
+    BaseState,
+    ContactEvent,
+    StreamAck,
+    Telemetry,
+    TrajectoryCreate,
+    TrajectoryPoint,
+)
 from protocol.scenario import Footwork, Scenario
 
 LIMB_TOLERANCE_M = 1e-3
@@ -402,7 +404,7 @@ def execute(client: AvatarClient, scenario: Scenario, plan: JointTrajectory,
     with recorder if recorder is not None else contextlib.nullcontext():
         if follower is not None:
             follower.start()
-        acks: list[dict[str, Any]] = []
+        acks: list[StreamAck] = []
         try:
             acks = client.stream_trajectory(
                 points, space="joint", start_with_scene=True,
@@ -411,13 +413,15 @@ def execute(client: AvatarClient, scenario: Scenario, plan: JointTrajectory,
             if follower is not None:
                 # a stream that did not finish (an abort, the stop, an error) ends the
                 # footwork too: the base is stopped
-                if not (acks and acks[-1].get("type") == "done"):
+                if not (acks and acks[-1].type == "done"):
                     follower.cancel.set()
                 follower.join()
-        last = acks[-1] if acks else {}
-        if last.get("type") != "done":
-            problems.append(f"the stream ended with {last.get('type')}: "
-                            f"{last.get('message') or last.get('detail') or ''}".strip())
+        last = acks[-1] if acks else None
+        if last is None or last.type != "done":
+            what = "nothing" if last is None else last.type
+            why = "" if last is None else last.message or "; ".join(
+                f"{d.field}: {d.reason}" for d in last.detail)
+            problems.append(f"the stream ended with {what}: {why}".strip())
         time.sleep(settle_s)  # contacts of the last samples, and the scene's reaction
     events = client.events(since=since)
     parry_times = client.scene().parry_times_s
@@ -429,7 +433,7 @@ def execute(client: AvatarClient, scenario: Scenario, plan: JointTrajectory,
         if follower.error is not None:
             problems.append(f"footwork: {follower.error}")
         end = client.base()
-        traj_id = acks[0].get("trajectory_id") if acks else None
+        traj_id = acks[0].trajectory_id if acks else None
         assert recorder is not None
         deviation, lag, n = footwork_alignment(footwork, recorder.frames, traj_id,
                                                scenario.horizon_s)

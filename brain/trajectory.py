@@ -266,7 +266,7 @@ def extract(result: MapResult, target: tuple[int, int, int], speeds: SpeedsLike,
 
 def verify(trajectory: Trajectory, scenario: Scenario, limb: object = None, *,
            parry_time: Parries = None, intended: int | None = None,
-           tol: float = 0.0) -> Verification:
+           tol: float | NDArray[np.float64] = 0.0) -> Verification:
     """Replay the trajectory every sample against the scene (continuous-time check).
 
     Args:

@@ -30,6 +30,7 @@ while its base carries the limb.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from collections.abc import Sequence
@@ -39,7 +40,7 @@ from typing import Annotated, Any, Literal
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, model_validator
 
 from protocol.errors import SettingsError
 from protocol.kinematics import Limb
@@ -342,6 +343,21 @@ class Footwork(_Strict):
                    default=0.0)
 
 
+class _LimbCache:
+    """The limb a :class:`Scenario` resolved, with the spec and base_dir it was resolved for
+    (a ``model_copy`` shares the holder: the value is used only while they match). Equal to
+    any other, so that two scenarios compare by their fields alone."""
+
+    def __init__(self) -> None:
+        self.value: tuple[LimbSpec, Path | None, Limb] | None = None
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, _LimbCache)
+
+    def __hash__(self) -> int:
+        return 0
+
+
 class Scenario(_Strict):
     name: str = Field(min_length=1, max_length=200)
     description: str = ""
@@ -358,8 +374,21 @@ class Scenario(_Strict):
         """The shoulder's offset along x1 at time t, m (0 without footwork)."""
         return 0.0 if self.footwork is None else self.footwork.offset(t)
 
+    _limb: _LimbCache = PrivateAttr(default_factory=lambda: _LimbCache())
+
     def limb_model(self, base_dir: Path | None = None) -> Limb:
-        """The subject's limb; a ``settings`` reference is read relative to ``base_dir``."""
+        """The subject's limb; a ``settings`` reference is read relative to ``base_dir``.
+
+        Resolved once per scenario: the settings file (a reference, or the default limits of
+        an inline limb without its own) is read on the first call only."""
+        cached = self._limb.value
+        if cached is not None and cached[0] == self.limb and cached[1] == base_dir:
+            return cached[2]
+        limb = self._resolve_limb(base_dir)
+        self._limb.value = (self.limb, base_dir, limb)
+        return limb
+
+    def _resolve_limb(self, base_dir: Path | None) -> Limb:
         spec = self.limb
         if spec.settings is not None:
             path = Path(spec.settings)
@@ -368,8 +397,10 @@ class Scenario(_Strict):
             limb = load_settings(path).limb_model()
         else:
             assert spec.upper_arm_m and spec.forearm_m and spec.foil_m
-            limb = Limb(spec.upper_arm_m, spec.forearm_m, spec.foil_m,
-                        limits=load_settings(DEFAULT_SETTINGS).limb_model().limits)
+            limits = (_default_limits() if spec.limits_rad is None else
+                      (spec.limits_rad["shoulder"], spec.limits_rad["elbow"],
+                       spec.limits_rad["wrist"]))
+            limb = Limb(spec.upper_arm_m, spec.forearm_m, spec.foil_m, limits=limits)
         if spec.limits_rad is not None:
             lim = spec.limits_rad
             limb = Limb(limb.upper_arm, limb.forearm, limb.foil,
@@ -402,6 +433,13 @@ class Scenario(_Strict):
         objects' own speed plus the footwork's."""
         footwork = 0.0 if self.footwork is None else self.footwork.max_speed()
         return self.max_object_speed() + footwork
+
+
+@functools.lru_cache(maxsize=1)
+def _default_limits() -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
+    """The joint limits of the default settings, for inline limbs without their own (read
+    once per process)."""
+    return load_settings(DEFAULT_SETTINGS).limb_model().limits
 
 
 def parse_scenario(data: Any, source: str = "<scenario>") -> Scenario:

@@ -23,7 +23,21 @@ from protocol.errors import SettingsError
 from protocol.kinematics import JOINT_NAMES, Limb
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_SETTINGS = REPO_ROOT / "config" / "virtual.toml"
+
+
+def config_dir() -> Path:
+    """The folder of the default settings and example scenarios: ``config/`` of the checkout
+    when this module runs from one, else the installed package data (``fencing_avatar_config``,
+    see setup.py)."""
+    here = REPO_ROOT / "config"
+    if (here / "virtual.toml").is_file():
+        return here
+    from importlib.resources import files
+
+    return Path(str(files("fencing_avatar_config")))
+
+
+DEFAULT_SETTINGS = config_dir() / "virtual.toml"
 SETTINGS_ENV = "AVATAR_SETTINGS"
 
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]

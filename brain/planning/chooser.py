@@ -332,7 +332,7 @@ def _piece_cells(m: MapResult, beam: int, per_piece: int = 3) -> list[list[Cell]
 def _first_passing(ctx: PlanningContext, parent: Prefix, cells: list[Cell]
                    ) -> tuple[Prefix | None, list[Rejection]]:
     """The parent extended by the first of ``cells`` whose parry executes."""
-    why = []
+    why: list[Rejection] = []
     for c in cells:
         got = extend(ctx, parent, c)
         if not isinstance(got, Rejection):

@@ -7,6 +7,7 @@ import socket
 import time
 from collections.abc import Iterator
 
+import httpx
 import pytest
 
 from brain.client import AvatarClient, AvatarError
@@ -60,8 +61,8 @@ def test_trajectory_and_stream(avatar: Avatar) -> None:
         points = [TrajectoryPoint(t_s=0.1 * (i + 1), hand_m=(0.22 - 0.005 * i, -0.02),
                                   alpha_rad=0.3) for i in range(5)]
         acks = c.stream_trajectory(points, space="hand")
-        assert [a["type"] for a in acks[1:6]] == ["ack"] * 5
-        assert acks[-1]["type"] == "done"
+        assert [a.type for a in acks[1:6]] == ["ack"] * 5
+        assert acks[-1].type == "done"
 
 
 def _free_port() -> int:
@@ -175,3 +176,25 @@ def test_the_base_follows_a_footwork_on_a_clock_and_ends_at_its_last_offset() ->
         # the last move leaves less than FOOTWORK_CORRECTION_M; the virtual base lands on its
         # goal within 0.1 mm
         assert end.position_m == pytest.approx(0.04, abs=1e-3)
+
+
+def test_a_get_is_retried_while_unreachable_a_command_is_sent_once() -> None:
+    """A POST after a dropped connection may have been executed: sending it again could move
+    the base twice (issue 15). A GET is safe to repeat."""
+    calls: list[str] = []
+
+    def dropped(request: httpx.Request) -> httpx.Response:
+        calls.append(request.method)
+        raise httpx.RemoteProtocolError("connection dropped", request=request)
+
+    client = AvatarClient("http://avatar.invalid", connect_retries=3, retry_delay_s=0.0)
+    client._http = httpx.Client(base_url="http://avatar.invalid/v1",
+                                transport=httpx.MockTransport(dropped))
+    with client:
+        with pytest.raises(AvatarError, match="cannot connect"):
+            client.health()
+        assert calls == ["GET"] * 3
+        calls.clear()
+        with pytest.raises(AvatarError, match="cannot connect"):
+            client.base_move(0.1)
+        assert calls == ["POST"]
