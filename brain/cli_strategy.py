@@ -1,0 +1,176 @@
+"""The commands of ``brain`` that plan chains: ``strategy``, ``run`` and ``memory`` (their
+options are built in :mod:`brain.cli`). Each parses its options, calls the library
+(:mod:`brain.planning`, :mod:`brain.run`, :mod:`brain.learning`) and prints."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+from protocol.settings import load_settings, resolve_settings_path
+
+
+def _progress_bar(total_hint: str) -> Any:
+    """A tqdm bar on stderr for the second-order maps (silent when stderr is not a tty)."""
+    from tqdm import tqdm
+
+    bar: dict[str, Any] = {}
+
+    def update(done: int, total: int) -> None:
+        if "bar" not in bar:
+            bar["bar"] = tqdm(total=total, desc=total_hint, unit="map", file=sys.stderr,
+                              disable=not sys.stderr.isatty(), leave=False)
+        bar["bar"].update(1)
+        if done == total:
+            bar["bar"].close()
+
+    return update
+
+
+def _plan(args: argparse.Namespace, scenario: Any,
+          joint_speed_limits: tuple[float, float, float] | None) -> Any:
+    """The chain the options ask for (:func:`brain.planning.plan_chain`)."""
+    from brain.fitness import PRESETS, parse_motivation
+    from brain.memory import canonical_attributes
+    from brain.planning import check_chain_options, make_lattice, plan_chain
+
+    try:
+        check_chain_options(args.steps, args.beam)
+    except ValueError as err:
+        raise ValueError(f"--{err}") from None
+    motivation = parse_motivation(args.motivation) if args.motivation else PRESETS[args.preset]
+    require = canonical_attributes(args.require) if args.require else ""
+    return plan_chain(scenario, args.steps, lattice=make_lattice(scenario, args.r, args.k),
+                      motivation=motivation, beam=args.beam, solver=args.solver,
+                      sample=args.sample, whole_chain=args.whole_chain,
+                      threshold=args.threshold, joint_speed_limits=joint_speed_limits,
+                      require=require, progress=_progress_bar("second-order maps"))
+
+
+def _settings_speeds(path: str | None) -> tuple[float, float, float]:
+    settings = load_settings(resolve_settings_path(path))
+    sh, el, wr = (j.max_speed_rad_s for _, j in settings.joints.items())
+    return (sh, el, wr)
+
+
+def cmd_strategy(args: argparse.Namespace) -> int:
+    from brain.planning import report
+    from protocol.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    plan = _plan(args, scenario, _settings_speeds(args.settings))
+    summary = report.summary(plan)
+    if args.out:
+        summary["files"] = report.write_files(plan, args.out)
+    if args.json:
+        print(report.dumps(summary))
+    else:
+        print("\n".join(report.lines(summary)))
+        for f in summary.get("files", []):
+            print(f"wrote      {f}")
+    return 0 if plan.trajectory is not None else 1
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from brain.client import AvatarClient
+    from brain.planning import report
+    from brain.run import check_footwork, check_limb, execute
+    from protocol.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    text: list[str] | None = [] if args.json else None
+    say: Any = print if text is None else text.append
+    with AvatarClient(args.avatar, token=args.token) as client:
+        health = client.wait_healthy(timeout_s=args.wait)
+        say(f"avatar     {args.avatar}: mode {health.mode}, status {health.status}")
+        check_limb(scenario, client)
+        check_footwork(scenario, client.base())  # before the planning: it takes a while
+        robot = client.robot()
+        speeds = tuple(j.max_speed_rad_s for j in robot.joints)
+        plan = _plan(args, scenario, (speeds[0], speeds[1], speeds[2]))
+        summary = report.summary(plan)
+        for line in report.lines(summary):
+            say(line)
+        if plan.trajectory is None:
+            if args.json:
+                print(report.dumps({"strategy": summary, "outcome": None}))
+            print("outcome: nothing to execute", file=sys.stderr)
+            return 1
+        outcome = execute(client, scenario, plan.trajectory)
+    for line in outcome.lines():
+        say(line)
+    result: dict[str, Any] = {"strategy": summary, "outcome": outcome.as_dict()}
+    if args.out:
+        files = report.write_files(plan, args.out)
+        (Path(args.out) / "outcome.json").write_text(report.dumps(result))
+        files.append(str(Path(args.out) / "outcome.json"))
+        result["files"] = files
+        for f in files:
+            say(f"wrote      {f}")
+    if args.json:
+        print(report.dumps(result))
+    return 0 if outcome.ok else 1
+
+
+def cmd_memory(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from brain.learning import learn_situation, recalled_trajectory
+    from brain.memory import SemanticMemory, canonical_attributes
+    from brain.planning import make_lattice
+    from protocol.scenario import load_scenario
+
+    db = args.db or load_settings(resolve_settings_path(args.settings)).memory.db_path
+    if args.action == "learn":
+        limits = _settings_speeds(args.settings)
+        learned = []
+        with SemanticMemory(db) as mem:
+            for path in args.scenarios:
+                scenario = load_scenario(path)
+                record = learn_situation(scenario, make_lattice(scenario, args.r, args.k),
+                                         solver=args.solver, sample=args.sample,
+                                         joint_speed_limits=limits,
+                                         progress=_progress_bar("second-order maps"))
+                sid = mem.learn(record)
+                combos = [c.attributes for c in record.chains]
+                learned.append({"situation": scenario.name, "id": sid, "db": str(db),
+                                "motifs": len(record.motifs), "chains": combos})
+                if not args.json:
+                    print(f"learned    {scenario.name} (id {sid}): {len(record.motifs)} motifs, "
+                          f"chains for {', '.join(combos) or 'no attribute'} in {db}")
+        if args.json:
+            print(json.dumps({"learned": learned}, indent=2))
+        return 0
+    wanted = canonical_attributes(args.attributes)
+    situation: str | dict[str, Any] = args.situation
+    if Path(args.situation).exists():
+        situation = load_scenario(args.situation).model_dump(mode="json")
+    with SemanticMemory(db) as mem:
+        try:
+            got = mem.recall(situation, wanted)
+        except LookupError as err:
+            print(f"brain: {err}", file=sys.stderr)
+            return 1
+    trajectory = recalled_trajectory(got.trajectory)
+    out: dict[str, Any] = {"situation": got.situation, "attributes": got.attributes,
+                           "fitness": got.fitness, "motifs": got.motifs}
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(trajectory.model_dump_json())
+        out["wrote"] = str(args.out)
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    print(f"recalled   {got.situation}: chain for {got.attributes}, fitness {got.fitness:.3f}")
+    for m in got.motifs:
+        print(f"           {m['kind']} at {tuple(m['cell'])}, t = {m['time_s']:.3f} s")
+    if args.out:
+        print(f"wrote      {args.out} (the joint trajectory, ROS JointTrajectory-shaped, ready "
+              "to execute)")
+    return 0
+
+
