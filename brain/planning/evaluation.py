@@ -163,7 +163,7 @@ def evaluate_d1(ctx: PlanningContext, m1: MapResult | None = None, *,
         progress: called as ``progress(done, total)`` after each second-order map.
     """
     timings = dict(ctx.timings)
-    t = time.perf_counter()
+    t_all = t = time.perf_counter()
     if m1 is None:
         m1 = ctx.first_map()
     timings["first_map_s"] = time.perf_counter() - t
@@ -203,6 +203,8 @@ def evaluate_d1(ctx: PlanningContext, m1: MapResult | None = None, *,
     timings["second_maps_s"] = time.perf_counter() - t
     timings["per_second_map_s"] = timings["second_maps_s"] / max(n, 1)
     feats = fitness(times, lethal, parry_times=t1 if whole_chain else None)
+    # the evaluation's own wall time, with the context's first occupancy
+    timings["total_s"] = timings.get("first_occupancy_s", 0.0) + time.perf_counter() - t_all
     return D1Evaluation(context=ctx, m1=m1, d1=d1, parry_times=t1, features=feats,
                         attributes=feats.attributes(threshold), threshold=threshold,
                         n_defences=n_defences, whole_chain=whole_chain,
