@@ -5,11 +5,11 @@ ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 MPLBACKEND=Agg
 WORKDIR /app
 
 # dependencies first, so that code changes reuse the cached layer
-COPY pyproject.toml README.md ./
-RUN mkdir -p protocol server brain \
-    && touch protocol/__init__.py server/__init__.py brain/__init__.py \
+COPY pyproject.toml setup.py README.md ./
+RUN mkdir -p protocol server brain config \
+    && touch protocol/__init__.py server/__init__.py brain/__init__.py config/__init__.py \
     && pip install --no-cache-dir -e . \
-    && rm -rf protocol server brain
+    && rm -rf protocol server brain config
 
 COPY protocol protocol
 COPY server server
