@@ -99,7 +99,8 @@ class D1Evaluation:
         features: eqs 22–24 per λ1; attributes "I", "LV", … per λ1 at ``threshold``.
         n_defences: ``(n,)`` |D2(λ1)|: the defence cells of each second-order map.
         whole_chain: imminence from G_λ0(λ1) + T(λ1) instead of T(λ1) alone.
-        reaction_occupancies: reaction occupancies computed for the second-order maps.
+        reaction_occupancies: reaction occupancies computed for the second-order maps (of
+            a first parry; after earlier parries, one per distinct instant).
         timings: seconds per stage.
         choices: the chooser's cache (see :func:`brain.planning.chooser.choose_two_step`).
     """
@@ -175,17 +176,23 @@ def evaluate_d1(ctx: PlanningContext, m1: MapResult | None = None, *,
 
     t = time.perf_counter()
     reactions = ctx.reactions
+    # after parries that happened before the first map, each instant's scene is computed
+    # exactly (the shifts and bins of ReactionOccupancies are for a first parry)
+    after_earlier: dict[float, Occupancy] = {}
     for tp in sorted(set(t1.tolist())):
-        reactions.at(tp)  # fill the cache before the threads start
+        if ctx.parries:
+            after_earlier[tp] = ctx.reaction(ctx.parries + (tp,))
+        else:
+            reactions.at(tp)  # fill the cache before the threads start
     timings["reaction_occupancy_s"] = time.perf_counter() - t
 
     lat, speeds, span, solver = ctx.lattice, ctx.scenario.speeds, ctx.span_s, ctx.solver
 
     def second(i: int) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
         cell = (int(d1[i, 0]), int(d1[i, 1]), int(d1[i, 2]))
-        occ, _ = reactions.at(float(t1[i]))
-        return second_map_features(lat, occ, speeds, cell, float(t1[i]), float(t1[i]) + span,
-                                   solver)
+        tp = float(t1[i])
+        occ = after_earlier[tp] if ctx.parries else reactions.at(tp)[0]
+        return second_map_features(lat, occ, speeds, cell, tp, tp + span, solver)
 
     t = time.perf_counter()
     n = len(d1)
@@ -208,4 +215,5 @@ def evaluate_d1(ctx: PlanningContext, m1: MapResult | None = None, *,
     return D1Evaluation(context=ctx, m1=m1, d1=d1, parry_times=t1, features=feats,
                         attributes=feats.attributes(threshold), threshold=threshold,
                         n_defences=n_defences, whole_chain=whole_chain,
-                        reaction_occupancies=reactions.computed, timings=timings)
+                        reaction_occupancies=reactions.computed + len(after_earlier),
+                        timings=timings)

@@ -241,3 +241,30 @@ def test_the_limb_is_resolved_once(monkeypatch: pytest.MonkeyPatch) -> None:
     longer = inline.model_copy(update={"limb": inline.limb.model_copy(update={"foil_m": 0.5})})
     assert longer.limb_model().foil == 0.5 and inline.limb_model().foil == 0.45
     assert parse_scenario(data) == inline  # the cache plays no part in equality
+
+
+# ------------------------------------------------------------- a context after earlier parries
+
+
+def test_a_context_after_a_parry_evaluates_d1_on_the_scene_after_both() -> None:
+    """The online use: the first map starts after a parry that already happened; each second
+    map's scene is the one after that parry and its own (renewed-attack: the opponent attacks
+    again 0.5 s after each parry)."""
+    from brain.handspace import occupancy
+    from brain.planning import PlanningContext, evaluate_d1, second_map_features
+    from brain.planning.context import REACTION_START_S
+
+    scenario = load_scenario(CONFIG / "scenarios" / "renewed-attack.yaml")
+    lat = Lattice(scenario.limb_model(), 16, 16)
+    ctx = PlanningContext.compile(scenario, lat, parries=1.07, t0=1.1)
+    assert ctx.parries == (1.07,) and ctx.occ1.t_start.min() >= 1.1 - 1e-9
+    ev = evaluate_d1(ctx, sample=3)
+    assert len(ev.d1) == 3 and ev.m1.t0 == 1.1
+    for i in range(3):
+        tp = float(ev.parry_times[i])
+        assert tp > 1.1  # scene time: the map's start plus G
+        occ = occupancy(scenario, lat, parry_time=(1.07, tp), t_from=tp + REACTION_START_S,
+                        horizon=tp + scenario.horizon_s)
+        g, _, _ = second_map_features(lat, occ, scenario.speeds, ev.cell(i), tp,
+                                      tp + scenario.horizon_s)
+        assert ev.features.n_attacks[i] == len(g)
