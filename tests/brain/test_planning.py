@@ -268,3 +268,36 @@ def test_a_context_after_a_parry_evaluates_d1_on_the_scene_after_both() -> None:
         g, _, _ = second_map_features(lat, occ, scenario.speeds, ev.cell(i), tp,
                                       tp + scenario.horizon_s)
         assert ev.features.n_attacks[i] == len(g)
+
+
+def test_the_cli_options_reach_the_library(tmp_path: object, capsys: pytest.CaptureFixture[str]
+                                           ) -> None:
+    """The commands of docs/planning.md, in process, on small lattices."""
+    import json
+    from pathlib import Path
+
+    out = Path(str(tmp_path))
+    assert main(["-v", "strategy", SCENARIO, "--require", "IL", "--r", "16", "--k", "16",
+                 "--sample", "12", "--json"]) in (0, 1)
+    got = json.loads(capsys.readouterr().out)
+    assert got["require"] == "IL" and got["lattice"] == {"r": 16, "K": 16} and got["d1"] == 12
+    if got["chain"]["motifs"]:
+        assert set("IL") <= set(got["chain"]["motifs"][0]["attributes"])
+    else:
+        assert got["why_none"][1].endswith("with the attributes IL")
+    static = str(CONFIG / "scenarios" / "static-target.yaml")
+    assert main(["strategy", static, "--steps", "1", "--solver", "wave", "--r", "8", "--k", "8",
+                 "--json"]) in (0, 1)
+    got = json.loads(capsys.readouterr().out)
+    assert got["solver"] == "wave" and got["steps"] == 1
+    db = str(out / "memory.db")
+    assert main(["memory", "learn", SCENARIO, "--r", "16", "--k", "16", "--sample", "12",
+                 "--db", db, "--json"]) == 0
+    learned = json.loads(capsys.readouterr().out)["learned"][0]
+    assert learned["situation"] == "parry-riposte" and learned["motifs"] == 12
+    assert "IV" in learned["chains"], learned
+    assert main(["memory", "recall", "parry-riposte", "--attributes", "IV", "--db", db,
+                 "--out", str(out / "iv.json"), "--json"]) == 0
+    recalled = json.loads(capsys.readouterr().out)
+    assert recalled["attributes"] == "IV" and recalled["wrote"] == str(out / "iv.json")
+    ChainTrajectoryMsg.model_validate_json((out / "iv.json").read_text())
