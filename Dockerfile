@@ -15,10 +15,11 @@ RUN python3 -m venv /opt/venv \
 # --- the project in a folder of its own (/app, laid out as the repository: its config/ beside
 # the packages), so that a change of code leaves the venv's layer be ---
 FROM deps AS app
-COPY pyproject.toml README.md /src/
+COPY pyproject.toml setup.py README.md /src/
 COPY protocol /src/protocol
 COPY server /src/server
 COPY brain /src/brain
+COPY config /src/config
 RUN /opt/venv/bin/pip install --no-cache-dir --no-index --no-deps --no-build-isolation \
         --target /app /src \
     && PYTHONPATH=/app /opt/venv/bin/pip check
