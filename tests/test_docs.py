@@ -91,6 +91,15 @@ COVERED: dict[str, tuple[str, ...]] = {
         "tests/test_docs.py::test_openapi_json_is_current",),
     "AVATAR_DXL_SETTINGS=config/poppy-torso.toml .venv/bin/pytest -m hardware "
     "tests/server/test_dynamixel_hardware.py": ("tests/server/test_dynamixel_hardware.py",),
+    # docs/planning.md: the CLI's options, run in-process by the planning tests
+    '.venv/bin/brain -v strategy config/scenarios/parry-riposte.yaml --require IL --r 16 --k 16 --sample 12 --json': (
+        "tests/brain/test_planning.py::test_the_cli_options_reach_the_library",),
+    '.venv/bin/brain strategy config/scenarios/static-target.yaml --steps 1 --solver wave --r 8 --k 8 --json': (
+        "tests/brain/test_planning.py::test_the_cli_options_reach_the_library",),
+    '.venv/bin/brain memory learn config/scenarios/parry-riposte.yaml --r 16 --k 16 --sample 12 --db out/memory.db --json': (
+        "tests/brain/test_planning.py::test_the_cli_options_reach_the_library",),
+    '.venv/bin/brain memory recall parry-riposte --attributes IV --db out/memory.db --out out/iv.json --json': (
+        "tests/brain/test_planning.py::test_the_cli_options_reach_the_library",),
     # docs/compose.md: what the compose test does, step by step (build_image, up, cp, down)
     "make .venv/.installed-stamp": (".ci/run",),
     ".venv/bin/python scripts/build_image.py": ("tests/e2e/test_compose.py::test_compose_up_runs_the_parry_riposte",),
