@@ -56,9 +56,11 @@ class ErrorBody(_Output):
 
 
 class Health(_Output):
-    status: Literal["ok", "stopped", "fault"] = Field(
-        description="ok; stopped while the emergency stop is engaged; fault when a joint or the "
-        "wheeled base reports one, or the control loop has stopped")
+    status: Literal["ok", "stopped", "degraded", "fault"] = Field(
+        description="ok; stopped while the emergency stop is engaged; degraded when the control "
+        "loop runs late (the p99 of its tick periods over the last 1000 ticks exceeds 5 control "
+        "periods); fault when a joint or the wheeled base reports one, or the control loop has "
+        "stopped")
     faults: dict[str, str] = Field(
         default_factory=dict, description="what is faulted and why: a joint's name, or "
         "\"base\" (a silent Pioneer, its port gone), with the reason; empty when none is")

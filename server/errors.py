@@ -3,6 +3,11 @@
 Every error body is a :class:`protocol.messages.ErrorBody`: ``message`` ("field: reason") and
 ``detail``, a list of ``{"field", "reason"}``. Field paths are written the way a client would
 write them in its own code: ``points[3].t_s``, ``joints_rad.elbow``.
+
+This module is the one place where a refusal becomes an answer: :data:`DOMAIN_ANSWERS` maps
+each domain exception of :mod:`server.control.errors` to its HTTP status and to the hint that
+names the route clearing it; :func:`answer_for` applies it (the HTTP handlers and the
+trajectory stream's error frames both use it).
 """
 
 from __future__ import annotations
@@ -17,8 +22,9 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from protocol.errors import KinematicsError
-from protocol.messages import ErrorBody, ErrorItem
-from server.backends.base import BackendError, JointFault
+from protocol.messages import API_PREFIX, ErrorBody, ErrorItem
+from server.backends.interface import BackendError, JointFault
+from server.control import errors as domain
 
 log = logging.getLogger("avatar")
 
@@ -56,6 +62,49 @@ class Unavailable(ApiError):
     """The hardware cannot do it (a faulted joint, no scene in robot mode): 503."""
 
     status = 503
+
+
+# domain exception -> (status, hint or None); the hint is formatted with the exception's
+# attributes and follows the reason after a colon
+DOMAIN_ANSWERS: dict[type[domain.ControlError], tuple[int, str | None]] = {
+    domain.LoopStopped: (503, None),
+    domain.EmergencyStopEngaged: (409, f"DELETE {API_PREFIX}/stop releases it"),
+    domain.TrajectoryRunning: (409, f"wait for it or DELETE {API_PREFIX}/arm/trajectories/"
+                               "{traj_id}"),
+    domain.TorqueOff: (409, f"PUT {API_PREFIX}/joints/{{joint}}/torque "
+                       '{{"enabled": true}} first'),
+    domain.UnknownTrajectory: (404, None),
+    domain.TrajectoryOver: (409, None),
+    domain.NoScene: (503, None),
+    domain.SceneNotLoaded: (409, f"PUT {API_PREFIX}/scene first"),
+    domain.SceneInUse: (409, "wait for it or abort it first"),
+    domain.NoBase: (409, "add a [base] table (see config/virtual.toml)"),
+    domain.BaseFault: (503, None),
+    domain.StreamOver: (409, None),
+}
+
+
+def answer_for(exc: BaseException) -> tuple[int, ErrorItem] | None:
+    """The status and the error item for a refusal (a domain exception, an :class:`ApiError`,
+    a kinematics error, a joint fault, a backend error); None for anything else (a bug)."""
+    if isinstance(exc, domain.ControlError):
+        for kind in type(exc).__mro__:
+            if kind in DOMAIN_ANSWERS:
+                status, hint = DOMAIN_ANSWERS[kind]
+                break
+        else:  # pragma: no cover - every domain exception is in the table (tested)
+            status, hint = 409, None
+        reason = exc.reason if hint is None else f"{exc.reason}: {hint.format(**vars(exc))}"
+        return status, ErrorItem(field=exc.field, reason=reason)
+    if isinstance(exc, ApiError):
+        return exc.status, ErrorItem(field=exc.field, reason=exc.reason)
+    if isinstance(exc, KinematicsError):
+        return 422, ErrorItem(field=exc.field, reason=exc.reason)
+    if isinstance(exc, JointFault):
+        return 503, ErrorItem(field=exc.joint, reason=f"joint fault: {exc.reason}")
+    if isinstance(exc, BackendError):
+        return 503, ErrorItem(field="backend", reason=str(exc))
+    return None
 
 
 def field_path(loc: Sequence[str | int]) -> str:
@@ -128,18 +177,10 @@ def install_handlers(app: FastAPI) -> None:
             answer.headers[name] = value
         return answer
 
-    @app.exception_handler(ApiError)
-    async def _api(request: Request, exc: ApiError) -> JSONResponse:
-        return _answer(exc.status, [ErrorItem(field=exc.field, reason=exc.reason)])
+    async def _refusal(request: Request, exc: Exception) -> JSONResponse:
+        found = answer_for(exc)
+        assert found is not None  # registered only for the kinds answer_for knows
+        return _answer(found[0], [found[1]])
 
-    @app.exception_handler(KinematicsError)
-    async def _kinematics(request: Request, exc: KinematicsError) -> JSONResponse:
-        return _answer(422, [ErrorItem(field=exc.field, reason=exc.reason)])
-
-    @app.exception_handler(JointFault)
-    async def _fault(request: Request, exc: JointFault) -> JSONResponse:
-        return _answer(503, [ErrorItem(field=exc.joint, reason=f"joint fault: {exc.reason}")])
-
-    @app.exception_handler(BackendError)
-    async def _backend(request: Request, exc: BackendError) -> JSONResponse:
-        return _answer(503, [ErrorItem(field="backend", reason=str(exc))])
+    for kind in (domain.ControlError, ApiError, KinematicsError, BackendError):
+        app.add_exception_handler(kind, _refusal)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from typing import Annotated, Literal
+from typing import Annotated
 
 from fastapi import APIRouter, Query
 
@@ -22,21 +22,14 @@ async def health(controller: ControllerDep, settings: SettingsDep,
                                              "figures cover")] = LOOP_STATS_TICKS) -> Health:
     """Status (with what is faulted: joints and the wheeled base, as their own routes report
     them), mode and uptime, and the control loop's tick periods (its jitter; with
-    ``realtime = false`` they are the time a tick takes)."""
-    status: Literal["ok", "stopped", "fault"] = "ok"
-    faults = dict(controller.faults)
-    base_fault = controller.base_state().fault
-    if base_fault is not None:
-        faults["base"] = base_fault
-    if faults or controller.loop_error:
-        status = "fault"
-    elif controller.estopped:
-        status = "stopped"
+    ``realtime = false`` they are the time a tick takes). ``degraded``: the p99 of the tick
+    periods over the last 1000 ticks exceeds 5 control periods (50 ms at 100 Hz)."""
+    view = controller.health()
     ticks, p50, p99, worst = controller.loop_stats(ticks)
-    return Health(status=status, faults=faults, mode=settings.avatar.mode,
+    return Health(status=view.status, faults=view.faults, mode=settings.avatar.mode,
                   uptime_s=time.time() - controller.start_wall_s,
-                  control_time_s=controller.t_s, control_steps=controller.step,
-                  estopped=controller.estopped, control_period_target_s=controller.dt_s,
+                  control_time_s=view.t_s, control_steps=view.step,
+                  estopped=view.estopped, control_period_target_s=controller.dt_s,
                   control_period_p50_s=p50, control_period_p99_s=p99,
                   control_period_max_s=worst, control_period_ticks=ticks)
 

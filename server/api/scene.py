@@ -12,7 +12,7 @@ from fastapi import APIRouter, Query, Response
 from protocol.messages import ContactEvent, ContactKind, ErrorBody, SceneStatus
 from protocol.scenario import Scenario
 from server.api.deps import ControllerDep, on_loop
-from server.backends.base import Backend
+from server.backends.interface import Backend
 from server.errors import Unavailable
 
 router = APIRouter(tags=["scene"])

@@ -19,9 +19,10 @@ from starlette.types import Message
 from protocol.errors import KinematicsError
 from protocol.messages import ErrorItem, StreamAck, StreamFrame
 from server.api.deps import ws_controller
-from server.backends.base import JointFault
+from server.backends.interface import JointFault
+from server.control.errors import ControlError
 from server.controller import Controller, Trajectory
-from server.errors import ApiError, validation_items
+from server.errors import ApiError, answer_for, validation_items
 from server.limits import FrameLimiter
 
 router = APIRouter(tags=["streams"])
@@ -176,17 +177,17 @@ async def trajectory(websocket: WebSocket) -> None:
             except ValidationError as err:
                 await send(_error_ack(traj.n_points if traj else None, traj,
                                       validation_items(err.errors())))
-            except (ApiError, KinematicsError) as err:
-                field = getattr(err, "field", "frame")
-                reason = getattr(err, "reason", str(err))
-                await send(_error_ack(traj.n_points if traj else None, traj,
-                                      [ErrorItem(field=field, reason=reason)]))
-                if traj is None and isinstance(err, ApiError) and err.status == 409:
-                    await websocket.close(code=CLOSE_CONFLICT, reason=reason[:120])
-                    return
             except JointFault as err:
                 await send(_error_ack(None, traj, [ErrorItem(field=err.joint,
                                                              reason=err.reason)]))
+            except (ControlError, ApiError, KinematicsError) as err:
+                found = answer_for(err)
+                assert found is not None
+                status, item = found
+                await send(_error_ack(traj.n_points if traj else None, traj, [item]))
+                if traj is None and status == 409:
+                    await websocket.close(code=CLOSE_CONFLICT, reason=item.reason[:120])
+                    return
 
     receiver = asyncio.ensure_future(receive_frames())
     try:

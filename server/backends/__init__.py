@@ -6,7 +6,7 @@ from __future__ import annotations
 import importlib
 
 from protocol.settings import Settings
-from server.backends.base import Backend, BackendError, JointFault, JointReading, LinkPoints
+from server.backends.interface import Backend, BackendError, JointFault, JointReading, LinkPoints
 
 __all__ = ["Backend", "BackendError", "JointFault", "JointReading", "LinkPoints",
            "check_backend", "create_backend"]

@@ -21,7 +21,7 @@ import pybullet
 
 from protocol.kinematics import JOINT_NAMES
 from protocol.settings import Settings
-from server.backends.base import Backend, BackendError, JointReading, LinkPoints
+from server.backends.interface import Backend, BackendError, JointReading, LinkPoints
 from server.robot_model import limb_urdf
 from server.scene import TIP_FRACTION, BulletScene
 

@@ -24,7 +24,8 @@ from dataclasses import dataclass
 from protocol.messages import BaseState
 from protocol.settings import BaseSettings
 from server.base.drive import BaseDrive, BaseReading
-from server.errors import FieldError, Unavailable
+from server.control.errors import BaseFault
+from server.errors import FieldError
 
 log = logging.getLogger("avatar.base")
 # a base counts as moving above this speed, m/s
@@ -192,4 +193,4 @@ class BaseControl:
 
     def _check_fault(self) -> None:
         if self.fault is not None:
-            raise Unavailable("base", f"{self.fault} (the base is halted until it recovers)")
+            raise BaseFault(self.fault)

@@ -1,19 +1,17 @@
 """The interface between the control loop and a wheeled base, real or simulated.
 
-Like a :class:`server.backends.base.Backend`, a drive is created, used and closed by the
+Like a :class:`server.backends.interface.Backend`, a drive is created, used and closed by the
 control-loop thread only. Positions are along the piste (world x, the plane's x1), m, from
 where the base was when the drive opened; velocities m/s. The drive ramps its velocity at the
 acceleration it was given (a Pioneer does it in its firmware); the limits of the piste are
-the server's business (:mod:`server.base.control`).
+the server's business (:mod:`server.base.control`). Which drive the settings ask for is
+:func:`server.base.factory.create_drive`'s business (so that this interface imports no drive).
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-
-from protocol.settings import BaseSettings, Settings
-from server.backends.base import Backend
 
 
 @dataclass(frozen=True)
@@ -54,17 +52,3 @@ class BaseDrive(ABC):
     @abstractmethod
     def close(self) -> None:
         """Stop and release. Idempotent."""
-
-
-def create_drive(settings: Settings, backend: Backend) -> BaseDrive | None:
-    """The drive ``settings.base`` asks for, or None where there is no ``[base]``."""
-    base: BaseSettings | None = settings.base
-    if base is None:
-        return None
-    if base.mode == "virtual":
-        from server.base.virtual import VirtualBase
-
-        return VirtualBase(base, backend)
-    from server.base.pioneer import PioneerDrive
-
-    return PioneerDrive(base)

@@ -31,7 +31,7 @@ from typing import Any
 import serial
 
 from protocol.settings import BaseSettings
-from server.backends.base import BackendError
+from server.backends.interface import BackendError
 from server.base import p2os
 from server.base.drive import BaseDrive, BaseReading
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 
 from protocol.settings import BaseSettings
-from server.backends.base import Backend
+from server.backends.interface import Backend
 from server.base.drive import BaseDrive, BaseReading
 
 # Pioneer 3DX: length × width × height, m

@@ -8,7 +8,7 @@ from collections.abc import Mapping
 
 from protocol.kinematics import JOINT_NAMES
 from protocol.settings import Settings
-from server.backends.base import Backend, JointReading
+from server.backends.interface import Backend, JointReading
 
 
 class FakeBackend(Backend):

@@ -12,8 +12,8 @@ import pytest
 from websockets.sync.client import connect
 
 from protocol.settings import BaseSettings, Settings
-from server.backends.base import Backend
 from server.backends.dynamixel import DynamixelBackend
+from server.backends.interface import Backend
 from server.base import p2os
 from tests.server.conftest import Avatar, dxl_settings_for, emulator_for, run_avatar
 from tests.server.pioneer_emulator import PioneerEmulator

@@ -11,7 +11,7 @@ import pybullet
 import pytest
 
 from protocol.settings import Settings
-from server.backends.base import Backend
+from server.backends.interface import Backend
 from server.controller import Controller
 from tests.server.conftest import Avatar, run_avatar
 from tests.server.test_scene import en_garde, scenario

@@ -1,4 +1,4 @@
-"""Robot mode behind the Avatar's :class:`~server.backends.base.Backend` interface.
+"""Robot mode behind the Avatar's :class:`~server.backends.interface.Backend` interface.
 
 :class:`DynamixelBackend` puts :class:`~server.backends.dynamixel.bus.DynamixelBus` under the
 control loop. One tick of the loop is one cycle on the bus: ``write_goals`` is one Sync Write
@@ -20,13 +20,13 @@ from collections.abc import Mapping
 
 from protocol.kinematics import JOINT_NAMES
 from protocol.settings import Settings
-from server.backends.base import Backend, BackendError, JointFault, JointReading
 from server.backends.dynamixel.bus import (
     BusFaultError,
     DynamixelBus,
     DynamixelError,
     JointState,
 )
+from server.backends.interface import Backend, BackendError, JointFault, JointReading
 
 # The least goal speed written, rad/s (the driver refuses 0, which the servos read as "top
 # speed").
@@ -154,4 +154,5 @@ class DynamixelBackend(Backend):
             velocity_rad_s=0.0 if s.velocity_rad_s is None else s.velocity_rad_s,
             torque_enabled=torque, load=s.load, voltage_v=s.voltage_v,
             temperature_c=s.temperature_c, error=", ".join(s.errors) or None,
-            fault=None if s.fault is None else self._reason(s.name, s.fault))
+            fault=None if s.fault is None else self._reason(s.name, s.fault),
+            torque_lost=s.torque_lost)

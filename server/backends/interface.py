@@ -41,7 +41,10 @@ class JointReading:
     """One joint as read at one instant. Angles are the paper's (φ, θ, α), rad.
 
     The servo-only fields are None where the backend has no such sensor (the simulator).
-    ``fault`` is set when the joint cannot be commanded, with the reason.
+    ``fault`` is set when the joint cannot be commanded, with the reason. ``torque_lost``: the
+    fault is a servo whose torque (or another register the driver wrote) reads back changed — a
+    power cycle, an alarm shutdown; it stays until an explicit torque on re-arms the joint, from
+    where it is.
     """
 
     position_rad: float
@@ -52,6 +55,7 @@ class JointReading:
     temperature_c: float | None = None
     error: str | None = None
     fault: str | None = None
+    torque_lost: bool = False
 
 
 @dataclass(frozen=True)
