@@ -20,7 +20,9 @@ to open. A thread reads the master side and answers as the servos would:
   (answers late; a late answer still pending when the next instruction packet arrives is
   lost, as it would collide with it); and :meth:`DxlBusEmulator.unplug` /
   :meth:`DxlBusEmulator.replug` (the adapter vanishes: the SDK's port gives EIO; then a new
-  pty appears behind the same path).
+  pty appears behind the same path); :meth:`DxlBusEmulator.power_cycle` (RAM back to its
+  power-on values: torque off, goal speed 0) and :meth:`DxlBusEmulator.overload_shutdown`
+  (the alarm: the overload bit, torque off, on 1.0 Torque Limit 0).
 
 There is no baud-rate timing: bytes cross the pty as fast as the kernel moves them.
 """
@@ -378,6 +380,35 @@ class DxlBusEmulator:
                 f.errors = names
             if delay_ms is not None:
                 f.delay_s = delay_ms / 1000
+
+    def power_cycle(self, servo_id: int) -> None:
+        """The servo loses power and comes back: its RAM is re-initialised as at power on —
+        Torque Enable 0, goal speed 0 (the top speed), Goal Position := Present Position, on
+        1.0 Torque Limit := Max Torque — and its injected faults are gone. It does not move."""
+        with self.lock:
+            s = self.servos[servo_id]
+            s.update()
+            t = s.table
+            s.faults = ServoFaults()
+            s.set(t.torque_enable.address, 1, 0)
+            s.set(t.goal_speed.address, t.goal_speed.size, 0)
+            s.set(t.goal_position.address, t.goal_position.size, round(s.position))
+            if t.protocol == 1.0:
+                s.set(34, 2, s.get(14, 2))
+            s.velocity_ticks_s = 0.0
+            s.update()
+
+    def overload_shutdown(self, servo_id: int) -> None:
+        """The overload alarm shuts the servo down: the overload error bit is set (until
+        :meth:`clear_faults`), Torque Enable 0, and on 1.0 Torque Limit 0 (as an AX/MX does)."""
+        self.set_fault(servo_id, errors=["overload"])
+        with self.lock:
+            s = self.servos[servo_id]
+            s.update()
+            s.set(s.table.torque_enable.address, 1, 0)
+            if s.table.protocol == 1.0:
+                s.set(34, 2, 0)
+            s.update()
 
     def clear_faults(self) -> None:
         with self.lock:

@@ -214,13 +214,17 @@ def test_set_torque(dxl_bus: DynamixelBus, dxl_emulator: DxlBusEmulator) -> None
 
 def test_protocol1_reads_mx_by_bulk_read_and_ax_singly(dxl_bus: DynamixelBus,
                                                        dxl_emulator: DxlBusEmulator) -> None:
-    n = len(dxl_emulator.stats.instructions)
-    dxl_bus.read_state()
-    seen = dxl_emulator.stats.instructions[n:]
-    if dxl_emulator.protocol == 1.0:
-        assert seen == [(INST_BULK_READ, 0xFE), (INST_READ, WRIST)]
-    else:
-        assert seen == [(INST_SYNC_READ, 0xFE)]
+    ids = [dxl_emulator.servos[i].id for i in sorted(dxl_emulator.servos)]
+    for cycle in range(4):
+        n = len(dxl_emulator.stats.instructions)
+        dxl_bus.read_state()
+        seen = dxl_emulator.stats.instructions[n:]
+        # the last: the read-back of one servo's command registers, each in turn
+        read_back = [(INST_READ, ids[cycle % 3])]
+        if dxl_emulator.protocol == 1.0:
+            assert seen == [(INST_BULK_READ, 0xFE), (INST_READ, WRIST)] + read_back
+        else:
+            assert seen == [(INST_SYNC_READ, 0xFE)] + read_back
 
 
 # --- faults ----------------------------------------------------------------------------------

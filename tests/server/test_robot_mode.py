@@ -24,6 +24,9 @@ from tests.server.conftest import Avatar, run_robot_avatar, settle
 from tests.server.dxl_emulator import DxlBusEmulator
 
 IDS = {"shoulder": 51, "elbow": 54, "wrist": 55}
+# health once a fault has cleared: "ok", or "degraded" where the shared test machine makes the
+# real-time loop run late (a state of its own, tested in test_health.py; the faults are empty)
+HEALTHY = ("ok", "degraded")
 
 
 @pytest.fixture
@@ -193,7 +196,7 @@ def test_a_bus_fault_is_reported_halts_the_arm_refuses_commands_and_recovers(
         n_faulted = len(frames)
         # the servo answers again: the fault clears, commands are obeyed
         emu.clear_faults()
-        wait_for(lambda: c.get("/health").json()["status"] == "ok", what="the recovery")
+        wait_for(lambda: c.get("/health").json()["status"] in HEALTHY, what="the recovery")
         assert c.get("/joints/elbow").json()["fault"] is None
         r = c.put("/joints/elbow", json={"position_rad": 2.0, "duration_s": 0.3})
         assert r.status_code == 202, r.text
@@ -232,7 +235,7 @@ def test_an_unplugged_adapter_faults_every_joint_and_the_server_reconnects(
         assert f"port {emu.port}" in r.json()["message"]
         n_faulted = len(frames)
         emu.replug()
-        wait_for(lambda: c.get("/health").json()["status"] == "ok", what="the reconnection")
+        wait_for(lambda: c.get("/health").json()["status"] in HEALTHY, what="the reconnection")
         assert all(j["fault"] is None for j in c.get("/joints").json())
         shoulder = c.get("/joints/shoulder").json()["position_rad"]
         assert -0.6 < shoulder < 0.8 and not math.isclose(shoulder, 0.8, abs_tol=0.05)

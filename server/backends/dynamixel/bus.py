@@ -15,6 +15,14 @@ and the servo holds where it is. A port error (the adapter unplugged: EIO) fault
 later cycles close and reopen the port. :meth:`~DynamixelBus.read_state` never raises for bus
 faults: it reports them.
 
+Read-back. What the driver wrote is checked against the servo: each cycle one servo in turn
+(round robin, so each every ``len(joints)`` cycles) has its command registers read — Torque
+Enable, Goal Position, the goal speed, and on 1.0 Torque Limit. A servo that was power cycled
+(torque off, goal speed 0 = top speed) or shut down by its overload alarm (torque off; on 1.0
+Torque Limit 0) no longer matches: the joint is faulted with what differs, the arm halts, and
+the fault is *latched* — it stays when the servo answers cleanly, until an explicit
+:meth:`~DynamixelBus.set_torque` on re-arms the servo from its present position.
+
 SDK 4.1.0 details this module works around (see the SDK's source):
 
 * ``PortHandler`` waits for replies by busy-polling a pyserial port opened with
@@ -72,6 +80,10 @@ PORT_ERRORS: tuple[type[BaseException], ...] = (SerialException, OSError, termio
 _LIMIT_ATOL = 1e-9
 # Longest single sleep while waiting for a status packet (s).
 _MAX_SELECT_S = 0.005
+# Protocol 1.0 (AX, MX) Torque Limit (RAM; 0 after an overload shutdown) and Max Torque
+# (EEPROM, its value at power on).
+TORQUE_LIMIT_1 = Register(34, 2)
+MAX_TORQUE_1 = Register(14, 2)
 
 _COMM_MESSAGES = {
     sdk.COMM_RX_TIMEOUT: "no status packet (timeout)",
@@ -126,8 +138,11 @@ class JointState:
         temperature_c: internal temperature, °C.
         errors: names of the error bits reported this cycle (e.g. ``("overheating",)``).
         fault: why the joint is faulted, None when healthy.
-        torque_enabled: what this driver last wrote to Torque Enable (None: never written).
+        torque_enabled: Torque Enable as last read back from the servo, else as this driver
+            last wrote it (None: never written).
         stamp: ``time.monotonic()`` of the read, s.
+        torque_lost: the fault is latched (the servo's command registers read back changed:
+            a power cycle, an alarm shutdown); only torque on re-arms it.
     """
 
     name: str
@@ -142,6 +157,7 @@ class JointState:
     fault: str | None
     torque_enabled: bool | None
     stamp: float
+    torque_lost: bool = False
 
 
 class _PortHandler(sdk.PortHandler):
@@ -172,6 +188,12 @@ class _Joint:
     table: ControlTable
     fault: str | None = None
     torque: bool | None = None
+    # what the command registers were last set to: goal ticks and speed units; Torque Enable
+    # as last read back (None: not read yet)
+    goal: tuple[int, int] | None = None
+    torque_read: bool | None = None
+    # a latched fault: the command registers read back changed (cleared by torque on only)
+    lost: str | None = None
 
     @property
     def label(self) -> str:
@@ -232,6 +254,7 @@ class DynamixelBus:
         self._port_ok = False
         self._last_reconnect = -math.inf
         self._last_readings: dict[str, _Reading] = {}
+        self._check_next = 0  # the next joint whose command registers are read back
 
     # --- life cycle --------------------------------------------------------------------------
 
@@ -430,15 +453,65 @@ class DynamixelBus:
                 if self.bus.protocol == 2.0 and r.error & ALERT_BIT_2:
                     errors = tuple(e for e in errors if e != "alert") + self._hardware_error(j)
                 hardware = [e for e in errors if e in HARDWARE_FAULTS]
-                fault = f"{j.label}: {', '.join(hardware)}" if hardware else None
+                if hardware:
+                    if j.lost is None:
+                        self._read_back(j)  # an alarm shutdown: latch its torque loss now
+                    fault = f"{j.label}: {', '.join(hardware)}"
+                elif j.lost is not None:
+                    fault = j.lost
+                elif j.fault is None and self._checks_now(j):
+                    # (a servo recovering now is re-held below; it is checked from next turn)
+                    fault = self._read_back(j)
+                else:
+                    fault = None
             if fault is not None and j.fault is None:
                 newly_faulted = True
             if fault is None and j.fault is not None:
                 recovered.append(j)
             j.fault = fault
             states[name] = self._state(j, r.data, now, errors)
+        self._check_next = (self._check_next + 1) % len(self._joints)
         hold = answered if newly_faulted else recovered
         return states, hold
+
+    def _checks_now(self, j: _Joint) -> bool:
+        return list(self._joints).index(j.name) == self._check_next
+
+    def _read_back(self, j: _Joint) -> str | None:
+        """Read the servo's command registers and compare them with what was written; on a
+        difference latch the fault (:attr:`_Joint.lost`) and return it."""
+        t = j.table
+        start = t.torque_enable.address
+        end = max(t.goal_block.address + t.goal_block.size,
+                  (TORQUE_LIMIT_1.address + TORQUE_LIMIT_1.size) if t.protocol == 1.0 else 0)
+        r = self._single_read(j, Register(start, end - start), 1 + self.bus.retries)
+        if r.data is None:
+            return None  # not answering: the next cycle's telemetry says so
+
+        def value(reg: Register) -> int:
+            assert r.data is not None
+            return from_le(r.data, reg.address - start, reg.size)
+
+        problems = []
+        torque = value(t.torque_enable) == 1
+        j.torque_read = torque
+        if j.torque is not None and torque != j.torque:
+            problems.append(f"torque is {'on' if torque else 'off'} in the servo, "
+                            f"{'on' if j.torque else 'off'} as commanded (a power cycle or an "
+                            "alarm shutdown)")
+        if j.goal is not None:
+            ticks, units = j.goal
+            if value(t.goal_position) != ticks:
+                problems.append(f"goal position reads {value(t.goal_position)} ticks, "
+                                f"{ticks} written")
+            if value(t.goal_speed) != units:
+                problems.append(f"goal speed reads {value(t.goal_speed)}, {units} written")
+        if t.protocol == 1.0 and j.torque and value(TORQUE_LIMIT_1) == 0:
+            problems.append("torque limit is 0 (an overload shutdown)")
+        if not problems:
+            return None
+        j.lost = f"{j.label}: {'; '.join(problems)}; switch torque on to re-arm"
+        return j.lost
 
     def _hardware_error(self, j: _Joint) -> tuple[str, ...]:
         reg = j.table.hardware_error
@@ -454,7 +527,7 @@ class DynamixelBus:
         t = j.table
         if data is None:
             return JointState(j.name, j.servo.id, None, None, None, None, None, None, errors,
-                              j.fault, j.torque, now)
+                              j.fault, j.torque, now, j.lost is not None and j.fault == j.lost)
         base = t.telemetry.address
 
         def field(reg: Register) -> int:
@@ -469,7 +542,9 @@ class DynamixelBus:
             current_a=decode_current_a(field(t.present_load), t, d),
             voltage_v=decode_voltage(field(t.present_voltage)),
             temperature_c=decode_temperature(field(t.present_temperature)),
-            errors=errors, fault=j.fault, torque_enabled=j.torque, stamp=now,
+            errors=errors, fault=j.fault,
+            torque_enabled=j.torque if j.torque_read is None else j.torque_read, stamp=now,
+            torque_lost=j.lost is not None and j.fault == j.lost,
         )
 
     def _hold(self, joints: list[_Joint], readings: dict[str, _Reading]) -> None:
@@ -567,12 +642,16 @@ class DynamixelBus:
             result = group.txPacket()
             if result != sdk.COMM_SUCCESS:
                 raise SerialException(f"sync write failed: {self._ph.getTxRxResult(result)}")
+            for j, ticks, units in items:
+                j.goal = (ticks, units)
 
     def set_torque(self, joint: str, enabled: bool) -> None:
         """Switch a servo's torque on or off.
 
         Before switching on, the goal is set to the present position (at the joint's top
-        speed), so that the servo holds where it is instead of jumping to an old goal.
+        speed), so that the servo holds where it is instead of jumping to an old goal. Switching
+        on is also what re-arms a servo whose command registers read back changed (a latched
+        fault, see the module docstring); on 1.0 its Torque Limit is restored from Max Torque.
 
         Raises:
             ValueError: an unknown joint name.
@@ -587,12 +666,18 @@ class DynamixelBus:
                 raise BusFaultError({joint: j.fault or f"{j.label}: port not open"}, action)
             try:
                 if enabled:
-                    if j.fault is not None:
+                    if j.fault is not None and j.fault != j.lost:
                         raise BusFaultError({joint: j.fault}, action)
                     r = self._single_read(j, j.table.telemetry, 1 + self.bus.retries)
                     if r.data is None:
                         raise BusFaultError({joint: f"{j.label}: {r.problem}"}, action)
+                    hardware = [e for e in decode_status_error(r.error, self.bus.protocol)
+                                if e in HARDWARE_FAULTS]
+                    if hardware:
+                        raise BusFaultError({joint: f"{j.label}: {', '.join(hardware)}"}, action)
                     self._hold([j], {joint: r})
+                    if j.table.protocol == 1.0:
+                        self._restore_torque_limit(j)
                 problem = self._write_byte(j, j.table.torque_enable, 1 if enabled else 0)
             except PORT_ERRORS as err:
                 self._port_failed(err)
@@ -600,6 +685,22 @@ class DynamixelBus:
             if problem is not None:
                 raise BusFaultError({joint: f"{j.label}: {problem}"}, action)
             j.torque = enabled
+            j.torque_read = enabled
+            if enabled and j.lost is not None:
+                # re-armed, from where the servo is (the hold above)
+                j.fault = j.lost = None
+
+    def _restore_torque_limit(self, j: _Joint) -> None:
+        """Torque Limit := Max Torque (an overload shutdown leaves it 0 on 1.0 servos)."""
+        r = self._single_read(j, MAX_TORQUE_1, 1 + self.bus.retries)
+        if r.data is None:
+            raise BusFaultError({j.name: f"{j.label}: {r.problem}"}, "torque on refused")
+        self._reset_busy()
+        result, _ = self._ph.write2ByteTxRx(self._port, j.servo.id, TORQUE_LIMIT_1.address,
+                                            from_le(r.data, 0, MAX_TORQUE_1.size))
+        if result != sdk.COMM_SUCCESS:
+            raise BusFaultError({j.name: f"{j.label}: torque limit not restored"},
+                                "torque on refused")
 
     def _write_byte(self, j: _Joint, reg: Register, value: int) -> str | None:
         problem: str | None = None
