@@ -13,9 +13,10 @@ token is compared in constant time (``hmac.compare_digest``).
 
 Open whatever the token: reading (health, joints, events, the camera, telemetry, the docs and
 the page), the kinematics that move nothing (``POST /v1/arm/ik``, ``/v1/arm/fk``) and the
-emergency stop ``POST /v1/stop`` — anyone who sees the arm on the page must be able to halt
-it; releasing the stop (``DELETE /v1/stop``) needs the token. Without the variable the server
-asks for nothing, and the command line refuses to listen beyond loopback (``server/cli.py``).
+emergency stop ``POST /v1/stop`` and the base's ``POST /v1/base/stop`` — anyone who sees the
+robot must be able to halt it; releasing the stop (``DELETE /v1/stop``) needs the token.
+Without the variable the server asks for nothing, and the command line refuses to listen
+beyond loopback (``server/cli.py``).
 
 **The origin.** A browser sends ``Origin`` with a WebSocket handshake and with any request but
 a plain GET, and it lets any page open a WebSocket or post a body-less form to the loopback
@@ -40,8 +41,8 @@ from server.errors import error_body
 
 OPEN_METHODS = {"GET", "HEAD", "OPTIONS"}
 # commands that move nothing, or that only stop: open to anyone who reaches the server
-OPEN_COMMANDS = {("POST", API_PREFIX + "/stop"), ("POST", API_PREFIX + "/arm/ik"),
-                 ("POST", API_PREFIX + "/arm/fk")}
+OPEN_COMMANDS = {("POST", API_PREFIX + "/stop"), ("POST", API_PREFIX + "/base/stop"),
+                 ("POST", API_PREFIX + "/arm/ik"), ("POST", API_PREFIX + "/arm/fk")}
 COMMAND_STREAMS = {API_PREFIX + "/ws/trajectory"}
 
 # WebSocket close codes (the 4000 range is the application's): HTTP's 401 and 403
