@@ -108,7 +108,30 @@ class VirtualBackend(Backend):
         self._drive()
 
     def step(self) -> None:
-        pybullet.stepSimulation(physicsClientId=self.client)
+        """One physics step, then the limits held in the joints themselves.
+
+        The motors' targets are within the limits, but a motor is a force-limited spring: a
+        neighbour reversing at top speed pushes a joint held at its limit past it through the
+        links' coupling (9 mrad seen at the elbow). So after each step a joint beyond a limit
+        is put back on it with no velocity outward (an end stop), and a joint faster than its
+        speed limit is slowed to it."""
+        c = self.client
+        pybullet.stepSimulation(physicsClientId=c)
+        states = pybullet.getJointStates(self.body, list(self.index.values()),
+                                         physicsClientId=c)
+        held = False
+        for (name, i), (q, v, *_) in zip(self.index.items(), states, strict=True):
+            lo, hi = self.limb.limits[i]
+            vmax = self.max_speed[name]
+            q_held = min(max(q, lo), hi)
+            v_held = min(max(v, -vmax), vmax)
+            if q_held != q:
+                v_held = min(v_held, 0.0) if q > hi else max(v_held, 0.0)
+            if q_held != q or v_held != v:
+                pybullet.resetJointState(self.body, i, q_held, v_held, physicsClientId=c)
+                held = True
+        if held:
+            self._drive()  # the motors' commands again, as they were, after the reset
 
     def close(self) -> None:
         if not self._closed:
