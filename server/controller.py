@@ -22,6 +22,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal, TypeVar
 
+import numpy as np
+from numpy.typing import NDArray
+
 from protocol.kinematics import JOINT_NAMES
 from protocol.messages import (
     BaseState,
@@ -41,6 +44,7 @@ from server.control.errors import LoopStopped, NoBase, NoScene, SceneInUse, Scen
 from server.control.events import EventLog
 from server.control.loop import LOOP_STATS_TICKS, ControlLoop, Snapshot
 from server.control.motion import JOINT_INDEX, Space, Trajectory
+from server.control.render import Renderer, RenderRequest
 from server.planning import JointMove, joint_index
 from server.scene import SceneRunner
 
@@ -80,6 +84,7 @@ class Controller:
         self.streams = self.loop.streams
         self.dt_s = self.loop.dt_s
         self.start_wall_s = time.time()
+        self.renderer = Renderer(settings)
 
     # -- lifecycle and the loop ------------------------------------------------------------
 
@@ -88,6 +93,7 @@ class Controller:
 
     def stop(self) -> None:
         self.loop.stop()
+        self.renderer.close()
 
     def call(self, fn: Callable[[Backend], T]) -> concurrent.futures.Future[T]:
         """Run ``fn(backend)`` on the loop thread at the start of the next tick."""
@@ -305,6 +311,25 @@ class Controller:
                 raise SceneNotLoaded("scene")
             runner.start_clock(self.loop.t_s, None)
             return runner.status(self.loop.t_s)
+
+    def render(self, width: int, height: int) -> concurrent.futures.Future[NDArray[np.uint8]]:
+        """A camera image ``(height, width, 3)`` of the scene as it is now, drawn by the
+        renderer process from a snapshot (:mod:`server.control.render`): the loop does not
+        wait for it. Refused when too large or too soon after the last."""
+        runner = self._runner()
+        self.renderer.admit(width, height)
+        with self.loop.api():
+            snap = self.wait_snapshot()
+        with runner.lock:
+            scenario = runner.scenario
+            parries = tuple(runner.parry_times_s)
+        request = RenderRequest(
+            width=width, height=height,
+            joints_rad=tuple(snap.readings[n].position_rad for n in JOINT_NAMES),
+            base_x_m=snap.base_x_m if self.base is not None else None,
+            scenario_json=None if scenario is None else scenario.model_dump_json(),
+            scene_t_s=snap.scene_t_s, parry_times_s=parries)
+        return self.renderer.draw(request)
 
     def scene_status(self) -> SceneStatus:
         return self._runner().status(self.loop.t_s)

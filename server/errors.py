@@ -81,6 +81,8 @@ DOMAIN_ANSWERS: dict[type[domain.ControlError], tuple[int, str | None]] = {
     domain.NoBase: (409, "add a [base] table (see config/virtual.toml)"),
     domain.BaseFault: (503, None),
     domain.StreamOver: (409, None),
+    domain.RenderRefused: (429, None),
+    domain.RenderTooLarge: (422, None),
 }
 
 

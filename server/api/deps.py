@@ -36,11 +36,11 @@ ControllerDep = Annotated[Controller, Depends(get_controller)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 
 
-async def on_loop(future: concurrent.futures.Future[T], what: str) -> T:
-    """Await work submitted to the control loop (``Controller.call``); 503 if it does not
-    come within :data:`LOOP_CALL_TIMEOUT_S`."""
+async def on_loop(future: concurrent.futures.Future[T], what: str,
+                  timeout_s: float = LOOP_CALL_TIMEOUT_S) -> T:
+    """Await work submitted to the control loop (``Controller.call``) or to the renderer;
+    503 if it does not come within ``timeout_s``."""
     try:
-        return await asyncio.wait_for(asyncio.wrap_future(future), LOOP_CALL_TIMEOUT_S)
+        return await asyncio.wait_for(asyncio.wrap_future(future), timeout_s)
     except TimeoutError:
-        raise Unavailable(what, f"the control loop did not answer within "
-                          f"{LOOP_CALL_TIMEOUT_S:g} s") from None
+        raise Unavailable(what, f"no answer within {timeout_s:g} s") from None

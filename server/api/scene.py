@@ -12,8 +12,7 @@ from fastapi import APIRouter, Query, Response
 from protocol.messages import ContactEvent, ContactKind, ErrorBody, SceneStatus
 from protocol.scenario import Scenario
 from server.api.deps import ControllerDep, on_loop
-from server.backends.interface import Backend
-from server.errors import Unavailable
+from server.control.render import RENDER_TIMEOUT_S
 
 router = APIRouter(tags=["scene"])
 
@@ -84,17 +83,13 @@ def png(rgb: np.ndarray) -> bytes:
 
 @router.get("/render.png", response_class=Response,
             responses={200: {"content": {"image/png": {}}},
+                       429: {"model": ErrorBody, "description": "a frame is being drawn, or "
+                             "the last began less than 0.2 s ago"},
                        503: {"model": ErrorBody, "description": "no camera (robot mode)"}})
 async def render(controller: ControllerDep,
                  width: Annotated[int, Query(ge=16, le=1920)] = 640,
                  height: Annotated[int, Query(ge=16, le=1080)] = 480) -> Response:
-    """A camera image of the virtual scene, seen from the side of the plane P."""
-
-    def shoot(backend: Backend) -> np.ndarray:
-        host = backend.scene_host()
-        if host is None:
-            raise Unavailable("render", "there is no virtual scene in this mode")
-        return host.render(width, height)
-
-    image = await on_loop(controller.call(shoot), "render")
+    """A camera image of the virtual scene, seen from the side of the plane P; drawn off the
+    control loop from a snapshot, at most 1280 × 720 pixels and 5 frames a second (429)."""
+    image = await on_loop(controller.render(width, height), "render", RENDER_TIMEOUT_S)
     return Response(png(image), media_type="image/png")

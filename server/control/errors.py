@@ -8,6 +8,11 @@ it) is decided in one place, :mod:`server.errors`; the controller never says "40
 
 from __future__ import annotations
 
+# At most this many pixels a camera frame (1280 × 720), and one frame at a time, the next no
+# sooner than this many seconds after the last ended (≤ 5 frames/s); see server.control.render.
+RENDER_MAX_PIXELS = 1280 * 720
+RENDER_MIN_INTERVAL_S = 0.2
+
 
 class ControlError(Exception):
     """A command the robot's present state refuses."""
@@ -90,3 +95,18 @@ class StreamOver(ControlError):
 
     def __init__(self, reason: str) -> None:
         super().__init__("stream", reason)
+
+
+class RenderRefused(ControlError):
+    """A frame asked for while one is drawn, or sooner than RENDER_MIN_INTERVAL_S after."""
+
+    def __init__(self, retry_s: float) -> None:
+        self.retry_s = retry_s
+        super().__init__("render", f"one frame at a time, {RENDER_MIN_INTERVAL_S:g} s apart "
+                         f"(retry in {retry_s:.2f} s)")
+
+
+class RenderTooLarge(ControlError):
+    def __init__(self, width: int, height: int) -> None:
+        super().__init__("width", f"{width} × {height} = {width * height} pixels is more "
+                         f"than {RENDER_MAX_PIXELS} (1280 × 720)")
