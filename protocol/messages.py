@@ -367,6 +367,9 @@ class Telemetry(_Output):
     estopped: bool = False
     base: BaseState | None = Field(default=None, description="the wheeled base, if any")
     events: list[ContactEvent] = Field(default=[], description="events since the previous frame")
+    opponent: OpponentObservation | None = Field(
+        default=None, description="the opponent as a sensor sees it: the latest observation "
+        "(the simulated scene's, or an external tracker's), None when there is none")
 
 
 class SceneStatus(_Output):
@@ -381,8 +384,50 @@ class SceneStatus(_Output):
         default=None, description="(x front, x back, feet, top) now, m")
     blade_m: list[tuple[float, float]] | None = Field(
         default=None, description="blade points now, m; None when out of P")
+    observe_only: bool = Field(
+        default=False, description="the script is withheld: name None, body_m and blade_m "
+        "as the sensor sees them (with the scenario's observation noise)")
 
 
 class StopStatus(_Output):
     estopped: bool
     aborted: list[str] = Field(default=[], description="ids of the trajectories the stop aborted")
+
+
+# ------------------------------------------------------------------------- observed opponent
+
+
+class OpponentObservation(_Input):
+    """The opponent at one instant as a sensor sees it (issue 16): what the simulated scene
+    reports in telemetry, and what an external tracker posts to ``POST /v1/opponent`` in
+    robot mode. Present state only, never the motion to come.
+
+    ``t_s`` is the scene clock (the simulated scene's, or the tracker's own, counted from the
+    start of its bout); it increases from one observation to the next."""
+
+    t_s: NonNegative = Field(description="scene clock of the observation, s")
+    body_m: tuple[Finite, Finite, Finite, Finite] | None = Field(
+        default=None, description="(x front, x back, feet, top) of the body, m; None unseen")
+    blade_m: Annotated[list[PointM], Field(min_length=1, max_length=2)] | None = Field(
+        default=None, description="the blade where it crosses P: 1 point or a segment's 2 "
+        "(hand, tip), m; None when out of P")
+    source: Literal["simulation", "tracker"] = "tracker"
+
+    @model_validator(mode="after")
+    def _boxed(self) -> OpponentObservation:
+        if self.body_m is not None:
+            x0, x1, y0, y1 = self.body_m
+            if not (x0 < x1 and y0 < y1):
+                raise ValueError(f"body_m: need x front < x back and feet < top, got "
+                                 f"{self.body_m}")
+        return self
+
+
+class OpponentAccepted(_Output):
+    """Answer to ``POST /v1/opponent``."""
+
+    accepted: int = Field(description="observations held since the feed was last reset")
+    t_s: float = Field(description="the latest observation's scene clock, s")
+
+
+Telemetry.model_rebuild()

@@ -342,6 +342,33 @@ class Footwork(_Strict):
                    default=0.0)
 
 
+class ObservationSpec(_Strict):
+    """What a sensor of the opponent adds to the truth (issue 16): independent Gaussian noise of
+    standard deviation ``noise_m`` (m) on every coordinate of the body box and of the blade's
+    points, drawn from a generator seeded by ``seed`` and the instant (so an observation at a
+    given scene time is the same whoever asks and however often)."""
+
+    noise_m: NonNegative = Field(default=0.0, description="standard deviation per coordinate, m")
+    seed: Annotated[int, Field(ge=0, le=2**32 - 1)] = 0
+
+    def perturb(self, state: SceneState) -> SceneState:
+        """``state`` as the sensor reports it (the same object without noise)."""
+        if self.noise_m == 0.0:
+            return state
+        # the instant in microseconds: distinct draws for distinct frames, repeatable
+        rng = np.random.default_rng([self.seed, int(round(max(state.t, 0.0) * 1e6))])
+        body = None
+        if state.body is not None:
+            b = np.asarray(state.body, dtype=float) + rng.normal(0.0, self.noise_m, 4)
+            # the box keeps its order (front < back, feet < top) whatever the draw
+            xs, ys = sorted(b[:2]), sorted(b[2:])
+            body = (float(xs[0]), float(xs[1]), float(ys[0]), float(ys[1]))
+        blade = None
+        if state.blade is not None:
+            blade = state.blade + rng.normal(0.0, self.noise_m, state.blade.shape)
+        return SceneState(t=state.t, body=body, blade=blade, obstacles=state.obstacles)
+
+
 class Scenario(_Strict):
     name: str = Field(min_length=1, max_length=200)
     description: str = ""
@@ -353,6 +380,7 @@ class Scenario(_Strict):
     objects: Objects = Objects()
     after_parry: AfterParry = AfterParry()
     footwork: Footwork | None = None
+    observation: ObservationSpec = ObservationSpec()
 
     def shoulder_offset(self, t: float) -> float:
         """The shoulder's offset along x1 at time t, m (0 without footwork)."""
