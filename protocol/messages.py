@@ -384,9 +384,6 @@ class SceneStatus(_Output):
         default=None, description="(x front, x back, feet, top) now, m")
     blade_m: list[tuple[float, float]] | None = Field(
         default=None, description="blade points now, m; None when out of P")
-    observe_only: bool = Field(
-        default=False, description="the script is withheld: name None, body_m and blade_m "
-        "as the sensor sees them (with the scenario's observation noise)")
 
 
 class StopStatus(_Output):

@@ -65,7 +65,7 @@ from server.planning import (
     plan_trajectory,
     points_to_joints,
 )
-from server.scene import SceneRunner
+from server.scene import OpponentFeed, SceneRunner
 
 log = logging.getLogger("avatar.control")
 T = TypeVar("T")
@@ -186,6 +186,7 @@ class Controller:
         self.loop_error: str | None = None
         # the scene clock and contacts (virtual mode), set once the backend exists
         self.scene: SceneRunner | None = None
+        self.opponent = OpponentFeed()  # the observed opponent in telemetry (issue 16)
         # the wheeled base (settings [base]), set once the backend exists
         self.base: BaseControl | None = None
 
@@ -280,7 +281,8 @@ class Controller:
         return Telemetry(t_s=snap.t_s, wall_time_s=snap.wall_time_s, step=snap.step,
                          joints=joints, hand_m=snap.links.hand_m, tip_m=snap.links.tip_m,
                          scene_t_s=snap.scene_t_s, trajectory_id=active, estopped=estopped,
-                         base=base, events=events), cursor
+                         base=base, events=events,
+                         opponent=self.opponent.current(self.scene)), cursor
 
     def loop_stats(self, ticks: int = LOOP_STATS_TICKS) -> tuple[int, float, float, float]:
         """``(ticks, p50, p99, max)`` of the wall-clock tick periods (s) over the last

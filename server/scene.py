@@ -39,8 +39,9 @@ import pybullet
 
 from protocol.bodies import BLADE_RADIUS_M, OBSTACLE_RADIUS_M
 from protocol.kinematics import Limb
-from protocol.messages import ContactEvent, ContactKind, SceneStatus
+from protocol.messages import ContactEvent, ContactKind, OpponentObservation, SceneStatus
 from protocol.scenario import Scenario, SceneState, scene_at
+from server.errors import Conflict, FieldError
 
 # The camera looks at the plane P from the side (−y), centred ahead of the shoulder.
 CAMERA_DISTANCE_M = 2.2
@@ -244,6 +245,9 @@ class SceneRunner:
     episodes: dict[tuple[str, str, str], _Episode] = field(default_factory=dict)
     lock: threading.Lock = field(default_factory=threading.Lock)
     _last_state: SceneState | None = None
+    # the script is withheld from clients (PUT /v1/scene?observe_only=true): they see only
+    # the sensor's present state (issue 16)
+    observe_only: bool = False
 
     def loaded(self) -> bool:
         return self.scenario is not None
@@ -298,14 +302,28 @@ class SceneRunner:
                 return SceneStatus(loaded=False)
             t = self._clock(control_t_s) or 0.0
             state = scene_at(self.scenario, t, self.parry_times_s)
+            if self.observe_only:
+                # what a sensor would report, noise included; the name is withheld too (a
+                # client could look the shipped script up by it)
+                state = self.scenario.observation.perturb(state)
             return SceneStatus(
-                loaded=True, name=self.scenario.name, running=self.t0_control_s is not None,
+                loaded=True, name=None if self.observe_only else self.scenario.name,
+                running=self.t0_control_s is not None,
                 t_s=t, horizon_s=self.scenario.horizon_s,
                 parry_time_s=self.parry_times_s[0] if self.parry_times_s else None,
                 parry_times_s=list(self.parry_times_s),
                 body_m=state.body,
                 blade_m=None if state.blade is None else [(float(p[0]), float(p[1]))
                                                           for p in state.blade])
+
+    def observation(self) -> OpponentObservation | None:
+        """The opponent as the scene last posed it (the tick's scene time), through the
+        scenario's sensor noise; None without a scene."""
+        with self.lock:
+            if self.scenario is None or self._last_state is None:
+                return None
+            return observation_of(self.scenario.observation.perturb(self._last_state),
+                                  "simulation")
 
     def classify(self, contacts: list[RawContact], control_t_s: float,
                  tip_m: tuple[float, float], hand_m: tuple[float, float]
@@ -379,3 +397,58 @@ class SceneRunner:
                             object=c.obj, point_m=c.point_m, height_m=c.point_m[1],
                             height_fraction=fraction, lethality=lethality,
                             foil_fraction=foil_fraction)
+
+
+# ---------------------------------------------------------------------------- the observed opponent
+
+
+def observation_of(state: SceneState, source: str) -> OpponentObservation:
+    """A :class:`SceneState` as the wire's :class:`OpponentObservation` (body and blade)."""
+    blade = None if state.blade is None else [(float(p[0]), float(p[1])) for p in state.blade]
+    body = None if state.body is None else tuple(float(v) for v in state.body)
+    return OpponentObservation(t_s=max(state.t, 0.0), body_m=body,  # type: ignore[arg-type]
+                               blade_m=blade, source=source)  # type: ignore[arg-type]
+
+
+@dataclass
+class OpponentFeed:
+    """The opponent the telemetry reports (issue 16): the simulated scene's sensor when a scene
+    is loaded, otherwise what an external tracker last posted (``POST /v1/opponent``, robot
+    mode). Thread-safe: the tracker's route writes, the telemetry reads."""
+
+    latest: OpponentObservation | None = None
+    accepted: int = 0
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def post(self, obs: OpponentObservation, scene: SceneRunner | None) -> tuple[int, float]:
+        """Hold a tracker's observation; ``(accepted, t_s)``.
+
+        Raises:
+            Conflict: a simulated scene is loaded (it is the opponent then).
+            FieldError: ``t_s`` does not increase.
+        """
+        if scene is not None and scene.loaded():
+            raise Conflict("scene", "a simulated scene is loaded and plays the opponent: "
+                             "DELETE /v1/scene before posting tracked poses")
+        with self.lock:
+            if self.latest is not None and not obs.t_s > self.latest.t_s:
+                raise FieldError("t_s", f"{obs.t_s} s must be later than the previous "
+                                 f"observation's {self.latest.t_s} s (DELETE /v1/opponent "
+                                 "starts a new bout)")
+            self.latest = obs.model_copy(update={"source": "tracker"})
+            self.accepted += 1
+            return self.accepted, obs.t_s
+
+    def reset(self) -> None:
+        with self.lock:
+            self.latest = None
+            self.accepted = 0
+
+    def current(self, scene: SceneRunner | None) -> OpponentObservation | None:
+        """What the telemetry carries now: the simulated scene's sensor, else the tracker's."""
+        if scene is not None:
+            seen = scene.observation()
+            if seen is not None:
+                return seen
+        with self.lock:
+            return self.latest

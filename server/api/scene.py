@@ -11,7 +11,7 @@ from fastapi import APIRouter, Query, Response
 
 from protocol.messages import ContactEvent, ContactKind, ErrorBody, SceneStatus
 from protocol.scenario import Scenario
-from server.api.deps import ControllerDep, on_loop
+from server.api.deps import ControllerDep, SettingsDep, on_loop
 from server.backends.base import Backend
 from server.errors import Unavailable
 
@@ -27,14 +27,27 @@ SCENE_ERRORS: dict[int | str, dict[str, object]] = {
 
 
 @router.put("/scene", response_model=SceneStatus, responses=SCENE_ERRORS)
-async def put_scene(scenario: Scenario, controller: ControllerDep,
+async def put_scene(scenario: Scenario, controller: ControllerDep, settings: SettingsDep,
                     start: Annotated[bool, Query(description="start the scene clock now")]
-                    = False) -> SceneStatus:
+                    = False,
+                    observe_only: Annotated[bool | None, Query(
+                        description="withhold the script: every route gives the present "
+                        "state only, as a sensor sees it (default: avatar.observe_only of "
+                        "the settings)")] = None) -> SceneStatus:
     """Load a scenario (the brain's schema, ``protocol.scenario.Scenario``): the opponent's body,
     blade and the obstacles become PyBullet bodies, posed at scene time 0. The clock starts
     with a trajectory that has ``start_with_scene``, with ``POST /v1/scene/start``, or at once
     with ``?start=true``. The scenario's ``limb``, ``start``, ``speeds`` and ``lattice`` are
-    the brain's business: the Avatar's limb is the one of its settings."""
+    the brain's business: the Avatar's limb is the one of its settings.
+
+    With ``?observe_only=true`` the opponent's script (keyframes, arcs, windows,
+    ``after_parry``, and the scenario's name) is never given back: the scene's status and the
+    telemetry carry only where the body and the blade are now, through the scenario's
+    ``observation`` noise."""
+    withhold = settings.avatar.observe_only if observe_only is None else observe_only
+    if controller.scene is not None:
+        # before the bodies exist, so that no answer shows the new scene unwithheld
+        controller.scene.observe_only = withhold
     status = await on_loop(controller.load_scene(scenario), "scene")
     if start:
         status = controller.start_scene()
