@@ -589,6 +589,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="write the figures, the GIF and outcome.json here")
     _add_strategy_options(p)
     p.set_defaults(func=_cmd_run)
+    __import__("brain.fence").fence.add_parser(sub)  # brain fence (brain/fence.py)
 
     p = sub.add_parser("memory", help="semantic memory: learn situations, recall chains")
     msub = p.add_subparsers(dest="action", required=True, metavar="ACTION")

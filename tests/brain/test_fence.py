@@ -1,0 +1,115 @@
+"""``brain fence`` against a live virtual Avatar whose script is withheld (issue 16 parts 4 and
+6, first version): it detects the attack from the telemetry, predicts, plans, and either
+streams the chain at its deadline or — too late — sends nothing."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import httpx
+import numpy as np
+import pytest
+
+from brain.client import AvatarClient
+from brain.fence import Bout, BoutReport
+from brain.predict import MIN_BLADE_FRAMES
+from brain.strategy import JointTrajectory
+from protocol.scenario import Scenario, load_scenario
+from protocol.settings import Settings
+from tests.conftest import CONFIG
+from tests.server.conftest import Avatar, run_avatar
+
+ATTACK_S = 0.6  # parry-riposte.yaml: the blade enters P
+
+
+@pytest.fixture
+def avatar(virtual_settings: Settings) -> Iterator[Avatar]:
+    with run_avatar(virtual_settings) as url:
+        yield url
+
+
+def bout_against(avatar: Avatar, **options: Any) -> tuple[BoutReport, list[Scenario]]:
+    """One bout on a thread while the opponent (this test) loads parry-riposte withheld and
+    starts the clock; the report and the scenarios the planner was given."""
+    seen: list[Scenario] = []
+    planner = options.pop("planner", None)
+
+    def spy(scenario: Scenario, **kw: Any) -> Any:
+        seen.append(scenario)
+        assert planner is not None
+        return planner(scenario, **kw)
+
+    out: list[BoutReport] = []
+    with AvatarClient(avatar) as client:
+        bout = Bout(client, 1, planner=spy, timeout_s=20, **options)
+        t = threading.Thread(target=lambda: out.append(bout.run()))
+        t.start()
+        time.sleep(0.5)  # the brain is watching
+        data = load_scenario(CONFIG / "scenarios" / "parry-riposte.yaml").model_dump(mode="json")
+        data["horizon_s"] = 2.0
+        with httpx.Client(base_url=avatar + "/v1", timeout=10) as c:
+            assert c.put("/scene", json=data, params={"observe_only": "true"}).status_code == 200
+            assert c.post("/scene/start").status_code == 200
+        t.join(timeout=60)
+    assert out, "the bout did not end"
+    return out[0], seen
+
+
+class Still:
+    """A planner double: a 'chain' that holds the arm where it is for 0.5 s (no parry, no
+    hit), so that the streaming path runs without the seconds the real planner takes."""
+
+    def __call__(self, scenario: Scenario, **_: Any) -> Any:
+        q = np.asarray(scenario.start.joints_rad, dtype=float)
+        t = np.linspace(0.0, 0.5, 51)
+        traj = JointTrajectory(t, np.repeat(q[None], len(t), 0), np.zeros((len(t), 2)),
+                               np.zeros(len(t)), (0.3,), 0.45)
+
+        class Result:
+            trajectory = traj
+        return Result()
+
+
+def test_a_late_decision_sends_nothing_and_says_so(avatar: Avatar) -> None:
+    """A planner slower than the budget (the real one takes seconds; this double 0.1 s
+    against a 10 ms budget): the brain must not stream a stale plan (part 6), and the bout
+    still reports the detection and the latency."""
+
+    def slow(scenario: Scenario, **kw: Any) -> Any:
+        time.sleep(0.1)
+        return Still()(scenario)
+
+    rep, seen = bout_against(avatar, budget_s=0.01, planner=slow)
+    assert rep.detected
+    # detected at the third frame of the blade: 50 Hz telemetry, within a frame or two
+    assert ATTACK_S + (MIN_BLADE_FRAMES - 1) * 0.02 - 1e-9 <= rep.detection_t_s <= ATTACK_S + 0.12
+    assert rep.predicted_kind == "arc"
+    assert rep.late and not rep.streamed and not rep.ok
+    assert rep.decision_latency_s is not None and rep.planning_s is not None
+    assert rep.decision_latency_s >= rep.planning_s
+    with httpx.Client(base_url=avatar + "/v1") as c:
+        assert c.get("/arm/trajectories").json() == []  # nothing was sent
+    # the planner saw the prediction, not the script: t = 0 at the deadline, the prior
+    # reaction, no name from the scene
+    (scenario,) = seen
+    assert scenario.after_parry.body_motion is None and "parry-riposte" not in scenario.name
+    blade = scenario.objects.blade
+    assert blade is not None and blade.motion is not None and blade.motion.kind == "arc"
+    assert blade.motion.angular_velocity_rad_s == pytest.approx(0.6, abs=1e-6)
+    assert blade.motion.pivot_m == pytest.approx((0.62, 0.15), abs=1e-6)
+
+
+def test_a_timely_decision_is_streamed_at_its_deadline(avatar: Avatar) -> None:
+    rep, seen = bout_against(avatar, budget_s=0.4, planner=Still())
+    assert rep.detected and rep.streamed and not rep.late
+    assert rep.decision_latency_s is not None and rep.decision_latency_s >= 0.4 - 0.05
+    assert rep.detection_t_s is not None
+    assert rep.planned_parry_s == pytest.approx(rep.detection_t_s + 0.4 + 0.3)
+    with httpx.Client(base_url=avatar + "/v1") as c:
+        trajs = c.get("/arm/trajectories").json()
+    assert len(trajs) == 1 and trajs[0]["kind"] == "stream"
+    # a still 'chain' parries nothing: judged on the events, the bout is not a success
+    assert not rep.ok and rep.parry_s is None
