@@ -171,8 +171,9 @@ class Bout:
                 f = frames.next(timeout_s=IDLE_END_S)
                 if f is None or self._over(f, horizon):
                     break
-                clock = f.scene_t_s if f.scene_t_s is not None else (
-                    f.opponent.t_s if f.opponent is not None else -1.0)
+                clock = _clock(f)
+                if clock is None:
+                    clock = -1.0
                 if clock > progress[0]:
                     progress = (clock, time.monotonic())
                 elif time.monotonic() - progress[1] > IDLE_END_S:
@@ -198,6 +199,8 @@ class Bout:
                 result = self.planner(scenario, **self.plan_options)
                 rep.planning_s = time.monotonic() - t0
                 plan = result.trajectory
+                now = frames.latest_scene_t()
+                rep.late = now is None or now > deadline
                 if plan is None:
                     rep.problems.append("the planner found no executable parry and riposte "
                                         "on the prediction")
@@ -206,9 +209,7 @@ class Bout:
                 rep.planned_parry_s = (None if plan.parry_time_s is None
                                        else deadline + plan.parry_time_s)
                 rep.planned_hit_s = deadline + plan.hit_time_s
-                now = frames.latest_scene_t()
-                if now is None or now > deadline:
-                    rep.late = True
+                if rep.late:
                     rep.decision_latency_s = time.monotonic() - detect_wall
                     stop_if_moving(client, None)  # nothing of ours moves in this version
                     continue
@@ -238,14 +239,18 @@ class Bout:
         return status.horizon_s or self.timeout_s
 
     def _wait_start(self, frames: _Frames) -> Telemetry:
+        """The first frame at which the bout's clock moves on: the scene clock (a scene
+        frozen at its horizon from a previous bout does not count) or a tracker's poses."""
         deadline = time.monotonic() + self.timeout_s
+        last: float | None = None
         while time.monotonic() < deadline:
             f = frames.next(timeout_s=0.5)
             if f is None:
                 continue
-            if (f.scene_t_s or 0.0) > 0.0 or (f.opponent is not None
-                                               and f.opponent.source == "tracker"):
+            clock = _clock(f)
+            if clock is not None and last is not None and clock > last:
                 return f
+            last = clock
         raise TimeoutError(f"the scene clock did not start within {self.timeout_s:g} s")
 
     @staticmethod
@@ -261,6 +266,13 @@ class Bout:
         last = acks[-1] if acks else {}
         if last.get("type") != "done":
             self.report.problems.append(f"the stream ended with {last.get('type')}")
+
+
+def _clock(f: Telemetry) -> float | None:
+    """The bout's clock in a frame: the scene's, else the tracker's latest pose's."""
+    if f.scene_t_s is not None:
+        return f.scene_t_s
+    return None if f.opponent is None else f.opponent.t_s
 
 
 class _Frames:
@@ -284,12 +296,7 @@ class _Frames:
         return f
 
     def latest_scene_t(self) -> float | None:
-        if not self.rec.frames:
-            return None
-        f = self.rec.frames[-1]
-        if f.scene_t_s is not None:
-            return f.scene_t_s
-        return None if f.opponent is None else f.opponent.t_s
+        return _clock(self.rec.frames[-1]) if self.rec.frames else None
 
     def wait_scene_t(self, t: float, timeout_s: float) -> bool:
         """Wait until the scene clock reaches t (s); False if it has not within

@@ -113,3 +113,17 @@ def test_a_timely_decision_is_streamed_at_its_deadline(avatar: Avatar) -> None:
     assert len(trajs) == 1 and trajs[0]["kind"] == "stream"
     # a still 'chain' parries nothing: judged on the events, the bout is not a success
     assert not rep.ok and rep.parry_s is None
+
+
+def test_a_scene_left_frozen_at_its_horizon_is_not_a_start(avatar: Avatar) -> None:
+    """A previous bout's scene stands at its horizon, its clock reading > 0: the brain waits
+    for a clock that moves (this failed before: the bout ended at once, seeing nothing)."""
+    data = load_scenario(CONFIG / "scenarios" / "parry-riposte.yaml").model_dump(mode="json")
+    data["horizon_s"] = 0.2
+    with httpx.Client(base_url=avatar + "/v1", timeout=10) as c:
+        c.put("/scene", json=data)
+        c.post("/scene/start")
+        time.sleep(0.5)
+        assert c.get("/scene").json()["t_s"] == pytest.approx(0.2)
+    rep, _ = bout_against(avatar, budget_s=0.4, planner=Still())
+    assert rep.detected and rep.streamed
