@@ -3,6 +3,7 @@ a first version).
 
 ``brain fence --avatar URL [--bouts N] [--json]``, per bout:
 
+0. **take guard** (``--guard``, default en garde as the shipped scenarios start);
 1. **wait** for the scene clock to start (whoever starts it: ``POST /v1/scene/start``, the
    opponent, a tracker whose poses begin to arrive);
 2. **watch**: every telemetry frame's ``opponent`` observation goes to a
@@ -45,12 +46,14 @@ import numpy as np
 
 from brain.client import AvatarClient, AvatarError, TelemetryRecorder
 from brain.predict import Observation, Predictor, predicted_scenario
-from brain.run import judge
+from brain.run import judge, move_to
 from protocol.kinematics import JOINT_NAMES
 from protocol.messages import Telemetry, TrajectoryPoint
 from protocol.scenario import Scenario
 
 DEFAULT_BUDGET_S = 0.25
+GUARD_JOINTS = (-0.9, 2.0, 1.03)
+"""En garde (the shipped scenarios' start): hand at (0.24, -0.08) m, foil 45° down-forward."""
 STREAM_STEP_S = 0.01
 IDLE_END_S = 1.0
 """A bout ends once its clock has not moved on for this long, s (a tracker gone quiet)."""
@@ -144,7 +147,8 @@ class Bout:
                  speeds: tuple[float, float] = (0.3, 2.0), lattice: tuple[int, int] = (32, 32),
                  noise_m: float = 0.0, timeout_s: float = 60.0,
                  plan_options: dict[str, Any] | None = None,
-                 planner: Callable[..., Any] | None = None) -> None:
+                 planner: Callable[..., Any] | None = None,
+                 guard: tuple[float, float, float] | None = GUARD_JOINTS) -> None:
         self.client = client
         self.report = BoutReport(bout=index, budget_s=budget_s)
         self.speeds, self.lattice = speeds, lattice
@@ -154,12 +158,17 @@ class Bout:
         # the planner: brain.strategy.parry_riposte (tests pass a double to exercise the
         # streaming path without the seconds the real one takes)
         self.planner = planner
+        self.guard = guard
 
     def run(self) -> BoutReport:
         if self.planner is None:
             from brain.strategy import parry_riposte
             self.planner = parry_riposte
         client, rep = self.client, self.report
+        if self.guard is not None:
+            # take guard before the bout (a fencer does): the plan starts from where the arm
+            # stands at the detection, whatever that is
+            move_to(client, np.asarray(self.guard, dtype=float))
         since = max((e.seq for e in client.events()), default=0)
         with TelemetryRecorder(client) as rec:
             frames = _Frames(rec)
@@ -345,6 +354,10 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--r", type=int, default=32, help="lattice radius r (default 32)")
     p.add_argument("--k", type=int, default=32, help="wrist divisions K (default 32)")
     p.add_argument("--sample", type=int, help="evaluate only N cells of D1 (default: all)")
+    p.add_argument("--guard", type=float, nargs=3, default=list(GUARD_JOINTS),
+                   metavar=("SHOULDER", "ELBOW", "WRIST"),
+                   help="joints to take guard at before each bout, rad (default: en garde "
+                   "-0.9 2.0 1.03)")
     p.add_argument("--wait", type=float, default=60.0,
                    help="seconds to wait for each bout's clock to start (default 60)")
     p.set_defaults(func=command)
@@ -358,7 +371,8 @@ def command(args: argparse.Namespace) -> int:
         raise ValueError(f"--budget-s: must be positive, got {args.budget_s}")
     options = {"budget_s": args.budget_s, "speeds": (args.hand_speed, args.wrist_speed),
                "lattice": (args.r, args.k), "noise_m": args.noise_m, "timeout_s": args.wait,
-               "plan_options": {} if args.sample is None else {"sample": args.sample}}
+               "plan_options": {} if args.sample is None else {"sample": args.sample},
+               "guard": tuple(args.guard)}
     reports = []
     with AvatarClient(args.avatar, token=args.token) as client:
         client.wait_healthy(timeout_s=args.wait)

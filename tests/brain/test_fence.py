@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from brain.client import AvatarClient
-from brain.fence import Bout, BoutReport
+from brain.fence import GUARD_JOINTS, Bout, BoutReport
 from brain.predict import MIN_BLADE_FRAMES
 from brain.strategy import JointTrajectory
 from protocol.scenario import Scenario, load_scenario
@@ -91,7 +91,8 @@ def test_a_late_decision_sends_nothing_and_says_so(avatar: Avatar) -> None:
     assert rep.decision_latency_s is not None and rep.planning_s is not None
     assert rep.decision_latency_s >= rep.planning_s
     with httpx.Client(base_url=avatar + "/v1") as c:
-        assert c.get("/arm/trajectories").json() == []  # nothing was sent
+        # nothing was sent but the move to the guard
+        assert [t["kind"] for t in c.get("/arm/trajectories").json()] == ["trajectory"]
     # the planner saw the prediction, not the script: t = 0 at the deadline, the prior
     # reaction, no name from the scene
     (scenario,) = seen
@@ -105,12 +106,15 @@ def test_a_late_decision_sends_nothing_and_says_so(avatar: Avatar) -> None:
 def test_a_timely_decision_is_streamed_at_its_deadline(avatar: Avatar) -> None:
     rep, seen = bout_against(avatar, budget_s=0.4, planner=Still())
     assert rep.detected and rep.streamed and not rep.late
+    # it took guard first, and planned from there
+    (scenario,) = seen
+    assert scenario.start.joints_rad == pytest.approx(GUARD_JOINTS, abs=0.01)
     assert rep.decision_latency_s is not None and rep.decision_latency_s >= 0.4 - 0.05
     assert rep.detection_t_s is not None
     assert rep.planned_parry_s == pytest.approx(rep.detection_t_s + 0.4 + 0.3)
     with httpx.Client(base_url=avatar + "/v1") as c:
         trajs = c.get("/arm/trajectories").json()
-    assert len(trajs) == 1 and trajs[0]["kind"] == "stream"
+    assert [t["kind"] for t in trajs] == ["trajectory", "stream"]  # guard, then the chain
     # a still 'chain' parries nothing: judged on the events, the bout is not a success
     assert not rep.ok and rep.parry_s is None
 
