@@ -286,6 +286,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "as JSON")
     _add_strategy_options(p)
     p.set_defaults(func=cmd_run)
+    __import__("brain.fence").fence.add_parser(sub)  # brain fence (brain/fence.py)
 
     p = sub.add_parser("memory", parents=common,
                        help="semantic memory: learn situations, recall chains")

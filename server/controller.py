@@ -46,7 +46,7 @@ from server.control.loop import LOOP_STATS_TICKS, ControlLoop, Snapshot
 from server.control.motion import JOINT_INDEX, Space, Trajectory
 from server.control.render import Renderer, RenderRequest
 from server.planning import JointMove, joint_index
-from server.scene import SceneRunner
+from server.scene import OpponentFeed, SceneRunner
 
 T = TypeVar("T")
 __all__ = ["LOOP_STATS_TICKS", "Controller", "HealthView", "Snapshot", "Trajectory"]
@@ -85,6 +85,7 @@ class Controller:
         self.dt_s = self.loop.dt_s
         self.start_wall_s = time.time()
         self.renderer = Renderer(settings)
+        self.opponent = OpponentFeed()  # the observed opponent in telemetry (issue 16)
 
     # -- lifecycle and the loop ------------------------------------------------------------
 
@@ -152,7 +153,8 @@ class Controller:
         return Telemetry(t_s=snap.t_s, wall_time_s=snap.wall_time_s, step=snap.step,
                          joints=joints, hand_m=snap.links.hand_m, tip_m=snap.links.tip_m,
                          scene_t_s=snap.scene_t_s, trajectory_id=active, estopped=estopped,
-                         base=base, events=events), cursor
+                         base=base, events=events,
+                         opponent=self.opponent.current(self.scene)), cursor
 
     def loop_stats(self, ticks: int = LOOP_STATS_TICKS) -> tuple[int, float, float, float]:
         return self.loop.loop_stats(ticks)
