@@ -29,12 +29,19 @@ nav:
       - Robot mode: robot-mode.md
       - Wiring the Dynamixel arm: dynamixel.md
       - Wheeled base: wheeled-base.md
+      - The controller: controller.md
+      - Compose: compose.md
   - The brain:
       - Hand-space: handspace.md
       - Generalized cognitive maps: gcm.md
+      - The two solvers: solvers.md
+      - The paper's figures: figures.md
       - Strategies and semantics: strategies.md
+      - The planning pipeline: planning.md
+      - Live fencing: live-fencing.md
       - Semantic memory: memory.md
   - Quality:
       - Reliability: reliability.md
+      - Threat model: threat-model.md
       - Benchmarks: benchmarks.md
       - Tests: tests.md

@@ -43,6 +43,29 @@ DOCS = REPO / "docs"
 PLACEHOLDERS = {"FILE": "config/virtual.toml", "SCENARIO": "config/scenarios/parry-riposte.yaml"}
 
 E2E = "tests/e2e/test_end_to_end.py"
+# docs/planning.md: the CLI's options, run in-process by the planning tests
+PLANNING = "tests/brain/test_planning.py::test_the_cli_options_reach_the_library"
+PLANNING_COMMANDS = (
+    ".venv/bin/brain -v strategy config/scenarios/parry-riposte.yaml --require IL --r 16 --k 16 "
+    "--sample 12 --json",
+    ".venv/bin/brain strategy config/scenarios/static-target.yaml --steps 1 --solver wave --r 8 "
+    "--k 8 --json",
+    ".venv/bin/brain memory learn config/scenarios/parry-riposte.yaml --r 16 --k 16 --sample 12 "
+    "--db out/memory.db --json",
+    ".venv/bin/brain memory recall parry-riposte --attributes IV --db out/memory.db "
+    "--out out/iv.json --json",
+)
+# docs/compose.md: what the compose test does, step by step (build_image, up, cp, down)
+COMPOSE = "tests/e2e/test_compose.py::test_compose_up_runs_the_parry_riposte"
+COMPOSE_COMMANDS = (
+    "make .venv/.installed-stamp",
+    ".venv/bin/python scripts/build_image.py",
+    ".venv/bin/python scripts/build_image.py --local-base",
+    "export AVATAR_TOKEN=$(python3 -c 'import secrets; print(secrets.token_urlsafe(24))')",
+    "docker compose up --abort-on-container-exit --exit-code-from brain",
+    "docker compose cp brain:/app/out ./out",
+    "docker compose down",
+)
 # command (whitespace collapsed, comment dropped) -> the existing tests that run it, or why
 # none can ("hardware: ..."). Keep it small: whatever is cheap is run here instead.
 COVERED: dict[str, tuple[str, ...]] = {
@@ -91,24 +114,9 @@ COVERED: dict[str, tuple[str, ...]] = {
         "tests/test_docs.py::test_openapi_json_is_current",),
     "AVATAR_DXL_SETTINGS=config/poppy-torso.toml .venv/bin/pytest -m hardware "
     "tests/server/test_dynamixel_hardware.py": ("tests/server/test_dynamixel_hardware.py",),
-    # docs/planning.md: the CLI's options, run in-process by the planning tests
-    '.venv/bin/brain -v strategy config/scenarios/parry-riposte.yaml --require IL --r 16 --k 16 --sample 12 --json': (
-        "tests/brain/test_planning.py::test_the_cli_options_reach_the_library",),
-    '.venv/bin/brain strategy config/scenarios/static-target.yaml --steps 1 --solver wave --r 8 --k 8 --json': (
-        "tests/brain/test_planning.py::test_the_cli_options_reach_the_library",),
-    '.venv/bin/brain memory learn config/scenarios/parry-riposte.yaml --r 16 --k 16 --sample 12 --db out/memory.db --json': (
-        "tests/brain/test_planning.py::test_the_cli_options_reach_the_library",),
-    '.venv/bin/brain memory recall parry-riposte --attributes IV --db out/memory.db --out out/iv.json --json': (
-        "tests/brain/test_planning.py::test_the_cli_options_reach_the_library",),
-    # docs/compose.md: what the compose test does, step by step (build_image, up, cp, down)
-    "make .venv/.installed-stamp": (".ci/run",),
-    ".venv/bin/python scripts/build_image.py": ("tests/e2e/test_compose.py::test_compose_up_runs_the_parry_riposte",),
-    ".venv/bin/python scripts/build_image.py --local-base": ("tests/e2e/test_compose.py::test_compose_up_runs_the_parry_riposte",),
-    "export AVATAR_TOKEN=$(python3 -c 'import secrets; print(secrets.token_urlsafe(24))')": (
-        "tests/e2e/test_compose.py::test_compose_up_runs_the_parry_riposte",),
-    "docker compose up --abort-on-container-exit --exit-code-from brain": ("tests/e2e/test_compose.py::test_compose_up_runs_the_parry_riposte",),
-    "docker compose cp brain:/app/out ./out": ("tests/e2e/test_compose.py::test_compose_up_runs_the_parry_riposte",),
-    "docker compose down": ("tests/e2e/test_compose.py::test_compose_up_runs_the_parry_riposte",),
+    # docs/planning.md's and docs/compose.md's commands, mapped (see PLANNING and COMPOSE)
+    **{c: (PLANNING,) for c in PLANNING_COMMANDS},
+    **{c: (COMPOSE,) for c in COMPOSE_COMMANDS},
     "cat /sys/bus/usb-serial/devices/ttyUSB0/latency_timer": (
         "hardware: reads the FTDI latency timer of a plugged-in U2D2",),
     "echo 1 | sudo tee /sys/bus/usb-serial/devices/ttyUSB0/latency_timer": (
@@ -119,6 +127,7 @@ COVERED: dict[str, tuple[str, ...]] = {
 CHEAP = (
     re.compile(r"\.venv/bin/brain limb( \S+)+"),
     re.compile(r"\.venv/bin/(brain|avatar-server) --help"),
+    re.compile(r"\.venv/bin/brain --version"),
     re.compile(r"\.venv/bin/avatar-server( \S+)* --check( \S+)*"),
 )
 # The Avatar in virtual mode, started here on a free port (``--port`` appended) and stopped.
