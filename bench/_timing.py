@@ -15,3 +15,14 @@ def best_of(fn: Callable[[], object], repeat: int = 3) -> float:
         fn()
         best = min(best, time.perf_counter() - t0)
     return best
+
+
+def without_base(settings_text: str) -> str:
+    """A settings file's text without its ``[base]`` table: the robot benches run the arm alone
+    on the emulated servo bus (the Pioneer's serial port of ``config/poppy-torso.toml`` does not
+    exist here, and the Avatar refuses to start without it)."""
+    start = settings_text.find("\n[base]")
+    if start < 0:
+        return settings_text
+    end = settings_text.find("\n[", start + 1)
+    return settings_text[:start] + (settings_text[end:] if end >= 0 else "\n")

@@ -44,6 +44,7 @@ import httpx
 from websockets.asyncio.client import connect
 
 from bench import _load
+from bench._timing import without_base
 from bench.bench_server import _serve
 
 REPO = Path(__file__).resolve().parents[1]
@@ -241,11 +242,7 @@ def _settings(folder: Path, source: Path, port: str | None) -> Path:
     text = text.replace("telemetry_rate_hz = 50", f"telemetry_rate_hz = {TELEMETRY_HZ}")
     if port is not None:
         text = text.replace('port = "/dev/ttyUSB0"', f'port = "{port}"')
-        # no Pioneer base (its serial port does not exist here): the arm's loop alone
-        start = text.find("\n[base]")
-        if start >= 0:
-            end = text.find("\n[", start + 1)
-            text = text[:start] + (text[end:] if end >= 0 else "\n")
+        text = without_base(text)  # the arm's loop alone
     path = folder / source.name
     path.write_text(text, encoding="utf-8")
     return path

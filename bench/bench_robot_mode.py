@@ -32,6 +32,7 @@ import httpx
 import numpy as np
 from websockets.sync.client import connect
 
+from bench._timing import without_base
 from bench.bench_server import _serve
 from tests.server.conftest import dxl_settings_for, emulator_for
 
@@ -45,7 +46,7 @@ LONG = {"space": "joint", "points": [
 
 def _settings_file(folder: Path, protocol: float, port: str, realtime: bool) -> Path:
     text = (REPO / "config" / "poppy-torso.toml").read_text(encoding="utf-8")
-    text = text.replace('port = "/dev/ttyUSB0"', f'port = "{port}"')
+    text = without_base(text.replace('port = "/dev/ttyUSB0"', f'port = "{port}"'))
     if protocol == 2.0:
         text = text.replace("protocol = 1.0", "protocol = 2.0")
         text = text.replace('"MX-28"', '"XM430-W350"').replace('"AX-12"', '"XM430-W350"')
