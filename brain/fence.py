@@ -272,9 +272,9 @@ class Bout:
                                                                      strict=True)))
                   for t, q in zip(sent.t_s, sent.joints_rad, strict=True)]
         acks = self.client.stream_trajectory(points, space="joint")
-        last = acks[-1] if acks else {}
-        if last.get("type") != "done":
-            self.report.problems.append(f"the stream ended with {last.get('type')}")
+        last = acks[-1].type if acks else "no acknowledgement"
+        if last != "done":
+            self.report.problems.append(f"the stream ended with {last}")
 
 
 def _clock(f: Telemetry) -> float | None:

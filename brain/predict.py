@@ -225,8 +225,8 @@ def fit_arc(times: Array, points: Array) -> tuple[BladeFit, float]:
         A[:, i, :, 2 * i:2 * i + 2] = R
         A[:, i, :, 2 * n:] = np.eye(2)[None] - R
     coef, *_ = np.linalg.lstsq(A.reshape(m * n * 2, -1), points.reshape(-1), rcond=None)
-    rest = coef[:2 * n].reshape(n, 2)
-    pivot = coef[2 * n:]
+    rest = np.asarray(coef[:2 * n].reshape(n, 2), dtype=np.float64)
+    pivot = np.asarray(coef[2 * n:], dtype=np.float64)
     reach = float(np.linalg.norm(rest - pivot, axis=-1).max())
     fit = BladeFit("arc", t_ref, rest, pivot, float(omega), np.zeros(2), 0.0, m,
                    reach * se if math.isfinite(se) else math.inf)
@@ -428,11 +428,12 @@ class Predictor:
 
 
 def predict_all(observations: Sequence[Observation], commit_at: float | None = None,
-                **kwargs: float) -> list[Update]:
+                noise_m: float = 0.0, floor_m: float = 0.01, k: float = 4.0,
+                body_window_s: float = 0.3) -> list[Update]:
     """Feed a whole series to a fresh :class:`Predictor`; every update, in order. With
     ``commit_at``, the fit is committed at the first frame at or after that time (as the
     brain does when it plans)."""
-    p = Predictor(**kwargs)
+    p = Predictor(noise_m=noise_m, floor_m=floor_m, k=k, body_window_s=body_window_s)
     out = []
     for o in observations:
         out.append(p.add(o))
@@ -500,7 +501,7 @@ def predicted_scenario(prediction: Prediction, own: Scenario, t0: float,
             blade_motion = None
         blade = Blade(shape=shape, points_m=points, window_s=(0.0, horizon),
                       motion=blade_motion)
-    start = own.start if start_joints is None else Start(joints_rad=tuple(start_joints))
+    start = own.start if start_joints is None else Start(joints_rad=start_joints)
     objects = Objects(body=body, blade=blade, obstacles=own.objects.obstacles)
     data = own.model_dump()
     data.update(name=f"{own.name} (predicted at {t0:.3f} s)"[:200], start=start.model_dump(),

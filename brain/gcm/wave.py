@@ -335,7 +335,7 @@ class Calibration:
     def to_seconds(self, g_tau: NDArray[np.float64], start: tuple[int, int, int]
                    ) -> NDArray[np.float64]:
         """``(n, n, K)`` mental arrival times to seconds, each cell by its class's curve."""
-        cls, off, tg, sg = self.curves(g_tau.shape, start)  # type: ignore[arg-type]
+        cls, off, tg, sg = self.curves(g_tau.shape, start)
         out = np.empty_like(g_tau)
         for j in range(len(off) - 1):
             m = cls == j
@@ -613,7 +613,7 @@ def calibrate(h_hand: float, h_alpha: float, *, d0: float = DEFAULT_D0,
             raise ValueError("start: the calibration on a medium needs λ0")
         if not med[tuple(start)]:
             raise ValueError(f"start: {start} is not a cell of the medium")
-        shape = med.shape  # type: ignore[assignment]
+        shape = med.shape
         med_bytes = med.tobytes()
     return _calibrate_cached(round(float(h_hand), 15), round(float(h_alpha), 15), float(d0),
                              float(dt), float(radius), int(box),
