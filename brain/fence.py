@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 
 from brain.client import AvatarClient, AvatarError, TelemetryRecorder
+from brain.planning.context import check_lattice_size
 from brain.predict import Observation, Predictor, predicted_scenario
 from brain.run import judge, move_to
 from protocol.kinematics import JOINT_NAMES
@@ -260,7 +261,8 @@ class Bout:
             if clock is not None and last is not None and clock > last:
                 return f
             last = clock
-        raise TimeoutError(f"the scene clock did not start within {self.timeout_s:g} s")
+        raise AvatarError(f"the scene clock did not start within {self.timeout_s:g} s "
+                          "(--wait)")
 
     @staticmethod
     def _over(f: Telemetry, horizon: float) -> bool:
@@ -364,9 +366,9 @@ def add_parser(sub: Any) -> None:
 
 
 def command(args: argparse.Namespace) -> int:
-    for name in ("bouts", "r", "k"):
-        if getattr(args, name) < 1:
-            raise ValueError(f"--{name}: must be at least 1, got {getattr(args, name)}")
+    if args.bouts < 1:
+        raise ValueError(f"--bouts: must be at least 1, got {args.bouts}")
+    check_lattice_size(args.r, args.k)  # before the arm moves to guard
     if not args.budget_s > 0:
         raise ValueError(f"--budget-s: must be positive, got {args.budget_s}")
     options = {"budget_s": args.budget_s, "speeds": (args.hand_speed, args.wrist_speed),

@@ -164,7 +164,8 @@ class AvatarSettings(_Strict):
     gui: bool = False
     watchdog_timeout_s: PositiveFloat = 0.25
     shoulder_height_m: PositiveFloat = 1.4
-    # PUT /v1/scene withholds the opponent's script unless ?observe_only=false (issue 16)
+    # PUT /v1/scene withholds the opponent's script by default (a PUT's ?observe_only=
+    # overrides it either way); false: only with ?observe_only=true (issue 16)
     observe_only: bool = False
 
 

@@ -45,11 +45,11 @@ def resolve_token(env: dict[str, str]) -> str | None:
 
 
 def brain_argv(args: Sequence[str], token: str | None) -> list[str]:
-    """``brain`` ARGS with ``--token`` added to ``run`` (the only command that talks to the
-    Avatar) when a token is known and ARGS give none."""
+    """``brain`` ARGS with ``--token`` added to ``run`` and ``fence`` (the commands that talk
+    to the Avatar) when a token is known and ARGS give none."""
     out = list(args)
-    if token and out[:1] == ["run"] and not any(a == "--token" or a.startswith("--token=")
-                                                for a in out):
+    given = any(a == "--token" or a.startswith("--token=") for a in out)
+    if token and out[:1] in (["run"], ["fence"]) and not given:
         out += ["--token", token]
     return out
 

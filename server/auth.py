@@ -100,7 +100,8 @@ class HostPolicy:
         ip = _ip(bound)
         loopback = bound == "localhost" or (ip is not None and ip.is_loopback)
         names = {bound} | {host_name(a) for a in allowed}
-        if loopback:
+        # a wildcard listens on loopback too, and no DNS answer can rebind "localhost"
+        if loopback or self.any_ip:
             names |= LOOPBACK_NAMES
         self.names = frozenset(names - {""})
 

@@ -282,8 +282,11 @@ class Controller:
             raise NoScene(self.settings.avatar.mode)
         return self.scene
 
-    def load_scene(self, scenario: Scenario | None) -> concurrent.futures.Future[SceneStatus]:
-        """Replace the scene (None clears it); the future completes once its bodies exist."""
+    def load_scene(self, scenario: Scenario | None, observe_only: bool = False
+                   ) -> concurrent.futures.Future[SceneStatus]:
+        """Replace the scene (None clears it), its script withheld from clients when
+        ``observe_only``; the future completes once its bodies exist. A refused load leaves
+        the scene there as it was, withheld or not."""
         runner = self._runner()
         with self.loop.api():
             active = self.motion.active
@@ -297,7 +300,7 @@ class Controller:
                 host.clear()
             else:
                 host.load(scenario)
-            runner.use(scenario)
+            runner.use(scenario, observe_only=observe_only)
             state = runner.state_at(self.loop.t_s)
             if state is not None:
                 host.pose(state)

@@ -259,9 +259,12 @@ class SceneRunner:
                 return False
             return control_t_s - self.t0_control_s < self.scenario.horizon_s
 
-    def use(self, scenario: Scenario | None) -> None:
+    def use(self, scenario: Scenario | None, observe_only: bool = False) -> None:
+        """Play ``scenario`` (None: no scene); with ``observe_only`` its script is withheld
+        from clients, set under the same lock so that no answer shows it unwithheld."""
         with self.lock:
             self.scenario = scenario
+            self.observe_only = observe_only
             self.t0_control_s = None
             self.parry_times_s = []
             self.started_by = None

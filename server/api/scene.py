@@ -44,10 +44,7 @@ async def put_scene(scenario: Scenario, controller: ControllerDep, settings: Set
     telemetry carry only where the body and the blade are now, through the scenario's
     ``observation`` noise."""
     withhold = settings.avatar.observe_only if observe_only is None else observe_only
-    if controller.scene is not None:
-        # before the bodies exist, so that no answer shows the new scene unwithheld
-        controller.scene.observe_only = withhold
-    status = await on_loop(controller.load_scene(scenario), "scene")
+    status = await on_loop(controller.load_scene(scenario, observe_only=withhold), "scene")
     if start:
         status = controller.start_scene()
     return status

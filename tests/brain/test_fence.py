@@ -112,7 +112,7 @@ def test_a_timely_decision_is_streamed_at_its_deadline(avatar: Avatar) -> None:
     (scenario,) = seen
     assert scenario.start.joints_rad == pytest.approx(GUARD_JOINTS, abs=0.01)
     # it waited for the deadline on the scene clock (which lags the wall clock, never leads)
-    assert rep.decision_latency_s is not None and rep.decision_latency_s >= 1.5 / 2
+    assert rep.decision_latency_s is not None and rep.decision_latency_s >= 1.5 - 0.1
     assert rep.detection_t_s is not None
     assert rep.planned_parry_s == pytest.approx(rep.detection_t_s + 1.5 + 0.3)
     with httpx.Client(base_url=avatar + "/v1") as c:

@@ -119,7 +119,7 @@ def test_entrypoint_token_from_env_or_file(tmp_path: Path) -> None:
         ep.resolve_token({"AVATAR_TOKEN_FILE": str(tmp_path / "missing")})
 
 
-def test_entrypoint_gives_the_token_to_brain_run_only() -> None:
+def test_entrypoint_gives_the_token_to_the_commands_that_talk_to_the_avatar() -> None:
     ep = _entrypoint()
     run = ["run", "s.yaml", "--avatar", "http://127.0.0.1:1"]
     assert ep.brain_argv(run, "tok") == [*run, "--token", "tok"]
@@ -127,6 +127,8 @@ def test_entrypoint_gives_the_token_to_brain_run_only() -> None:
     assert ep.brain_argv([*run, "--token", "mine"], "tok") == [*run, "--token", "mine"]
     assert ep.brain_argv([*run, "--token=mine"], "tok") == [*run, "--token=mine"]
     assert ep.brain_argv(["strategy", "s.yaml"], "tok") == ["strategy", "s.yaml"]
+    fence = ["fence", "--avatar", "http://127.0.0.1:1"]
+    assert ep.brain_argv(fence, "tok") == [*fence, "--token", "tok"]
 
 
 def test_entrypoint_bad_token_file_is_a_message(tmp_path: Path) -> None:

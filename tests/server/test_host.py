@@ -117,6 +117,9 @@ def test_extra_host_names_come_from_the_settings(fast_settings: Settings) -> Non
     ("0.0.0.0", [], "192.168.1.20:8000", True),
     ("0.0.0.0", [], "[fe80::1]:8000", True),
     ("0.0.0.0", [], "avatar:8000", False),
+    # a wildcard listens on loopback too: the page and the stop at localhost must answer
+    ("0.0.0.0", [], "localhost:8000", True),
+    ("::", [], "localhost", True),
     ("0.0.0.0", ["avatar"], "avatar:8000", True),
     ("0.0.0.0", ["avatar"], "attacker.example", False),
     ("::", [], "attacker.example", False),

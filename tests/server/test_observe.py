@@ -302,3 +302,21 @@ def test_a_tracker_cannot_post_while_a_simulated_scene_plays_the_opponent(
     assert client.post("/opponent", json={"t_s": 0.1, "blade_m": [[0.5, 0.1]]}).status_code \
         == 200
     assert client.get("/opponent").json()["blade_m"] == [[0.5, 0.1]]
+
+
+def test_a_refused_scene_leaves_the_withheld_one_withheld(fast_settings: Settings) -> None:
+    """A PUT /v1/scene?observe_only=false refused (409: a trajectory runs on the scene's clock)
+    must not change how the scene that stays is shown: before, the flag was set on the old
+    scene before the PUT was checked, and GET /v1/scene then gave its name (a review found it)."""
+    with run_avatar(fast_settings) as avatar, httpx.Client(base_url=avatar, timeout=10) as c:
+        assert c.put("/v1/scene", json=secret_scenario(),
+                     params={"observe_only": "true"}).status_code == 200
+        joints = {j["name"]: j["position_rad"] for j in c.get("/v1/joints").json()}
+        traj = c.post("/v1/arm/trajectories", json={
+            "space": "joint", "start_with_scene": True,
+            "points": [{"t_s": 5.0, "joints_rad": joints}]})
+        assert traj.status_code == 202, traj.text
+        refused = c.put("/v1/scene", json=secret_scenario(), params={"observe_only": "false"})
+        assert refused.status_code == 409, refused.text
+        assert leaks(c.get("/v1/scene").text) == []
+        c.delete(f"/v1/arm/trajectories/{traj.json()['id']}")

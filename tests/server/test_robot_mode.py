@@ -197,6 +197,7 @@ def test_a_bus_fault_is_reported_halts_the_arm_refuses_commands_and_recovers(
         # the servo answers again: the fault clears, commands are obeyed
         emu.clear_faults()
         wait_for(lambda: c.get("/health").json()["status"] in HEALTHY, what="the recovery")
+        assert c.get("/health").json()["faults"] == {}
         assert c.get("/joints/elbow").json()["fault"] is None
         r = c.put("/joints/elbow", json={"position_rad": 2.0, "duration_s": 0.3})
         assert r.status_code == 202, r.text
@@ -236,6 +237,7 @@ def test_an_unplugged_adapter_faults_every_joint_and_the_server_reconnects(
         n_faulted = len(frames)
         emu.replug()
         wait_for(lambda: c.get("/health").json()["status"] in HEALTHY, what="the reconnection")
+        assert c.get("/health").json()["faults"] == {}
         assert all(j["fault"] is None for j in c.get("/joints").json())
         shoulder = c.get("/joints/shoulder").json()["position_rad"]
         assert -0.6 < shoulder < 0.8 and not math.isclose(shoulder, 0.8, abs_tol=0.05)
