@@ -7,10 +7,11 @@ the medium is isotropic and the arrival time G solves the eikonal equation |∇G
 
 The solver is event-driven, as the network's wave is: cells are accepted in order of arrival
 (group marching: narrow buckets, see :data:`BUCKET_FRACTION`), and each accepted cell's
-occupancy is tested at its own arrival time
-t0 + G(λ). A free cell propagates; an occupied one becomes an effective object with its label
-(attack, defence, hit, block) and takes no part in later updates (Neumann, like the network's
-frozen cells).
+occupancy is tested over the time the front takes to cross it,
+[t0 + G(λ) − w, t0 + G(λ) + w] (:func:`crossing_half_time`; at the instant t0 + G(λ) alone an
+object faster than the wave tunnels through a wall of effective objects). A free cell
+propagates; an occupied one becomes an effective object with its label (attack, defence, hit,
+block) and takes no part in later updates (Neumann, like the network's frozen cells).
 
 Accuracy. A plain first-order fast-marching update is off by up to ~15 % near a point source,
 where the front's curvature is large compared to the cells (measured: 3 % at five cells with
@@ -66,6 +67,45 @@ def occupied_label(offsets: NDArray[np.int64], t_start: NDArray[np.float64],
     return 0
 
 
+# rank of each label when several intervals overlap one window: hit > defence > attack > block
+# (brain.lattice.LABEL_PRIORITY); index = label (0 free, 1 attack, 2 defence, 3 hit, 4 block)
+_RANK = np.array([0, 2, 3, 4, 1], np.int64)
+
+
+@njit(**NJIT)
+def occupied_during(offsets: NDArray[np.int64], t_start: NDArray[np.float64],
+                    t_end: NDArray[np.float64], label: NDArray[np.uint8], cell: int,
+                    t_lo: float, t_hi: float) -> int:
+    """The label of flat cell ``cell`` over the scene-time window [t_lo, t_hi] in a CSR
+    occupancy: of the intervals that overlap the window, the label first in
+    ``LABEL_PRIORITY``; 0 when none does (the swept test of :func:`crossing_half_time`)."""
+    best = 0
+    rank = 0
+    for m in range(offsets[cell], offsets[cell + 1]):
+        if t_start[m] > t_hi:
+            break
+        if t_end[m] >= t_lo:
+            lab = label[m]
+            r = _RANK[lab] if lab < 5 else 0
+            if r > rank:
+                rank = r
+                best = int(lab)
+    return best
+
+
+def crossing_half_time(h_hand: float, h_alpha: float) -> float:
+    """Half the longest time the front can take to cross a cell, s: the half-diagonal of the
+    cell's box in the subject's metric, ½·sqrt(2·h_hand² + h_alpha²).
+
+    G is 1-Lipschitz in that metric, so every configuration of a cell's box is reached (by the
+    front, and by any trajectory the map's descent extracts through it) within this time of
+    G(λ). A cell is therefore tested over [t0 + G − w, t0 + G + w], not at the instant
+    t0 + G: an object faster than the wave (a blade that jumps several cells per wave step)
+    that crosses the box while the front does is met, and a wall of effective objects stays
+    closed (docs/occupancy.md)."""
+    return 0.5 * float(np.sqrt(2.0 * h_hand * h_hand + h_alpha * h_alpha))
+
+
 @njit(inline="always", **NJIT)
 def _update(gf: NDArray[np.float64], c: int, sa: int, sb: int, h_hand: float,
             h_alpha: float, w_hand: float, w_alpha: float) -> float:
@@ -118,8 +158,8 @@ def line_of_sight(medium: NDArray[np.bool_], a0: int, b0: int, k0: int, a1: int,
     medium, made at full speed (``dist`` s), stays clear: every cell the segment passes
     through (a 3-D voxel walk, one axis at a time, so that a line never slips diagonally
     between two occupied cells) is in the medium and free when the segment enters it (scene
-    time t0 + fraction·dist). The start cell, the subject's configuration at t0, is not
-    tested."""
+    time t0 + fraction·dist, and free over the whole span the segment spends in it). The start
+    cell, the subject's configuration at t0, is not tested."""
     n1 = medium.shape[1]
     nk = medium.shape[2]
     cur0, cur1, cur2 = a0, b0, k0
@@ -149,16 +189,17 @@ def line_of_sight(medium: NDArray[np.bool_], a0: int, b0: int, k0: int, a1: int,
             tm2 += td2
         if not medium[cur0, cur1, cur2]:
             return False
-        # occupied_label, written out (a call per step cost half of the source ball)
+        # the segment is in this cell from f until its next crossing: tested over that span
+        # (occupied_during, written out: a call per step cost half of the source ball), so an
+        # object that crosses the cell while the segment does is met
         c = (cur0 * n1 + cur1) * nk + cur2
-        t = t0 + min(f, 1.0) * dist
+        t_lo = t0 + min(f, 1.0) * dist
+        t_hi = t0 + min(tm0, tm1, tm2, 1.0) * dist
         for m in range(offsets[c], offsets[c + 1]):
-            if t_start[m] > t:
+            if t_start[m] > t_hi:
                 break
-            if t <= t_end[m]:
-                if label[m] != 0:
-                    return False
-                break
+            if t_end[m] >= t_lo and label[m] != 0:
+                return False
     return True
 
 
@@ -184,7 +225,8 @@ def _bucket_push(head: NDArray[np.int32], tail: NDArray[np.int32], nxt: NDArray[
 def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
                   cell_index: NDArray[np.int32], sa: int, sb: int,
                   h_hand: float, h_alpha: float, start: int, t0: float, t_max: float,
-                  ball: float, offsets: NDArray[np.int64], t_start: NDArray[np.float64],
+                  ball: float, window: float, offsets: NDArray[np.int64],
+                  t_start: NDArray[np.float64],
                   t_end: NDArray[np.float64], label: NDArray[np.uint8],
                   g: NDArray[np.float64], gf: NDArray[np.float64], bucket_of: NDArray[np.int32],
                   nxt: NDArray[np.int32], ncell: NDArray[np.int32],
@@ -285,17 +327,24 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
         accepted += 1
         # λ0 itself is the subject's configuration at t0: the source, never an effective object
         lab = 0
+        ci = cell_index[c]
         if c != start:
-            # occupied_label, written out: as a call (the four arrays' 28 fields) it cost
-            # ~15 % of the march
-            t_scene = t0 + key
-            ci = cell_index[c]
+            # the swept test (occupied_during, written out: as a call, the four arrays' 28
+            # fields cost ~15 % of the march): the cell is crossed during
+            # [t0 + G − window, t0 + G + window], and any interval overlapping that span makes it
+            # an effective object, the label first in LABEL_PRIORITY
+            t_lo = t0 + key - window
+            t_hi = t0 + key + window
+            rank = 0
             for m in range(offsets[ci], offsets[ci + 1]):
-                if t_start[m] > t_scene:
+                if t_start[m] > t_hi:
                     break
-                if t_scene <= t_end[m]:
-                    lab = label[m]
-                    break
+                if t_end[m] >= t_lo:
+                    lm = label[m]
+                    rm = _RANK[lm] if lm < 5 else 0
+                    if rm > rank:
+                        rank = rm
+                        lab = lm
         if lab != 0:
             state[c] = _FROZEN
             label_out[ci] = lab
@@ -346,7 +395,7 @@ def march(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
           start: tuple[int, int, int], *, t0: float = 0.0, t_max: float = np.inf,
           occupancy: tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64],
                            NDArray[np.uint8]] | None = None,
-          ball: float | None = None
+          ball: float | None = None, window: float | None = None
           ) -> tuple[NDArray[np.float64], NDArray[np.uint8], int]:
     """Arrival times of the subject's metric on a lattice with moving effective objects.
 
@@ -360,6 +409,9 @@ def march(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
             None for an empty scene.
         ball: radius of the exact source ball, s; default :data:`DEFAULT_BALL` cells of the
             coarser axis.
+        window: half-width of the swept occupancy test, s: a cell accepted at G is an
+            effective object when occupied at any time of [t0 + G − window, t0 + G + window];
+            default :func:`crossing_half_time` (0 is the instant test of arrival).
 
     Returns:
         ``(g, label, accepted)``: ``g`` ``(n, n, K)`` s since t0, ``inf`` where unreached;
@@ -383,6 +435,10 @@ def march(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
         raise ValueError(f"occupancy: {len(offsets) - 1} cells, the lattice has {med.size}")
     if ball is None:
         ball = DEFAULT_BALL * max(h_hand, h_alpha)
+    if window is None:
+        window = crossing_half_time(h_hand, h_alpha)
+    if not (window >= 0 and np.isfinite(window)):
+        raise ValueError(f"window: {window} s must be a finite time ≥ 0")
     if not med[a, b, k]:
         out = np.zeros(med.shape, np.uint8)
         out[~med] = 255
@@ -394,7 +450,8 @@ def march(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
     w = _work((n0 + 2, pn, pk))
     accepted = _march_kernel(med, w.state, w.cell_index, pn * pk, pk, float(h_hand),
                              float(h_alpha), ((a + 1) * pn + b + 1) * pk + k + 1, float(t0),
-                             float(t_max), float(ball), np.ascontiguousarray(offsets, np.int64),
+                             float(t_max), float(ball), float(window),
+                             np.ascontiguousarray(offsets, np.int64),
                              np.ascontiguousarray(ts, np.float64),
                              np.ascontiguousarray(te, np.float64),
                              np.ascontiguousarray(lab, np.uint8), w.g, w.gf, w.bucket_of, w.nxt,

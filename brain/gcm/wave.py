@@ -10,8 +10,10 @@ semi-axes, in cells, scale as sqrt(D) per axis (a sphere in the medium's own sca
 than the critical nucleus; only its cells free at their metric distance from λ0 and joined to
 λ0 through such cells are clamped (a spheroid must not leap over an effective object next to
 λ0); the others are ordinary cells.
-A cell whose u passes through [0.4, 0.7] while it is occupied (at the
-scene time of that step) joins Ω and freezes (q = 0) with its contact label. The arrival G(λ) is
+A cell whose u passes through [0.4, 0.7] while it is occupied (at any
+scene time within the front's crossing half-time of that step: the swept test of
+:func:`brain.gcm.fast.crossing_half_time`) joins Ω and freezes (q = 0) with its contact
+label. The arrival G(λ) is
 the first time u(λ) ≥ 0.5 (linear interpolation between steps); for a frozen cell the step at
 which it froze (the time the front and the object meet there).
 
@@ -44,7 +46,7 @@ from numba import njit, prange
 from numpy.typing import NDArray
 
 from brain._numba import NJIT, NJIT_PARALLEL
-from brain.gcm.fast import occupied_label
+from brain.gcm.fast import crossing_half_time, occupied_during
 
 A_THRESHOLD = 0.1
 """a in f(u) = u(u − a)(1 − u) (eq 15)."""
@@ -133,12 +135,14 @@ def _wave_kernel(state: NDArray[np.uint8], u: NDArray[np.float64], sa: int, sb: 
                  t_start: NDArray[np.float64], t_end: NDArray[np.float64],
                  label: NDArray[np.uint8], tau_grid: NDArray[np.float64],
                  sec_grid: NDArray[np.float64], t0: float, t_max: float, max_steps: int,
-                 patience: int, g_tau: NDArray[np.float64], out_label: NDArray[np.uint8]
-                 ) -> int:
+                 patience: int, g_tau: NDArray[np.float64], out_label: NDArray[np.uint8],
+                 window: float = 0.0) -> int:
     """Explicit Euler steps of eq 15 over the padded lattice until no front remains, no cell
     has arrived or frozen for ``patience`` steps (a front pinned for good, e.g. a source too
     small to ignite), the map's time passes ``t_max`` (s) or ``max_steps``. Fills ``g_tau``
-    (mental time of arrival, NaN unreached) and ``out_label``; returns the number of steps."""
+    (mental time of arrival, NaN unreached) and ``out_label``; returns the number of steps.
+    A cell's occupancy is tested over [t0 + t − window, t0 + t + window] (t the step's time, s):
+    the swept test of :func:`brain.gcm.fast.crossing_half_time`."""
     size = state.size
     # double buffers, swapped every step, so that one parallel pass per step suffices: the
     # next u and the next flux mask are written, the current ones only read
@@ -168,7 +172,8 @@ def _wave_kernel(state: NDArray[np.uint8], u: NDArray[np.float64], sa: int, sb: 
             new = old + dt * (old * (old - a) * (1.0 - old) + lap)
             # the front passes through [0.4, 0.7] during this step: an occupied cell freezes
             if new >= lo and old <= hi:
-                lab = occupied_label(offsets, t_start, t_end, label, cell_index[c], t0 + t_now)
+                lab = occupied_during(offsets, t_start, t_end, label, cell_index[c],
+                                      t0 + t_now - window, t0 + t_now + window)
                 if lab != 0:
                     state[c] = _FROZEN
                     out_label[c] = lab
@@ -270,7 +275,7 @@ def _run(medium: NDArray[np.bool_], cal: Calibration, start: tuple[int, int, int
          t_max: float, occupancy: tuple[NDArray[np.int64], NDArray[np.float64],
                                         NDArray[np.float64], NDArray[np.uint8]] | None,
          tau_grid: NDArray[np.float64], sec_grid: NDArray[np.float64], max_steps: int,
-         clamp: bool = True) -> tuple[NDArray[np.float64], NDArray[np.float64],
+         clamp: bool = True, window: float = 0.0) -> tuple[NDArray[np.float64], NDArray[np.float64],
                                       NDArray[np.uint8], int, NDArray[np.bool_]]:
     """One network run; returns (g_tau, exact distance, label, steps, spheroid mask).
 
@@ -296,8 +301,9 @@ def _run(medium: NDArray[np.bool_], cal: Calibration, start: tuple[int, int, int
     tec = np.ascontiguousarray(te, np.float64)
     labc = np.ascontiguousarray(lab, np.uint8)
     free = {int(c) for c in flat
-            if c == src_flat or occupied_label(offs, tsc, tec, labc, int(c),
-                                               t0 + float(dist.flat[c])) == 0}
+            if c == src_flat or occupied_during(offs, tsc, tec, labc, int(c),
+                                                t0 + float(dist.flat[c]) - window,
+                                                t0 + float(dist.flat[c]) + window) == 0}
     strides = (medium.shape[1] * medium.shape[2], medium.shape[2], 1)
     joined = {src_flat}
     todo = [src_flat]
@@ -330,7 +336,8 @@ def _run(medium: NDArray[np.bool_], cal: Calibration, start: tuple[int, int, int
                          np.ascontiguousarray(ts, np.float64),
                          np.ascontiguousarray(te, np.float64),
                          np.ascontiguousarray(lab, np.uint8), tau_grid, sec_grid, float(t0),
-                         float(t_max), int(max_steps), patience, g_tau.ravel(), out.ravel())
+                         float(t_max), int(max_steps), patience, g_tau.ravel(), out.ravel(),
+                         float(window))
     return (g_tau[1:-1, 1:-1, 1:-1].copy(), dist, out[1:-1, 1:-1, 1:-1].copy(), int(steps),
             ball)
 
@@ -443,12 +450,14 @@ def network(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
             start: tuple[int, int, int], *, t0: float = 0.0, t_max: float = np.inf,
             occupancy: tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64],
                              NDArray[np.uint8]] | None = None,
-            calibration: Calibration | None = None, max_steps: int = 200_000
+            calibration: Calibration | None = None, max_steps: int = 200_000,
+            window: float | None = None
             ) -> tuple[NDArray[np.float64], NDArray[np.uint8], int, Calibration]:
     """Run the network of eq 15 from λ0 = ``start`` and return the map in seconds.
 
-    Args: as :func:`brain.gcm.fast.march`; ``calibration`` defaults to :func:`calibrate` with
-        its defaults.
+    Args: as :func:`brain.gcm.fast.march` (``window`` too: the swept occupancy test's
+        half-width, default :func:`brain.gcm.fast.crossing_half_time`); ``calibration``
+        defaults to :func:`calibrate` with its defaults.
 
     Returns:
         ``(g, label, steps, calibration)``: ``g`` ``(n, n, K)`` seconds since t0 (inf where
@@ -464,8 +473,13 @@ def network(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
     cal = calibration or calibrate(h_hand, h_alpha, shape=med.shape, start=(a, b, k))
     if occupancy is not None and len(occupancy[0]) != med.size + 1:
         raise ValueError(f"occupancy: {len(occupancy[0]) - 1} cells, the lattice has {med.size}")
+    if window is None:
+        window = crossing_half_time(h_hand, h_alpha)
+    if not (window >= 0 and np.isfinite(window)):
+        raise ValueError(f"window: {window} s must be a finite time ≥ 0")
     g_tau, dist, out, steps, ball = _run(med, cal, (a, b, k), t0, t_max, occupancy,
-                                         cal.tau_grid, cal.sec_grid, max_steps)
+                                         cal.tau_grid, cal.sec_grid, max_steps,
+                                         window=float(window))
     g = np.where(np.isfinite(g_tau), cal.seconds(np.nan_to_num(g_tau)), np.inf)
     g[ball] = dist[ball]
     g[g > t_max] = np.inf

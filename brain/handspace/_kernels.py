@@ -220,16 +220,31 @@ def classify_cell(hull: np.ndarray, axes: np.ndarray, aabb: np.ndarray, tip_y: f
     return _FREE, np.nan
 
 
-@driver
+def _full_spans(n_cells: int, n_samples: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.zeros(n_cells, np.int64), np.full(n_cells, n_samples, np.int64)
+
+
 def label_grid(hull: np.ndarray, axes: np.ndarray, aabb: np.ndarray, tip_y: np.ndarray,
                blade: np.ndarray, n_blade: np.ndarray, body: np.ndarray, has_body: np.ndarray,
                obs_kind: np.ndarray, obs: np.ndarray) -> np.ndarray:
     """Labels ``(n_cells, n_samples)`` uint8 of every cell (arrays of :func:`classify_cell`
     with a leading cell axis) against every sample of the scene, over ``prange`` of cells."""
+    lo, hi = _full_spans(hull.shape[0], n_blade.shape[0])
+    return label_span(hull, axes, aabb, tip_y, blade, n_blade, body, has_body, obs_kind, obs,
+                      lo, hi)
+
+
+@driver
+def label_span(hull: np.ndarray, axes: np.ndarray, aabb: np.ndarray, tip_y: np.ndarray,
+               blade: np.ndarray, n_blade: np.ndarray, body: np.ndarray, has_body: np.ndarray,
+               obs_kind: np.ndarray, obs: np.ndarray, lo: np.ndarray, hi: np.ndarray
+               ) -> np.ndarray:
+    """:func:`label_grid` over the samples ``lo[c] .. hi[c] − 1`` of each cell c only (0,
+    free, elsewhere): the subdivision tests children only where their parent is undecided."""
     n_cells, n_samples = hull.shape[0], n_blade.shape[0]
     out = np.zeros((n_cells, n_samples), dtype=np.uint8)
     for c in prange(n_cells):
-        for s in range(n_samples):
+        for s in range(lo[c], hi[c]):
             lab, _ = classify_cell(hull[c], axes[c], aabb[c], tip_y[c], blade[s], n_blade[s],
                                    body[s], has_body[s], obs_kind, obs[s])
             out[c, s] = lab
@@ -249,7 +264,6 @@ def _skip(s: int, gap: float, step: float, n_samples: int) -> int:
     return s + int(min(k, float(n_samples)))
 
 
-@driver
 def label_grid_coherent(hull: np.ndarray, axes: np.ndarray, aabb: np.ndarray,
                         blade: np.ndarray, n_blade: np.ndarray, body: np.ndarray,
                         has_body: np.ndarray, obs_kind: np.ndarray, obs: np.ndarray,
@@ -257,8 +271,22 @@ def label_grid_coherent(hull: np.ndarray, axes: np.ndarray, aabb: np.ndarray,
     """:func:`label_grid` with time coherence: an object found a gap G away from every piece
     of a cell, and moving at most ``blade_step``/``body_step``/``obs_step`` (the obstacles) m
     between samples, is not tested against that cell again for ⌊G / step⌋ samples (while it
-    stays in the plane); obstacles that do not move (``obs_step`` 0) are tested once per cell.
+    stays in the plane); obstacles that do not move (``obs_step`` 0) are tested once per cell,
+    and so are a blade and a body that do not move (their contacts hold while they stay).
     The result is the same; the steps must bound the motion between consecutive samples."""
+    lo, hi = _full_spans(hull.shape[0], n_blade.shape[0])
+    return label_span_coherent(hull, axes, aabb, blade, n_blade, body, has_body, obs_kind, obs,
+                               blade_step, body_step, obs_step, lo, hi)
+
+
+@driver
+def label_span_coherent(hull: np.ndarray, axes: np.ndarray, aabb: np.ndarray,
+                        blade: np.ndarray, n_blade: np.ndarray, body: np.ndarray,
+                        has_body: np.ndarray, obs_kind: np.ndarray, obs: np.ndarray,
+                        blade_step: float, body_step: float, obs_step: float,
+                        lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """:func:`label_grid_coherent` over the samples ``lo[c] .. hi[c] − 1`` of each cell c
+    only (0, free, elsewhere)."""
     n_cells, n_samples = hull.shape[0], n_blade.shape[0]
     n_obs = obs_kind.shape[0]
     out = np.zeros((n_cells, n_samples), dtype=np.uint8)
@@ -267,10 +295,16 @@ def label_grid_coherent(hull: np.ndarray, axes: np.ndarray, aabb: np.ndarray,
         body_free_to = -1
         obs_free_to = -1 if n_obs > 0 else n_samples
         obs_block_to = -1  # static obstacles touching the cell: through the last sample
-        for s in range(n_samples):
+        # a motionless blade or body found touching: its contacts, while it stays in the plane
+        blade_held = body_held = False
+        held_hit = held_defence = held_attack = held_block = False
+        for s in range(lo[c], hi[c]):
             hit = defence = attack = block = False
             if n_blade[s] == 0:
                 blade_free_to = -1  # out of the plane: no promise carries over
+                blade_held = False
+            elif blade_held:
+                hit, defence = held_hit, held_defence
             elif s > blade_free_to:
                 kind = 0 if n_blade[s] == 1 else 1
                 last = n_blade[s] - 1
@@ -287,11 +321,16 @@ def label_grid_coherent(hull: np.ndarray, axes: np.ndarray, aabb: np.ndarray,
                     gap = min(gap, g)
                 if not (hit or defence):
                     blade_free_to = _skip(s, gap, blade_step, n_samples)
+                elif blade_step <= 0:
+                    blade_held, held_hit, held_defence = True, hit, defence
             if hit:
                 out[c, s] = _HIT
                 continue
             if not has_body[s]:
                 body_free_to = -1
+                body_held = False
+            elif body_held:
+                attack, block = held_attack, held_block
             elif s > body_free_to:
                 gap = np.inf
                 for p in range(N_PIECES):
@@ -305,6 +344,8 @@ def label_grid_coherent(hull: np.ndarray, axes: np.ndarray, aabb: np.ndarray,
                     gap = min(gap, g)
                 if not (attack or block):
                     body_free_to = _skip(s, gap, body_step, n_samples)
+                elif body_step <= 0:
+                    body_held, held_attack, held_block = True, attack, block
             if defence:
                 out[c, s] = _DEFENCE
             elif attack:
@@ -357,14 +398,13 @@ def count_runs(labels: np.ndarray) -> np.ndarray:
 
 @driver
 def fill_runs(labels: np.ndarray, first: np.ndarray, times: np.ndarray, half: float,
-              t_lo: float, t_hi: float, hull: np.ndarray, axes: np.ndarray,
-              aabb: np.ndarray, tip_y: np.ndarray, blade: np.ndarray, n_blade: np.ndarray,
-              body: np.ndarray, has_body: np.ndarray,
-              obs_kind: np.ndarray, obs: np.ndarray, t_start: np.ndarray, t_end: np.ndarray,
-              label: np.ndarray, height: np.ndarray) -> None:
+              t_lo: float, t_hi: float, tip_y: np.ndarray, body: np.ndarray,
+              t_start: np.ndarray, t_end: np.ndarray, label: np.ndarray, height: np.ndarray
+              ) -> None:
     """Write the runs of :func:`count_runs` as closed intervals
     ``[t_a − half, t_b + half] ∩ [t_lo, t_hi]`` (samples a..b of the run); an
-    attack interval's height is the one at its first sample. ``first (n_cells,)``: the index
+    attack interval's height is the one at its first sample (the tip's height at the cell's
+    centre clipped to the body, as :func:`classify_cell`). ``first (n_cells,)``: the index
     of each cell's first interval."""
     n_cells, n_samples = labels.shape
     for c in prange(n_cells):
@@ -383,9 +423,8 @@ def fill_runs(labels: np.ndarray, first: np.ndarray, times: np.ndarray, half: fl
             label[m] = lab
             height[m] = np.nan
             if lab == _ATTACK:
-                _, hgt = classify_cell(hull[c], axes[c], aabb[c], tip_y[c], blade[a],
-                                       n_blade[a], body[a], has_body[a], obs_kind, obs[a])
-                height[m] = hgt
+                y = min(max(tip_y[c], body[a, 2]), body[a, 3])
+                height[m] = (y - body[a, 2]) / (body[a, 3] - body[a, 2])
             m += 1
             s += 1
 

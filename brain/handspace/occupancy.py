@@ -39,7 +39,8 @@ cell may share an end point.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
@@ -47,7 +48,7 @@ from numpy.typing import NDArray
 
 from brain.contact import N_PIECES, piece_ends
 from brain.handspace import _kernels
-from brain.lattice import OUTSIDE, Lattice, Occupancy
+from brain.lattice import ATTACK, BLOCK, DEFENCE, FREE, HIT, OUTSIDE, Lattice, Occupancy
 from protocol.kinematics import Limb, forward, inverse
 from protocol.scenario import (
     Parries,
@@ -84,6 +85,8 @@ class CellGeometry:
         axes: ``(n, N_PIECES, 6, 2)`` the separating-axis candidates of each hull: u, v and the
             normals of the four bridges between the two boxes' corresponding corners.
         aabb: ``(n, N_PIECES, 4)`` (x0, x1, y0, y1) m, the world bounding box of each hull.
+        hand, alpha: ``(n, 2)`` m and ``(n,)`` rad, the centres of the boxes.
+        cell_m, alpha_step: the boxes' sides, m (hand, both axes) and rad (wrist).
     """
 
     cells: NDArray[np.int64]
@@ -92,6 +95,10 @@ class CellGeometry:
     offsets: NDArray[np.float64]
     axes: NDArray[np.float64]
     aabb: NDArray[np.float64]
+    hand: NDArray[np.float64]
+    alpha: NDArray[np.float64]
+    cell_m: float
+    alpha_step: float
 
     @property
     def tip_y(self) -> NDArray[np.float64]:
@@ -115,23 +122,22 @@ ARC_SAMPLES = 9
 """Points on each circle of reach (straight arm, and the folded one when ρ ≠ l) across a box."""
 
 
-def _stencil(lat: Lattice, hand: NDArray[np.float64]
+def _stencil(limb: Limb, cell_m: float, hand: NDArray[np.float64]
              ) -> list[tuple[NDArray[np.intp], NDArray[np.float64]]]:
     """Hand positions that sample the cells' Voronoi boxes, as ``(cells, hands (m, 2) m)``
     pairs (each for a subset of the cells): a grid of hand offsets, clipped radially into the
     annulus of reach (the part of a box beyond reach holds no configuration), and, for boxes
     that a circle of reach crosses, points of that circle inside the box — where the elbow
     turns fastest (its angle goes as the square root of the distance to the circle)."""
-    limb = lat.limb
     lo, hi = max(limb.reach_min, 1e-9 * limb.reach_max), limb.reach_max
-    half = lat.cell_m / 2
+    half = cell_m / 2
     every = np.arange(len(hand))
     out = []
     for dx in STENCIL_HAND:
         for dy in STENCIL_HAND:
             if dx == dy == 0.0:
                 continue
-            h = hand + np.array([dx, dy]) * lat.cell_m
+            h = hand + np.array([dx, dy]) * cell_m
             rad = np.hypot(h[:, 0], h[:, 1])
             clipped = np.clip(rad, lo, hi * (1 - 1e-12))
             out.append((every, h * (clipped / np.where(rad > 0, rad, 1.0))[:, None]))
@@ -155,12 +161,26 @@ def _stencil(lat: Lattice, hand: NDArray[np.float64]
 @lru_cache(maxsize=8)
 def _geometry(limb: Limb, r: int, k: int) -> CellGeometry:
     lat = Lattice(limb, r, k)
-    feas = lat.feasible
-    idx = np.nonzero(feas)
-    cells = np.flatnonzero(feas).astype(np.int64)
-    hand = lat.hand_grid[idx[0], idx[1]]
-    alpha = lat.alphas[idx[2]]
-    centre = forward(limb, lat.joints[idx]).points()
+    idx = np.nonzero(lat.feasible)
+    cells = np.flatnonzero(lat.feasible).astype(np.int64)
+    geo = box_geometry(limb, lat.hand_grid[idx[0], idx[1]], lat.alphas[idx[2]], lat.cell_m,
+                       lat.alpha_step, lat.joints[idx])
+    return replace(geo, cells=cells)
+
+
+def box_geometry(limb: Limb, hand: NDArray[np.float64], alpha: NDArray[np.float64],
+                 cell_m: float, alpha_step: float, joints: NDArray[np.float64] | None = None,
+                 *, sweep: bool = True) -> CellGeometry:
+    """The limb at the centres ``hand (n, 2)`` m, ``alpha (n,)`` rad of boxes of side
+    ``cell_m`` (hand) × ``alpha_step`` (wrist), and the hulls its pieces sweep over each box
+    (``joints (n, 3)``: the centres' inverse kinematics, computed when None). With
+    ``sweep=False`` the hulls are the centre's pieces themselves (no sweep): the test of the
+    centre configuration alone. ``cells`` is ``arange(n)``."""
+    hand = np.ascontiguousarray(hand, dtype=np.float64).reshape(-1, 2)
+    alpha = np.ascontiguousarray(alpha, dtype=np.float64).reshape(-1)
+    if joints is None:
+        joints = inverse(limb, hand, alpha, check_limits=False)
+    centre = forward(limb, joints).points()
     ends0 = piece_ends(centre)
     a0, b0 = ends0[:, :-1], ends0[:, 1:]
     length = np.linalg.norm(b0 - a0, axis=-1, keepdims=True)
@@ -176,15 +196,15 @@ def _geometry(limb: Limb, r: int, k: int) -> CellGeometry:
         _kernels.sweep_bounds(np.ascontiguousarray(q), sub.astype(np.int64), limb.upper_arm,
                               limb.forearm, limb.foil, ends0, along, normal, bounds)
 
-    centre_q = lat.joints[idx]
-    for da in STENCIL_WRIST:  # the centre's hand with the wrist's offsets
-        if da != 0.0:
-            bound(np.arange(len(hand)), centre_q + np.array([0.0, 0.0, da * lat.alpha_step]))
-    for sub, h in _stencil(lat, hand):
-        # the arm depends on the hand only: one inverse kinematics per hand offset
-        q = inverse(limb, h, alpha[sub], check_limits=False)
-        for da in STENCIL_WRIST:
-            bound(sub, q + np.array([0.0, 0.0, da * lat.alpha_step]))
+    if sweep and len(hand):
+        for da in STENCIL_WRIST:  # the centre's hand with the wrist's offsets
+            if da != 0.0:
+                bound(np.arange(len(hand)), joints + np.array([0.0, 0.0, da * alpha_step]))
+        for sub, h in _stencil(limb, cell_m, hand):
+            # the arm depends on the hand only: one inverse kinematics per hand offset
+            q = inverse(limb, h, alpha[sub], check_limits=False)
+            for da in STENCIL_WRIST:
+                bound(sub, q + np.array([0.0, 0.0, da * alpha_step]))
     fwd, back, left, right = (bounds[..., i] for i in range(4))
     su = np.array([-1.0, 1.0, 1.0, -1.0])
     sv = np.array([-1.0, -1.0, 1.0, 1.0])
@@ -203,7 +223,96 @@ def _geometry(limb: Limb, r: int, k: int) -> CellGeometry:
                      hull[..., 1].max(-1)], axis=-1)
     assert hull.shape[1] == N_PIECES
     c = np.ascontiguousarray
-    return CellGeometry(cells, c(centre), c(hull), c(offsets), c(axes), c(aabb))
+    return CellGeometry(np.arange(len(hand), dtype=np.int64), c(centre), c(hull), c(offsets),
+                        c(axes), c(aabb), hand, alpha, float(cell_m), float(alpha_step))
+
+
+SPLIT = 3
+"""A refined box is cut into SPLIT³ children (odd: the centre child keeps the centre)."""
+REFINE_DEPTH = 0
+"""Default levels of subdivision of the boxes whose attack or defence the hull cannot decide
+(``refine_depth`` of :func:`occupancy` and :func:`labels_at`). 0 (off) by default: at
+r = K = 32 one level costs ~6× the occupancy on static-target and far more on parry-riposte
+(the children's geometry, docs/occupancy.md); 2 levels bring the attack cells that have a
+touching configuration from 75 % to 95 % (99.6 % within 5 mm) on static-target at r = K = 12."""
+REFINED_LABELS = (ATTACK, DEFENCE)
+"""The labels that subdivision confirms or removes (hit and block stay conservative)."""
+# rank of the labels in LABEL_PRIORITY order (index = label), and back
+_RANK = np.array([0, 2, 3, 4, 1], dtype=np.uint8)
+_OF_RANK = np.array([FREE, BLOCK, ATTACK, DEFENCE, HIT], dtype=np.uint8)
+
+
+def children(limb: Limb, hand: NDArray[np.float64], alpha: NDArray[np.float64],
+             cell_m: float, alpha_step: float
+             ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """The SPLIT³ children of boxes centred at ``hand (n, 2)``, ``alpha (n,)`` with sides
+    ``cell_m`` × ``alpha_step``: ``(hand (n, S³, 2), alpha (n, S³), keep (n, S³))``. A child
+    whose box lies wholly outside the annulus of reach holds no configuration (``keep``
+    False); a kept child's centre is moved radially into the annulus (as :func:`_stencil`
+    clips its samples), so that its limb exists."""
+    off = (np.arange(SPLIT) - (SPLIT - 1) / 2) / SPLIT
+    dx, dy, da = (g.ravel() for g in np.meshgrid(off, off, off, indexing="ij"))
+    h = hand[:, None, :] + np.stack([dx, dy], axis=-1)[None] * cell_m
+    a = alpha[:, None] + da[None] * alpha_step
+    lo, hi = max(limb.reach_min, 1e-9 * limb.reach_max), limb.reach_max * (1 - 1e-12)
+    rad = np.hypot(h[..., 0], h[..., 1])
+    clipped = np.clip(rad, lo, hi)
+    keep = np.abs(rad - clipped) <= cell_m / SPLIT * np.sqrt(0.5) + 1e-12
+    h = h * (clipped / np.where(rad > 0, rad, 1.0))[..., None]
+    return h, a, keep
+
+
+Classifier = Callable[[CellGeometry, NDArray[np.int64], NDArray[np.int64]], NDArray[np.uint8]]
+
+
+def _spans(mask: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Per row of ``mask (n, S)``: the first sample set and one past the last (0, 0 if none)."""
+    any_ = mask.any(axis=1)
+    lo = np.where(any_, np.argmax(mask, axis=1), 0).astype(np.int64)
+    hi = np.where(any_, mask.shape[1] - np.argmax(mask[:, ::-1], axis=1), 0).astype(np.int64)
+    return lo, hi
+
+
+def refine(labels: NDArray[np.uint8], geo: CellGeometry, limb: Limb, run: Classifier,
+           depth: int = REFINE_DEPTH) -> NDArray[np.uint8]:
+    """Bound the sweep per box: the labels ``(n, S)`` of the boxes of ``geo`` at S samples,
+    with the attacks and defences (:data:`REFINED_LABELS`) that the hull alone cannot decide
+    replaced by what the box's children find.
+
+    A box's label is confirmed where its centre configuration alone (``sweep=False``) gives
+    the same label; elsewhere the box is cut into SPLIT³ children, each with its own (tighter)
+    hull, and its label becomes the first in LABEL_PRIORITY of its children's labels,
+    themselves refined, ``depth`` levels down. ``run`` labels the boxes of a geometry at the
+    S samples (the same scene and time inflation as ``labels``). The hulls at every level
+    bound their box's sweep, so a box with a configuration that touches keeps the label; one
+    labelled attack or defence has, within the last level's hull extent, a configuration that
+    touches (docs/occupancy.md). ``run(geo, lo, hi)`` labels box c only at the samples
+    ``lo[c] .. hi[c] − 1`` (free elsewhere): each level is tested only where it matters."""
+    candidate = np.isin(labels, REFINED_LABELS)
+    rows = np.flatnonzero(candidate.any(axis=1))
+    if depth <= 0 or not len(rows):
+        return labels
+    sub = labels[rows]
+    centre = run(box_geometry(limb, geo.hand[rows], geo.alpha[rows], geo.cell_m,
+                              geo.alpha_step, sweep=False), *_spans(candidate[rows]))
+    undecided = candidate[rows] & (sub != centre)
+    todo = np.flatnonzero(undecided.any(axis=1))
+    if not len(todo):
+        return labels
+    hand, alpha, keep = children(limb, geo.hand[rows[todo]], geo.alpha[rows[todo]],
+                                 geo.cell_m, geo.alpha_step)
+    kids = box_geometry(limb, hand[keep], alpha[keep], geo.cell_m / SPLIT,
+                        geo.alpha_step / SPLIT)
+    lo, hi = _spans(undecided[todo])
+    per_kid = np.broadcast_to(np.arange(len(todo))[:, None], keep.shape)[keep]
+    kid_labels = refine(run(kids, lo[per_kid], hi[per_kid]), kids, limb, run, depth - 1)
+    rank = np.zeros(keep.shape + (labels.shape[1],), dtype=np.uint8)
+    rank[keep] = _RANK[kid_labels]
+    best = _OF_RANK[rank.max(axis=1)]
+    out = labels.copy()
+    und = undecided[todo]
+    out[rows[todo]] = np.where(und, best, sub[todo])
+    return out
 
 
 def cell_geometry(lattice: Lattice) -> CellGeometry:
@@ -385,19 +494,28 @@ def sample_times(scenario: Scenario, lattice: Lattice, t_from: float, horizon: f
 
 
 def labels_at(scenario: Scenario, lattice: Lattice, t: float,
-              parry_time: Parries = None) -> NDArray[np.uint8]:
+              parry_time: Parries = None, refine_depth: int = REFINE_DEPTH
+              ) -> NDArray[np.uint8]:
     """The label of every cell at the instant t (s): ``(2r+1, 2r+1, K)`` uint8, FREE, ATTACK,
     DEFENCE, HIT or BLOCK on feasible cells and OUTSIDE (255) elsewhere.
 
-    Each piece of the limb is inflated by its cell tolerance (no time inflation: one instant).
+    Each piece of the limb is inflated by its cell tolerance (no time inflation: one instant);
+    ``refine_depth`` levels of subdivision decide the attacks and defences (:func:`refine`).
     """
     _check_lattice(scenario, lattice)
     if not math.isfinite(t):
         raise ValueError(f"t: {t} is not a finite time")
     geo = cell_geometry(lattice)
     sc = pack_scenes([scene_relative_to_shoulder(scenario, float(t), parry_time)])
-    lab = _kernels.label_grid(geo.corners, geo.axes, geo.aabb, geo.tip_y, sc.blade, sc.n_blade,
-                              sc.body, sc.has_body, sc.obs_kind, sc.obs)
+
+    def run(g: CellGeometry, lo: NDArray[np.int64], hi: NDArray[np.int64]
+            ) -> NDArray[np.uint8]:
+        return _kernels.label_span(g.corners, g.axes, g.aabb, g.tip_y, sc.blade, sc.n_blade,
+                                   sc.body, sc.has_body, sc.obs_kind, sc.obs, lo, hi)
+
+    n = len(geo.cells)
+    lab = refine(run(geo, np.zeros(n, np.int64), np.ones(n, np.int64)), geo, lattice.limb, run,
+                 refine_depth)
     out = np.full(lattice.size, OUTSIDE, dtype=np.uint8)
     out[geo.cells] = lab[:, 0]
     return out.reshape(lattice.shape)
@@ -405,7 +523,7 @@ def labels_at(scenario: Scenario, lattice: Lattice, t: float,
 
 def occupancy(scenario: Scenario, lattice: Lattice, *, parry_time: Parries = None,
               t_from: float = 0.0, horizon: float | None = None,
-              dt: float | None = None) -> Occupancy:
+              dt: float | None = None, refine_depth: int = REFINE_DEPTH) -> Occupancy:
     """The occupancy of every cell from ``t_from`` to ``horizon`` (s) as closed intervals.
 
     Args:
@@ -416,6 +534,8 @@ def occupancy(scenario: Scenario, lattice: Lattice, *, parry_time: Parries = Non
         horizon: last time, s; the scenario's ``horizon_s`` by default.
         dt: the time step, s; by default the one of :func:`time_step` (no tunnelling). A
             larger step is refused.
+        refine_depth: levels of subdivision of the boxes whose attack or defence the hull
+            cannot decide (:func:`refine`; 0: the hull alone).
 
     Returns:
         :class:`brain.lattice.Occupancy` (the time convention is in the module's docstring);
@@ -431,18 +551,25 @@ def occupancy(scenario: Scenario, lattice: Lattice, *, parry_time: Parries = Non
     extra = object_speed(scenario, t_from, end, parry_time) * half
     geo = cell_geometry(lattice)
     sc = pack_scenes(window_scenes(scenario, times, half, parry_time, t_from, end))
-    hull, aabb = geo.grown(extra)
-    if _body_jumps(scenario, t_from, end, parry_time):
-        labels = _kernels.label_grid(hull, geo.axes, aabb, geo.tip_y, sc.blade, sc.n_blade,
-                                     sc.body, sc.has_body, sc.obs_kind, sc.obs)
-    else:
+    jumps = _body_jumps(scenario, t_from, end, parry_time)
+    v_blade, v_body = object_speeds(scenario, t_from, end, parry_time)
+
+    def run(g: CellGeometry, lo: NDArray[np.int64], hi: NDArray[np.int64]
+            ) -> NDArray[np.uint8]:
+        hull, aabb = g.grown(extra)
+        if jumps:
+            return _kernels.label_span(hull, g.axes, aabb, g.tip_y, sc.blade, sc.n_blade,
+                                       sc.body, sc.has_body, sc.obs_kind, sc.obs, lo, hi)
         # time coherence: an object far from a cell is not tested again until it can have
         # come near (same labels, fewer tests)
-        v_blade, v_body = object_speeds(scenario, t_from, end, parry_time)
-        labels = _kernels.label_grid_coherent(hull, geo.axes, aabb, sc.blade, sc.n_blade,
-                                              sc.body, sc.has_body, sc.obs_kind, sc.obs,
-                                              v_blade * step, v_body * step,
-                                              obstacle_speed(scenario) * step)
+        return _kernels.label_span_coherent(hull, g.axes, aabb, sc.blade, sc.n_blade,
+                                            sc.body, sc.has_body, sc.obs_kind, sc.obs,
+                                            v_blade * step, v_body * step,
+                                            obstacle_speed(scenario) * step, lo, hi)
+
+    n = len(geo.cells)
+    labels = refine(run(geo, np.zeros(n, np.int64), np.full(n, len(times), np.int64)), geo,
+                    lattice.limb, run, refine_depth)
     counts = _kernels.count_runs(labels)
     offsets = np.zeros(lattice.size + 1, dtype=np.int64)
     per_cell = np.zeros(lattice.size, dtype=np.int64)
@@ -451,9 +578,8 @@ def occupancy(scenario: Scenario, lattice: Lattice, *, parry_time: Parries = Non
     m = int(offsets[-1])
     t_start, t_end = np.empty(m), np.empty(m)
     label, height = np.empty(m, dtype=np.uint8), np.empty(m)
-    _kernels.fill_runs(labels, offsets[geo.cells], times, half, t_from, end, hull, geo.axes, aabb,
-                       geo.tip_y, sc.blade, sc.n_blade, sc.body, sc.has_body, sc.obs_kind, sc.obs,
-                       t_start, t_end, label, height)
+    _kernels.fill_runs(labels, offsets[geo.cells], times, half, t_from, end, geo.tip_y,
+                       sc.body, t_start, t_end, label, height)
     body = scenario.objects.body
     leth = np.full(m, np.nan)
     if body is not None:

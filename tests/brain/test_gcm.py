@@ -12,7 +12,7 @@ from brain import gcm
 from brain.contact import classify, segment_distance
 from brain.gcm import fast, wave
 from brain.handspace import occupancy as rasterised
-from brain.lattice import ATTACK, BLOCK, DEFENCE, FREE, OUTSIDE, Lattice
+from brain.lattice import ATTACK, BLOCK, DEFENCE, FREE, LABEL_PRIORITY, OUTSIDE, Lattice
 from protocol.kinematics import Limb, forward
 from protocol.scenario import Speeds, parse_scenario, scene_at
 from tests.brain import naive_gcm as naive
@@ -146,8 +146,17 @@ def test_fast_solver_matches_a_naive_fast_marching_on_random_media(seed: int) ->
     busy = rng.random(medium.shape) > 0.85
     occ = naive.occupancy_from_masks(medium.shape, [(busy, 0.02, 0.05, BLOCK)], 1.0)
 
+    # the swept test: a cell is tested over the front's crossing of it, [t − w, t + w]
+    w = fast.crossing_half_time(0.01, 0.016)
+
     def labels_at(cell: tuple[int, int, int], t: float) -> int:
-        return occ.label_at(int(np.ravel_multi_index(cell, medium.shape)), t)
+        flat = int(np.ravel_multi_index(cell, medium.shape))
+        labs = [int(lab) for lo, hi, lab in zip(
+            occ.t_start[occ.offsets[flat]:occ.offsets[flat + 1]],
+            occ.t_end[occ.offsets[flat]:occ.offsets[flat + 1]],
+            occ.label[occ.offsets[flat]:occ.offsets[flat + 1]], strict=True)
+            if lo <= t + w and hi >= t - w]
+        return min(labs, key=LABEL_PRIORITY.index) if labs else 0
 
     ref = naive.fmm(medium, 0.01, 0.016, start, labels_at)
     g, label, _ = fast.march(medium, 0.01, 0.016, start, ball=1e-12,
@@ -219,17 +228,19 @@ def test_a_moving_slab_freezes_cells_exactly_when_it_is_there(solver: str) -> No
         g, label, _ = fast.march(medium, H_HAND, H_HAND, start, occupancy=o)
     else:
         g, label, _, _ = wave.network(medium, H_HAND, H_HAND, start, occupancy=o)
+    # the swept test: a cell is tested over the front's crossing of it, [G − w, G + w]
+    w = fast.crossing_half_time(H_HAND, H_HAND)
     frozen = np.argwhere(label == DEFENCE)
     assert len(frozen) > 20
     for c in frozen:
         flat = int(np.ravel_multi_index(tuple(c), shape))
         t_slab = (30 - c[1]) * 0.01
-        assert occ.label_at(flat, g[tuple(c)]) == DEFENCE
-        assert t_slab <= g[tuple(c)] <= t_slab + 0.01
-    # and nowhere else: every other reached cell was free when the wave got there
+        assert fast.occupied_during(*o, flat, g[tuple(c)] - w, g[tuple(c)] + w) == DEFENCE
+        assert t_slab - w <= g[tuple(c)] <= t_slab + 0.01 + w
+    # and nowhere else: every other reached cell was free while the wave crossed it
     for c in np.argwhere(np.isfinite(g) & (label == FREE)):
         flat = int(np.ravel_multi_index(tuple(c), shape))
-        assert occ.label_at(flat, g[tuple(c)]) == FREE
+        assert fast.occupied_during(*o, flat, g[tuple(c)] - w, g[tuple(c)] + w) == FREE
 
 
 def test_a_moving_blade_makes_a_defence_set_where_and_when_it_crosses_the_reach(
