@@ -252,16 +252,21 @@ def test_a_moving_blade_makes_a_defence_set_where_and_when_it_crosses_the_reach(
     q = w.lattice.joints
     pts = forward(w.limb, q[m.defence]).points()
     times = m.arrival[m.defence]
-    assert times.min() >= lo - 0.01 and times.max() <= hi + 0.01
+    # the swept test: a cell is tested over [G − w, G + w] (the front's crossing of it)
+    sw = fast.crossing_half_time(*gcm.spacing(w.lattice, w.scenario.speeds))
+    assert times.min() >= lo - sw - 0.01 and times.max() <= hi + sw + 0.01
     # the occupancy inflates objects by up to half a cell's sweep of the limb and samples time
     # in steps (an interval holds half a step either side): the foil of a D cell is within
     # that sweep of the blade, at its arrival clipped to the blade's window
     bound = naive.inflation(w.lattice, w.scenario.max_object_speed(), 0.01)
     dist = []
     for p, t in zip(pts, times, strict=True):
-        blade = scene_at(w.scenario, float(np.clip(t, lo, hi))).blade
-        assert blade is not None
-        dist.append(float(segment_distance(p[2], p[3], blade[0], blade[1])))
+        near = []
+        for tt in np.clip(np.linspace(t - sw, t + sw, 9), lo, hi):
+            blade = scene_at(w.scenario, float(tt)).blade
+            assert blade is not None
+            near.append(float(segment_distance(p[2], p[3], blade[0], blade[1])))
+        dist.append(min(near))
     assert max(dist) <= bound and np.median(dist) < 0.05
     # and nowhere else: no free reached cell is in contact with the blade at its arrival
     free = np.argwhere(m.reached & (m.label == FREE))[::5]

@@ -1,0 +1,160 @@
+"""Issue 14 A and B: no tunnelling of objects faster than the wave (the swept test in both
+solvers) and attack/defence boxes that really touch (subdivision), against the brute-force
+reference of tests/brain/brute_force.py."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from brain import gcm
+from brain.gcm import fast, wave
+from brain.handspace import labels_at, occupancy
+from brain.lattice import ATTACK, BLOCK, DEFENCE, FREE, HIT, Lattice
+from protocol.scenario import load_scenario, scene_relative_to_shoulder
+from tests.brain import naive_gcm as naive
+from tests.brain.brute_force import box_flags, dilate, reference_map
+from tests.conftest import CONFIG
+
+SCENES = Path(__file__).resolve().parent / "scenes"
+_RANK = np.array([0, 2, 3, 4, 1])
+
+
+# ------------------------------------------------------------- A: a wall jumped per step
+
+
+@pytest.mark.parametrize("solver", ["fast", "wave"])
+def test_a_wall_jumping_three_cells_per_wave_step_stays_closed(solver: str) -> None:
+    """A slab of defence cells sweeping along b towards λ0 at three cells per wave step, each
+    cell occupied for a tenth of a step: tested at the instant of arrival the front slips
+    through it (window 0, the defect); tested over its crossing of each cell the front meets
+    the slab head-on (near b = 15 at 0.13 s) and freezes there: nothing beyond is reached."""
+    h = 0.01
+    shape = (9, 40, 5)
+    medium = np.ones(shape, bool)
+    pieces = []
+    for b in range(4, 40):
+        mask = np.zeros(shape, bool)
+        mask[:, b] = True
+        t = 0.05 + (39 - b) * h / 3  # at b = 39 at 0.05 s, then 3 cells per h towards λ0
+        pieces.append((mask, t, t + h / 10, DEFENCE))
+    occ = naive.occupancy_from_masks(shape, pieces, 1.0)
+    o = (occ.offsets, occ.t_start, occ.t_end, occ.label)
+    start = (4, 2, 2)
+
+    def run(window: float | None) -> tuple[np.ndarray, np.ndarray]:
+        if solver == "fast":
+            g, lab, _ = fast.march(medium, h, h, start, occupancy=o, window=window)
+        else:
+            g, lab, _, _ = wave.network(medium, h, h, start, occupancy=o, window=window)
+        return g, lab
+
+    if solver == "fast":
+        # (the network's front tests a cell over the steps its u spends in [0.4, 0.7], which
+        # already spans this slab's passage; the scene test below shows its tunnelling)
+        g0, _ = run(0.0)
+        assert np.isfinite(g0[:, 25:]).any(), "the instant test should let the front through"
+    g, lab = run(None)
+    assert not np.isfinite(g[:, 25:]).any()
+    assert (lab[np.isfinite(g)] == DEFENCE).any()
+
+
+def test_line_of_sight_is_tested_over_each_cells_span() -> None:
+    """The source ball's straight moves: a cell occupied only between the instants at which
+    the segment enters it and reaches its centre blocks the move."""
+    shape = (12, 3, 3)
+    medium = np.ones(shape, bool)
+    mask = np.zeros(shape, bool)
+    mask[5, 1, 1] = True
+    # the move from a = 0 to 10 lasts 0.1 s: it is in a = 5 during [0.045, 0.055] s
+    occ = naive.occupancy_from_masks(shape, [(mask, 0.051, 0.052, BLOCK)], 1.0)
+    args = (occ.offsets, occ.t_start, occ.t_end, occ.label)
+    assert not fast.line_of_sight(medium, 0, 1, 1, 10, 1, 1, 0.0, 0.1, *args)
+    later = naive.occupancy_from_masks(shape, [(mask, 0.06, 0.07, BLOCK)], 1.0)
+    assert fast.line_of_sight(medium, 0, 1, 1, 10, 1, 1, 0.0, 0.1, later.offsets,
+                              later.t_start, later.t_end, later.label)
+
+
+def _rel(a: np.ndarray, b: np.ndarray) -> float:
+    """The share of ``a``'s cells more than one cell (Chebyshev) from every cell of ``b``."""
+    return float((a & ~dilate(b)).sum() / max(1, a.sum()))
+
+
+@pytest.mark.slow
+def test_a_fast_blade_does_not_tunnel_in_either_solver_against_the_reference() -> None:
+    """tests/brain/scenes/fast-sweep.yaml (a blade at 12 rad/s, ~45 cm per wave step at
+    r = K = 12): both solvers' reached sets and the fast solver's effective objects agree
+    with the brute-force reference within one cell both ways (2 % of the cells at most);
+    with the instant test (window 0) the fast solver reaches ~24 % of its cells beyond the
+    reference's (measured 185 of 763) and the network ~14 %."""
+    s = load_scenario(SCENES / "fast-sweep.yaml")
+    lat = Lattice(s.limb_model(), 12, 12)
+    hand, alpha = gcm.scenario_start(s, lat.limb)
+    start = gcm.start_cell_of(lat, hand, alpha)
+    occ = occupancy(s, lat)
+    o = (occ.offsets, occ.t_start, occ.t_end, occ.label)
+    hh, ha = gcm.spacing(lat, s.speeds)
+    ref = reference_map(s, lat, start)
+    ref_omega = ref.reached & (ref.label != FREE)
+    ref_blade = ref.reached & np.isin(ref.label, [DEFENCE, HIT])
+    for solver in ("fast", "wave"):
+        for window in (0.0, None):
+            if solver == "fast":
+                g, lab, _ = fast.march(lat.feasible, hh, ha, start, t_max=s.horizon_s,
+                                       occupancy=o, window=window)
+            else:
+                g, lab, _, _ = wave.network(lat.feasible, hh, ha, start, t_max=s.horizon_s,
+                                            occupancy=o, window=window)
+            reached = np.isfinite(g)
+            if window == 0.0:
+                assert _rel(reached, ref.reached) > 0.1, f"{solver}: no tunnelling to show"
+                continue
+            assert _rel(reached, ref.reached) <= 0.02, solver
+            if solver == "fast":
+                omega = reached & (lab != FREE) & (lab != 255)
+                blade = reached & np.isin(lab, [DEFENCE, HIT])
+                assert _rel(ref.reached, reached) <= 0.02
+                assert _rel(omega, ref_omega) <= 0.05 and _rel(ref_omega, omega) <= 0.05
+                assert _rel(blade, ref_blade) <= 0.05 and _rel(ref_blade, blade) <= 0.05
+
+
+# --------------------------------------------------------- B: boxes that really touch
+
+
+def _box_check(scenario_path: Path, t: float, depth: int) -> tuple[float, int]:
+    """``(share of attack/defence cells with a sampled configuration touching within 5 mm,
+    cells where some sampled configuration's contact outranks the label)``."""
+    s = load_scenario(scenario_path)
+    lat = Lattice(s.limb_model(), 12, 12)
+    lab = labels_at(s, lat, t, refine_depth=depth)
+    sc = scene_relative_to_shoulder(s, t)
+    blade = None if sc.blade is None else np.asarray(sc.blade)
+    body = None if sc.body is None else np.asarray(sc.body)
+    cells = [tuple(int(v) for v in c) for c in np.argwhere(np.isin(lab, [ATTACK, DEFENCE]))]
+    assert len(cells) > 20
+    flags = box_flags(lat, cells, blade, body, 0.005)
+    labs = lab[tuple(np.array(cells).T)]
+    confirmed = float(flags[np.arange(len(cells)), labs].mean())
+    # the other way: a sample of every feasible cell, exact contact (tol 0)
+    every = np.argwhere(lat.feasible)
+    pick = every[np.random.default_rng(0).choice(len(every), 600, replace=False)]
+    f0 = box_flags(lat, [tuple(int(v) for v in c) for c in pick], blade, body, 0.0, 7, 7)
+    top = np.array([max([_RANK[k] for k in (1, 2, 3, 4) if row[k]], default=0) for row in f0])
+    missed = int((top > _RANK[lab[tuple(pick.T)]]).sum())
+    return confirmed, missed
+
+
+@pytest.mark.slow
+def test_subdivision_confirms_the_attack_cells_of_the_static_target() -> None:
+    """static-target at r = K = 12: with the hull alone 82 % of the attack cells have a
+    sampled configuration within 5 mm of the body (measured; 75 % at exact contact), with two
+    levels of subdivision ≥ 99 %; and no cell misses a contact some configuration of its box
+    makes, either way."""
+    path = CONFIG / "scenarios" / "static-target.yaml"
+    plain, missed0 = _box_check(path, 0.0, 0)
+    refined, missed2 = _box_check(path, 0.0, 2)
+    assert plain < 0.9
+    assert refined >= 0.99
+    assert missed0 == 0 and missed2 == 0
