@@ -33,6 +33,7 @@ nav:
       - Compose: compose.md
   - The brain:
       - Hand-space: handspace.md
+      - Occupancy: occupancy.md
       - Generalized cognitive maps: gcm.md
       - The two solvers: solvers.md
       - The paper's figures: figures.md

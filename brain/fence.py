@@ -261,7 +261,7 @@ class Bout:
             if clock is not None and last is not None and clock > last:
                 return f
             last = clock
-        raise AvatarError(f"the scene clock did not start within {self.timeout_s:g} s "
+        raise AvatarError(None, f"the scene clock did not start within {self.timeout_s:g} s "
                           "(--wait)")
 
     @staticmethod

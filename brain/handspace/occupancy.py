@@ -488,7 +488,7 @@ def sample_times(scenario: Scenario, lattice: Lattice, t_from: float, horizon: f
                              "that keeps objects from tunnelling between samples")
         n = max(1, math.ceil((horizon - t_from) / dt - 1e-9))
         step = (horizon - t_from) / n
-    times = t_from + step * np.arange(n + 1)
+    times = np.asarray(t_from + step * np.arange(n + 1), dtype=np.float64)
     times[-1] = horizon
     return times, step
 

@@ -135,3 +135,14 @@ def test_a_scene_left_frozen_at_its_horizon_is_not_a_start(avatar: Avatar) -> No
         assert c.get("/scene").json()["t_s"] == pytest.approx(0.2)
     rep, _ = bout_against(avatar, budget_s=1.5, planner=Still())
     assert rep.detected and rep.streamed, rep
+
+
+@pytest.mark.parametrize("r", ["0", "500"])
+def test_a_bad_lattice_is_refused_before_anything_moves(
+        r: str, capsys: pytest.CaptureFixture[str]) -> None:
+    """The lattice is checked before the brain connects (the arm would take guard first)."""
+    from brain.cli import main
+
+    assert main(["fence", "--avatar", "http://127.0.0.1:9", "--r", r]) == 2
+    err = capsys.readouterr().err
+    assert "r" in err and "Traceback" not in err and "127.0.0.1:9" not in err
