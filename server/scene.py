@@ -41,7 +41,7 @@ from protocol.bodies import BLADE_RADIUS_M, OBSTACLE_RADIUS_M
 from protocol.kinematics import Limb
 from protocol.messages import ContactEvent, ContactKind, OpponentObservation, SceneStatus
 from protocol.scenario import Scenario, SceneState, scene_at
-from server.errors import Conflict, FieldError
+from server.control.errors import ObservationOutOfOrder, SceneIsTheOpponent
 
 # The camera looks at the plane P from the side (−y), centred ahead of the shoulder.
 CAMERA_DISTANCE_M = 2.2
@@ -427,17 +427,14 @@ class OpponentFeed:
         """Hold a tracker's observation; ``(accepted, t_s)``.
 
         Raises:
-            Conflict: a simulated scene is loaded (it is the opponent then).
-            FieldError: ``t_s`` does not increase.
+            SceneIsTheOpponent: a simulated scene is loaded (it is the opponent then).
+            ObservationOutOfOrder: ``t_s`` does not increase.
         """
         if scene is not None and scene.loaded():
-            raise Conflict("scene", "a simulated scene is loaded and plays the opponent: "
-                             "DELETE /v1/scene before posting tracked poses")
+            raise SceneIsTheOpponent()
         with self.lock:
             if self.latest is not None and not obs.t_s > self.latest.t_s:
-                raise FieldError("t_s", f"{obs.t_s} s must be later than the previous "
-                                 f"observation's {self.latest.t_s} s (DELETE /v1/opponent "
-                                 "starts a new bout)")
+                raise ObservationOutOfOrder(obs.t_s, self.latest.t_s)
             self.latest = obs.model_copy(update={"source": "tracker"})
             self.accepted += 1
             return self.accepted, obs.t_s

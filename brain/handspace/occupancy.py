@@ -47,7 +47,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from brain.contact import N_PIECES, piece_ends
-from brain.handspace import _kernels
+import brain.handspace._kernels as _kernels
 from brain.lattice import ATTACK, BLOCK, DEFENCE, FREE, HIT, OUTSIDE, Lattice, Occupancy
 from protocol.kinematics import Limb, forward, inverse
 from protocol.scenario import (

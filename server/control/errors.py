@@ -80,6 +80,21 @@ class SceneInUse(ControlError):
         super().__init__("scene", f"trajectory {traj_id} runs on the scene's clock")
 
 
+class SceneIsTheOpponent(ControlError):
+    """A tracker's pose while a simulated scene plays the opponent."""
+
+    def __init__(self) -> None:
+        super().__init__("scene", "a simulated scene is loaded and plays the opponent")
+
+
+class ObservationOutOfOrder(ControlError):
+    """A tracker's pose no later than the one before."""
+
+    def __init__(self, t_s: float, previous_s: float) -> None:
+        super().__init__("t_s", f"{t_s} s must be later than the previous observation's "
+                         f"{previous_s} s")
+
+
 class NoBase(ControlError):
     def __init__(self) -> None:
         super().__init__("base", "these settings have no wheeled base")
