@@ -46,8 +46,8 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
-from brain.contact import N_PIECES, piece_ends
 import brain.handspace._kernels as _kernels
+from brain.contact import N_PIECES, piece_ends
 from brain.lattice import ATTACK, BLOCK, DEFENCE, FREE, HIT, OUTSIDE, Lattice, Occupancy
 from protocol.kinematics import Limb, forward, inverse
 from protocol.scenario import (
