@@ -282,6 +282,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--token", help="bearer token, when the Avatar asks for one")
     p.add_argument("--wait", type=float, default=30.0, help="seconds to wait for the Avatar")
     p.add_argument("--out", help="write the figures, the GIF and outcome.json here")
+    p.add_argument("--camera", action="store_true", help="grab the Avatar's camera "
+                   "(/v1/render.png) at the planned parry and hit and write run-camera.png "
+                   "beside the planned poses (needs --out; virtual mode only)")
     p.add_argument("--json", action="store_true", help="print the strategy and the outcome "
                    "as JSON")
     _add_strategy_options(p)

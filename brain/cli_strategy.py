@@ -81,6 +81,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     from brain.run import check_footwork, check_limb, execute
     from protocol.scenario import load_scenario
 
+    if args.camera and not args.out:
+        raise ValueError("--camera: the run's figure needs --out DIR to be written to")
     scenario = load_scenario(args.scenario)
     text: list[str] | None = [] if args.json else None
     say: Any = print if text is None else text.append
@@ -100,12 +102,26 @@ def cmd_run(args: argparse.Namespace) -> int:
                 print(report.dumps({"strategy": summary, "outcome": None}))
             print("outcome: nothing to execute", file=sys.stderr)
             return 1
-        outcome = execute(client, scenario, plan.trajectory)
+        camera = None
+        if args.camera:
+            from brain.camera import CameraGrabber
+
+            camera = CameraGrabber(client, _camera_moments(plan.trajectory))
+        outcome = execute(client, scenario, plan.trajectory, camera=camera)
     for line in outcome.lines():
         say(line)
     result: dict[str, Any] = {"strategy": summary, "outcome": outcome.as_dict()}
+    camera_failed = False
+    if camera is not None:
+        camera_failed = camera.error is not None or len(camera.frames) < len(camera.moments)
+        result["camera"] = {"error": camera.error, "frames": len(camera.frames)}
+        if camera_failed:
+            say(f"camera     failed: {camera.error or 'the stream ended before every frame'}")
     if args.out:
         files = report.write_files(plan, args.out)
+        if camera is not None and camera.frames:
+            files += [str(f) for f in _camera_files(camera, scenario, plan.trajectory,
+                                                    Path(args.out))]
         (Path(args.out) / "outcome.json").write_text(report.dumps(result))
         files.append(str(Path(args.out) / "outcome.json"))
         result["files"] = files
@@ -113,7 +129,30 @@ def cmd_run(args: argparse.Namespace) -> int:
             say(f"wrote      {f}")
     if args.json:
         print(report.dumps(result))
-    return 0 if outcome.ok else 1
+    return 0 if outcome.ok and not camera_failed else 1
+
+
+def _camera_moments(trajectory: Any) -> list[tuple[str, float]]:
+    """The planned instants the camera is grabbed at: each parry, and the hit (scene s)."""
+    parries = list(trajectory.parry_times_s)
+    names = ["parry"] if len(parries) == 1 else [f"parry{i + 1}" for i in range(len(parries))]
+    return [*zip(names, map(float, parries), strict=True), ("hit", float(trajectory.hit_time_s))]
+
+
+def _camera_files(camera: Any, scenario: Any, trajectory: Any, out: Any) -> list[Any]:
+    """``run-camera.png`` and its sidecar: the Avatar's frames beside the planned poses."""
+    import numpy as np
+
+    from brain.camera import camera_figure
+    from protocol.scenario import scene_at
+
+    times = [f.planned_t_s for f, _ in camera.frames]
+    parries = tuple(trajectory.parry_times_s)
+    joints = np.array([[np.interp(t, trajectory.t_s, trajectory.joints_rad[:, j])
+                        for j in range(3)] for t in times])
+    return camera_figure(camera.frames, [scene_at(scenario, t, parries) for t in times],
+                         joints, scenario.limb_model(), out,
+                         title=f"{scenario.name}: the Avatar's camera (top), the plan (bottom)")
 
 
 def cmd_memory(args: argparse.Namespace) -> int:

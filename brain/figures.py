@@ -7,8 +7,10 @@
 * Figure 5 (semantics of parry-riposte): A M1 with D1 and A1 and the chosen parry's M2, C the
   fitness features over D1, D the semantic map (attributes I, L, V). Default scenario
   ``dangerous-ripostes`` (parries whose ripostes differ in lethality and versatility).
-* Figure 6A (the chosen chain in the virtual environment): the chain of Figure 5 at the
-  moments of the parry and of the hit, and its animation (GIF).
+* Figure 6A (the chosen chain in the virtual environment): the chain chosen through the
+  semantic map (``--require``, default IL: the paper's "more aggressive" riposte) at the
+  moments of the parry and of the hit, and its animation (GIF). The run's figure from the
+  Avatar's own camera is ``brain run --camera`` (:mod:`brain.camera`).
 
 Every map is made by the network of eq 15 (``solver="wave"``) unless ``--solver fast``; docs
 page ``docs/figures.md`` puts each figure beside the paper's caption.
@@ -18,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +28,8 @@ import numpy as np
 
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "scenarios"
 FIGURES = ("3", "5", "6a")
+DEFAULT_REQUIRE = "IL"
+"""Figure 6A's attribute query: the paper's "more aggressive" riposte, imminent and lethal."""
 
 
 def _scenario_path(name: str) -> Path:
@@ -99,14 +104,24 @@ def figure3(scenario_name: str, out: Path, *, solver: str = "wave", r: int | Non
 
 def figure5_6a(scenario_name: str, out: Path, *, solver: str = "wave", r: int | None = None,
                k: int | None = None, which: tuple[str, ...] = ("5", "6a"),
-               motivation: str = "opening") -> list[dict[str, Any]]:
-    """Figures 5A/5C/5D and 6A from one parry-riposte strategy over D1."""
+               motivation: str = "opening", require: str = DEFAULT_REQUIRE,
+               fig6_motivation: str = "closing") -> list[dict[str, Any]]:
+    """Figures 5A/5C/5D and 6A from one parry-riposte strategy over D1.
+
+    Figure 5 shows the chain chosen for ``motivation``; Figure 6A the chain chosen, from the
+    same evaluation of D1, for ``fig6_motivation`` among the parries whose semantic
+    attributes include every letter of ``require`` (the paper's "more aggressive" riposte is
+    chosen through the semantic map: I and L, "closing", by default; "" for any)."""
     from brain import plots
     from brain.fitness import parse_motivation
     from brain.lattice import Lattice
+    from brain.memory import canonical_attributes
     from brain.strategy import parry_riposte
-    from protocol.scenario import load_scenario, scene_at
+    from protocol.scenario import load_scenario
 
+    # a bad letter or weight fails before the maps are made
+    require = canonical_attributes(require)
+    parse_motivation(fig6_motivation)
     sc = load_scenario(_scenario_path(scenario_name))
     lat = Lattice(sc.limb_model(), r=r or sc.lattice.r, k=k or sc.lattice.k)
     res = parry_riposte(sc, lattice=lat, solver=solver, motivation=parse_motivation(motivation))
@@ -127,23 +142,54 @@ def figure5_6a(scenario_name: str, out: Path, *, solver: str = "wave", r: int | 
                         "versatility_range": [float(np.min(feats.versatility)),
                                               float(np.max(feats.versatility))]})
     if "6a" in which:
-        files = []
-        if res.trajectory is not None:
-            tr = res.trajectory
-            parry = tr.parry_times_s
-            tp = float(parry[0]) if np.ndim(parry) else float(parry)
-            moments = [0.0, tp, float(tr.t_s[-1])]
-            joints = np.array([[np.interp(t, tr.t_s, tr.joints_rad[:, j]) for j in range(3)]
-                               for t in moments])
-            files.append(plots.workspace_figure(
-                lat.limb, [scene_at(sc, t, parry) for t in moments], joints,
-                out / "fig6a-chain.png", title=f"Fig 6A: {sc.name}, start / parry / hit"))
-            files.append(plots.chain_animation(sc, lat.limb, tr, parry, out / "fig6a-chain.gif"))
-        reports.append({"figure": "6a", "scenario": sc.name, "files": [str(f) for f in files],
-                        "chain": None if res.best < 0 else {
-                            "parry_attributes": res.attributes[res.best],
-                            "parry_cell": [int(v) for v in res.d1[res.best]]}})
+        reports.append(_figure6a(sc, lat, res, out, fig6_motivation, require))
     return reports
+
+
+def _figure6a(sc: Any, lat: Any, res: Any, out: Path, motivation: str, require: str
+              ) -> dict[str, Any]:
+    """Figure 6A: the chain of ``res``'s evaluation chosen with the attributes ``require``,
+    at its start, at the parry and at the hit, and animated. The report's ``error`` says why
+    there is no chain (no motif with the attributes, or none of them executes)."""
+    from brain import plots
+    from brain.fitness import parse_motivation
+    from brain.strategy import rechoose
+    from protocol.scenario import scene_at
+
+    rep: dict[str, Any] = {"figure": "6a", "scenario": sc.name, "files": [],
+                           "require": require, "motivation": motivation, "chain": None}
+    ev = res.evaluation
+    with_attrs = int((ev.allowed(require) & (ev.features.n_attacks > 0)).sum()) if require \
+        else int((ev.features.n_attacks > 0).sum())
+    rep["candidates"] = with_attrs
+    if with_attrs == 0:
+        rep["error"] = (f"no motif of D1 ({len(res.d1)} motifs) with a riposte has the "
+                        f"attributes {require}")
+        return rep
+    plan = rechoose(res, parse_motivation(motivation), require)
+    if plan.trajectory is None or plan.best < 0:
+        tried = min(with_attrs, plan.max_tries)
+        rep["error"] = (f"none of the {tried} best by eq 25 ({rep['motivation']}) of the "
+                        f"{with_attrs} motifs with the attributes {require or '(any)'} and a "
+                        "riposte executes")
+        return rep
+    tr = plan.trajectory
+    parry = tr.parry_times_s
+    tp = float(parry[0]) if np.ndim(parry) else float(parry)
+    moments = [0.0, tp, float(tr.t_s[-1])]
+    joints = np.array([[np.interp(t, tr.t_s, tr.joints_rad[:, j]) for j in range(3)]
+                       for t in moments])
+    attrs = plan.attributes[plan.best]
+    files = [plots.workspace_figure(
+        lat.limb, [scene_at(sc, t, parry) for t in moments], joints, out / "fig6a-chain.png",
+        title=f"Fig 6A: {sc.name}, a parry with attributes {attrs or '-'}: start / parry / "
+        "hit"),
+        plots.chain_animation(sc, lat.limb, tr, parry, out / "fig6a-chain.gif")]
+    rep["files"] = [str(f) for f in files]
+    rep["chain"] = {"parry_attributes": attrs,
+                    "parry_cell": [int(v) for v in plan.d1[plan.best]],
+                    "parry_s": tp, "hit_s": float(tr.hit_time_s)}
+    return rep
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -161,7 +207,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fig3-scenario", default="around-the-blade")
     p.add_argument("--fig5-scenario", default="dangerous-ripostes")
     p.add_argument("--motivation", default="opening", help="eq 25's weights for the chain of "
-                   "Figures 5 and 6A: a preset or imm=W,let=W,ver=W")
+                   "Figure 5: a preset or imm=W,let=W,ver=W")
+    p.add_argument("--fig6-motivation", default="closing", help="eq 25's weights for "
+                   "Figure 6A's chain (default closing: act fast and hurt)")
+    p.add_argument("--require", default=DEFAULT_REQUIRE, metavar="ATTRS",
+                   help="Figure 6A's chain is chosen among the parries whose attributes "
+                   f"include these letters of I, L, V (default {DEFAULT_REQUIRE}, the paper's "
+                   "more aggressive riposte; '' for any)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=run)
 
@@ -181,7 +233,8 @@ def run(args: argparse.Namespace) -> int:
     later = tuple(w for w in which if w in ("5", "6a"))
     if later:
         reports += figure5_6a(args.fig5_scenario, out, solver=args.solver, r=args.r, k=args.k,
-                              which=later, motivation=args.motivation)
+                              which=later, motivation=args.motivation,
+                              require=args.require, fig6_motivation=args.fig6_motivation)
     if args.json:
         print(json.dumps(reports, indent=2, default=float))
     else:
@@ -191,4 +244,13 @@ def run(args: argparse.Namespace) -> int:
                 print(f"  {f}")
             if "attributes" in rep:
                 print(f"  attributes over D1 ({rep['d1']} motifs): {rep['attributes']}")
-    return 0
+            if rep.get("chain"):
+                c = rep["chain"]
+                print(f"  chain chosen for {rep['motivation']} with --require "
+                      f"{rep['require'] or '(any)'}: parry at "
+                      f"cell {c['parry_cell']}, attributes {c['parry_attributes'] or '-'}, "
+                      f"parry {c['parry_s']:.3f} s, hit {c['hit_s']:.3f} s")
+    failed = [rep for rep in reports if rep.get("error")]
+    for rep in failed:
+        print(f"brain: error: Figure {rep['figure']}: {rep['error']}", file=sys.stderr)
+    return 1 if failed else 0

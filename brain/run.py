@@ -32,6 +32,7 @@ import time
 
 import numpy as np
 
+from brain.camera import CameraGrabber
 from brain.client import AvatarClient, AvatarError, TelemetryRecorder
 from brain.footwork import footwork_deviation_bound, footwork_velocities
 from brain.outcome import FootworkReport, Outcome, judge, parries_of
@@ -210,13 +211,16 @@ class _Follower(threading.Thread):
 
 
 def execute(client: AvatarClient, scenario: Scenario, plan: JointTrajectory,
-            settle_s: float = 0.5, footwork_lead_s: float | None = None) -> Outcome:
+            settle_s: float = 0.5, footwork_lead_s: float | None = None,
+            camera: CameraGrabber | None = None) -> Outcome:
     """Run a planned chain on the Avatar and judge it by the events the Avatar reports.
 
     The base (where the Avatar has one) goes to the scenario's start first; a scenario's
     footwork is played on it on the scene clock (see the module's docstring) and reported in
     :attr:`Outcome.footwork`. Each base command is sent ``footwork_lead_s`` early (default:
-    :func:`command_latency`, measured before the run).
+    :func:`command_latency`, measured before the run). A ``camera``
+    (:class:`brain.camera.CameraGrabber`) is started on the same scene clock and joined
+    before the contacts are read; its frames and error stay on it.
 
     Raises:
         ValueError: the scenario's footwork is one the Avatar's base cannot play (naming the
@@ -247,12 +251,19 @@ def execute(client: AvatarClient, scenario: Scenario, plan: JointTrajectory,
     with recorder if recorder is not None else contextlib.nullcontext():
         if follower is not None:
             follower.start()
+        clocks = [c.start_clock for c in (follower, camera) if c is not None]
+        if camera is not None:
+            camera.start()
         acks: list[StreamAck] = []
         try:
             acks = client.stream_trajectory(
                 points, space="joint", start_with_scene=True,
-                on_start=None if follower is None else follower.start_clock)
+                on_start=(lambda t0: [start(t0) for start in clocks]) if clocks else None)
         finally:
+            if camera is not None:
+                if not (acks and acks[-1].type == "done"):
+                    camera.cancel.set()
+                camera.join()
             if follower is not None:
                 # a stream that did not finish (an abort, the stop, an error) ends the
                 # footwork too: the base is stopped

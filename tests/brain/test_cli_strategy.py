@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from brain.cli import main
 from protocol.messages import ChainTrajectoryMsg
 from tests.conftest import CONFIG, REPO
 
@@ -78,3 +79,9 @@ def test_memory_learn_then_recall(tmp_path: Path) -> None:
     assert res.returncode == 0, res.stderr
     res = brain("memory", "recall", "lunge", "--attributes", "I", "--db", db)
     assert res.returncode == 1 and "'lunge' has not been learned" in res.stderr
+
+
+def test_run_camera_needs_an_output_directory(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["run", str(CONFIG / "scenarios" / "parry-riposte.yaml"), "--avatar",
+                 "http://127.0.0.1:9", "--camera"]) == 2
+    assert "--camera: the run's figure needs --out DIR" in capsys.readouterr().err

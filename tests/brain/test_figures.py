@@ -40,3 +40,47 @@ def test_brain_figures_refuses_bad_input(capsys: pytest.CaptureFixture[str]) -> 
     assert "scenario: 'nowhere'" in capsys.readouterr().err
     assert main(["figures", "3", "--r", "1"]) == 2
     assert "--r 1" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_figure_6a_is_chosen_through_its_attributes(tmp_path: object,
+                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    """Issue 14 item 5: Figure 6A's chain is the one the attribute query picks, and says which
+    attributes it has; a query no motif answers is a message, not a figure of another chain.
+    ~10 s on 2 loaded cores."""
+    from pathlib import Path
+
+    from brain.figures import _figure6a
+    from brain.planning import make_lattice, plan_two_step
+
+    out = Path(str(tmp_path))
+    sc = load_scenario(CONFIG / "scenarios" / "parry-riposte.yaml")
+    lat = make_lattice(sc, 16, 16)
+    res = plan_two_step(sc, lattice=lat, sample=12)
+    ev = res.evaluation
+    assert ev is not None
+    rep = _figure6a(sc, lat, res, out, "opening", "IL")
+    chain = rep["chain"]
+    assert chain is not None and {"I", "L"} <= set(chain["parry_attributes"])
+    # the chosen parry is a cell of D1 whose own label has I and L
+    i = [tuple(int(v) for v in c) for c in res.d1].index(tuple(chain["parry_cell"]))
+    assert {"I", "L"} <= set(res.attributes[i])
+    assert rep["candidates"] == sum(1 for a, n in zip(res.attributes, ev.features.n_attacks,
+                                                      strict=True) if "I" in a and "L" in a
+                                    and n > 0)
+    assert (out / "fig6a-chain.png").stat().st_size > 5_000
+    # every motif here has L and V, so no real query is empty: the evaluation's answer to the
+    # query is patched to "none" to check the message and that no other chain is drawn
+    monkeypatch.setattr(type(ev), "allowed", lambda self, q: np.zeros(len(self.d1), bool))
+    (out / "fig6a-chain.png").unlink()
+    none = _figure6a(sc, lat, res, out, "opening", "IL")
+    assert none["chain"] is None and not (out / "fig6a-chain.png").exists()
+    assert none["error"] == "no motif of D1 (12 motifs) with a riposte has the attributes IL"
+
+
+def test_brain_figures_refuses_a_bad_attribute_query(capsys: pytest.CaptureFixture[str]
+                                                      ) -> None:
+    assert main(["figures", "6a", "--require", "IX", "--r", "4", "--k", "4",
+                 "--out", "/nonexistent"]) == 2
+    assert "'X' is not one of I (imminence), L (lethality), V (versatility)" \
+        in capsys.readouterr().err

@@ -68,8 +68,10 @@ def _brain_run(scenario: str, url: str, out: Path, *options: str
 
 @pytest.mark.slow
 def test_brain_plans_and_the_avatar_parries_then_hits(tmp_path: Path) -> None:
+    """The run, with the Avatar's camera grabbed at the planned parry and hit (``--camera``,
+    issue 14 item 5): the figure's frames are the PNGs the Avatar sent."""
     with _avatar_server() as url:
-        brain = _brain_run("parry-riposte.yaml", url, tmp_path)
+        brain = _brain_run("parry-riposte.yaml", url, tmp_path, "--camera")
         assert brain.returncode == 0, brain.stdout + brain.stderr
         assert "parry at t =" in brain.stdout and "hit at height" in brain.stdout
         assert "the planned parry and riposte happened in the simulation" in brain.stdout
@@ -85,8 +87,34 @@ def test_brain_plans_and_the_avatar_parries_then_hits(tmp_path: Path) -> None:
         assert outcome["outcome"]["ok"] is True
         assert outcome["outcome"]["footwork"] is None
         for name in ("strategy-maps.png", "strategy-fitness.png", "strategy-semantics.png",
-                     "chain.gif"):
+                     "chain.gif", "run-camera.png"):
             assert (tmp_path / name).stat().st_size > 5_000, name
+        _check_camera(tmp_path, url, outcome["outcome"])
+
+
+def _check_camera(out: Path, url: str, outcome: dict[str, object]) -> None:
+    """run-camera.json lists the Avatar's frames at the parry and the hit: their source, their
+    scene times (never before the planned instant), and PNGs that are the Avatar's own."""
+    import hashlib
+    import struct
+
+    side = json.loads((out / "run-camera.json").read_text())
+    frames = {f["name"]: f for f in side["frames"]}
+    assert sorted(frames) == ["hit", "parry"]
+    assert frames["parry"]["planned_t_s"] == pytest.approx(outcome["planned_parries_s"][0])
+    assert frames["hit"]["planned_t_s"] == pytest.approx(outcome["planned_hit_s"])
+    digests = set()
+    for f in frames.values():
+        assert f["url"] == f"{url}/v1/render.png?width=640&height=360"
+        assert f["planned_t_s"] - 1e-3 <= f["requested_t_s"] <= f["answered_t_s"]
+        data = (out / f["file"]).read_bytes()
+        assert hashlib.sha256(data).hexdigest() == f["sha256"]
+        # the Avatar's encoder (server/api/scene.py): 8-bit RGB, the size asked for
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR"
+        w, h, depth, colour = struct.unpack(">IIBB", data[16:26])
+        assert (w, h, depth, colour) == (640, 360, 8, 2) == (f["width"], f["height"], 8, 2)
+        digests.add(f["sha256"])
+    assert len(digests) == 2  # the arm moved between the parry and the hit
 
 
 @pytest.mark.slow
