@@ -8,7 +8,8 @@ from a snapshot of its state taken when the request arrives (``server/control/re
 so the frame shows the scene between the request's departure and its answer: both scene
 times are recorded (:class:`CameraFrame`). The Avatar draws one frame at a time, at most one
 every 0.2 s; a 429 is retried after 0.2 s (a parry and a hit closer than that give a later
-second frame, and its recorded times say so).
+second frame, and its recorded times say so). Its first frame starts the renderer (seconds):
+:meth:`CameraGrabber.warm_up` asks for one before the run.
 
 :func:`camera_figure` writes ``run-camera.png``: the Avatar's frames (top) above the planned
 poses at the same instants (bottom, drawn with :mod:`brain.plots`), and ``run-camera.json``
@@ -20,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import struct
 import threading
 import time
 from dataclasses import asdict, dataclass
@@ -30,6 +32,7 @@ import numpy as np
 
 from brain.client import AvatarClient, AvatarError
 
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 RENDER_RETRY_S = 0.2
 """Wait before asking again after a 429, s: the Avatar's minimum interval between frames."""
 RENDER_TRIES = 10
@@ -66,13 +69,20 @@ class CameraFrame:
     sha256: str = ""
 
 
+def png_size(data: bytes) -> tuple[int, int]:
+    """``(width, height)`` px from a PNG's IHDR chunk; ValueError when it is not a PNG."""
+    if not data.startswith(PNG_SIGNATURE) or data[12:16] != b"IHDR":
+        raise ValueError("/render.png: the answer is not a PNG")
+    width, height = struct.unpack(">II", data[16:24])
+    return int(width), int(height)
+
+
 def decode_png(data: bytes) -> np.ndarray:
     """An RGB(A) image array ``(height, width, channels)`` from PNG bytes (matplotlib's
     reader); ValueError when they are not a PNG."""
     import matplotlib.image as mpimg
 
-    if not data.startswith(b"\x89PNG\r\n\x1a\n"):
-        raise ValueError("not a PNG")
+    png_size(data)
     return np.asarray(mpimg.imread(io.BytesIO(data), format="png"))
 
 
@@ -102,6 +112,20 @@ class CameraGrabber(threading.Thread):
         self.t0 = t0
         self.started.set()
 
+    def warm_up(self) -> None:
+        """One small frame before the run, after the scene is uploaded: the Avatar's renderer
+        starts its process and builds the scene on its first frame (seconds), and a frame
+        asked for during the run must come at once. Then the 0.2 s the next frame waits."""
+        for attempt in range(1, RENDER_TRIES + 1):
+            try:
+                self.client._request("GET", "/render.png", params={"width": 64, "height": 36})
+                break
+            except AvatarError as err:
+                if err.status != 429 or attempt == RENDER_TRIES:
+                    raise
+                time.sleep(RENDER_RETRY_S)
+        time.sleep(RENDER_RETRY_S)
+
     def _grab(self, name: str, planned: float) -> tuple[CameraFrame, bytes]:
         assert self.t0 is not None
         w, h = self.size
@@ -118,10 +142,12 @@ class CameraGrabber(threading.Thread):
             answered = time.monotonic() - self.t0
             if not isinstance(data, bytes):
                 raise AvatarError(None, "/render.png: the answer is not an image")
-            img = decode_png(data)
+            # the size from the PNG's header: decoding (matplotlib's import, the first
+            # time) would delay the next frame; camera_figure decodes them
+            width, height = png_size(data)
             url = f"{self.client.base_url}/v1/render.png?width={w}&height={h}"
-            return CameraFrame(name, planned, sent, answered, url, int(img.shape[1]),
-                               int(img.shape[0]), attempt), data
+            return CameraFrame(name, planned, sent, answered, url, width, height,
+                               attempt), data
         raise AssertionError("unreachable")  # the loop returns or raises
 
     def run(self) -> None:
@@ -175,7 +201,11 @@ def camera_figure(grabbed: list[tuple[CameraFrame, bytes]], planned_scenes: list
         frame.sha256 = hashlib.sha256(data).hexdigest()
         paths.append(png)
         top, bottom = axes[0, i], axes[1, i]
-        top.imshow(decode_png(data))
+        image = decode_png(data)
+        if image.shape[:2] != (frame.height, frame.width):
+            raise ValueError(f"{png.name}: decoded {image.shape[1]}×{image.shape[0]}, its header "
+                             f"says {frame.width}×{frame.height}")
+        top.imshow(image)
         top.set_title(f"Avatar camera, {frame.name}: scene t ≈ {frame.requested_t_s:.3f}–"
                       f"{frame.answered_t_s:.3f} s", fontsize=9)
         top.axis("off")

@@ -30,6 +30,10 @@ CONFIG = Path(__file__).resolve().parent.parent / "config" / "scenarios"
 FIGURES = ("3", "5", "6a")
 DEFAULT_REQUIRE = "IL"
 """Figure 6A's attribute query: the paper's "more aggressive" riposte, imminent and lethal."""
+FIG6_MOTIVATION = "imm=1,let=1,ver=1"
+"""Figure 6A's weights of eq 25: "opening" with lethality as much as imminence and
+versatility. The "closing" preset (versatility 0) finds no chain on dangerous-ripostes: the
+40 best parries by it all fail to execute (fast solver, r = K = 32, 16 Dec 2026)."""
 
 
 def _scenario_path(name: str) -> Path:
@@ -105,13 +109,14 @@ def figure3(scenario_name: str, out: Path, *, solver: str = "wave", r: int | Non
 def figure5_6a(scenario_name: str, out: Path, *, solver: str = "wave", r: int | None = None,
                k: int | None = None, which: tuple[str, ...] = ("5", "6a"),
                motivation: str = "opening", require: str = DEFAULT_REQUIRE,
-               fig6_motivation: str = "closing") -> list[dict[str, Any]]:
+               fig6_motivation: str = FIG6_MOTIVATION) -> list[dict[str, Any]]:
     """Figures 5A/5C/5D and 6A from one parry-riposte strategy over D1.
 
     Figure 5 shows the chain chosen for ``motivation``; Figure 6A the chain chosen, from the
     same evaluation of D1, for ``fig6_motivation`` among the parries whose semantic
     attributes include every letter of ``require`` (the paper's "more aggressive" riposte is
-    chosen through the semantic map: I and L, "closing", by default; "" for any)."""
+    chosen through the semantic map: I and L, with lethality weighed as much as imminence and
+    versatility, by default; "" for any)."""
     from brain import plots
     from brain.fitness import parse_motivation
     from brain.lattice import Lattice
@@ -208,8 +213,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fig5-scenario", default="dangerous-ripostes")
     p.add_argument("--motivation", default="opening", help="eq 25's weights for the chain of "
                    "Figure 5: a preset or imm=W,let=W,ver=W")
-    p.add_argument("--fig6-motivation", default="closing", help="eq 25's weights for "
-                   "Figure 6A's chain (default closing: act fast and hurt)")
+    p.add_argument("--fig6-motivation", default=FIG6_MOTIVATION, help="eq 25's weights for "
+                   f"Figure 6A's chain (default {FIG6_MOTIVATION}: lethality weighed as much "
+                   "as imminence and versatility)")
     p.add_argument("--require", default=DEFAULT_REQUIRE, metavar="ATTRS",
                    help="Figure 6A's chain is chosen among the parries whose attributes "
                    f"include these letters of I, L, V (default {DEFAULT_REQUIRE}, the paper's "

@@ -220,7 +220,8 @@ def execute(client: AvatarClient, scenario: Scenario, plan: JointTrajectory,
     :attr:`Outcome.footwork`. Each base command is sent ``footwork_lead_s`` early (default:
     :func:`command_latency`, measured before the run). A ``camera``
     (:class:`brain.camera.CameraGrabber`) is started on the same scene clock and joined
-    before the contacts are read; its frames and error stay on it.
+    before the contacts are read (its renderer warmed up once the scene is uploaded); its
+    frames and error stay on it.
 
     Raises:
         ValueError: the scenario's footwork is one the Avatar's base cannot play (naming the
@@ -233,6 +234,8 @@ def execute(client: AvatarClient, scenario: Scenario, plan: JointTrajectory,
     start = base_to_start(client, scenario)
     move_to(client, plan.joints_rad[0])
     client.put_scene(scenario.model_dump(mode="json"))
+    if camera is not None:
+        camera.warm_up()  # the renderer's first frame takes seconds: not during the run
     since = max((e.seq for e in client.events()), default=0)
     sent = plan.decimated(STREAM_STEP_S)
     points = [TrajectoryPoint(t_s=float(t), joints_rad=dict(zip(JOINT_NAMES, map(float, q),

@@ -84,3 +84,19 @@ def test_brain_figures_refuses_a_bad_attribute_query(capsys: pytest.CaptureFixtu
                  "--out", "/nonexistent"]) == 2
     assert "'X' is not one of I (imminence), L (lethality), V (versatility)" \
         in capsys.readouterr().err
+
+
+def test_camera_frames_sizes_come_from_the_png(tmp_path: object) -> None:
+    import io
+
+    import matplotlib.image as mpimg
+
+    from brain.camera import decode_png, png_size
+
+    buf = io.BytesIO()
+    mpimg.imsave(buf, np.zeros((36, 64, 3), np.uint8), format="png")
+    data = buf.getvalue()
+    assert png_size(data) == (64, 36) and decode_png(data).shape[:2] == (36, 64)
+    for bad in (b"", b"GIF89a" + data[6:], data[:12] + b"IDAT" + data[16:]):
+        with pytest.raises(ValueError, match="not a PNG"):
+            png_size(bad)
