@@ -115,9 +115,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     if camera is not None:
         camera_failed = camera.error is not None or len(camera.frames) < len(camera.moments)
         result["camera"] = {"error": camera.error, "frames": len(camera.frames)}
-        for f, _ in camera.frames:
-            say(f"camera     {f.name} planned at {f.planned_t_s:.3f} s, drawn from the scene "
-                f"between {f.requested_t_s:.3f} and {f.answered_t_s:.3f} s ({f.tries} tries)")
+        for frame, _ in camera.frames:
+            say(f"camera     {frame.name} planned at {frame.planned_t_s:.3f} s, drawn from the "
+                f"scene between {frame.requested_t_s:.3f} and {frame.answered_t_s:.3f} s "
+                f"({frame.tries} tries)")
         if camera_failed:
             say(f"camera     failed: {camera.error or 'the stream ended before every frame'}")
     if args.out:

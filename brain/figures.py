@@ -180,7 +180,7 @@ def _figure6a(sc: Any, lat: Any, res: Any, out: Path, motivation: str, require: 
         return rep
     tr = plan.trajectory
     parry = tr.parry_times_s
-    tp = float(parry[0]) if np.ndim(parry) else float(parry)
+    tp = float(parry[0])
     moments = [0.0, tp, float(tr.t_s[-1])]
     joints = np.array([[np.interp(t, tr.t_s, tr.joints_rad[:, j]) for j in range(3)]
                        for t in moments])

@@ -255,13 +255,17 @@ def execute(client: AvatarClient, scenario: Scenario, plan: JointTrajectory,
         if follower is not None:
             follower.start()
         clocks = [c.start_clock for c in (follower, camera) if c is not None]
+
+        def start_clocks(t0: float) -> None:
+            for start_clock in clocks:
+                start_clock(t0)
         if camera is not None:
             camera.start()
         acks: list[StreamAck] = []
         try:
             acks = client.stream_trajectory(
                 points, space="joint", start_with_scene=True,
-                on_start=(lambda t0: [start(t0) for start in clocks]) if clocks else None)
+                on_start=start_clocks if clocks else None)
         finally:
             if camera is not None:
                 if not (acks and acks[-1].type == "done"):
