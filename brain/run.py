@@ -32,6 +32,7 @@ import time
 
 import numpy as np
 
+from brain.camera import CameraGrabber
 from brain.client import AvatarClient, AvatarError, TelemetryRecorder
 from brain.footwork import footwork_deviation_bound, footwork_velocities
 from brain.outcome import FootworkReport, Outcome, judge, parries_of
@@ -210,13 +211,17 @@ class _Follower(threading.Thread):
 
 
 def execute(client: AvatarClient, scenario: Scenario, plan: JointTrajectory,
-            settle_s: float = 0.5, footwork_lead_s: float | None = None) -> Outcome:
+            settle_s: float = 0.5, footwork_lead_s: float | None = None,
+            camera: CameraGrabber | None = None) -> Outcome:
     """Run a planned chain on the Avatar and judge it by the events the Avatar reports.
 
     The base (where the Avatar has one) goes to the scenario's start first; a scenario's
     footwork is played on it on the scene clock (see the module's docstring) and reported in
     :attr:`Outcome.footwork`. Each base command is sent ``footwork_lead_s`` early (default:
-    :func:`command_latency`, measured before the run).
+    :func:`command_latency`, measured before the run). A ``camera``
+    (:class:`brain.camera.CameraGrabber`) is started on the same scene clock and joined
+    before the contacts are read (its renderer warmed up once the scene is uploaded); its
+    frames and error stay on it.
 
     Raises:
         ValueError: the scenario's footwork is one the Avatar's base cannot play (naming the
@@ -229,6 +234,8 @@ def execute(client: AvatarClient, scenario: Scenario, plan: JointTrajectory,
     start = base_to_start(client, scenario)
     move_to(client, plan.joints_rad[0])
     client.put_scene(scenario.model_dump(mode="json"))
+    if camera is not None:
+        camera.warm_up()  # the renderer's first frame takes seconds: not during the run
     since = max((e.seq for e in client.events()), default=0)
     sent = plan.decimated(STREAM_STEP_S)
     points = [TrajectoryPoint(t_s=float(t), joints_rad=dict(zip(JOINT_NAMES, map(float, q),
@@ -247,12 +254,23 @@ def execute(client: AvatarClient, scenario: Scenario, plan: JointTrajectory,
     with recorder if recorder is not None else contextlib.nullcontext():
         if follower is not None:
             follower.start()
+        clocks = [c.start_clock for c in (follower, camera) if c is not None]
+
+        def start_clocks(t0: float) -> None:
+            for start_clock in clocks:
+                start_clock(t0)
+        if camera is not None:
+            camera.start()
         acks: list[StreamAck] = []
         try:
             acks = client.stream_trajectory(
                 points, space="joint", start_with_scene=True,
-                on_start=None if follower is None else follower.start_clock)
+                on_start=start_clocks if clocks else None)
         finally:
+            if camera is not None:
+                if not (acks and acks[-1].type == "done"):
+                    camera.cancel.set()
+                camera.join()
             if follower is not None:
                 # a stream that did not finish (an abort, the stop, an error) ends the
                 # footwork too: the base is stopped
