@@ -26,7 +26,10 @@ from typing import Any
 
 import numpy as np
 
-CONFIG = Path(__file__).resolve().parent.parent / "config" / "scenarios"
+from brain.planning.context import check_lattice_size
+from protocol.settings import config_dir
+
+CONFIG = config_dir() / "scenarios"  # the checkout's, or the installed package data
 FIGURES = ("3", "5", "6a")
 DEFAULT_REQUIRE = "IL"
 """Figure 6A's attribute query: the paper's "more aggressive" riposte, imminent and lethal."""
@@ -52,13 +55,13 @@ def figure3(scenario_name: str, out: Path, *, solver: str = "wave", r: int | Non
     """Figure 3A–D on a scenario; returns the files written and the map's summary."""
     from brain import gcm, plots, trajectory
     from brain.handspace import occupancy as rasterised
-    from brain.lattice import Lattice
+    from brain.planning.context import make_lattice
     from protocol.scenario import load_scenario, scene_at
 
     path = _scenario_path(scenario_name)
     sc = load_scenario(path)
     limb = sc.limb_model()
-    lat = Lattice(limb, r=r or sc.lattice.r, k=k or sc.lattice.k)
+    lat = make_lattice(sc, r, k)  # the one size check (4..128, memory)
     occ = rasterised(sc, lat)
     hand, alpha = gcm.scenario_start(sc, limb)
     start = gcm.start_cell_of(lat, hand, alpha)
@@ -89,7 +92,8 @@ def figure3(scenario_name: str, out: Path, *, solver: str = "wave", r: int | Non
         cells = cells[np.argsort(m.arrival[tuple(cells.T)], kind="stable")]
         for c in cells[:: max(1, len(cells) // 40)]:
             try:
-                tr = trajectory.extract(m, tuple(int(v) for v in c), sc.speeds, occupancy=occ)
+                tr = trajectory.extract(m, (int(c[0]), int(c[1]), int(c[2])), sc.speeds,
+                                       occupancy=occ)
             except ValueError:
                 continue
             chosen.append(tr)
@@ -119,8 +123,8 @@ def figure5_6a(scenario_name: str, out: Path, *, solver: str = "wave", r: int | 
     versatility, by default; "" for any)."""
     from brain import plots
     from brain.fitness import parse_motivation
-    from brain.lattice import Lattice
     from brain.memory import canonical_attributes
+    from brain.planning.context import make_lattice
     from brain.strategy import parry_riposte
     from protocol.scenario import load_scenario
 
@@ -128,7 +132,7 @@ def figure5_6a(scenario_name: str, out: Path, *, solver: str = "wave", r: int | 
     require = canonical_attributes(require)
     parse_motivation(fig6_motivation)
     sc = load_scenario(_scenario_path(scenario_name))
-    lat = Lattice(sc.limb_model(), r=r or sc.lattice.r, k=k or sc.lattice.k)
+    lat = make_lattice(sc, r, k)
     res = parry_riposte(sc, lattice=lat, solver=solver, motivation=parse_motivation(motivation))
     out.mkdir(parents=True, exist_ok=True)
     counts: dict[str, int] = {}
@@ -230,8 +234,8 @@ def run(args: argparse.Namespace) -> int:
     bad = [w for w in which if w not in FIGURES]
     if bad:
         raise ValueError(f"figures: {', '.join(bad)} not among {', '.join(FIGURES)}")
-    if args.r is not None and args.r < 2 or args.k is not None and args.k < 1:
-        raise ValueError(f"--r {args.r} / --k {args.k}: the lattice needs r ≥ 2 and K ≥ 1")
+    if args.r is not None or args.k is not None:  # refused before any map is made
+        check_lattice_size(4 if args.r is None else args.r, 4 if args.k is None else args.k)
     out = Path(args.out)
     reports: list[dict[str, Any]] = []
     if "3" in which:

@@ -38,8 +38,10 @@ def test_brain_figures_refuses_bad_input(capsys: pytest.CaptureFixture[str]) -> 
     assert main(["figures", "3", "--fig3-scenario", "nowhere", "--r", "4", "--k", "4",
                  "--out", "/nonexistent"]) == 2
     assert "scenario: 'nowhere'" in capsys.readouterr().err
-    assert main(["figures", "3", "--r", "1"]) == 2
-    assert "--r 1" in capsys.readouterr().err
+    # the one lattice check of every command (a review found figures skipped it)
+    for r in ("1", "500"):
+        assert main(["figures", "3", "--r", r, "--k", r]) == 2
+        assert f"lattice r: {r} must be" in capsys.readouterr().err
 
 
 @pytest.mark.slow
