@@ -129,6 +129,8 @@ def cmd_memory(args: argparse.Namespace) -> int:
         limits = _settings_speeds(args.settings)
         learned = []
         with SemanticMemory(db) as mem:
+            if mem.migrated is not None:  # one line, on stderr: the standard output is unchanged
+                print(f"brain: {mem.migrated}", file=sys.stderr)
             for path in args.scenarios:
                 scenario = load_scenario(path)
                 record = learn_situation(scenario, make_lattice(scenario, args.r, args.k),

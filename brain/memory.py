@@ -14,23 +14,34 @@ truncated bytes, a damaged database, another program's SQLite file and a newer s
 refused with one message (:class:`MemoryDatabaseError`), the file untouched. Reads open it
 read-only (``SemanticMemory(path, readonly=True)``); processes creating one database at once
 create its schema once.
+
+The schema is migrated: version 1 is :data:`_SCHEMA_V1`, and :data:`MIGRATIONS` lists the steps
+from each version to the next, in order. A database of an older version is upgraded when it is
+first opened for writing: under the write lock, the file is first copied with SQLite's backup
+API to ``FILE.vN.bak`` (never over an existing backup: ``FILE.vN-2.bak``, ... then), and every
+step then runs in ONE transaction with the new ``user_version``, so that a step that fails (or a
+process killed mid-migration) leaves the database as it was. A read-only open never migrates:
+it reads an older database as it is when every step since is marked ``read_compatible`` (the
+step only adds what a reader can do without), and otherwise refuses it with one message saying
+it needs upgrading. A new database is created as version 1 and taken through every step, so a
+new database and a migrated one have the same schema.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import math
+import os
 import sqlite3
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-SCHEMA_VERSION = 1
-
-_SCHEMA = """
+_SCHEMA_V1 = """
 CREATE TABLE situations (
     id INTEGER PRIMARY KEY,
     name TEXT NOT NULL,
@@ -70,6 +81,61 @@ CREATE TABLE chains (
     UNIQUE (situation_id, attributes)
 );
 """
+
+
+def _statements(script: str) -> list[str]:
+    """The statements of a schema script (ours: no trigger, no ';' inside a string). Run one by
+    one, as ``executescript`` would commit the transaction they belong to."""
+    return [s for s in script.split(";") if s.strip()]
+
+
+@dataclass(frozen=True)
+class Migration:
+    """One step of the schema, from version ``to_version - 1`` to ``to_version``.
+
+    ``apply`` runs inside the migration's transaction (it must not commit); ``read_compatible``
+    says that this program can read a database that has not had this step, as it is (the step
+    only adds a column, a table or an index that the reading code does without), so a
+    read-only open need not refuse it."""
+
+    to_version: int
+    description: str
+    apply: Callable[[sqlite3.Connection], None]
+    read_compatible: bool
+
+
+def _to_v2(db: sqlite3.Connection) -> None:
+    # The situation's descriptor, for recall by similarity (issue 20): a JSON array of numbers
+    # that places the situation in a space where near situations have near chains. Nullable:
+    # the situations learned before have none (the learner that computes one can fill them in
+    # later); the partial index lists the described situations without reading the others.
+    for statement in _statements("""
+        ALTER TABLE situations ADD COLUMN descriptor_json TEXT;
+        CREATE INDEX situations_described ON situations(id) WHERE descriptor_json IS NOT NULL
+    """):
+        db.execute(statement)
+
+
+MIGRATIONS: Sequence[Migration] = (
+    Migration(2, "situation descriptors (situations.descriptor_json, nullable, and an index)",
+              _to_v2, read_compatible=True),
+)
+# the version this program writes: 1, then one per step
+SCHEMA_VERSION = 1 + len(MIGRATIONS)
+
+
+@dataclass(frozen=True)
+class Migrated:
+    """What opening a database for writing did to its schema (``SemanticMemory.migrated``)."""
+
+    path: Path
+    from_version: int
+    to_version: int
+    backup: Path
+
+    def __str__(self) -> str:
+        return (f"{self.path}: upgraded the memory's schema from version {self.from_version} "
+                f"to {self.to_version} (backup of version {self.from_version}: {self.backup})")
 
 
 def canonical_attributes(text: str) -> str:
@@ -118,12 +184,26 @@ class ChainRecord:
 
 @dataclass
 class SituationRecord:
+    """``descriptor``: the situation's place among situations for recall by similarity, a
+    vector of finite numbers (its meaning is the learner's; schema version 2), or None."""
+
     name: str
     scenario: dict[str, Any]
     settings: dict[str, Any] = field(default_factory=dict)
     maps: list[MapRecord] = field(default_factory=list)
     motifs: list[MotifRecord] = field(default_factory=list)
     chains: list[ChainRecord] = field(default_factory=list)
+    descriptor: list[float] | None = None
+
+
+def _descriptor_json(descriptor: Sequence[float] | None) -> str | None:
+    if descriptor is None:
+        return None
+    values = [float(x) for x in descriptor]
+    if not values or not all(math.isfinite(x) for x in values):
+        raise ValueError("descriptor: must be a non-empty vector of finite numbers, "
+                         f"got {list(descriptor)!r}")
+    return json.dumps(values)
 
 
 @dataclass
@@ -153,10 +233,13 @@ class SemanticMemory:
     """The semantic memory in one SQLite file. Use as a context manager.
 
     ``readonly=True`` (recall, listing) opens the file read-only and never creates, migrates
-    or switches it to WAL: a file that does not exist is an empty memory. Otherwise the file
-    is created if need be, with its schema, in one transaction that any number of processes
-    may race for. Either way a file that exists is checked before anything is written to it
-    (:meth:`_inspect`): a foreign or damaged file is refused untouched.
+    or switches it to WAL: a file that does not exist is an empty memory, an older schema is
+    read as it is (or refused, when a step since is not ``read_compatible``). Otherwise the
+    file is created if need be, with its schema, in one transaction that any number of
+    processes may race for, and an older schema is backed up and migrated (``migrated`` then
+    says so; it is None when nothing was migrated). Either way a file that exists is checked
+    before anything is written to it (:meth:`_inspect`): a foreign or damaged file is refused
+    untouched.
 
     Raises:
         MemoryDatabaseError: the path cannot be used; the message says why.
@@ -165,14 +248,25 @@ class SemanticMemory:
     def __init__(self, path: str | Path, readonly: bool = False) -> None:
         self.path = Path(path)
         self.readonly = readonly
+        self.migrated: Migrated | None = None
         version = self._inspect()
         if readonly:
             if version:
+                stale = [m for m in MIGRATIONS if m.to_version > version
+                         and not m.read_compatible]
+                if stale:
+                    raise MemoryDatabaseError(
+                        f"{self.path}: schema version {version} needs upgrading to "
+                        f"{SCHEMA_VERSION} before it can be read ({stale[0].description}); "
+                        "open it once for writing (e.g. brain memory learn), which upgrades "
+                        f"it and keeps a backup as {self.path.name}.v{version}.bak")
                 self._db = self._connect_ro()
             else:
                 # no file, or no schema yet: an empty memory, and nothing written to the path
                 self._db = sqlite3.connect(":memory:", isolation_level=None)
-                self._db.executescript(_SCHEMA)
+                self._db.execute("BEGIN")
+                self._build(self._db)
+                self._db.execute("COMMIT")
             self.journal_mode = str(self._db.execute("PRAGMA journal_mode").fetchone()[0])
             return
         try:
@@ -186,7 +280,7 @@ class SemanticMemory:
             raise MemoryDatabaseError(f"{self.path}: cannot open for writing: {err}") from None
         try:
             self._db.execute("PRAGMA foreign_keys = ON")
-            self._create_schema()
+            self._create_or_migrate()
             mode = self._db.execute("PRAGMA journal_mode = WAL").fetchone()[0]
             self.journal_mode = str(mode)
             self._db.execute("PRAGMA synchronous = NORMAL")
@@ -255,9 +349,20 @@ class SemanticMemory:
                 f"{', '.join(sorted(tables)) or 'none'}); left untouched")
         return version
 
-    def _create_schema(self) -> None:
-        """Create the schema unless it is there, in one immediate transaction: of processes
-        creating one database at once, the first creates it and the others find it."""
+    @staticmethod
+    def _build(db: sqlite3.Connection) -> None:
+        """The schema of a new database, inside the caller's transaction: version 1 and every
+        step after it, so that it is the schema a migrated database has."""
+        for statement in _statements(_SCHEMA_V1):
+            db.execute(statement)
+        for step in MIGRATIONS:
+            step.apply(db)
+        db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+
+    def _create_or_migrate(self) -> None:
+        """Create the schema unless it is there, or bring an older one up to date, in one
+        immediate transaction: of processes opening one database at once, the first creates
+        (or backs up and migrates) it and the others find it done."""
         with self._transaction():
             version = int(self._db.execute("PRAGMA user_version").fetchone()[0])
             tables = {r[0] for r in self._db.execute(
@@ -270,9 +375,67 @@ class SemanticMemory:
                     raise MemoryDatabaseError(
                         f"{self.path}: not a semantic-memory database (an SQLite file of "
                         f"another program, tables {', '.join(sorted(tables))}); left untouched")
-                for statement in filter(str.strip, _SCHEMA.split(";")):
-                    self._db.execute(statement)
-                self._db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+                self._build(self._db)
+            elif version < SCHEMA_VERSION:
+                self.migrated = self._migrate(version)
+
+    def _migrate(self, version: int) -> Migrated:
+        """Back the database up, then run every step after ``version``, inside the open write
+        transaction (the caller commits, or rolls everything back if anything here fails)."""
+        backup = self._backup(version)
+        at = version
+        try:
+            for step in MIGRATIONS:
+                if step.to_version <= version:
+                    continue
+                step.apply(self._db)
+                at = step.to_version
+                self._db.execute(f"PRAGMA user_version = {at}")
+        except Exception as err:  # noqa: BLE001 - any failure of a step is one message
+            raise MemoryDatabaseError(
+                f"{self.path}: migrating the schema from version {at} to {at + 1} failed "
+                f"({type(err).__name__}: {err}); rolled back, the database is unchanged at "
+                f"version {version} (backup: {backup})") from None
+        return Migrated(self.path, version, SCHEMA_VERSION, backup)
+
+    def _backup(self, version: int) -> Path:
+        """Copy the database (as committed, the WAL included) to a new file
+        ``FILE.vN.bak`` with SQLite's backup API, checked, never over an existing file:
+        ``FILE.vN-2.bak``, ``-3``, ... when that name is taken."""
+        tmp = self.path.with_name(f"{self.path.name}.v{version}.bak.tmp{os.getpid()}")
+        try:
+            tmp.unlink(missing_ok=True)
+            # From a second, read-only connection: SQLite does not back up from a connection
+            # inside a write transaction (busy forever). It reads what this one does, as this
+            # one holds the write lock and has written nothing yet.
+            source = self._connect_ro()
+            dest = sqlite3.connect(tmp, isolation_level=None)
+            try:
+                source.backup(dest)
+                # a single self-contained file, whatever the journal of the original
+                dest.execute("PRAGMA journal_mode = DELETE")
+                ok = dest.execute("PRAGMA quick_check").fetchone()[0]
+                got = int(dest.execute("PRAGMA user_version").fetchone()[0])
+            finally:
+                dest.close()
+                source.close()
+            if ok != "ok" or got != version:
+                raise sqlite3.DatabaseError(f"the copy does not check ({ok}, version {got})")
+            for n in range(1, 1000):
+                backup = self.path.with_name(
+                    f"{self.path.name}.v{version}{'' if n == 1 else f'-{n}'}.bak")
+                try:
+                    os.link(tmp, backup)  # atomic, and fails rather than overwrite
+                    return backup
+                except FileExistsError:
+                    continue
+            raise OSError("999 backups already there")
+        except (OSError, sqlite3.Error) as err:
+            raise MemoryDatabaseError(
+                f"{self.path}: cannot back up schema version {version} before upgrading it to "
+                f"{SCHEMA_VERSION} ({err}); the database is unchanged") from None
+        finally:
+            tmp.unlink(missing_ok=True)
 
     @contextmanager
     def _transaction(self) -> Iterator[sqlite3.Connection]:
@@ -303,13 +466,14 @@ class SemanticMemory:
         Learning the same scenario again replaces what was stored for it. Returns its id.
         """
         digest = scenario_hash(record.scenario)
+        descriptor = _descriptor_json(record.descriptor)
         with self._transaction() as db:
             db.execute("DELETE FROM situations WHERE scenario_hash = ?", (digest,))
             cur = db.execute(
                 "INSERT INTO situations (name, scenario_hash, scenario_json, learned_at, "
-                "settings_json) VALUES (?, ?, ?, ?, ?)",
+                "settings_json, descriptor_json) VALUES (?, ?, ?, ?, ?, ?)",
                 (record.name, digest, json.dumps(record.scenario, sort_keys=True), time.time(),
-                 json.dumps(record.settings, sort_keys=True)),
+                 json.dumps(record.settings, sort_keys=True), descriptor),
             )
             sid = int(cur.lastrowid or 0)
             db.executemany(
@@ -340,6 +504,16 @@ class SemanticMemory:
             "FROM situations s ORDER BY s.id").fetchall()
         return [dict(id=r[0], name=r[1], hash=r[2], learned_at=r[3], motifs=r[4], chains=r[5])
                 for r in rows]
+
+    def descriptors(self) -> list[tuple[int, str, list[float]]]:
+        """``(id, name, descriptor)`` of every situation that has a descriptor, by id; none in
+        a version-1 database read as it is (it has no descriptor column)."""
+        if self.schema_version < 2:
+            return []
+        rows = self._db.execute(
+            "SELECT id, name, descriptor_json FROM situations "
+            "WHERE descriptor_json IS NOT NULL ORDER BY id").fetchall()
+        return [(int(r[0]), str(r[1]), json.loads(r[2])) for r in rows]
 
     def _situation_id(self, situation: str | dict[str, Any]) -> tuple[int, str] | None:
         if isinstance(situation, dict):
