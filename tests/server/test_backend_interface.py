@@ -50,7 +50,7 @@ def test_a_faulted_joint_answers_503_naming_the_joint(
     backend = made[0]
     with httpx.Client(base_url=url + "/v1") as c:
         traj = c.post("/arm/trajectories", json={"space": "joint", "points": [
-            {"t_s": 5000.0, "joints_rad": {"shoulder": 0.5, "elbow": 2.2, "wrist": 0.3}}]}).json()
+            {"t_s": 500.0, "joints_rad": {"shoulder": 0.5, "elbow": 2.2, "wrist": 0.3}}]}).json()
         backend.fault["elbow"] = "overload"
         deadline = time.monotonic() + 5
         while c.get("/health").json()["status"] != "fault":
@@ -137,7 +137,7 @@ def test_a_dead_backend_is_reported_and_commands_fail_fast(fast_settings: Settin
     with run_avatar(fast_settings, factory) as url, \
             httpx.Client(base_url=url + "/v1", timeout=30) as c:
         traj = c.post("/arm/trajectories", json={"space": "joint", "points": [
-            {"t_s": 5000.0, "joints_rad": {"shoulder": 0.5, "elbow": 2.2, "wrist": 0.3}}]}).json()
+            {"t_s": 500.0, "joints_rad": {"shoulder": 0.5, "elbow": 2.2, "wrist": 0.3}}]}).json()
         made[0].gone = True
         deadline = time.monotonic() + 5
         while c.get("/health").json()["status"] != "fault":
