@@ -3,6 +3,8 @@ background thread; a Dynamixel bus emulated on a pseudo-terminal."""
 
 from __future__ import annotations
 
+import contextlib
+import json
 import threading
 import time
 import tomllib
@@ -14,6 +16,8 @@ import httpx
 import pytest
 import uvicorn
 from fastapi import FastAPI
+from websockets.exceptions import ConnectionClosed
+from websockets.sync.client import connect
 
 from protocol.settings import Settings, parse_settings
 from server.backends import Backend, create_backend
@@ -222,3 +226,24 @@ def wait_trajectory(client: httpx.Client, traj_id: str, timeout_s: float = 30) -
         if time.monotonic() > deadline:
             raise AssertionError(f"trajectory {traj_id} still running: {status}")
         time.sleep(0.02)
+
+
+@contextmanager
+def telemetry(url: str, recv_timeout_s: float = 2.0) -> Iterator[list[dict[str, Any]]]:
+    """The telemetry frames (JSON) of the Avatar at ``url`` received while the block runs.
+    ``recv_timeout_s``: how long the reader waits for one frame before it gives up."""
+    frames: list[dict[str, Any]] = []
+    stop = threading.Event()
+    with connect(url.replace("http://", "ws://") + "/v1/ws/telemetry") as ws:
+        def collect() -> None:
+            with contextlib.suppress(ConnectionClosed, TimeoutError):
+                while not stop.is_set():
+                    frames.append(json.loads(ws.recv(timeout=recv_timeout_s)))
+
+        reader = threading.Thread(target=collect)
+        reader.start()
+        try:
+            yield frames
+        finally:
+            stop.set()
+            reader.join(timeout=5)

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -14,8 +13,6 @@ from typing import Any
 import httpx
 import numpy as np
 import pytest
-from websockets.exceptions import ConnectionClosed
-from websockets.sync.client import connect
 
 from brain.predict import Observation, Predictor
 from protocol.messages import OpponentObservation
@@ -29,6 +26,7 @@ from tests.server.conftest import (
     dxl_settings_for,
     emulator_for,
     run_avatar,
+    telemetry,
     with_avatar,
 )
 
@@ -40,6 +38,10 @@ SECRETS = {"name": "zq-secret-bout", "description": "zq-hidden-plan",
            "numbers": ["0.61731", "0.73192", "8.59173", "0.43179", "0.04317", "0.06137",
                        "0.98761", "1.31719", "0.21773"]}
 
+
+# a long wait per telemetry frame: building /openapi.json holds the server's event loop for a
+# while on a loaded machine, and the frames must go on being read after it
+RECV_S = 15.0
 
 def secret_scenario() -> dict[str, Any]:
     return {
@@ -74,28 +76,6 @@ def test_the_leak_detector_finds_the_script() -> None:
     assert set(leaks(text)) == {SECRETS["name"], SECRETS["description"], *SECRETS["numbers"]}
 
 
-@contextlib.contextmanager
-def telemetry(url: str) -> Iterator[list[dict[str, Any]]]:
-    """The telemetry frames received while the block runs."""
-    frames: list[dict[str, Any]] = []
-    stop = threading.Event()
-    with connect(url.replace("http://", "ws://") + "/v1/ws/telemetry") as ws:
-        def collect() -> None:
-            # a long timeout: building /openapi.json holds the server's event loop for a
-            # while on a loaded machine, and the frames must go on being read after it
-            with contextlib.suppress(ConnectionClosed, TimeoutError):
-                while not stop.is_set():
-                    frames.append(json.loads(ws.recv(timeout=15)))
-
-        reader = threading.Thread(target=collect)
-        reader.start()
-        try:
-            yield frames
-        finally:
-            stop.set()
-            reader.join(timeout=5)
-
-
 def every_read(c: httpx.Client) -> dict[str, str]:
     """The body of every GET route the API documents without path parameters, and of the
     page and the documentation themselves."""
@@ -118,7 +98,7 @@ def test_no_route_gives_away_a_withheld_script(virtual_settings: Settings, how: 
     settings = with_avatar(virtual_settings, observe_only=how == "settings")
     params = {"observe_only": "true"} if how == "query" else {}
     with run_avatar(settings) as avatar, httpx.Client(base_url=avatar, timeout=10) as c, \
-            telemetry(avatar) as frames:
+            telemetry(avatar, recv_timeout_s=RECV_S) as frames:
         put = c.put("/v1/scene", json=secret_scenario(), params=params)
         assert put.status_code == 200, put.text
         assert put.json()["name"] is None
@@ -166,7 +146,7 @@ def test_telemetry_carries_the_sensor_stamped_on_the_scene_clock(
     dt = 1.0 / virtual_settings.avatar.control_rate_hz
     with run_avatar(virtual_settings) as avatar, httpx.Client(base_url=avatar + "/v1",
                                                               timeout=10) as c:
-        with telemetry(avatar) as frames:
+        with telemetry(avatar, recv_timeout_s=RECV_S) as frames:
             assert c.put("/scene", json=data, params={"observe_only": "true"}).status_code == 200
             c.post("/scene/start")
             time.sleep(1.0)
@@ -255,7 +235,7 @@ def test_a_tracker_plays_a_recorded_motion_and_the_brain_sees_it_in_telemetry(
             assert c.post("/opponent", json=posted[0],
                           headers={"Authorization": "Bearer wrong"}).status_code == 403
             assert c.delete("/opponent").status_code == 401
-        with telemetry(robot) as frames:
+        with telemetry(robot, recv_timeout_s=RECV_S) as frames:
             answers = play(robot, recording, TOKEN)
             time.sleep(0.1)
         assert [a["accepted"] for a in answers] == list(range(1, len(posted) + 1))

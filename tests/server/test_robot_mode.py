@@ -6,21 +6,16 @@ when the servo answers again, while the server keeps answering."""
 
 from __future__ import annotations
 
-import contextlib
-import json
 import math
-import threading
 import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
 import httpx
 import pytest
-from websockets.exceptions import ConnectionClosed
-from websockets.sync.client import connect
 
 from server.backends.dynamixel.control_tables import control_table
-from tests.server.conftest import Avatar, run_robot_avatar, settle
+from tests.server.conftest import Avatar, run_robot_avatar, settle, telemetry
 from tests.server.dxl_emulator import DxlBusEmulator
 
 IDS = {"shoulder": 51, "elbow": 54, "wrist": 55}
@@ -54,26 +49,6 @@ def wait_for(check: Callable[[], bool], timeout_s: float = 5.0, what: str = "") 
     while not check():
         assert time.monotonic() < deadline, f"timed out waiting for {what}"
         time.sleep(0.01)
-
-
-@contextlib.contextmanager
-def telemetry(avatar: Avatar) -> Iterator[list[dict[str, Any]]]:
-    """The telemetry frames received while the block runs."""
-    frames: list[dict[str, Any]] = []
-    stop = threading.Event()
-    with connect(avatar.replace("http://", "ws://") + "/v1/ws/telemetry") as ws:
-        def collect() -> None:
-            with contextlib.suppress(ConnectionClosed, TimeoutError):
-                while not stop.is_set():
-                    frames.append(json.loads(ws.recv(timeout=2)))
-
-        reader = threading.Thread(target=collect)
-        reader.start()
-        try:
-            yield frames
-        finally:
-            stop.set()
-            reader.join(timeout=5)
 
 
 def present_ticks(emu: DxlBusEmulator, joint: str) -> int:
