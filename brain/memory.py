@@ -33,6 +33,7 @@ import hashlib
 import json
 import math
 import os
+import random
 import sqlite3
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -281,8 +282,7 @@ class SemanticMemory:
         try:
             self._db.execute("PRAGMA foreign_keys = ON")
             self._create_or_migrate()
-            mode = self._db.execute("PRAGMA journal_mode = WAL").fetchone()[0]
-            self.journal_mode = str(mode)
+            self.journal_mode = self._switch_to_wal()
             self._db.execute("PRAGMA synchronous = NORMAL")
         except sqlite3.Error as err:
             self._db.close()
@@ -292,6 +292,22 @@ class SemanticMemory:
             raise
 
     # ---------------------------------------------------------------------- opening, checks
+
+    def _switch_to_wal(self, patience_s: float = 30.0) -> str:
+        """Put the database in write-ahead-log mode; the mode it is in after.
+
+        SQLite answers "database is locked" to ``PRAGMA journal_mode = WAL`` at once, without
+        calling the busy handler, while another process holds a lock on the file (as several
+        processes opening one new database at once do): so this retries, with a short
+        random pause, for up to ``patience_s``, as the connection's own timeout would."""
+        deadline = time.monotonic() + patience_s
+        while True:
+            try:
+                return str(self._db.execute("PRAGMA journal_mode = WAL").fetchone()[0])
+            except sqlite3.OperationalError as err:
+                if "locked" not in str(err) or time.monotonic() > deadline:
+                    raise
+            time.sleep(random.uniform(0.005, 0.05))
 
     def _connect_ro(self) -> sqlite3.Connection:
         try:

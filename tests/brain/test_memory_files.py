@@ -169,8 +169,9 @@ def _create(path: str, barrier: multiprocessing.synchronize.Barrier,
 
 def test_processes_creating_one_database_at_once_all_succeed(tmp_path: Path) -> None:
     ctx = multiprocessing.get_context("fork")
-    n = 4
-    for trial in range(5):
+    # (6 processes, 10 files: before the WAL switch retried, about one file in 15 failed)
+    n = 6
+    for trial in range(10):
         path = tmp_path / f"race{trial}.db"
         barrier, results = ctx.Barrier(n), ctx.Queue()
         procs = [ctx.Process(target=_create, args=(str(path), barrier, results))
