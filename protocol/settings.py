@@ -212,6 +212,15 @@ class Settings(_Strict):
             ids = [j.servo.id for _, j in self.joints.items() if j.servo is not None]
             if len(set(ids)) != len(ids):
                 raise ValueError(f"joints: servo ids must be distinct, got {ids}")
+        # realtime = false runs the control clock as fast as the computer can: a real arm or
+        # base would move faster than commanded (past its speed limits per wall second)
+        if not self.avatar.realtime and self.avatar.mode == "robot":
+            raise ValueError("avatar.realtime: robot mode needs realtime = true (with false "
+                             "the clock runs faster than the wall clock, and the servos with it)")
+        if not self.avatar.realtime and self.base is not None and self.base.mode == "pioneer":
+            raise ValueError("avatar.realtime: a pioneer base needs realtime = true (with "
+                             "false the clock runs faster than the wall clock, and its "
+                             "commands' durations with it)")
         if self.base is not None and self.base.mode == "virtual" and self.avatar.mode != "virtual":
             raise ValueError("base.mode: a virtual base needs avatar.mode = 'virtual'")
         return self

@@ -10,8 +10,10 @@ It is the only code that calls the backend. Each tick, at ``control_rate_hz``, i
 3. reads the joints, the hand and tip, the contacts, and hands them to the supervisor (faults,
    tracking errors) and the event log.
 
-With ``realtime = true`` ticks are paced by the wall clock; with ``false`` they run back to
-back while something moves (tests, fast simulation) and at the control rate when idle. The
+With ``realtime = true`` ticks are paced by the wall clock, never faster than the control
+rate (a late tick delays the control clock, which is never caught up); with ``false`` they
+run back to back while something moves (tests, fast simulation) and at the control rate when
+idle, which only a virtual Avatar may do (a real arm or base needs ``realtime = true``). The
 *control clock* (``t_s`` everywhere) is ticks × period, so trajectories and the scene run on the
 same clock in both cases.
 
@@ -203,7 +205,12 @@ class ControlLoop:
                     delay = next_tick - time.perf_counter()
                     if delay > 0:
                         self._sleep(delay)
-                    elif delay < -0.25:  # far behind (a debugger, a stall): do not catch up
+                    else:
+                        # late: the next tick comes one period from now. Never catch up with
+                        # ticks back to back: the control clock would run faster than the wall
+                        # clock, and a real arm or base with it (a trajectory faster than
+                        # planned, past the speed limits per second; a 0.5 s base command
+                        # stopped after 0.3 s). A late loop lags the wall clock instead.
                         next_tick = time.perf_counter()
                 elif self._idle():
                     self._sleep(self.dt_s)

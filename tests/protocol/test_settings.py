@@ -103,3 +103,21 @@ def test_precedence_option_then_environment_then_default(
     monkeypatch.setenv("AVATAR_SETTINGS", str(tmp_path / "env.toml"))
     assert resolve_settings_path(None) == tmp_path / "env.toml"
     assert resolve_settings_path("cli.toml") == Path("cli.toml")
+
+
+def test_a_real_arm_or_base_needs_the_wall_clock(tmp_path: Path) -> None:
+    """``realtime = false`` runs the control clock as fast as the computer can: allowed in a
+    simulation, refused for real servos and for a real base (issue 18: durations of 0.5 s of
+    control time lasted 0.3 s of the Pioneer's)."""
+    robot = (CONFIG / "poppy-torso.toml").read_text().replace("realtime = true",
+                                                               "realtime = false")
+    p = _write(tmp_path, robot)
+    assert _error(p) == (f"{p}: (top level): avatar.realtime: robot mode needs realtime = true "
+                         "(with false the clock runs faster than the wall clock, and the "
+                         "servos with it)")
+    virtual_arm_real_base = VIRTUAL.replace("realtime = true", "realtime = false").replace(
+        'mode = "virtual"\n', 'mode = "pioneer"\nport = "/dev/ttyUSB1"\n')
+    assert virtual_arm_real_base.count('mode = "pioneer"') == 1
+    p = _write(tmp_path, virtual_arm_real_base)
+    assert "avatar.realtime: a pioneer base needs realtime = true" in _error(p)
+    load_settings(_write(tmp_path, VIRTUAL.replace("realtime = true", "realtime = false")))

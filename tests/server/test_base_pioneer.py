@@ -80,9 +80,9 @@ def test_a_velocity_for_a_duration_sends_vel_then_stop_and_the_odometry_follows(
     # down at 0.5 m/s² cancel
     [t_vel], [t_stop] = pioneer.received_at(p2os.VEL), pioneer.received_at(p2os.STOP)
     # (as the emulator's thread saw them: it shares the GIL with the server, and may read a
-    # command late: CI under load once saw the VEL 0.10 s late, 0.397 s between the two; a
-    # STOP sent with the VEL, the defect this guards against, reads as some ms)
-    assert 0.3 <= t_stop - t_vel < 1.0
+    # command some tens of ms late). 0.28-0.40 s here was a defect: a loop late at start
+    # caught up with ticks back to back, its clock ahead of the wall clock
+    assert 0.45 <= t_stop - t_vel < 1.0
     assert pioneer.x_mm == pytest.approx(200.0 * (t_stop - t_vel), abs=8.0)
     wait_for(lambda: abs(client.get("/base").json()["position_m"] - pioneer.x_mm / 1000) < 2e-3,
              what="the reported odometry at the robot's")

@@ -48,3 +48,18 @@ def test_a_late_real_time_loop_is_reported_degraded(realtime_avatar: Avatar) -> 
         # a fault outranks a late loop; the stop does too
         assert c.post("/stop").status_code == 200
         assert c.get("/health").json()["status"] == "stopped"
+
+
+def test_a_late_real_time_loop_never_runs_its_clock_ahead(realtime_avatar: Avatar) -> None:
+    """After a stall the loop does not catch up with ticks back to back: the control clock
+    never advances faster than the wall clock (else a real arm or base runs faster than
+    commanded: a 0.5 s base command stopped after 0.3 s of the Pioneer's time)."""
+    controller = realtime_avatar.controller()
+    loop, dt = controller.loop, controller.dt_s
+    for _ in range(3):
+        controller.call(lambda _backend: time.sleep(0.2)).result(timeout=5)  # within 0.25 s
+        wall0, t0 = time.perf_counter(), loop.t_s
+        time.sleep(0.3)
+        wall1, t1 = time.perf_counter(), loop.t_s
+        # (before the fix: 0.3 s of wall time, 0.5 s of control time)
+        assert t1 - t0 <= (wall1 - wall0) + 2 * dt, (t1 - t0, wall1 - wall0)
