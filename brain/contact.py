@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from brain.lattice import ATTACK, BLOCK, DEFENCE, FREE, HIT
-from protocol.scenario import SceneState
+from protocol.scenario import SceneSeries, SceneState
 
 TIP_FRACTION = 0.05
 """The tip zone: the last 5 % of the foil."""
@@ -68,17 +68,44 @@ def segment_rect_distance(p0: Array, p1: Array,
                           rect: tuple[float, float, float, float] | Array) -> Array:
     """Distance from segments ``[p0, p1]`` to an axis-aligned rectangle
     ``(x_lo, x_hi, y_lo, y_hi)`` (0 when the segment enters it). ``rect`` may also be an array
-    ``(m, 4)`` of rectangles, one per leading row of ``p0``/``p1`` (``(m, ..., 2)``)."""
+    ``(m, 4)`` of rectangles, one per leading row of ``p0``/``p1`` (``(m, ..., 2)``).
+
+    0 where the segment meets the rectangle (Liang–Barsky clipping); elsewhere the closest
+    pair of two disjoint convex sets has an end of the segment or a corner of the rectangle in
+    it: the smaller of the ends' distances to the rectangle and the corners' to the segment
+    (the same value as the minimum over the four edges, :func:`segment_distance`, at a
+    quarter of the arithmetic; the tests compare both)."""
     r = np.asarray(rect, dtype=np.float64)
     x0, x1, y0, y1 = (r[..., i] for i in range(4))
     if r.ndim > 1:  # one rectangle per row: broadcast over the other axes of the segments
         extra = (1,) * (np.ndim(p0) - 2)
         x0, x1, y0, y1 = (v.reshape(v.shape + extra) for v in (x0, x1, y0, y1))
-    corners = [np.stack([x, y], axis=-1) for x, y in ((x0, y0), (x1, y0), (x1, y1), (x0, y1))]
-    edges = [segment_distance(p0, p1, corners[i], corners[(i + 1) % 4]) for i in range(4)]
-    d = np.minimum.reduce(edges)
-    inside = (p0[..., 0] >= x0) & (p0[..., 0] <= x1) & (p0[..., 1] >= y0) & (p0[..., 1] <= y1)
-    return np.where(inside, 0.0, d)
+    p0 = np.asarray(p0, dtype=np.float64)
+    p1 = np.asarray(p1, dtype=np.float64)
+
+    def to_rect(p: Array) -> Array:
+        dx = np.maximum(np.maximum(x0 - p[..., 0], p[..., 0] - x1), 0.0)
+        dy = np.maximum(np.maximum(y0 - p[..., 1], p[..., 1] - y1), 0.0)
+        return np.hypot(dx, dy)
+
+    d = np.minimum(to_rect(p0), to_rect(p1))
+    for cx, cy in ((x0, y0), (x1, y0), (x1, y1), (x0, y1)):
+        corner = np.stack(np.broadcast_arrays(cx, cy), axis=-1)
+        d = np.minimum(d, point_segment_distance(corner, p0, p1))
+    # Liang–Barsky: the parameter interval of the segment inside the rectangle
+    ex, ey = p1[..., 0] - p0[..., 0], p1[..., 1] - p0[..., 1]
+    lo = np.zeros(np.broadcast_shapes(d.shape))
+    hi = np.ones_like(lo)
+    outside = np.zeros(lo.shape, bool)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for pk, qk in ((-ex, p0[..., 0] - x0), (ex, x1 - p0[..., 0]),
+                       (-ey, p0[..., 1] - y0), (ey, y1 - p0[..., 1])):
+            ratio = qk / pk
+            lo = np.where(pk < 0, np.maximum(lo, ratio), lo)
+            hi = np.where(pk > 0, np.minimum(hi, ratio), hi)
+            outside |= (pk == 0) & (qk < 0)
+    meets = ~outside & (lo <= hi)
+    return np.where(meets, 0.0, d)
 
 
 def _object_distance(p0: Array, p1: Array, shape: str, pts: Array) -> Array:
@@ -188,22 +215,47 @@ def classify(points: Array, scene: SceneState, tol: float | Array = 0.0
     return label, height
 
 
-def classify_series(points: Array, scenes: Sequence[SceneState], tol: float | Array = 0.0
-                    ) -> tuple[NDArray[np.uint8], Array]:
+def _as_series(scenes: Sequence[SceneState]) -> SceneSeries:
+    """A list of scenes of one scenario as a :class:`protocol.scenario.SceneSeries`."""
+    n = len(scenes)
+    t = np.array([sc.t for sc in scenes], dtype=np.float64)
+    present = np.array([sc.blade is not None for sc in scenes], dtype=bool)
+    blade = None
+    if present.any():
+        m = len(next(sc.blade for sc in scenes if sc.blade is not None))
+        blade = np.full((n, m, 2), np.nan)
+        for i, sc in enumerate(scenes):
+            if sc.blade is not None:
+                blade[i] = sc.blade
+    body = None
+    if any(sc.body is not None for sc in scenes):
+        body = np.array([sc.body if sc.body is not None else (np.nan,) * 4 for sc in scenes],
+                        dtype=np.float64)
+    obstacles = [(shape, np.stack([np.asarray(sc.obstacles[j][1], dtype=np.float64)
+                                   for sc in scenes]))
+                 for j, (shape, _) in enumerate(scenes[0].obstacles if n else [])]
+    return SceneSeries(t=t, body=body, blade=blade, present=present, obstacles=obstacles)
+
+
+def classify_series(points: Array, scenes: Sequence[SceneState] | SceneSeries,
+                    tol: float | Array = 0.0) -> tuple[NDArray[np.uint8], Array]:
     """:func:`classify` of limb ``i`` against ``scenes[i]``, for all i at once (a trajectory's
     samples against the scene at each sample's time): the same geometry, vectorised.
 
     Args:
         points: ``(n, 4, 2)`` m, one limb per scene.
         scenes: ``n`` scenes of one scenario (the same blade shape and obstacles throughout;
-            the blade may be out of P in some).
+            the blade may be out of P in some), or the same as a
+            :class:`protocol.scenario.SceneSeries` (:func:`protocol.scenario.scene_series`,
+            much faster to build).
         tol: as :func:`classify`: a scalar or ``(N_PIECES,)``.
 
     Returns:
         ``(label (n,) uint8, height (n,) float)`` as :func:`classify` gives them one by one.
     """
+    series = scenes if isinstance(scenes, SceneSeries) else _as_series(scenes)
     pts = np.asarray(points, dtype=np.float64)
-    n = len(scenes)
+    n = len(series)
     if pts.shape != (n, 4, 2):
         raise ValueError(f"points: expected ({n}, 4, 2) for {n} scenes, got {pts.shape}")
     start, end = pieces(pts)
@@ -217,10 +269,9 @@ def classify_series(points: Array, scenes: Sequence[SceneState], tol: float | Ar
     attack = np.zeros(n, bool)
     block = np.zeros(n, bool)
     height = np.full(n, np.nan)
-    with_blade = [i for i, sc in enumerate(scenes) if sc.blade is not None]
-    if with_blade:
-        idx = np.asarray(with_blade)
-        blade = np.stack([np.asarray(scenes[i].blade, dtype=np.float64) for i in with_blade])
+    if series.blade is not None and series.present.any():
+        idx = np.flatnonzero(series.present)
+        blade = series.blade[idx]
         a, b = start[idx], end[idx]
         if blade.shape[1] == 1:
             d = point_segment_distance(blade[:, None, 0], a, b)
@@ -229,18 +280,16 @@ def classify_series(points: Array, scenes: Sequence[SceneState], tol: float | Ar
         near = d <= tol_p[idx]
         defence[idx] = near[:, foil].any(-1)
         hit[idx] = near[:, arm].any(-1)
-    with_body = [i for i, sc in enumerate(scenes) if sc.body is not None]
-    if with_body:
-        idx = np.asarray(with_body)
-        body = np.array([scenes[i].body for i in with_body], dtype=np.float64)
+    if series.body is not None and n:
+        idx = np.flatnonzero(~np.isnan(series.body[:, 0]))  # NaN: no body in that scene
+        body = series.body[idx]
         near = segment_rect_distance(start[idx], end[idx], body) <= tol_p[idx]
         attack[idx] = near[:, TIP_ZONE]
         block[idx] = near[:, arm].any(-1) | near[:, side].any(-1)
         y = np.clip(tip[idx, 1], body[:, 2], body[:, 3])
         height[idx] = np.where(attack[idx], (y - body[:, 2]) / (body[:, 3] - body[:, 2]),
                                np.nan)
-    for j, (shape, _) in enumerate(scenes[0].obstacles if n else []):
-        opts = np.stack([np.asarray(sc.obstacles[j][1], dtype=np.float64) for sc in scenes])
+    for shape, opts in series.obstacles:
         if shape == "point":
             d = point_segment_distance(opts[:, None, 0], start, end)
         elif shape == "segment":

@@ -32,7 +32,7 @@ from brain.gcm import MapResult, SpeedsLike
 from brain.gcm.fast import occupied_label
 from brain.lattice import FREE, LABEL_NAMES, OUTSIDE, Occupancy
 from protocol.kinematics import check_joint_limits, forward, inverse
-from protocol.scenario import Parries, Scenario, scene_relative_to_shoulder
+from protocol.scenario import Parries, Scenario, scene_series
 
 SAMPLE_DT = 0.001
 """Sampling step of trajectories and of their verification, s."""
@@ -295,8 +295,7 @@ def verify(trajectory: Trajectory, scenario: Scenario, limb: object = None, *,
     for lo in range(0, len(times), VERIFY_CHUNK):
         hi = min(lo + VERIFY_CHUNK, len(times))
         # the limb is the shoulder's: the scene as the shoulder sees it (the footwork's)
-        scenes = [scene_relative_to_shoulder(scenario, trajectory.t0 + float(t), parry_time)
-                  for t in times[lo:hi]]
+        scenes = scene_series(scenario, trajectory.t0 + times[lo:hi], parry_time)
         labels, _ = classify_series(pts[lo:hi], scenes, tol)
         hits = np.flatnonzero(labels != FREE)
         if hits.size:

@@ -97,6 +97,14 @@ class Keyframes(_Strict):
         a = float(np.interp(t, ts, [f.angle_rad for f in self.frames]))
         return dx, dy, a
 
+    def poses(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`pose` at every time of ``t`` (``(n,)`` s): ``(dx, dy, angle)``, each
+        ``(n,)``."""
+        ts = [f.t_s for f in self.frames]
+        return (np.interp(t, ts, [f.offset_m[0] for f in self.frames]),
+                np.interp(t, ts, [f.offset_m[1] for f in self.frames]),
+                np.interp(t, ts, [f.angle_rad for f in self.frames]))
+
     def max_speed(self, reach: float) -> float:
         """Upper bound of the speed (m/s) of a point within ``reach`` m of the pivot."""
         best = 0.0
@@ -129,6 +137,13 @@ class Arc(_Strict):
         tau = min(max(t, self.start_s), end) - self.start_s
         return 0.0, 0.0, self.angular_velocity_rad_s * tau
 
+    def poses(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`pose` at every time of ``t`` (``(n,)`` s)."""
+        end = math.inf if self.end_s is None else self.end_s
+        tau = np.minimum(np.maximum(t, self.start_s), end) - self.start_s
+        zero = np.zeros(np.shape(t))
+        return zero, zero.copy(), self.angular_velocity_rad_s * tau
+
     def max_speed(self, reach: float) -> float:
         return abs(self.angular_velocity_rad_s) * reach
 
@@ -150,6 +165,20 @@ def _apply(motion: Keyframes | Arc | None, t: float, pts: np.ndarray) -> np.ndar
 
 
 # ---------------------------------------------------------------------------------- objects
+
+
+def _apply_series(motion: Keyframes | Arc | None, t: np.ndarray, pts: np.ndarray
+                  ) -> np.ndarray:
+    """:func:`_apply` at every time of ``t`` (``(n,)``): ``(n, m, 2)`` points."""
+    if motion is None:
+        return np.broadcast_to(pts, (len(t),) + pts.shape).copy()
+    dx, dy, a = motion.poses(t)
+    c, s = np.cos(a)[:, None], np.sin(a)[:, None]
+    p = np.asarray(motion.pivot_m, dtype=float)
+    rel = pts - p
+    rot = np.stack([c * rel[None, :, 0] - s * rel[None, :, 1],
+                    s * rel[None, :, 0] + c * rel[None, :, 1]], axis=-1)
+    return rot + p + np.stack([dx, dy], axis=-1)[:, None, :]
 
 
 def _default_lethality() -> list[tuple[float, float]]:
@@ -401,6 +430,13 @@ class Scenario(_Strict):
     def shoulder_offset(self, t: float) -> float:
         """The shoulder's offset along x1 at time t, m (0 without footwork)."""
         return 0.0 if self.footwork is None else self.footwork.offset(t)
+
+    def shoulder_offsets(self, t: np.ndarray) -> np.ndarray:
+        """:meth:`shoulder_offset` at every time of ``t`` (``(n,)`` s)."""
+        if self.footwork is None:
+            return np.zeros(np.shape(t))
+        f = self.footwork.frames
+        return np.interp(t, [x.t_s for x in f], [x.offset_m for x in f])
 
     _limb: _LimbCache = PrivateAttr(default_factory=lambda: _LimbCache())
 
@@ -657,3 +693,91 @@ def scene_relative_to_shoulder(scenario: Scenario, t: float,
     blade = None if state.blade is None else state.blade - shift
     obstacles = [(kind, pts - shift) for kind, pts in state.obstacles]
     return SceneState(t=state.t, body=body, blade=blade, obstacles=obstacles)
+
+
+@dataclass(frozen=True)
+class SceneSeries:
+    """The scene at ``n`` instants, as arrays (:func:`scene_series`): what
+    :func:`scene_relative_to_shoulder` gives one instant at a time, for all at once.
+
+    Attributes:
+        t: ``(n,)`` s.
+        body: ``(n, 4)`` ``(x_front, x_back, y_feet, y_top)`` m (a row of NaN: no body at
+            that instant), or None without a body.
+        blade: ``(n, m, 2)`` points m (NaN where the blade is out of P), or None without one.
+        present: ``(n,)`` whether the blade is in P.
+        obstacles: ``(shape, (n, k, 2) points)`` per obstacle.
+    """
+
+    t: np.ndarray
+    body: np.ndarray | None
+    blade: np.ndarray | None
+    present: np.ndarray
+    obstacles: list[tuple[str, np.ndarray]]
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def state(self, i: int) -> SceneState:
+        """Instant ``i`` as a :class:`SceneState`."""
+        body = (None if self.body is None or np.isnan(self.body[i, 0])
+                else tuple(float(v) for v in self.body[i]))
+        blade = None if self.blade is None or not self.present[i] else self.blade[i].copy()
+        return SceneState(t=float(self.t[i]), body=body,  # type: ignore[arg-type]
+                          blade=blade, obstacles=[(k, p[i].copy()) for k, p in self.obstacles])
+
+
+def scene_series(scenario: Scenario, times: Sequence[float] | np.ndarray,
+                 parry_time: Parries = None) -> SceneSeries:
+    """:func:`scene_relative_to_shoulder` at every time of ``times`` at once (vectorised; the
+    same arithmetic, tested equal instant by instant): the objects after the parries at
+    ``parry_time`` that have happened by each instant, as the (possibly moving) shoulder
+    sees them."""
+    t = np.asarray(times, dtype=float).reshape(-1)
+    n = len(t)
+    objs = scenario.objects
+    done_all = parry_instants(parry_time)
+    # instants between two parries share what has happened: group them by the parries done
+    group = np.searchsorted(np.asarray(done_all, dtype=float), t, side="right")
+    shift = scenario.shoulder_offsets(t)
+    body = None
+    if objs.body is not None:
+        dx, dy = np.zeros(n), np.zeros(n)
+        own = objs.body.motion
+        react = scenario.after_parry.body_motion
+        for j in np.unique(group):
+            m = group == j
+            done = done_all[:j]
+            if not done or react is None:
+                if own is not None:
+                    ox, oy, _ = own.poses(t[m])
+                    dx[m], dy[m] = ox, oy
+                continue
+            bx, by = (0.0, 0.0) if own is None else own.pose(done[0])[:2]
+            ax, ay = np.full(m.sum(), bx), np.full(m.sum(), by)
+            for p in done:
+                rx, ry, _ = react.poses(t[m] - p)
+                ax, ay = ax + rx, ay + ry
+            dx[m], dy[m] = ax, ay
+        body = np.stack([objs.body.x_m[0] + dx - shift, objs.body.x_m[1] + dx - shift,
+                         objs.body.y_m[0] + dy, objs.body.y_m[1] + dy], axis=-1)
+    blade = None
+    present = np.zeros(n, dtype=bool)
+    if objs.blade is not None:
+        rest = np.asarray(objs.blade.points_m, dtype=float)
+        blade = np.full((n, len(rest), 2), np.nan)
+        for j in np.unique(group):
+            in_group = group == j
+            for bp in blade_passes(scenario, done_all[:j]):
+                m = in_group & (bp.start_s <= t) & (t <= bp.end_s)
+                if m.any():  # a later pass overrides an earlier one, as scene_at does
+                    blade[m] = _apply_series(objs.blade.motion, t[m] - bp.shift_s, rest)
+                    present |= m
+        blade[present, :, 0] -= shift[present, None]
+    obstacles = []
+    for o in objs.obstacles:
+        pts = np.broadcast_to(np.asarray(o.points_m, dtype=float),
+                              (n, len(o.points_m), 2)).copy()
+        pts[:, :, 0] -= shift[:, None]
+        obstacles.append((str(o.shape), pts))
+    return SceneSeries(t=t, body=body, blade=blade, present=present, obstacles=obstacles)

@@ -22,7 +22,7 @@ from brain.lattice import ATTACK, DEFENCE, FREE, LABEL_NAMES, Lattice, Occupancy
 from brain.planning.context import Cell, PlanningContext
 from brain.trajectory import Trajectory, Verification, extract, verify
 from protocol.kinematics import JOINT_NAMES, feasible, forward, inverse
-from protocol.scenario import Scenario, scene_relative_to_shoulder
+from protocol.scenario import Scenario, scene_series
 
 FOLLOW_THROUGH_S = {DEFENCE: 0.15, ATTACK: 0.2}
 """How long a leg may go on after reaching its cell to make the contact: a parry holds its
@@ -171,7 +171,7 @@ def touches_after(traj: Trajectory, scenario: Scenario, lattice: Lattice, t_from
     later = np.flatnonzero(times > t_from)
     if later.size == 0:
         return None
-    scenes = [scene_relative_to_shoulder(scenario, float(times[i]), parries) for i in later]
+    scenes = scene_series(scenario, times[later], parries)
     labels, _ = classify_series(pts[later], scenes, physical_tolerance())
     touched = np.flatnonzero(labels != FREE)
     if touched.size:
