@@ -1,13 +1,15 @@
 """Benchmark of the GCM solvers (`make bench`).
 
 1. For r = K = 16, 32, 48, 64 on the paper's limb (config/virtual.toml), empty scene, λ0 at en
-   garde: cells, time per map of the fast solver and of the network (warm: compiled, calibrated),
+   garde: cells, time per map of the fast solver (first order, the default, and second order:
+   "fast o2") and of the network (warm: compiled, calibrated),
    their ratio, and the memory per lattice cell: the bytes of the working arrays each solver
    allocates (counted from their shapes and dtypes, padded lattice included; numba's
    allocations are invisible to tracemalloc and too small against the compiler's footprint to
    show in the process's peak RSS). Each case runs in its own process.
 2. A static obstacle (a wall with a hole) on a 65 × 65 × 32 box with the metric's anisotropic
-   spacing: accuracy against the geodesic through the hole, and time, of the fast solver and of
+   spacing: accuracy against the geodesic through the hole, and time, of the fast solver (both
+   orders) and of
    scikit-fmm's ``travel_time`` on the same grid.
 
 ``BENCH_GCM_SIZES`` (e.g. ``16,32``) limits the sizes; ``BENCH_GCM_WAVE_MAX`` (default 64) the
@@ -28,8 +30,12 @@ REPEAT_FAST = 7
 
 
 def _case(solver: str, r: int) -> dict[str, float]:
-    """One solver at one size, in this process: warm-up, then timed maps."""
+    """One solver at one size, in this process: warm-up, then timed maps. ``fast2`` is the
+    fast solver with its second-order update (``fast.march(..., order=2)``)."""
+    import functools
+
     from brain import gcm
+    from brain.gcm import fast
     from brain.lattice import Lattice
     from protocol.kinematics import forward
     from protocol.scenario import Speeds
@@ -44,6 +50,9 @@ def _case(solver: str, r: int) -> dict[str, float]:
         _ = lat.feasible
         return lat, gcm.start_cell_of(lat, forward(limb, q).hand, q[2])
 
+    if solver == "fast2":
+        fast.march = functools.partial(fast.march, order=2)  # type: ignore[assignment]
+        solver = "fast"
     small, s0 = setup(8)
     gcm.compute_map(small, gcm.empty_occupancy(small, 5.0), speeds, s0, solver=solver)
     lat, start = setup(r)
@@ -108,11 +117,13 @@ def _wall_case() -> None:
         ref = np.minimum(ref, d0[tuple(c)] + dist(tuple(c)))
     behind = np.zeros(shape, bool)
     behind[40:] = True
-    fast.march(medium, hh, ha, start)  # compile
-    t = time.perf_counter()
-    for _ in range(REPEAT_FAST):
-        g, _, _ = fast.march(medium, hh, ha, start)
-    t_fast = (time.perf_counter() - t) / REPEAT_FAST
+    rows = []
+    for order in (1, 2):
+        fast.march(medium, hh, ha, start, order=order)  # compile
+        t = time.perf_counter()
+        for _ in range(REPEAT_FAST):
+            g, _, _ = fast.march(medium, hh, ha, start, order=order)
+        rows.append((f"fast, order {order}", g, (time.perf_counter() - t) / REPEAT_FAST))
     phi = np.ones(shape)
     phi[start] = -1.0
     phi = np.ma.MaskedArray(phi, wall)
@@ -126,8 +137,7 @@ def _wall_case() -> None:
     print("static obstacle: a wall with a hole, 65 × 65 × 32 box, spacing "
           f"({hh * 1000:.2f}, {hh * 1000:.2f}, {ha * 1000:.2f}) ms")
     print(f"{'solver':<24}{'time/map':>12}{'median err':>12}{'p95 err':>10}{'max err':>10}")
-    for name, arr, tt in (("fast (group marching)", g, t_fast),
-                          ("scikit-fmm travel_time", sk, t_sk)):
+    for name, arr, tt in rows + [("scikit-fmm travel_time", sk, t_sk)]:
         m = behind & np.isfinite(arr) & np.isfinite(ref)
         rel = (arr[m] - ref[m]) / ref[m]
         print(f"{name:<24}{tt * 1000:>10.1f}ms{np.median(np.abs(rel)) * 100:>11.2f}%"
@@ -143,16 +153,18 @@ def main() -> None:
     print("GCM maps, empty scene, paper limb, v = 1 m/s, ω = 6 rad/s "
           f"(fast: median of {REPEAT_FAST} warm maps; wave: one warm map; "
           f"{threads} numba thread(s))")
-    print(f"{'r=K':>4}{'cells':>10}{'feasible':>10}{'fast':>11}{'wave':>11}{'ratio':>8}"
-          f"{'B/cell fast':>13}{'B/cell wave':>13}")
+    print(f"{'r=K':>4}{'cells':>10}{'feasible':>10}{'fast':>11}{'fast o2':>11}{'wave':>11}"
+          f"{'ratio':>8}{'B/cell fast':>13}{'B/cell wave':>13}")
     for r in sizes:
         f = _run_case("fast", r)
+        f2 = _run_case("fast2", r)
         w = _run_case("wave", r) if r <= wave_max else None
         wave_t = f"{w['time_s'] * 1000:>9.0f}ms" if w else f"{'-':>11}"
         ratio = f"{w['time_s'] / f['time_s']:>7.0f}x" if w else f"{'-':>8}"
         wave_b = f"{w['peak_bytes_per_cell']:>13.0f}" if w else f"{'-':>13}"
         print(f"{r:>4}{f['lattice_cells']:>10}{f['cells']:>10}{f['time_s'] * 1000:>9.1f}ms"
-              f"{wave_t}{ratio}{f['peak_bytes_per_cell']:>13.0f}{wave_b}")
+              f"{f2['time_s'] * 1000:>9.1f}ms{wave_t}{ratio}"
+              f"{f['peak_bytes_per_cell']:>13.0f}{wave_b}")
     print()
     _wall_case()
 

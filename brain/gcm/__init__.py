@@ -225,7 +225,7 @@ def compute_map(lattice: Lattice, occupancy: Occupancy, speeds: SpeedsLike,
                 start_cell: tuple[int, int, int], *, t0: float = 0.0,
                 horizon: float | None = None, solver: str = "fast",
                 calibration: wave.Calibration | None = None,
-                snapshots_s: tuple[float, ...] = ()) -> MapResult:
+                snapshots_s: tuple[float, ...] = (), order: int = 1) -> MapResult:
     """The GCM from λ0 = ``start_cell`` at scene time ``t0`` (eqs 15, 17–19).
 
     Args:
@@ -241,6 +241,8 @@ def compute_map(lattice: Lattice, occupancy: Occupancy, speeds: SpeedsLike,
             network run per new λ0, cached).
         snapshots_s: for ``"wave"``, times since t0 (s) at which to keep the network's state
             u (Figure 3B); in ``MapResult.states``.
+        order: for ``"fast"``, the upwind update's order (:func:`brain.gcm.fast.march`): 1,
+            the default, or 2 (shorter, more accurate detours; docs/solvers.md).
 
     Returns:
         :class:`MapResult` with arrival in seconds since t0.
@@ -266,8 +268,9 @@ def compute_map(lattice: Lattice, occupancy: Occupancy, speeds: SpeedsLike,
     clock = time.perf_counter()
     if solver == "fast":
         g, lab, accepted = fast.march(lattice.feasible, h_hand, h_alpha, (a, b, k), t0=t0,
-                                      t_max=horizon - t0, occupancy=occ)
+                                      t_max=horizon - t0, occupancy=occ, order=order)
         info["accepted"] = accepted
+        info["order"] = order
     else:
         g, lab, steps, cal, states = wave.network_states(
             lattice.feasible, h_hand, h_alpha, (a, b, k), t0=t0, t_max=horizon - t0,

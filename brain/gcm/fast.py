@@ -1,4 +1,5 @@
-"""The fast GCM solver: first-order fast marching on the subject's metric (SPEC sections 6, 7).
+"""The fast GCM solver: fast marching on the subject's metric (SPEC sections 6, 7), first- or
+second-order upwind.
 
 The subject moves by (Δxh, Δα) in τ = sqrt((‖Δxh‖/v_max)² + (Δα/ω_max)²) seconds. On the lattice
 one hand step (``cell_m`` metres) therefore takes ``h_hand = cell_m / v_max`` s and one wrist step
@@ -18,11 +19,15 @@ where the front's curvature is large compared to the cells (measured: 3 % at fiv
 no source treatment is out of reach; a 26-neighbour Dijkstra is off by ~8 % everywhere). The
 cells within ``ball`` (default six cells of the coarser axis) of λ0 therefore get their exact
 metric distance when the straight move from λ0 is clear (:func:`line_of_sight`), the usual
-source treatment of fast marching; beyond it the error stays within 2.7 % on an empty box
-(``tests/brain/test_gcm.py``, README).
+source treatment of fast marching; beyond it the first-order error stays within 2.7 % on an
+empty box (``tests/brain/test_gcm.py``, README). The second-order update (:func:`_update2`,
+FMM-2: the one-sided difference (3G − 4T1 + T2)/(2h) where two upwind cells allow it) brings
+that to 0.3 %, and detours around obstacles from ~3 % to ~0.7 % too long, as scikit-fmm's
+(``tests/brain/test_gcm_second_order.py``, docs/solvers.md); ``order=2`` selects it, first
+order is still the default.
 
-Three tiers: :func:`_update` (one cell's upwind update), :func:`_march_kernel` (the bucket
-loop), and :func:`march` (validated, typed).
+Three tiers: :func:`_update` / :func:`_update2` (one cell's upwind update, first / second
+order), :func:`_march_kernel` (the bucket loop), and :func:`march` (validated, typed).
 """
 
 from __future__ import annotations
@@ -149,6 +154,72 @@ def _update(gf: NDArray[np.float64], c: int, sa: int, sb: int, h_hand: float,
     return (qb + np.sqrt(max(qb * qb - qa * (qc - 1.0), 0.0))) / qa
 
 
+@njit(inline="always", **NJIT)
+def _upwind2(gf: NDArray[np.float64], c: int, s: int, h: float, w: float
+             ) -> tuple[float, float, float]:
+    """One axis of the second-order update of padded flat cell c (axis stride ``s``, spacing
+    ``h`` s, ``w = 1/h²``): ``(m1, m, wt)`` with m1 the upwind value (the smaller accepted free
+    neighbour, the first-order term) and the axis' term wt·(G − m)² of the eikonal sum.
+
+    Second order where the upwind side has two accepted free cells with T2 ≤ T1 (the standard
+    FMM-2 rule, Sethian 1999): the one-sided difference (3G − 4T1 + T2)/(2h), i.e.
+    m = (4T1 − T2)/3 and wt = 9/(4h²); first order (m = T1, wt = w) otherwise, and where the
+    upwind cell is +inf. The second cell is read only when the first is an accepted cell of the
+    medium, which lies inside the one-cell border, so the read stays inside the padded array."""
+    lo = gf[c - s]
+    hi = gf[c + s]
+    if lo <= hi:
+        t1 = lo
+        t2 = gf[c - 2 * s] if lo < np.inf else np.inf
+    else:
+        t1 = hi
+        t2 = gf[c + 2 * s]
+    if t2 <= t1 < np.inf:
+        return t1, (4.0 * t1 - t2) / 3.0, 2.25 * w
+    return t1, t1, w
+
+
+@njit(inline="always", **NJIT)
+def _update2(gf: NDArray[np.float64], c: int, sa: int, sb: int, h_hand: float,
+             h_alpha: float, w_hand: float, w_alpha: float) -> float:
+    """Second-order upwind (FMM-2) value of padded flat cell c: the largest root of
+    Σ_axes wt_axis·(G − m_axis)² = 1 with each axis' term from :func:`_upwind2` (second order
+    where the upwind side allows it, first order elsewhere).
+
+    The axes join in the order of m, each while the root so far lies above its m, i.e. while
+    its one-sided difference is ≥ 0 (upwind): the first-order rule of :func:`_update` with
+    m in place of T1. A root so found always exists and lies at or above every m it uses
+    (with the axes so far at root t > m_next, the sum at G = m_next is below 1), so no
+    fallback is needed. Joining by T1 instead (an axis with T1 < t < m joins, and raises G)
+    made the result depend on the order in which one bucket's cells are accepted (up to 1.3 %
+    against an exactly ordered heap on random media)."""
+    t0_, m0, w0 = _upwind2(gf, c, sa, h_hand, w_hand)
+    t1_, m1, w1 = _upwind2(gf, c, sb, h_hand, w_hand)
+    t2_, m2, w2 = _upwind2(gf, c, 1, h_alpha, w_alpha)
+    if m1 < m0:
+        m0, m1 = m1, m0
+        w0, w1 = w1, w0
+    if m2 < m1:
+        m1, m2 = m2, m1
+        w1, w2 = w2, w1
+        if m1 < m0:
+            m0, m1 = m1, m0
+            w0, w1 = w1, w0
+    t = m0 + 1.0 / np.sqrt(w0)
+    if not t > m1:
+        return t
+    qa = w0 + w1
+    qb = m0 * w0 + m1 * w1
+    qc = m0 * m0 * w0 + m1 * m1 * w1
+    t = (qb + np.sqrt(max(qb * qb - qa * (qc - 1.0), 0.0))) / qa
+    if not t > m2:
+        return t
+    qa += w2
+    qb += m2 * w2
+    qc += m2 * m2 * w2
+    return (qb + np.sqrt(max(qb * qb - qa * (qc - 1.0), 0.0))) / qa
+
+
 @njit(**NJIT)
 def line_of_sight(medium: NDArray[np.bool_], a0: int, b0: int, k0: int, a1: int, b1: int,
                   k1: int, t0: float, dist: float, offsets: NDArray[np.int64],
@@ -230,7 +301,8 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
                   t_end: NDArray[np.float64], label: NDArray[np.uint8],
                   g: NDArray[np.float64], gf: NDArray[np.float64], bucket_of: NDArray[np.int32],
                   nxt: NDArray[np.int32], ncell: NDArray[np.int32],
-                  g_out: NDArray[np.float64], label_out: NDArray[np.uint8]) -> int:
+                  g_out: NDArray[np.float64], label_out: NDArray[np.uint8],
+                  order: int = 1) -> int:
     """Group marching from padded flat cell ``start`` (a cell of the medium) over the padded
     lattice.
 
@@ -240,7 +312,8 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
     are work arrays of any content, reset here: :func:`march` keeps them from one march to the
     next (see :func:`_work`). Fills the unpadded ``g_out`` (s since t0; +inf unreached) and
     ``label_out`` (0 free, the occupancy label of effective objects, 255 outside). Returns the
-    number of accepted cells.
+    number of accepted cells. ``order`` selects the upwind update: 2 :func:`_update2`, else
+    :func:`_update`.
 
     Trial cells sit in buckets of width δ = BUCKET_FRACTION/sqrt(Σ_axes 1/h²), a fraction of the
     smallest increment of an upwind update (after Kim's group marching): a bucket is accepted in
@@ -321,6 +394,13 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
         if bucket_of[c] != current or (state[c] != _TRIAL and state[c] != _FIXED):
             continue  # stale: the cell moved to an earlier bucket or was accepted
         key = g[c]
+        if order == 2:
+            # second order undershoots the straight move from λ0 by up to ~0.3 % (measured on
+            # an empty box); no movement beats it, so G is kept at or above it (this only
+            # brings G closer to the true arrival, which is ≥ the straight move)
+            key = max(key, np.sqrt(((c // sa - a0) ** 2 + ((c // sb) % pn1 - b0) ** 2)
+                                   * h_hand * h_hand + ((c % sb - k0) * h_alpha) ** 2))
+            g[c] = key
         if key > t_max:
             break
         bucket_of[c] = -1
@@ -351,13 +431,30 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
             continue
         state[c] = _FREE
         gf[c] = key
-        for step in steps:
-            nb = c + step
+        # the six neighbours, and with second order the cell beyond each accepted free
+        # neighbour mid that was accepted before c with a later time (in one bucket cells are
+        # accepted in FIFO order, not in exact order): c is now the second upwind cell of that
+        # cell's stencil, which exact-order FMM-2 would have read at mid's acceptance
+        for j in range(12 if order == 2 else 6):
+            if j < 6:
+                nb = c + steps[j]
+            else:
+                mid = c + steps[j - 6]
+                if not (key <= gf[mid] < np.inf):
+                    continue
+                nb = mid + steps[j - 6]
             s = state[nb]
             if s != _FAR and s != _TRIAL:
                 continue
-            t = _update(gf, nb, sa, sb, h_hand, h_alpha, w_hand, w_alpha)
-            if t < g[nb]:
+            if order == 2:
+                t = _update2(gf, nb, sa, sb, h_hand, h_alpha, w_hand, w_alpha)
+            else:
+                t = _update(gf, nb, sa, sb, h_hand, h_alpha, w_hand, w_alpha)
+            # first order: a new value is never above an earlier one (keep the least);
+            # second order: the latest value, from the cells accepted so far, replaces the
+            # earlier one, which may lie below it (a first-order term an axis had before its
+            # second upwind cell was accepted), as in exact-order FMM-2
+            if t < g[nb] or (order == 2 and t != g[nb]):
                 g[nb] = t
                 state[nb] = _TRIAL
                 bk = max(int(t / delta), current)
@@ -395,7 +492,7 @@ def march(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
           start: tuple[int, int, int], *, t0: float = 0.0, t_max: float = np.inf,
           occupancy: tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64],
                            NDArray[np.uint8]] | None = None,
-          ball: float | None = None, window: float | None = 0.0
+          ball: float | None = None, window: float | None = 0.0, order: int = 1
           ) -> tuple[NDArray[np.float64], NDArray[np.uint8], int]:
     """Arrival times of the subject's metric on a lattice with moving effective objects.
 
@@ -417,6 +514,12 @@ def march(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
             continuous-time check on renewed-attack (a defence cell's blade may come up to
             ``window`` after the foil), so the maps keep the instant test until the legs hold
             their parries over the window (issue 14 A, docs/occupancy.md).
+        order: 1 (default) for the first-order upwind update (:func:`_update`), 2 for the
+            second-order one (:func:`_update2`, FMM-2: first order on an axis without two
+            upwind cells). Measured: detours through a wall's hole 2.91 % → 0.70 % too long
+            (scikit-fmm 0.67 %), the empty box 1.9 % → 0.0 % (median), for ~30–45 % more time
+            per march. First order stays the default until the references that agree with
+            it only because they err the same way are fixed (docs/solvers.md).
 
     Returns:
         ``(g, label, accepted)``: ``g`` ``(n, n, K)`` s since t0, ``inf`` where unreached;
@@ -444,6 +547,8 @@ def march(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
         window = crossing_half_time(h_hand, h_alpha)
     if not (window >= 0 and np.isfinite(window)):
         raise ValueError(f"window: {window} s must be a finite time ≥ 0")
+    if order not in (1, 2):
+        raise ValueError(f"order: {order!r} must be 1 (first-order upwind) or 2 (second-order)")
     if not med[a, b, k]:
         out = np.zeros(med.shape, np.uint8)
         out[~med] = 255
@@ -460,7 +565,7 @@ def march(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
                              np.ascontiguousarray(ts, np.float64),
                              np.ascontiguousarray(te, np.float64),
                              np.ascontiguousarray(lab, np.uint8), w.g, w.gf, w.bucket_of, w.nxt,
-                             w.ncell, g.ravel(), out.ravel())
+                             w.ncell, g.ravel(), out.ravel(), int(order))
     return g, out, int(accepted)
 
 

@@ -15,10 +15,15 @@ from protocol.scenario import Scenario, scene_at
 
 
 def fmm(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
-        start: tuple[int, int, int], labels_at: object = None) -> NDArray[np.float64]:
-    """Classic fast marching with a binary heap in exact arrival order, 6-neighbour first-order
-    upwind update, no source ball. ``labels_at(cell, t)`` (optional) returns the occupancy
-    label of a cell at time t: occupied cells keep their arrival and do not propagate."""
+        start: tuple[int, int, int], labels_at: object = None, order: int = 1
+        ) -> NDArray[np.float64]:
+    """Classic fast marching with a binary heap in exact arrival order, 6-neighbour upwind
+    update, no source ball. ``labels_at(cell, t)`` (optional) returns the occupancy
+    label of a cell at time t: occupied cells keep their arrival and do not propagate.
+
+    ``order=1``: the first-order update. ``order=2``: the FMM-2 rule of ``brain.gcm.fast``
+    (:func:`second_order_value`), and a cell is accepted at no less than its straight-line
+    distance from ``start``."""
     n0, n1, n2 = medium.shape
     g = np.full(medium.shape, math.inf)
     done = np.zeros(medium.shape, bool)
@@ -28,16 +33,28 @@ def fmm(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
     hs = (h_hand, h_hand, h_alpha)
     while heap:
         t, c = heapq.heappop(heap)
-        if done[c] or t > g[c]:
+        if done[c] or t != g[c]:
             continue
         done[c] = True
+        if order == 2:
+            t = max(t, math.sqrt(sum(((c[i] - start[i]) * hs[i]) ** 2 for i in range(3))))
+            g[c] = t
         if labels_at is not None and labels_at(c, t) != 0:  # type: ignore[operator]
             continue
         free[c] = True
         for axis in range(3):
-            for step in (-1, 1):
+            for step in (-1, 1, -2, 2):
                 nb = list(c)
                 nb[axis] += step
+                if abs(step) == 2:
+                    # second order reads the cell beyond an upwind neighbour: when c is
+                    # accepted after a neighbour mid of no earlier time (a tie), the cell
+                    # beyond mid is updated again
+                    mid = list(c)
+                    mid[axis] += step // 2
+                    if (order != 2 or not 0 <= mid[axis] < medium.shape[axis]
+                            or not free[tuple(mid)] or g[tuple(mid)] < t):
+                        continue
                 if not (0 <= nb[0] < n0 and 0 <= nb[1] < n1 and 0 <= nb[2] < n2):
                     continue
                 nbt = (nb[0], nb[1], nb[2])
@@ -65,10 +82,53 @@ def fmm(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
                     sb = sum(v / h**2 for v, h in use)
                     sc = sum(v * v / h**2 for v, h in use)
                     value = (sb + math.sqrt(max(sb * sb - sa * (sc - 1), 0.0))) / sa
-                if value < g[nbt]:
+                if order == 2:
+                    value = second_order_value(g, free, nbt, hs)
+                if value < g[nbt] or (order == 2 and value != g[nbt]):
                     g[nbt] = value
                     heapq.heappush(heap, (value, nbt))
     return g
+
+
+def second_order_value(g: NDArray[np.float64], free: NDArray[np.bool_],
+                       cell: tuple[int, int, int], hs: tuple[float, float, float]) -> float:
+    """The FMM-2 value of ``cell`` (Sethian's rule), written plainly: per axis, the smaller
+    accepted free neighbour T1 (the lower index on a tie); where the next cell beyond it on
+    the same side is accepted free with T2 ≤ T1, the one-sided difference
+    (3G − 4T1 + T2)/(2h) = (G − m)/(2h/3) with m = (4T1 − T2)/3, else (G − T1)/h. The axes
+    join in the order of m while the root lies above the next m (each one-sided difference
+    ≥ 0)."""
+    terms = []  # (m, weight): the axis' term weight·(G − m)²
+    for ax in range(3):
+        best = (math.inf, 0)
+        for s in (-1, 1):
+            q = list(cell)
+            q[ax] += s
+            if 0 <= q[ax] < g.shape[ax] and free[tuple(q)] and g[tuple(q)] < best[0]:
+                best = (float(g[tuple(q)]), s)
+        t1, s = best
+        t2 = math.inf
+        if t1 < math.inf:
+            q = list(cell)
+            q[ax] += 2 * s
+            if 0 <= q[ax] < g.shape[ax] and free[tuple(q)]:
+                t2 = float(g[tuple(q)])
+        h = hs[ax]
+        if t2 <= t1 < math.inf:
+            terms.append(((4 * t1 - t2) / 3, 9 / (4 * h * h)))
+        else:
+            terms.append((t1, 1 / (h * h)))
+    terms.sort(key=lambda x: x[0])
+    value = math.inf
+    for n in (1, 2, 3):
+        if n > 1 and not value > terms[n - 1][0]:
+            break
+        use = terms[:n]
+        a = sum(w for _, w in use)
+        b = sum(m * w for m, w in use)
+        c = sum(m * m * w for m, w in use)
+        value = (b + math.sqrt(max(b * b - a * (c - 1), 0.0))) / a
+    return value
 
 
 def inflation(lattice: Lattice, max_object_speed: float, dt: float) -> float:

@@ -155,9 +155,11 @@ def test_network_states_are_the_networks_own_u_at_the_asked_times(paper_limb: Li
 # ------------------------------------------------------------------------------- fast
 
 
-def test_fast_solver_is_within_3_percent_of_the_exact_metric_on_an_empty_lattice() -> None:
+@pytest.mark.parametrize("order", [1, 2])
+def test_fast_solver_is_within_3_percent_of_the_exact_metric_on_an_empty_lattice(
+        order: int) -> None:
     shape, s = (65, 65, 32), (32, 32, 16)
-    g, label, accepted = fast.march(np.ones(shape, bool), H_HAND, H_ALPHA, s)
+    g, label, accepted = fast.march(np.ones(shape, bool), H_HAND, H_ALPHA, s, order=order)
     d = exact(shape, s, H_HAND, H_ALPHA)
     far = d > 5 * max(H_HAND, H_ALPHA)
     assert accepted == g.size and (label == FREE).all()
@@ -175,12 +177,13 @@ def test_fast_solver_is_within_3_percent_of_the_exact_metric_on_an_empty_lattice
         assert np.all(np.abs(ratio - 1) < 0.03), name
 
 
+@pytest.mark.parametrize("order", [1, 2])
 def test_fast_solver_on_a_real_lattice_matches_the_metric_where_the_line_is_clear(
-        paper_limb: Limb) -> None:
+        paper_limb: Limb, order: int) -> None:
     lat = Lattice(paper_limb, r=24, k=24)
     speeds = Speeds(hand_m_s=1.0, wrist_rad_s=6.0)
     start = gcm.start_cell_of(lat, forward(paper_limb, [-0.9, 2.0, 0.59]).hand, 0.59)
-    result = gcm.compute_map(lat, gcm.empty_occupancy(lat, 5.0), speeds, start)
+    result = gcm.compute_map(lat, gcm.empty_occupancy(lat, 5.0), speeds, start, order=order)
     hh, ha = gcm.spacing(lat, speeds)
     d = exact(lat.shape, start, hh, ha)
     empty = (np.zeros(lat.size + 1, np.int64), np.zeros(0), np.zeros(0), np.zeros(0, np.uint8))
@@ -194,8 +197,10 @@ def test_fast_solver_on_a_real_lattice_matches_the_metric_where_the_line_is_clea
     assert result.reached.sum() > 0.99 * lat.feasible.sum()  # a few cells are islands
 
 
+@pytest.mark.parametrize("order", [1, 2])
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_fast_solver_matches_a_naive_fast_marching_on_random_media(seed: int) -> None:
+def test_fast_solver_matches_a_naive_fast_marching_on_random_media(seed: int, order: int
+                                                                   ) -> None:
     rng = np.random.default_rng(seed)
     medium = rng.random((13, 13, 9)) > 0.3
     start = (6, 6, 4)
@@ -206,9 +211,10 @@ def test_fast_solver_matches_a_naive_fast_marching_on_random_media(seed: int) ->
     def labels_at(cell: tuple[int, int, int], t: float) -> int:
         return occ.label_at(int(np.ravel_multi_index(cell, medium.shape)), t)
 
-    ref = naive.fmm(medium, 0.01, 0.016, start, labels_at)
+    ref = naive.fmm(medium, 0.01, 0.016, start, labels_at, order=order)
     g, label, _ = fast.march(medium, 0.01, 0.016, start, ball=1e-12,
-                             occupancy=(occ.offsets, occ.t_start, occ.t_end, occ.label))
+                             occupancy=(occ.offsets, occ.t_start, occ.t_end, occ.label),
+                             order=order)
     np.testing.assert_array_equal(np.isfinite(g), np.isfinite(ref))
     m = np.isfinite(ref)
     np.testing.assert_allclose(g[m], ref[m], rtol=1e-3, atol=1e-12)
