@@ -8,21 +8,37 @@
 - a WebSocket message: at most ``server.ws_max_message_bytes``, else close 1009 with the
   limit as reason (uvicorn drops anything over twice that before it is even assembled);
 - WebSocket messages per second, per connection: ``server.ws_max_frames_per_s`` on average
-  over a burst of one second's worth, else close 1008 with the limit as reason.
+  over a burst of one second's worth, else close 1008 with the limit as reason. Control frames
+  (ping, pong) count too: they never reach the app, so :class:`LimitedWebSocketProtocol`
+  (the WebSocket protocol ``uvicorn_options`` gives uvicorn) charges them to the same
+  connection's :class:`FrameLimiter`, and feeds its parser at most :data:`FEED_BYTES` at a
+  time (a ping is 6 bytes: one 256 KiB read held ~43,000 pings, all answered in one go,
+  which stalled the event loop for about a second and starved every other client; issue 18
+  item 9).
 """
 
 from __future__ import annotations
 
 import json
 import time
+from typing import Any
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
+from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
+from websockets.frames import Frame
+from websockets.http11 import Request
 
 from protocol.messages import ErrorItem
 from server.errors import error_body
 
 CLOSE_TOO_BIG = 1009
 CLOSE_POLICY = 1008
+# The WebSocket parser is fed at most this many bytes at a time, the limits checked between:
+# the parser (websockets) answers every ping of a slice as it parses it, so a flood gets the
+# burst's pongs plus at most one slice's worth (1 KiB: 170 pings) before it is closed.
+FEED_BYTES = 1024
+# The scope extension under which the protocol hands its connection's FrameLimiter to the app.
+LIMITER_EXTENSION = "avatar.frame_limiter"
 
 
 def _mib(n: int) -> str:
@@ -101,6 +117,11 @@ class FrameLimiter:
         if size > self.max_bytes:
             return CLOSE_TOO_BIG, (f"a message of {size} bytes is over the limit of "
                                    f"{self.max_bytes} bytes")
+        return self.charge()
+
+    def charge(self) -> tuple[int, str] | None:
+        """Count one frame against the rate (a control frame: its payload is at most 125
+        bytes by the protocol); None, or the (close code, reason)."""
         now = time.monotonic()
         self.tokens = min(self.burst, self.tokens + (now - self.last) * self.rate)
         self.last = now
@@ -108,3 +129,72 @@ class FrameLimiter:
             return CLOSE_POLICY, f"more than {self.rate:g} messages per second"
         self.tokens -= 1.0
         return None
+
+
+def frame_limiter(scope: Scope, max_bytes: int, max_per_s: float) -> FrameLimiter:
+    """The connection's limiter: the one :class:`LimitedWebSocketProtocol` charges pings to
+    (so that messages and control frames share one budget), else a new one (another server,
+    a test client)."""
+    limiter = scope.get("extensions", {}).get(LIMITER_EXTENSION)
+    if isinstance(limiter, FrameLimiter):
+        return limiter
+    return FrameLimiter(max_bytes, max_per_s)
+
+
+class LimitedWebSocketProtocol(WebSocketsSansIOProtocol):
+    """uvicorn's sans-I/O WebSocket protocol with ping and pong frames under the connection's
+    rate limit. ``max_bytes`` and ``max_per_s`` are set by :func:`websocket_protocol`."""
+
+    max_bytes = 64 * 1024
+    max_per_s = 500.0
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.limiter = FrameLimiter(self.max_bytes, self.max_per_s)
+        self.refused = False
+
+    def handle_connect(self, event: Request) -> None:
+        super().handle_connect(event)
+        scope = getattr(self, "scope", None)  # absent when the handshake was refused
+        if scope is not None:
+            scope["extensions"][LIMITER_EXTENSION] = self.limiter
+
+    def data_received(self, data: bytes) -> None:
+        # in slices: a refusal stops the parsing of a flood at the slice it is in
+        for start in range(0, len(data), FEED_BYTES):
+            if self.refused or self.transport.is_closing():
+                return
+            super().data_received(data[start:start + FEED_BYTES])
+
+    def handle_ping(self) -> None:
+        if not self._admit():
+            return
+        super().handle_ping()
+
+    def handle_pong(self, event: Frame) -> None:
+        if not self._admit():
+            return
+        super().handle_pong(event)
+
+    def _admit(self) -> bool:
+        if self.refused or self.transport.is_closing():
+            return False
+        refusal = self.limiter.charge()
+        if refusal is None:
+            return True
+        code, reason = refusal
+        self.refused = True
+        if self.close_sent:  # the app is closing it already
+            return False
+        self.queue.put_nowait({"type": "websocket.disconnect", "code": code, "reason": reason})
+        self.conn.send_close(code, reason)
+        self.transport.write(b"".join(self.conn.data_to_send()))
+        self.close_sent = True
+        self.transport.close()
+        return False
+
+
+def websocket_protocol(max_bytes: int, max_per_s: float) -> type[LimitedWebSocketProtocol]:
+    """The protocol class for uvicorn's ``ws`` option, with these limits."""
+    return type("LimitedWebSocketProtocol", (LimitedWebSocketProtocol,),
+                {"max_bytes": max_bytes, "max_per_s": max_per_s})

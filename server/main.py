@@ -23,7 +23,7 @@ from server.auth import AccessGuard, HostPolicy
 from server.backends import Backend, create_backend
 from server.controller import Controller
 from server.errors import install_handlers
-from server.limits import BodyLimit
+from server.limits import BodyLimit, websocket_protocol
 from server.openapi import install_openapi
 
 
@@ -88,14 +88,14 @@ def create_app(settings: Settings,
     return app
 
 
-# uvicorn's sans-I/O WebSocket implementation: the current websockets API, no deprecated
-# legacy module.
-WS_IMPL = "websockets-sansio"
-
-
 def uvicorn_options(settings: Settings) -> dict[str, Any]:
     """The ``uvicorn.run``/``uvicorn.Config`` options the app needs: the WebSocket
-    implementation, and a backstop on message size (the streams close with a reason at
-    ``ws_max_message_bytes``; uvicorn drops the connection past twice that)."""
-    return {"ws": WS_IMPL, "ws_max_size": 2 * settings.server.ws_max_message_bytes,
+    implementation (uvicorn's ``websockets-sansio``, the current websockets API with no
+    deprecated legacy module, with pings and pongs counted against ``ws_max_frames_per_s``:
+    :class:`server.limits.LimitedWebSocketProtocol`), and a backstop on message size (the
+    streams close with a reason at ``ws_max_message_bytes``; uvicorn drops the connection
+    past twice that)."""
+    s = settings.server
+    return {"ws": websocket_protocol(s.ws_max_message_bytes, s.ws_max_frames_per_s),
+            "ws_max_size": 2 * settings.server.ws_max_message_bytes,
             "timeout_graceful_shutdown": 2}

@@ -23,7 +23,7 @@ from server.backends.interface import JointFault
 from server.control.errors import ControlError
 from server.controller import Controller, Trajectory
 from server.errors import ApiError, answer_for, validation_items
-from server.limits import FrameLimiter
+from server.limits import FrameLimiter, frame_limiter
 
 router = APIRouter(tags=["streams"])
 log = logging.getLogger("avatar.streams")
@@ -38,7 +38,7 @@ CLOSE_CONFLICT = 4009
 
 def _limiter(websocket: WebSocket) -> FrameLimiter:
     s = ws_controller(websocket).settings.server
-    return FrameLimiter(s.ws_max_message_bytes, s.ws_max_frames_per_s)
+    return frame_limiter(websocket.scope, s.ws_max_message_bytes, s.ws_max_frames_per_s)
 
 
 async def _receive(websocket: WebSocket, limiter: FrameLimiter) -> Message | None:

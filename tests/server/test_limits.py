@@ -4,9 +4,15 @@ reason."""
 
 from __future__ import annotations
 
+import base64
+import contextlib
 import json
+import os
+import socket
+import struct
 import time
 from collections.abc import Iterator
+from urllib.parse import urlsplit
 
 import httpx
 import pytest
@@ -16,6 +22,7 @@ from websockets.sync.client import ClientConnection, connect
 from protocol.messages import MAX_TRAJECTORY_POINTS
 from protocol.scenario import MAX_KEYFRAMES, MAX_OBSTACLES
 from protocol.settings import Settings
+from server.limits import FEED_BYTES
 from tests.server.conftest import Avatar, run_avatar, wait_trajectory
 from tests.server.test_scene import scenario
 
@@ -114,6 +121,86 @@ def test_too_many_websocket_messages_close_1008_and_halt_the_stream(
                 stream.send(json.dumps({"type": "keepalive"}))
             except ConnectionClosed:
                 break
+        assert close_of(stream) == (1008, "more than 20 messages per second")
+        status = wait_trajectory(c, traj, timeout_s=5)
+        assert status["state"] == "aborted"
+
+
+def _ws_handshake(url: str, path: str) -> socket.socket:
+    """A raw WebSocket connection (no client library: nothing answers or batches for us)."""
+    parts = urlsplit(url)
+    sock = socket.create_connection((parts.hostname, parts.port), timeout=10)
+    key = base64.b64encode(os.urandom(16)).decode()
+    sock.sendall((f"GET {path} HTTP/1.1\r\nHost: {parts.netloc}\r\nUpgrade: websocket\r\n"
+                  f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\n"
+                  "Sec-WebSocket-Version: 13\r\n\r\n").encode())
+    head = b""
+    while b"\r\n\r\n" not in head:
+        head += sock.recv(1)
+    assert b" 101 " in head.split(b"\r\n")[0], head
+    return sock
+
+
+def _frames_until_eof(sock: socket.socket) -> list[tuple[int, bytes]]:
+    """Every frame the server sends until it closes the connection, or is silent for 3 s:
+    (opcode, payload)."""
+    data = b""
+    sock.settimeout(3)
+    with contextlib.suppress(TimeoutError):
+        while chunk := sock.recv(1 << 16):
+            data += chunk
+    frames, i = [], 0
+    while i + 2 <= len(data):
+        opcode, length, j = data[i] & 0x0F, data[i + 1] & 0x7F, i + 2
+        if length == 126:
+            length, j = struct.unpack("!H", data[j:j + 2])[0], j + 2
+        elif length == 127:
+            length, j = struct.unpack("!Q", data[j:j + 8])[0], j + 8
+        frames.append((opcode, data[j:j + length]))
+        i = j + length
+    return frames
+
+
+PING_FRAME = b"\x89\x80" + b"\x00" * 4  # a masked client ping, empty payload (6 bytes)
+
+
+@pytest.mark.parametrize("path", ["/v1/ws/telemetry?rate_hz=1", "/v1/ws/trajectory"])
+def test_a_ping_flood_closes_1008_and_gets_no_more_pongs_than_the_limit(
+        slow_limit: Avatar, path: str) -> None:
+    """Pings never reach the app, so they used to skip the rate limit: 2000 pings sent at once
+    were all answered, and a ~120,000 pings/s flood starved every other client (issue 18
+    item 9). They count like messages now: the first second's worth (20) are answered, with
+    at most the rest of the 1 KiB slice being parsed (the parser answers a slice's pings as
+    it parses them: 170 pings), then the connection closes 1008."""
+    sock = _ws_handshake(slow_limit, path)
+    with sock:
+        sock.sendall(PING_FRAME * 2000)
+        frames = _frames_until_eof(sock)
+    pongs = sum(1 for opcode, _ in frames if opcode == 0xA)
+    closes = [payload for opcode, payload in frames if opcode == 0x8]
+    assert closes, f"no close frame, {pongs} pongs"
+    code = struct.unpack("!H", closes[0][:2])[0]
+    assert (code, closes[0][2:].decode()) == (1008, "more than 20 messages per second")
+    # the burst (20) answered, and at most the slice it ended in (give or take the refill)
+    assert 15 <= pongs <= 20 + FEED_BYTES // len(PING_FRAME) + 5, pongs
+
+
+def test_pings_and_points_share_one_budget(slow_limit: Avatar) -> None:
+    """On a stream, pings within the limit are answered and the stream goes on; pings and
+    points together beyond the limit close it 1008 and abort the trajectory."""
+    ws = slow_limit.replace("http://", "ws://") + "/v1/ws/trajectory"
+    with connect(ws) as stream, httpx.Client(base_url=slow_limit + "/v1") as c:
+        stream.send(json.dumps({"type": "start", "space": "joint"}))
+        traj = json.loads(stream.recv(timeout=5))["trajectory_id"]
+        for _ in range(3):  # a keepalive ping or two: answered
+            assert stream.ping().wait(timeout=5)
+        for k in range(12):
+            stream.send(json.dumps({"t_s": 1.0 + 0.1 * k, "joints_rad": Q0}))
+            assert json.loads(stream.recv(timeout=5))["type"] == "ack"
+        # 16 messages so far, within one second: ten pings more exceed 20
+        for _ in range(10):
+            with contextlib.suppress(ConnectionClosed):
+                stream.ping()
         assert close_of(stream) == (1008, "more than 20 messages per second")
         status = wait_trajectory(c, traj, timeout_s=5)
         assert status["state"] == "aborted"

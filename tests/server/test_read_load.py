@@ -1,0 +1,136 @@
+"""Read traffic must not starve a trajectory stream (issue 18 item 9).
+
+Over real sockets, a real-time virtual Avatar; another process (``tests.server.read_flood``:
+not a thread of this one, which shares its GIL with the server) sends ~500 GETs per second of
+the read routes and floods WebSocket pings. Meanwhile a client streams a trajectory, a point
+every 40 ms (well inside the 0.25 s watchdog), and a telemetry client listens. The stream
+must end ``done`` with every point applied, never aborted by the watchdog; the telemetry client
+must keep its connection. No timing is asserted: a watchdog abort or a closed stream is a
+functional failure.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+from websockets.exceptions import ConnectionClosed
+from websockets.sync.client import connect
+
+from tests.server.conftest import Avatar, wait_trajectory
+
+REPO = Path(__file__).resolve().parents[2]
+STREAM_S = 6.0
+POINT_PERIOD_S = 0.04
+LEAD_S = 0.15  # each point this far ahead of the stream's clock
+READS_PER_S = 500
+READ_CONNECTIONS = 8
+BURNERS = 1  # a CPU-burning process: the "busy machine" of the issue
+
+
+def _flood(url: str, seconds: float) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "tests.server.read_flood", url, str(seconds), "--rate",
+         str(READS_PER_S), "--connections", str(READ_CONNECTIONS), "--pingers", "1",
+         "--burn", str(BURNERS)],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env={**os.environ, "PYTHONPATH": str(REPO)})
+
+
+@pytest.mark.slow
+def test_a_stream_survives_a_read_and_ping_flood(realtime_avatar: Avatar,
+                                                 record_property: Any) -> None:
+    base = realtime_avatar + "/v1"
+    ws_base = base.replace("http://", "ws://")
+    flood = _flood(realtime_avatar, STREAM_S + 2.0)
+    telemetry_frames = [0]
+    telemetry_error: list[str] = []
+    stop = threading.Event()
+
+    def listen() -> None:
+        try:
+            with connect(ws_base + "/ws/telemetry") as ws:
+                while not stop.is_set():
+                    json.loads(ws.recv(timeout=2))
+                    telemetry_frames[0] += 1
+        except (ConnectionClosed, TimeoutError, OSError) as err:
+            telemetry_error.append(repr(err))
+
+    listener = threading.Thread(target=listen)
+    try:
+        assert flood.stdout is not None
+        assert flood.stdout.readline() == "ready\n", flood.communicate(timeout=10)
+        listener.start()
+        time.sleep(0.5)  # the flood is on
+        acks: list[dict[str, Any]] = []
+        end: dict[str, Any] = {}
+        sent = 0
+        with connect(ws_base + "/ws/trajectory") as ws:
+            ws.send(json.dumps({"type": "start", "space": "joint"}))
+            start = json.loads(ws.recv(timeout=5))
+            assert start["type"] == "ack", start
+            traj = start["trajectory_id"]
+
+            def read_acks() -> None:
+                try:
+                    for raw in ws:
+                        ack = json.loads(raw)
+                        acks.append(ack)
+                        if ack["type"] in ("done", "aborted"):
+                            end.update(ack)
+                            return
+                except ConnectionClosed as closed:
+                    end.setdefault("closed", repr(closed))
+
+            reader = threading.Thread(target=read_acks)
+            reader.start()
+            t0 = time.monotonic()
+            while (t := time.monotonic() - t0) < STREAM_S and not end:
+                s = t + LEAD_S
+                # a slow shoulder wave, well under the speed limits
+                ws.send(json.dumps({"type": "point", "t_s": s, "joints_rad": {
+                    "shoulder": -0.6 + 0.2 * (s / STREAM_S), "elbow": 2.2, "wrist": 0.3}}))
+                sent += 1
+                time.sleep(max(0.0, t0 + sent * POINT_PERIOD_S - time.monotonic()))
+            if not end:
+                ws.send(json.dumps({"type": "end"}))
+            reader.join(timeout=15)
+        stop.set()
+        listener.join(timeout=5)
+        out, err = flood.communicate(timeout=30)
+        load: dict[str, Any] = (json.loads(out.strip().splitlines()[-1]) if out.strip()
+                                else {"error": err, "sent": 0, "answered": 0})
+        with httpx.Client(base_url=base, timeout=10) as c:
+            status = wait_trajectory(c, traj)
+            health = c.get("/health").json()
+        summary = (f"stream: {sent} points sent, {end or 'no end'}; telemetry frames "
+                   f"{telemetry_frames[0]}, {telemetry_error or 'kept'}; load {load}; control "
+                   f"period p99 {health['control_period_p99_s'] * 1e3:.1f} ms, max "
+                   f"{health['control_period_max_s'] * 1e3:.1f} ms; uptime load "
+                   f"{os.getloadavg()[0]:.2f}")
+        print("\n" + summary, file=sys.stderr)
+        record_property("read_flood", summary)
+        # the load was there, and no read starved: every request sent was answered but the
+        # ones in flight at the end (the rate achieved is printed, not judged); on main the
+        # ping flood starved them all (0 answers in 8 s) and the telemetry client with them
+        assert load.get("pings", 0) > 0, load
+        assert load["answered"] >= load["sent"] - READ_CONNECTIONS > 0, summary
+        assert end.get("type") == "done", summary
+        assert status["state"] == "done" and status["n_points"] == sent, (status, summary)
+        point_acks = [a for a in acks if a["type"] == "ack" and a.get("index") is not None]
+        assert [a["index"] for a in point_acks] == list(range(sent)), summary
+        assert not telemetry_error, summary
+        assert telemetry_frames[0] > 0
+    finally:
+        stop.set()
+        if flood.poll() is None:
+            flood.kill()
+            flood.communicate()
