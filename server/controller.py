@@ -43,7 +43,7 @@ from server.base.control import BaseControl
 from server.control.errors import LoopStopped, NoBase, NoScene, SceneInUse, SceneNotLoaded
 from server.control.events import EventLog
 from server.control.loop import LOOP_STATS_TICKS, ControlLoop, Snapshot
-from server.control.motion import JOINT_INDEX, Space, Trajectory
+from server.control.motion import JOINT_INDEX, ArrivalProbe, Space, Trajectory
 from server.control.render import Renderer, RenderRequest
 from server.planning import JointMove, joint_index
 from server.scene import OpponentFeed, SceneRunner
@@ -374,14 +374,16 @@ class Controller:
     # -- streams ---------------------------------------------------------------------------
 
     def open_stream(self, space: Space, start_with_scene: bool,
-                    listener: Callable[[Trajectory], None] | None = None) -> Trajectory:
+                    listener: Callable[[Trajectory], None] | None = None,
+                    arrivals: ArrivalProbe | None = None) -> Trajectory:
         """A streamed trajectory, empty until its first point: the arm holds where it is.
-        ``listener`` is called (on whichever thread ends it) when the trajectory ends."""
+        ``listener`` is called (on whichever thread ends it) when the trajectory ends;
+        ``arrivals`` feeds the watchdog with the client's bytes as they reach the socket."""
         with self.loop.api(wake=True):
             self.motion.check_can_move()
             if start_with_scene:
                 self._check_scene_startable()
-            traj = self.streams.open(space, start_with_scene, listener)
+            traj = self.streams.open(space, start_with_scene, listener, arrivals)
             self._started(traj)
             return traj
 

@@ -20,8 +20,19 @@
 from __future__ import annotations
 
 import json
+import logging
+import socket
+import struct
+import threading
 import time
 from typing import Any
+
+try:  # FIONREAD: POSIX (the Avatar runs on Linux); elsewhere the watchdog counts frames only
+    import fcntl
+    import termios
+except ImportError:  # pragma: no cover
+    fcntl = None  # type: ignore[assignment]
+    termios = None  # type: ignore[assignment]
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
@@ -37,8 +48,11 @@ CLOSE_POLICY = 1008
 # the parser (websockets) answers every ping of a slice as it parses it, so a flood gets the
 # burst's pongs plus at most one slice's worth (1 KiB: 170 pings) before it is closed.
 FEED_BYTES = 1024
-# The scope extension under which the protocol hands its connection's FrameLimiter to the app.
+# The scope extensions under which the protocol hands the app its connection's FrameLimiter and
+# its SocketArrivals.
 LIMITER_EXTENSION = "avatar.frame_limiter"
+ARRIVALS_EXTENSION = "avatar.socket_arrivals"
+log = logging.getLogger("avatar.limits")
 
 
 def _mib(n: int) -> str:
@@ -141,9 +155,58 @@ def frame_limiter(scope: Scope, max_bytes: int, max_per_s: float) -> FrameLimite
     return FrameLimiter(max_bytes, max_per_s)
 
 
+class SocketArrivals:
+    """The bytes a WebSocket client has sent that reached the server's socket, read by the
+    event loop or still waiting in the kernel (``FIONREAD``): :meth:`arrived` says whether
+    more came since its last call, whenever the event loop gets to them (the stream watchdog,
+    :mod:`server.control.streams`). Thread-safe: the event loop notes what it reads, the
+    control thread asks.
+
+    A reading can undercount for an instant (bytes between the kernel and ``data_received``)
+    and never overcounts; the high-water mark only grows, so once a client is silent at most
+    one late "arrived" follows its last bytes."""
+
+    def __init__(self, sock: socket.socket) -> None:
+        self._fd = sock.fileno()
+        self._lock = threading.Lock()
+        self._read = 0
+        self._seen = -1
+        self._open = True
+
+    def note_read(self, n: int) -> None:
+        with self._lock:
+            self._read += n
+
+    def close(self) -> None:
+        """The connection is lost (called before its socket closes: its number is not ours
+        from then on)."""
+        with self._lock:
+            self._open = False
+
+    def arrived(self) -> bool:
+        with self._lock:
+            if not self._open:
+                return False
+            try:
+                buf = fcntl.ioctl(self._fd, termios.FIONREAD, b"\0\0\0\0")
+            except OSError:
+                return False
+            total = self._read + struct.unpack("i", buf)[0]
+            new = total > self._seen
+            self._seen = max(self._seen, total)
+            return new
+
+
+def socket_arrivals(scope: Scope) -> SocketArrivals | None:
+    """The connection's :class:`SocketArrivals` (None under another server)."""
+    found = scope.get("extensions", {}).get(ARRIVALS_EXTENSION)
+    return found if isinstance(found, SocketArrivals) else None
+
+
 class LimitedWebSocketProtocol(WebSocketsSansIOProtocol):
     """uvicorn's sans-I/O WebSocket protocol with ping and pong frames under the connection's
-    rate limit. ``max_bytes`` and ``max_per_s`` are set by :func:`websocket_protocol`."""
+    rate limit, and the connection's :class:`SocketArrivals` for the stream watchdog.
+    ``max_bytes`` and ``max_per_s`` are set by :func:`websocket_protocol`."""
 
     max_bytes = 64 * 1024
     max_per_s = 500.0
@@ -152,14 +215,26 @@ class LimitedWebSocketProtocol(WebSocketsSansIOProtocol):
         super().__init__(*args, **kwargs)
         self.limiter = FrameLimiter(self.max_bytes, self.max_per_s)
         self.refused = False
+        self.arrivals: SocketArrivals | None = None
 
     def handle_connect(self, event: Request) -> None:
         super().handle_connect(event)
         scope = getattr(self, "scope", None)  # absent when the handshake was refused
         if scope is not None:
             scope["extensions"][LIMITER_EXTENSION] = self.limiter
+            sock = self.transport.get_extra_info("socket")
+            if sock is not None and fcntl is not None:
+                self.arrivals = SocketArrivals(sock)
+                scope["extensions"][ARRIVALS_EXTENSION] = self.arrivals
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        if self.arrivals is not None:
+            self.arrivals.close()
+        super().connection_lost(exc)
 
     def data_received(self, data: bytes) -> None:
+        if self.arrivals is not None:
+            self.arrivals.note_read(len(data))
         # in slices: a refusal stops the parsing of a flood at the slice it is in
         for start in range(0, len(data), FEED_BYTES):
             if self.refused or self.transport.is_closing():

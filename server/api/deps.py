@@ -17,12 +17,16 @@ T = TypeVar("T")
 LOOP_CALL_TIMEOUT_S = 10.0
 
 
-def get_controller(request: Request) -> Controller:
+# The dependencies are ``async def``: FastAPI runs a plain ``def`` dependency in its thread
+# pool, so every request crossed to a worker thread and back, each crossing a wait for the GIL
+# behind whatever held it (under a flood of reads the event loop spent most of its time in
+# those waits, and a trajectory stream's frames waited behind them: issue 18 item 9).
+async def get_controller(request: Request) -> Controller:
     controller: Controller = request.app.state.controller
     return controller
 
 
-def get_settings(request: Request) -> Settings:
+async def get_settings(request: Request) -> Settings:
     settings: Settings = request.app.state.settings
     return settings
 

@@ -23,7 +23,7 @@ from server.backends.interface import JointFault
 from server.control.errors import ControlError
 from server.controller import Controller, Trajectory
 from server.errors import ApiError, answer_for, validation_items
-from server.limits import FrameLimiter, frame_limiter
+from server.limits import FrameLimiter, frame_limiter, socket_arrivals
 
 router = APIRouter(tags=["streams"])
 log = logging.getLogger("avatar.streams")
@@ -158,7 +158,8 @@ async def trajectory(websocket: WebSocket) -> None:
             try:
                 if traj is None and frame.type in ("start", "point"):
                     space = frame.space or ("joint" if frame.joints_rad is not None else "hand")
-                    traj = controller.open_stream(space, frame.start_with_scene, on_finish)
+                    traj = controller.open_stream(space, frame.start_with_scene, on_finish,
+                                                  socket_arrivals(websocket.scope))
                     if frame.type == "start":
                         await send(StreamAck(type="ack", trajectory_id=traj.id))
                         continue

@@ -18,7 +18,7 @@ import math
 from collections import OrderedDict
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -52,6 +52,13 @@ Kind = Literal["trajectory", "pose", "stream"]
 Space = Literal["hand", "joint"]
 
 
+class ArrivalProbe(Protocol):
+    """Whether bytes from a streaming client reached the server since the last call (called
+    by the watchdog on the control thread): see :class:`server.limits.SocketArrivals`."""
+
+    def arrived(self) -> bool: ...
+
+
 @dataclass
 class Trajectory:
     """An executing or finished motion of the whole arm."""
@@ -75,6 +82,9 @@ class Trajectory:
     # streams
     stream_open: bool = False
     last_frame_wall_s: float = 0.0
+    # bytes from the streaming client at the server's socket, read or not (the watchdog's
+    # evidence that the client is alive while the event loop has not got to its frames)
+    arrivals: ArrivalProbe | None = None
     ended_t_s: float | None = None  # control time at the stream's "end"
     listeners: list[Callable[[Trajectory], None]] = field(default_factory=list)
 

@@ -1,5 +1,14 @@
 """Stream sessions: a trajectory fed point by point over ``/v1/ws/trajectory``, and its
-watchdog. Called with the control loop's lock held, like the motion supervisor."""
+watchdog. Called with the control loop's lock held, like the motion supervisor.
+
+The watchdog judges the client by when its bytes *arrive* at the server's socket, not by when
+the event loop gets to them: under a flood of reads the event loop can be a quarter of a second
+behind (it serves every ready request before it reads the stream's next frame), and a client
+sending a point every 20 ms was aborted for "no frame for 0.251 s" (issue 18 item 9). Each tick
+the watchdog asks the stream's :class:`~server.control.motion.ArrivalProbe` whether bytes came
+since the last tick (the socket's unread bytes plus those read: a dead client sends none, and
+the watchdog fires 0.25 s after its last byte as before); a frame the app processes feeds it too.
+"""
 
 from __future__ import annotations
 
@@ -10,7 +19,7 @@ import numpy as np
 
 from protocol.messages import TrajectoryPoint
 from server.control.errors import StreamOver
-from server.control.motion import MotionSupervisor, Space, Trajectory
+from server.control.motion import ArrivalProbe, MotionSupervisor, Space, Trajectory
 from server.planning import Plan, check_segment_speeds, points_to_joints
 
 
@@ -25,10 +34,13 @@ class StreamSessions:
         self._clock = clock
 
     def open(self, space: Space, start_with_scene: bool,
-             listener: Callable[[Trajectory], None] | None = None) -> Trajectory:
+             listener: Callable[[Trajectory], None] | None = None,
+             arrivals: ArrivalProbe | None = None) -> Trajectory:
         """A streamed trajectory, empty until its first point: the arm holds where it is.
-        ``listener`` is called (on whichever thread ends it) when the trajectory ends. The
-        caller has run the guard (``motion.check_can_move()``)."""
+        ``listener`` is called (on whichever thread ends it) when the trajectory ends;
+        ``arrivals`` tells the watchdog when the client's bytes reach the socket (None: only
+        the frames the app processes feed it). The caller has run the guard
+        (``motion.check_can_move()``)."""
         m = self.motion
         plan = Plan(np.array([0.0]), m.goal.copy()[None, :])
         traj = m.install("stream", space, plan, 0, start_with_scene)
@@ -36,6 +48,9 @@ class StreamSessions:
             traj.listeners.append(listener)
         traj.stream_open = True
         traj.last_frame_wall_s = time.monotonic()
+        traj.arrivals = arrivals
+        if arrivals is not None:
+            arrivals.arrived()  # what came before the stream opened is not evidence
         return traj
 
     def frame(self, traj: Trajectory) -> None:
@@ -78,7 +93,10 @@ class StreamSessions:
         traj = self.motion.active
         if traj is None or not traj.running or not traj.stream_open:
             return False
-        silent = time.monotonic() - traj.last_frame_wall_s
+        now = time.monotonic()
+        if traj.arrivals is not None and traj.arrivals.arrived():
+            traj.last_frame_wall_s = now  # bytes came within the last tick
+        silent = now - traj.last_frame_wall_s
         if silent <= self.watchdog_s:
             return False
         self.motion.finish(traj, "aborted", f"watchdog: no frame from the streaming client "

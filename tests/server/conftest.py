@@ -3,6 +3,7 @@ background thread; a Dynamixel bus emulated on a pseudo-terminal."""
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import json
 import threading
@@ -98,6 +99,8 @@ class Avatar(str):
 
     app: FastAPI
     emulator: DxlBusEmulator | None = None
+    # the event loop uvicorn serves it on (a test may block it: tests/server/test_read_load.py)
+    loop: asyncio.AbstractEventLoop
 
     def controller(self) -> Controller:
         controller: Controller = self.app.state.controller
@@ -138,6 +141,7 @@ def run_avatar(settings: Settings,
     port = server.servers[0].sockets[0].getsockname()[1]
     avatar = Avatar(f"http://127.0.0.1:{port}")
     avatar.app = app
+    avatar.loop = server.servers[0].get_loop()
     try:
         yield avatar
     finally:

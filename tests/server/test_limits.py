@@ -22,7 +22,7 @@ from websockets.sync.client import ClientConnection, connect
 from protocol.messages import MAX_TRAJECTORY_POINTS
 from protocol.scenario import MAX_KEYFRAMES, MAX_OBSTACLES
 from protocol.settings import Settings
-from server.limits import FEED_BYTES
+from server.limits import FEED_BYTES, SocketArrivals
 from tests.server.conftest import Avatar, run_avatar, wait_trajectory
 from tests.server.test_scene import scenario
 
@@ -204,3 +204,28 @@ def test_pings_and_points_share_one_budget(slow_limit: Avatar) -> None:
         assert close_of(stream) == (1008, "more than 20 messages per second")
         status = wait_trajectory(c, traj, timeout_s=5)
         assert status["state"] == "aborted"
+
+
+def test_socket_arrivals_counts_bytes_read_or_waiting_and_nothing_else() -> None:
+    """SocketArrivals (the stream watchdog's evidence): new bytes in the kernel or read by the
+    event loop are an arrival, once; nothing new is none; a lost connection is none."""
+    server, client = socket.socketpair()
+    with server, client:
+        arrivals = SocketArrivals(server)
+        assert arrivals.arrived() is True  # the first call sets the mark (the stream opens)
+        assert arrivals.arrived() is False
+        client.sendall(b"x" * 10)
+        time.sleep(0.01)
+        assert arrivals.arrived() is True  # waiting in the kernel, not read
+        assert arrivals.arrived() is False
+        data = server.recv(100)  # the event loop reads them: not a new arrival
+        arrivals.note_read(len(data))
+        assert arrivals.arrived() is False
+        client.sendall(b"y" * 10)  # the same size again: still new
+        time.sleep(0.01)
+        assert arrivals.arrived() is True
+        arrivals.note_read(len(server.recv(100)))
+        arrivals.close()
+        client.sendall(b"z")
+        time.sleep(0.01)
+        assert arrivals.arrived() is False  # its socket number is not ours any more

@@ -32,7 +32,7 @@ STREAM_S = 6.0
 POINT_PERIOD_S = 0.04
 LEAD_S = 0.15  # each point this far ahead of the stream's clock
 READS_PER_S = 500
-READ_CONNECTIONS = 8
+READ_CONNECTIONS = 32  # each keeps one request in flight: a backlog behind which a stream waits
 BURNERS = 1  # a CPU-burning process: the "busy machine" of the issue
 
 
@@ -134,3 +134,67 @@ def test_a_stream_survives_a_read_and_ping_flood(realtime_avatar: Avatar,
         if flood.poll() is None:
             flood.kill()
             flood.communicate()
+
+
+def _stream_while_the_event_loop_is_blocked(avatar: Avatar, block_s: float,
+                                            send_during: bool) -> tuple[dict[str, Any], int]:
+    """Stream points every 40 ms; block the server's event loop for ``block_s`` (as a flood
+    of requests does: it reads nothing meanwhile), sending on (``send_during``) or falling
+    silent. Returns the stream's final frame and the points sent."""
+    ws_base = avatar.replace("http://", "ws://") + "/v1"
+    end: dict[str, Any] = {}
+    with connect(ws_base + "/ws/trajectory") as ws:
+        ws.send(json.dumps({"type": "start", "space": "joint"}))
+        assert json.loads(ws.recv(timeout=5))["type"] == "ack"
+
+        def read_acks() -> None:
+            try:
+                for raw in ws:
+                    ack = json.loads(raw)
+                    if ack["type"] in ("done", "aborted"):
+                        end.update(ack)
+                        return
+            except ConnectionClosed as closed:
+                end.setdefault("closed", repr(closed))
+
+        reader = threading.Thread(target=read_acks)
+        reader.start()
+        sent = 0
+        t0 = time.monotonic()
+        blocked_at = 0.6
+        blocking = False
+        while (t := time.monotonic() - t0) < 1.6 and not end:
+            if not blocking and t >= blocked_at:
+                blocking = True
+                # time.sleep holds the event loop, not the GIL: this thread goes on sending
+                avatar.loop.call_soon_threadsafe(time.sleep, block_s)
+            if send_during or not blocking or t > blocked_at + block_s:
+                s = t + LEAD_S
+                ws.send(json.dumps({"type": "point", "t_s": s, "joints_rad": {
+                    "shoulder": -0.6 + 0.1 * s, "elbow": 2.2, "wrist": 0.3}}))
+                sent += 1
+            time.sleep(POINT_PERIOD_S)
+        if not end:
+            ws.send(json.dumps({"type": "end"}))
+        reader.join(timeout=10)
+    return end, sent
+
+
+def test_the_watchdog_judges_frames_by_their_arrival_not_by_the_event_loop(
+        realtime_avatar: Avatar) -> None:
+    """The event loop blocked for 0.4 s (longer than the 0.25 s watchdog) while the client
+    goes on sending a point every 40 ms: its bytes reach the socket, so the stream is not
+    aborted (on main: "watchdog: no frame ... for 0.40 s"), and every point is applied."""
+    end, sent = _stream_while_the_event_loop_is_blocked(realtime_avatar, 0.4, send_during=True)
+    assert end.get("type") == "done", end
+    with httpx.Client(base_url=realtime_avatar + "/v1", timeout=10) as c:
+        status = wait_trajectory(c, end["trajectory_id"])
+    assert status["state"] == "done" and status["n_points"] == sent, status
+
+
+def test_a_silent_client_is_still_aborted_while_the_event_loop_is_blocked(
+        realtime_avatar: Avatar) -> None:
+    """The other way round: the client falls silent while the event loop is blocked for 0.6 s:
+    no byte arrives, so the watchdog (on the control thread) aborts the stream as before."""
+    end, _ = _stream_while_the_event_loop_is_blocked(realtime_avatar, 0.6, send_during=False)
+    assert end.get("type") == "aborted" and "watchdog" in end.get("message", ""), end
