@@ -116,16 +116,21 @@ class Controller:
             raise LoopStopped("no reading yet")
         return snap
 
-    def joint_states(self) -> list[JointState]:
+    def _read_view(self) -> tuple[Snapshot, set[str]]:
+        """The published snapshot and the moving joints, under the lock for no longer than it
+        takes to copy them: the answer is built outside it (a reader holding the lock makes
+        the control thread wait for it, and then for the GIL)."""
         with self.loop.api():
-            snap = self.wait_snapshot()
-            moving = self.motion.moving_joints()
-            return [self._joint_state(name, snap, moving) for name in JOINT_NAMES]
+            return self.wait_snapshot(), self.motion.moving_joints()
+
+    def joint_states(self) -> list[JointState]:
+        snap, moving = self._read_view()
+        return [self._joint_state(name, snap, moving) for name in JOINT_NAMES]
 
     def joint_state(self, name: str) -> JointState:
         joint_index(name)  # an unknown joint: 404
-        with self.loop.api():
-            return self._joint_state(name, self.wait_snapshot(), self.motion.moving_joints())
+        snap, moving = self._read_view()
+        return self._joint_state(name, snap, moving)
 
     @staticmethod
     def _joint_state(name: str, snap: Snapshot, moving: set[str]) -> JointState:
