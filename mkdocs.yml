@@ -30,6 +30,7 @@ nav:
       - Wiring the Dynamixel arm: dynamixel.md
       - Wheeled base: wheeled-base.md
       - The controller: controller.md
+      - Read traffic and the stream: load.md
       - Compose: compose.md
   - The brain:
       - Hand-space: handspace.md

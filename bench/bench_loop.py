@@ -13,6 +13,11 @@ In each mode, three phases:
 * **reads + stream**: 8 connections of reads, the 10 telemetry clients, and a legitimate
   trajectory stream (``/v1/ws/trajectory``, a point every 20 ms, so never near the 0.25 s
   watchdog): is it aborted? (issue 18 item 9 asks for 500 reads/s; the achieved rate is printed.)
+* **read flood + pings + stream** (issue 18 item 9, ``--flood``; docs/load.md): the read flood
+  of ``tests/server/read_flood.py`` in a process of its own (~500 GETs/s of the read routes,
+  paced, over 8 connections, and a client flooding WebSocket pings, reconnecting whenever it
+  is closed), the 10 telemetry clients and the stream; beside the stream's outcome the
+  largest gap between its acknowledgements (how late the server got to its points).
 
 Figures: the control period's p50 / p99 / max over the phase's ticks (``GET /v1/health?ticks=N``,
 the server's own wall-clock tick periods, over the ticks from the clients' start to the
@@ -58,6 +63,7 @@ TARGET_PERIOD_S = 0.010
 TARGET_P99_SLACK_S = 0.001
 TARGET_MAX_S = 0.015
 TARGET_GAP_S = 0.030
+FLOOD_READS_PER_S = 500
 GOALS = ({"position_rad": 0.2}, {"position_rad": 0.4})
 
 
@@ -97,7 +103,7 @@ async def _telemetry_client(ws_url: str, seconds: float) -> dict[str, float]:
 async def _stream_client(ws_url: str, seconds: float) -> dict[str, object]:
     """Stream a slow shoulder/elbow wave, a point every 20 ms, then ``end``; what came back."""
     outcome: dict[str, object] = {"result": "none", "message": "", "points": 0,
-                                  "max_send_gap_s": 0.0}
+                                  "max_send_gap_s": 0.0, "max_ack_gap_s": 0.0}
     async with connect(ws_url + "/v1/ws/trajectory") as ws:
         await ws.send(json.dumps({"type": "start", "space": "joint"}))
 
@@ -121,8 +127,15 @@ async def _stream_client(ws_url: str, seconds: float) -> dict[str, object]:
             await ws.send(json.dumps({"type": "end"}))
 
         async def receiver() -> None:
+            last_ack = math.nan
             async for raw in ws:
                 ack = json.loads(raw)
+                now = time.perf_counter()
+                if ack["type"] == "ack" and "index" in ack:
+                    if not math.isnan(last_ack):
+                        outcome["max_ack_gap_s"] = max(float(outcome["max_ack_gap_s"]),  # type: ignore[arg-type]
+                                                       now - last_ack)
+                    last_ack = now
                 if ack["type"] in ("aborted", "done"):
                     outcome["result"] = ack["type"]
                     outcome["message"] = ack.get("message", "")
@@ -190,8 +203,15 @@ def _loop_line(h: dict[str, float]) -> str:
             f"max {worst * 1e3:6.2f} ms [{_mark(worst <= TARGET_MAX_S)}: <= 15 ms]")
 
 
+def _flood(url: str, seconds: float) -> subprocess.Popen[str]:
+    return subprocess.Popen([sys.executable, "-m", "tests.server.read_flood", url, str(seconds),
+                             "--rate", str(FLOOD_READS_PER_S), "--pingers", "1"], cwd=REPO,
+                            stdout=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONPATH": str(REPO)})
+
+
 def _phase(url: str, seconds: float, name: str, reads: int, goals: int,
-           stream: bool) -> dict[str, object]:
+           stream: bool, flood: bool = False) -> dict[str, object]:
     with httpx.Client(base_url=url) as c:
         s0 = _health(c)["control_steps"]
         with contextlib.ExitStack() as stack:
@@ -204,7 +224,11 @@ def _phase(url: str, seconds: float, name: str, reads: int, goals: int,
             if goals:
                 runs.append(("goals", stack.enter_context(
                     _load.start(url, "/v1/joints/wrist", goals, seconds, GOALS))))
+            flooding = _flood(url, seconds) if flood else None
             loads = {what: r.result() for what, r in runs}
+            flood_out = ""
+            if flooding is not None:
+                flood_out, _ = flooding.communicate(timeout=seconds + 60)
             out, _ = clients.communicate(timeout=seconds + 30)
         s1 = _health(c)["control_steps"]
         # the ticks of the phase (a few after it, while the health request is answered)
@@ -213,6 +237,13 @@ def _phase(url: str, seconds: float, name: str, reads: int, goals: int,
     print(f"  {name}:")
     for what, load in loads.items():
         print(f"    {what:5s} {load.line()}")
+    if flood:
+        lines = flood_out.strip().splitlines()
+        f = json.loads(lines[-1]) if lines and lines[-1].startswith("{") else {}
+        print(f"    read flood: {f.get('answered', 0) / seconds:.0f} reads/s answered "
+              f"(asked {FLOOD_READS_PER_S}), {f.get('sent', 0) - f.get('answered', 0)} "
+              f"unanswered, status {f.get('status')}; pinger: {f.get('ping_connections')} "
+              f"connections, closed {f.get('ping_closes')}")
     print(f"    {_loop_line(h)}")
     tele = ws["telemetry"]
     if tele:
@@ -232,7 +263,8 @@ def _phase(url: str, seconds: float, name: str, reads: int, goals: int,
         aborted = st["result"] != "done"
         print(f"    trajectory stream: {st['points']} points, 1 every "
               f"{STREAM_PERIOD_S * 1e3:.0f} ms (largest send gap "
-              f"{st['max_send_gap_s'] * 1e3:.1f} ms): {st['result']} "
+              f"{st['max_send_gap_s'] * 1e3:.1f} ms; largest gap between its acks "
+              f"{st['max_ack_gap_s'] * 1e3:.1f} ms): {st['result']} "
               f"{st['message'] or ''}[{_mark(not aborted)}: not aborted]")
     return {"loop": h, "loads": loads, "ws": ws}
 
@@ -248,7 +280,7 @@ def _settings(folder: Path, source: Path, port: str | None) -> Path:
     return path
 
 
-def run_mode(mode: str, seconds: float, folder: Path) -> None:
+def run_mode(mode: str, seconds: float, folder: Path, flood: bool = False) -> None:
     source = "virtual.toml" if mode == "virtual" else "poppy-torso.toml"
     print(f"{mode} mode (config/{source}, telemetry {TELEMETRY_HZ} Hz), "
           f"load average {os.getloadavg()[0]:.2f}:")
@@ -267,12 +299,18 @@ def run_mode(mode: str, seconds: float, folder: Path) -> None:
                reads=4, goals=4, stream=False)
         _phase(url, seconds, "reads (8 connections) + 10 telemetry clients + a trajectory "
                "stream", reads=8, goals=0, stream=True)
+        if flood:
+            _phase(url, seconds, f"read flood ({FLOOD_READS_PER_S} reads/s asked) + a ping "
+                   "flood + 10 telemetry clients + a trajectory stream", reads=0, goals=0,
+                   stream=True, flood=True)
 
 
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--seconds", type=float, default=PHASE_S, help="each loaded phase, s")
     p.add_argument("--modes", default="virtual,robot", help="comma-separated: virtual,robot")
+    p.add_argument("--flood", action="store_true",
+                   help="add the phase of issue 18 item 9: a read flood and a ping flood")
     p.add_argument("--clients", metavar="URL", help=argparse.SUPPRESS)
     p.add_argument("--stream", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv if argv is not None else [])
@@ -284,7 +322,7 @@ def main(argv: list[str] | None = None) -> None:
           "shared machine makes every figure indicative)")
     with tempfile.TemporaryDirectory(prefix="bench-loop-") as tmp:
         for mode in args.modes.split(","):
-            run_mode(mode.strip(), args.seconds, Path(tmp))
+            run_mode(mode.strip(), args.seconds, Path(tmp), args.flood)
 
 
 if __name__ == "__main__":

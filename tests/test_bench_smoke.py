@@ -90,3 +90,15 @@ def test_bench_loop_prints_its_figures(capsys: pytest.CaptureFixture[str]) -> No
     assert out.count("telemetry, 10 clients at 100 Hz") == 4
     assert len(re.findall(r"trajectory stream: \d+ points", out)) == 2
     assert "client failures" not in out
+
+
+@pytest.mark.slow
+def test_bench_loop_prints_the_read_flood_phase(capsys: pytest.CaptureFixture[str]) -> None:
+    """``--flood`` (issue 18 item 9, docs/load.md): the read and ping flood of
+    tests/server/read_flood.py, with the stream's largest gap between acknowledgements."""
+    bench_loop.main(["--seconds", "1", "--modes", "virtual", "--flood"])
+    out = capsys.readouterr().out
+    assert out.count("control period over") == 4  # idle + three loaded phases
+    assert re.search(r"read flood: \d+ reads/s answered", out), out
+    assert out.count("largest gap between its acks") == 2
+    assert "client failures" not in out

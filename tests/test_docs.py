@@ -109,6 +109,11 @@ COVERED: dict[str, tuple[str, ...]] = {
     ".venv/bin/python -m pytest -s tests/server/test_fuzz.py tests/server/test_load.py "
     "tests/server/test_streams.py -k \"schema or load or killed\"": (
         "tests/server/test_fuzz.py", "tests/server/test_load.py", "tests/server/test_streams.py"),
+    # docs/load.md (issue 18 item 9)
+    ".venv/bin/pytest tests/server/test_read_load.py -s -p no:cacheprovider": (
+        "tests/server/test_read_load.py",),
+    ".venv/bin/python -m bench.bench_loop --modes virtual --flood --seconds 6": (
+        "tests/test_bench_smoke.py::test_bench_loop_prints_the_read_flood_phase",),
     # writes docs/openapi.json: what test_openapi_json_is_current compares, without writing
     ".venv/bin/python scripts/write_openapi.py": (
         "tests/test_docs.py::test_openapi_json_is_current",),
