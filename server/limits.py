@@ -20,7 +20,6 @@
 from __future__ import annotations
 
 import json
-import logging
 import socket
 import struct
 import threading
@@ -52,7 +51,6 @@ FEED_BYTES = 1024
 # its SocketArrivals.
 LIMITER_EXTENSION = "avatar.frame_limiter"
 ARRIVALS_EXTENSION = "avatar.socket_arrivals"
-log = logging.getLogger("avatar.limits")
 
 
 def _mib(n: int) -> str:

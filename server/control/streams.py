@@ -4,7 +4,7 @@ watchdog. Called with the control loop's lock held, like the motion supervisor.
 The watchdog judges the client by when its bytes *arrive* at the server's socket, not by when
 the event loop gets to them: under a flood of reads the event loop can be a quarter of a second
 behind (it serves every ready request before it reads the stream's next frame), and a client
-sending a point every 20 ms was aborted for "no frame for 0.251 s" (issue 18 item 9). Each tick
+sending a point every 40 ms was aborted for "no frame for 0.251 s" (issue 18 item 9). Each tick
 the watchdog asks the stream's :class:`~server.control.motion.ArrivalProbe` whether bytes came
 since the last tick (the socket's unread bytes plus those read: a dead client sends none, and
 the watchdog fires 0.25 s after its last byte as before); a frame the app processes feeds it too.
