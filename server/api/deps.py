@@ -18,9 +18,10 @@ LOOP_CALL_TIMEOUT_S = 10.0
 
 
 # The dependencies are ``async def``: FastAPI runs a plain ``def`` dependency in its thread
-# pool, so every request crossed to a worker thread and back, each crossing a wait for the GIL
-# behind whatever held it (under a flood of reads the event loop spent most of its time in
-# those waits, and a trajectory stream's frames waited behind them: issue 18 item 9).
+# pool, so every request crossed to a worker thread and back, each crossing a hand-over of the
+# GIL (a thread that gives it up waits up to 5 ms to get it back from a busy one); a flood of
+# reads served 1.2-2.3x fewer of them, and a trajectory stream's frames waited behind them
+# (issue 18 item 9, docs/load.md).
 async def get_controller(request: Request) -> Controller:
     controller: Controller = request.app.state.controller
     return controller
