@@ -43,7 +43,7 @@ from server.base.control import BaseControl
 from server.control.errors import LoopStopped, NoBase, NoScene, SceneInUse, SceneNotLoaded
 from server.control.events import EventLog
 from server.control.loop import LOOP_STATS_TICKS, ControlLoop, Snapshot
-from server.control.motion import JOINT_INDEX, Space, Trajectory
+from server.control.motion import JOINT_INDEX, ArrivalProbe, Space, Trajectory
 from server.control.render import Renderer, RenderRequest
 from server.planning import JointMove, joint_index
 from server.scene import OpponentFeed, SceneRunner
@@ -116,16 +116,21 @@ class Controller:
             raise LoopStopped("no reading yet")
         return snap
 
-    def joint_states(self) -> list[JointState]:
+    def _read_view(self) -> tuple[Snapshot, set[str]]:
+        """The published snapshot and the moving joints, under the lock for no longer than it
+        takes to copy them: the answer is built outside it (a reader holding the lock makes
+        the control thread wait for it, and then for the GIL)."""
         with self.loop.api():
-            snap = self.wait_snapshot()
-            moving = self.motion.moving_joints()
-            return [self._joint_state(name, snap, moving) for name in JOINT_NAMES]
+            return self.wait_snapshot(), self.motion.moving_joints()
+
+    def joint_states(self) -> list[JointState]:
+        snap, moving = self._read_view()
+        return [self._joint_state(name, snap, moving) for name in JOINT_NAMES]
 
     def joint_state(self, name: str) -> JointState:
         joint_index(name)  # an unknown joint: 404
-        with self.loop.api():
-            return self._joint_state(name, self.wait_snapshot(), self.motion.moving_joints())
+        snap, moving = self._read_view()
+        return self._joint_state(name, snap, moving)
 
     @staticmethod
     def _joint_state(name: str, snap: Snapshot, moving: set[str]) -> JointState:
@@ -374,14 +379,16 @@ class Controller:
     # -- streams ---------------------------------------------------------------------------
 
     def open_stream(self, space: Space, start_with_scene: bool,
-                    listener: Callable[[Trajectory], None] | None = None) -> Trajectory:
+                    listener: Callable[[Trajectory], None] | None = None,
+                    arrivals: ArrivalProbe | None = None) -> Trajectory:
         """A streamed trajectory, empty until its first point: the arm holds where it is.
-        ``listener`` is called (on whichever thread ends it) when the trajectory ends."""
+        ``listener`` is called (on whichever thread ends it) when the trajectory ends;
+        ``arrivals`` feeds the watchdog with the client's bytes as they reach the socket."""
         with self.loop.api(wake=True):
             self.motion.check_can_move()
             if start_with_scene:
                 self._check_scene_startable()
-            traj = self.streams.open(space, start_with_scene, listener)
+            traj = self.streams.open(space, start_with_scene, listener, arrivals)
             self._started(traj)
             return traj
 
