@@ -86,7 +86,14 @@ def test_the_safety_clamp_holds_limits_and_speeds(fast_settings: Settings,
             httpx.Client(base_url=url + "/v1") as c:
         ws.send(json.dumps({"type": "start", "space": "joint"}))
         traj = json.loads(ws.recv(timeout=5))["trajectory_id"]
-        time.sleep(0.1)  # the stream's clock runs on (watchdog 0.25 s): the next point is late
+        # the stream's clock runs on past both points' times (keepalives hold the 0.25 s
+        # watchdog off meanwhile): the points are late on arrival. Waiting for it, not a fixed
+        # sleep: the flat-out loop's pace depends on the machine's load
+        deadline = time.monotonic() + 30
+        while c.get(f"/arm/trajectories/{traj}").json()["elapsed_s"] <= 1.3:
+            assert time.monotonic() < deadline
+            ws.send(json.dumps({"type": "keepalive"}))
+            time.sleep(0.02)
         # nominally within the speed limits, but both already in the past on arrival
         for t, q in ((0.5, (1.5708, 3.14159, -1.5708)), (1.2, (-1.5708, 0.5236, 1.5708))):
             ws.send(json.dumps({"t_s": t, "joints_rad": dict(zip(
