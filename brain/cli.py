@@ -300,18 +300,35 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--sample", type=int, help="evaluate only N cells of D1 (default: all)")
     _add_solver_option(m)
     _add_lattice_options(m)
-    for q in (m, msub.add_parser("recall", parents=common,
-                                 help="the best chain with given attributes")):
+    r = msub.add_parser("recall", parents=common, help="the best chain with given "
+                        "attributes, for a learned situation or by similarity for a new one")
+    f = msub.add_parser("learn-family", parents=common,
+                        help="learn N situations of a family (config/families/), on all "
+                        "cores or a Ray cluster")
+    f.add_argument("family", help="family file (YAML), e.g. config/families/arcs-and-thrusts.yaml")
+    f.add_argument("--n", type=int, required=True, help="situations 0 … N−1 of the family")
+    f.add_argument("--workers", type=int, help="processes (default: every core)")
+    f.add_argument("--ray", metavar="ADDRESS", help="plan on the Ray cluster at ADDRESS "
+                   "(e.g. ray://head:10001, or auto); needs the ray package")
+    f.add_argument("--resume", action="store_true", help="skip the situations the memory "
+                   "already holds (after a learner was stopped)")
+    f.add_argument("--sample", type=int, help="evaluate only N cells of D1 (default: all)")
+    r.add_argument("situation", nargs="?", help="a learned situation's name, or its scenario "
+                   "file (an exact recall)")
+    r.add_argument("--situation", dest="similar", metavar="SCENARIO", help="a new "
+                   "situation's scenario file: recall by similarity from the nearest learned "
+                   "ones, re-timed and verified on it")
+    r.add_argument("--nearest", type=int, default=8, help="with --situation: how many of the "
+                   "nearest learned situations to try (default 8)")
+    r.add_argument("--attributes", required=True, help="letters among I, L, V, e.g. IV")
+    r.add_argument("--out", help="write the recalled joint trajectory here (JSON shaped like "
+                   "ROS trajectory_msgs/JointTrajectory)")
+    for q in (m, r, f):
         q.add_argument("--db", help="database file (default: memory.db_path of the settings)")
         q.add_argument("--settings", help="settings file (default: $AVATAR_SETTINGS, then "
                        "the packaged config/virtual.toml)")
         q.add_argument("--json", action="store_true", help="print JSON")
         q.set_defaults(func=cmd_memory)
-    r = msub.choices["recall"]
-    r.add_argument("situation", help="a learned situation's name, or its scenario file")
-    r.add_argument("--attributes", required=True, help="letters among I, L, V, e.g. IV")
-    r.add_argument("--out", help="write the recalled joint trajectory here (JSON shaped like "
-                   "ROS trajectory_msgs/JointTrajectory)")
     from brain import figures  # the paper's Figures 3, 5 and 6A (brain/figures.py)
 
     figures.add_arguments(sub.add_parser("figures", parents=common, help="regenerate the "

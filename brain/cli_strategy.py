@@ -190,7 +190,19 @@ def cmd_memory(args: argparse.Namespace) -> int:
         if args.json:
             print(json.dumps({"learned": learned}, indent=2))
         return 0
+    if args.action == "learn-family":
+        return _learn_family(args, db)
     wanted = canonical_attributes(args.attributes)
+    if args.similar is not None:
+        if args.situation is not None:
+            print("brain: recall: give a learned situation or --situation SCENARIO, not both",
+                  file=sys.stderr)
+            return 2
+        return _recall_similar(args, db, wanted)
+    if args.situation is None:
+        print("brain: recall: name a learned situation (or its scenario file), or give "
+              "--situation SCENARIO to recall by similarity", file=sys.stderr)
+        return 2
     situation: str | dict[str, Any] = args.situation
     if Path(args.situation).exists():
         situation = load_scenario(args.situation).model_dump(mode="json")
@@ -219,3 +231,88 @@ def cmd_memory(args: argparse.Namespace) -> int:
     return 0
 
 
+
+
+def _learn_family(args: argparse.Namespace, db: str) -> int:
+    import time
+
+    from brain.families import learn_family, load_family
+
+    family = load_family(args.family)
+    if args.n < 1:
+        raise ValueError(f"--n: {args.n} must be at least 1")
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers: {args.workers} must be at least 1")
+    t0 = time.monotonic()
+
+    def progress(done: int, total: int, elapsed_s: float) -> None:
+        eta = elapsed_s / done * (total - done)
+        print(f"\rlearn-family {family.name}: {done}/{total} situations, "
+              f"{elapsed_s:.0f} s, ETA {eta:.0f} s", end="" if done < total else "\n",
+              file=sys.stderr, flush=True)
+
+    try:
+        summary = learn_family(family, args.n, db, workers=args.workers,
+                               ray_address=args.ray, resume=args.resume, sample=args.sample,
+                               joint_speed_limits=_settings_speeds(args.settings),
+                               progress=progress)
+    except RuntimeError as err:  # the engine: ray missing, a worker process died
+        print(f"brain: {err}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(summary.as_dict(), indent=2))
+    else:
+        d = summary.as_dict()
+        print(f"learned    {d['learned']} situations of {family.name} in {db} "
+              f"({d['resumed']} already there), {d['with_chains']} with a chain; "
+              f"{time.monotonic() - t0:.1f} s on " + (d["engine"] if d["engine"] != "processes"
+                                                        else f"{d['workers']} local processes")
+              + (f", {d['per_situation_s']:.1f} s per situation" if d["learned"] else ""))
+        for name, why in summary.failed:
+            print(f"failed     {name}: {why}")
+    return 1 if summary.failed else 0
+
+
+def _recall_similar(args: argparse.Namespace, db: str, wanted: str) -> int:
+    from pathlib import Path
+
+    from brain.families import recall_similar
+    from brain.memory import SemanticMemory
+    from protocol.scenario import load_scenario
+
+    scenario = load_scenario(args.similar)
+    if args.nearest < 1:
+        raise ValueError(f"--nearest: {args.nearest} must be at least 1")
+    with SemanticMemory(db, readonly=True) as mem:
+        got = recall_similar(mem, scenario, wanted, k=args.nearest)
+    out: dict[str, Any] = {"situation": scenario.name, "attributes": wanted,
+                           "recalled": got.situation, "distance": got.distance,
+                           "fitness_learned": got.fitness, "tried": got.tried}
+    if got.check is not None:
+        out.update(delay_s=got.check.delay_s, parry_s=got.check.parry_s,
+                   hit_s=got.check.hit_s)
+    if got.trajectory is not None and args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        shifted = got.trajectory.model_copy(update={"points": [
+            p.model_copy(update={"time_from_start_s": p.time_from_start_s + got.check.delay_s})
+            for p in got.trajectory.points]}) if got.check is not None else got.trajectory
+        Path(args.out).write_text(shifted.model_dump_json())
+        out["wrote"] = str(args.out)
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0 if got.situation is not None else 1
+    if got.situation is None:
+        print(f"brain: no learned chain for {wanted} passes on {scenario.name} "
+              f"({len(got.tried)} nearest situations tried"
+              + (": " + "; ".join(f"{t['situation']} ({t['distance']:.2f}): {t['result']}"
+                                  for t in got.tried[:3]) if got.tried else
+                 ": the memory holds no situation with a descriptor") + ")", file=sys.stderr)
+        return 1
+    assert got.check is not None and got.distance is not None and got.fitness is not None
+    print(f"recalled   {got.situation} for {scenario.name} (distance {got.distance:.2f}, "
+          f"{len(got.tried)} tried): chain for {wanted}, learned fitness {got.fitness:.3f}")
+    print(f"           held {got.check.delay_s:.2f} s, then parry at {got.check.parry_s:.3f} s, "
+          f"hit at {got.check.hit_s:.3f} s on the new situation (continuous-time check)")
+    if args.out:
+        print(f"wrote      {args.out} (the re-timed joint trajectory, ROS JointTrajectory-shaped)")
+    return 0

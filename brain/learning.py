@@ -32,11 +32,14 @@ COMBINATIONS = ("I", "L", "V", "IL", "IV", "LV", "ILV")
 def learn_situation(scenario: Scenario, lattice: Lattice | None = None, *,
                     solver: str = "fast", sample: int | None = None,
                     joint_speed_limits: Sequence[float] | None = None,
+                    workers: int | None = None, descriptor: Sequence[float] | None = None,
                     progress: Callable[[int, int], None] | None = None) -> SituationRecord:
-    """What the memory keeps of ``scenario`` (the module's docstring)."""
+    """What the memory keeps of ``scenario`` (the module's docstring); ``workers`` threads
+    for the second-order maps (default: all cores), ``descriptor`` the situation's place
+    among situations (:func:`brain.families.describe`), stored with it."""
     ctx = PlanningContext.compile(scenario, lattice, solver=solver,
                                   joint_speed_limits=joint_speed_limits)
-    ev = evaluate_d1(ctx, sample=sample, progress=progress)
+    ev = evaluate_d1(ctx, sample=sample, workers=workers, progress=progress)
     maps = [MapRecord("M1", ev.m1.start, 0.0, ev.m1.summary())]
     motifs = [MotifRecord("defence", ev.cell(i), float(ev.parry_times[i]),
                           float(ev.features.imminence[i]), float(ev.features.lethality[i]),
@@ -54,7 +57,8 @@ def learn_situation(scenario: Scenario, lattice: Lattice | None = None, *,
         chains.append(ChainRecord(combo, float(chosen["fitness"]), list(chosen["motifs"]),
                                   plan.trajectory.to_message().model_dump(mode="json")))
     return SituationRecord(name=scenario.name, scenario=scenario.model_dump(mode="json"),
-                           maps=maps, motifs=motifs, chains=chains)
+                           maps=maps, motifs=motifs, chains=chains,
+                           descriptor=None if descriptor is None else list(descriptor))
 
 
 def recalled_trajectory(data: dict[str, Any]) -> ChainTrajectoryMsg:

@@ -57,6 +57,36 @@ BODY_STEP_M = (0.03, 0.08)
 BLADE_LENGTH_M = (0.4, 0.55)
 PIVOT_JITTER_M = 0.05
 HORIZON_S = 4.0
+BODY_FRONT_M = (0.72, 0.80)
+
+
+@dataclass(frozen=True)
+class Ranges:
+    """The intervals the draws are uniform in (a family file of situations may narrow or
+    widen them, :mod:`brain.families`); the defaults are the module's constants."""
+
+    arc_speed_rad_s: tuple[float, float] = ARC_SPEED_RAD_S
+    thrust_speed_m_s: tuple[float, float] = THRUST_SPEED_M_S
+    attack_start_s: tuple[float, float] = ATTACK_START_S
+    body_step_m: tuple[float, float] = BODY_STEP_M
+    body_front_m: tuple[float, float] = BODY_FRONT_M
+    blade_length_m: tuple[float, float] = BLADE_LENGTH_M
+    pivot_jitter_m: float = PIVOT_JITTER_M
+
+    def __post_init__(self) -> None:
+        for name in ("arc_speed_rad_s", "thrust_speed_m_s", "attack_start_s", "body_step_m",
+                     "body_front_m", "blade_length_m"):
+            lo, hi = getattr(self, name)
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo <= hi):
+                raise ValueError(f"{name}: [{lo}, {hi}] must be finite, 0 <= low <= high")
+        if not (math.isfinite(self.pivot_jitter_m) and 0.0 <= self.pivot_jitter_m <= 0.2):
+            raise ValueError(f"pivot_jitter_m: {self.pivot_jitter_m} must be in [0, 0.2] m")
+        if self.attack_start_s[1] > HORIZON_S - 1.0:
+            raise ValueError(f"attack_start_s: {self.attack_start_s[1]} s leaves less than 1 s "
+                             f"of the {HORIZON_S} s bout for the attack")
+
+
+DEFAULT_RANGES = Ranges()
 
 
 @dataclass(frozen=True)
@@ -71,12 +101,13 @@ class Opponent:
     body_step: Literal["in", "back", "none"]
 
 
-def _body(rng: np.random.Generator) -> tuple[dict[str, Any], Literal["in", "back", "none"]]:
-    front = float(rng.uniform(0.72, 0.80))
+def _body(rng: np.random.Generator, rg: Ranges
+          ) -> tuple[dict[str, Any], Literal["in", "back", "none"]]:
+    front = float(rng.uniform(*rg.body_front_m))
     body: dict[str, Any] = {"x_m": [front, front + 0.24], "y_m": [-1.40, 0.35]}
     step: Literal["in", "back", "none"] = ("in", "back", "none")[int(rng.integers(3))]
     if step != "none":
-        d = float(rng.uniform(*BODY_STEP_M)) * (-1 if step == "in" else 1)
+        d = float(rng.uniform(*rg.body_step_m)) * (-1 if step == "in" else 1)
         t0 = float(rng.uniform(0.0, 0.5))
         body["motion"] = {"kind": "keyframes", "frames": [
             {"t_s": t0, "offset_m": [0.0, 0.0]},
@@ -84,8 +115,8 @@ def _body(rng: np.random.Generator) -> tuple[dict[str, Any], Literal["in", "back
     return body, step
 
 
-def _arc(rng: np.random.Generator, above: bool) -> dict[str, Any]:
-    length = float(rng.uniform(*BLADE_LENGTH_M))
+def _arc(rng: np.random.Generator, above: bool, rg: Ranges) -> dict[str, Any]:
+    length = float(rng.uniform(*rg.blade_length_m))
     if above:
         # held up, the tip back towards the subject and up 30–50 degrees
         hand = np.array([rng.uniform(0.55, 0.68), rng.uniform(0.10, 0.25)])
@@ -97,21 +128,21 @@ def _arc(rng: np.random.Generator, above: bool) -> dict[str, Any]:
         lean = -math.radians(float(rng.uniform(5.0, 20.0)))
     sign = 1.0 if above else -1.0
     tip = hand + length * np.array([-math.cos(lean), math.sin(lean)])
-    pivot = hand + rng.uniform(-PIVOT_JITTER_M, PIVOT_JITTER_M, 2)
-    start = float(rng.uniform(*ATTACK_START_S))
-    omega = sign * float(rng.uniform(*ARC_SPEED_RAD_S))
+    pivot = hand + rng.uniform(-rg.pivot_jitter_m, rg.pivot_jitter_m, 2)
+    start = float(rng.uniform(*rg.attack_start_s))
+    omega = sign * float(rng.uniform(*rg.arc_speed_rad_s))
     return {"shape": "segment", "points_m": [hand.tolist(), tip.tolist()],
             "window_s": [start, HORIZON_S - 0.5],
             "motion": {"kind": "arc", "pivot_m": pivot.tolist(), "angular_velocity_rad_s": omega,
                        "start_s": start, "end_s": HORIZON_S - 0.5}}
 
 
-def _thrust(rng: np.random.Generator) -> dict[str, Any]:
-    length = float(rng.uniform(*BLADE_LENGTH_M))
+def _thrust(rng: np.random.Generator, rg: Ranges) -> dict[str, Any]:
+    length = float(rng.uniform(*rg.blade_length_m))
     tip = np.array([rng.uniform(0.40, 0.55), rng.uniform(-0.10, 0.25)])
-    speed = float(rng.uniform(*THRUST_SPEED_M_S))
+    speed = float(rng.uniform(*rg.thrust_speed_m_s))
     slant = math.radians(float(rng.uniform(-20.0, 20.0)))
-    start = float(rng.uniform(*ATTACK_START_S))
+    start = float(rng.uniform(*rg.attack_start_s))
     duration = 1.5
     direction = np.array([-math.cos(slant), -math.sin(slant)])  # towards the subject
     hand = tip - length * direction
@@ -123,7 +154,7 @@ def _thrust(rng: np.random.Generator) -> dict[str, Any]:
                 {"t_s": start + duration, "offset_m": travel}]}}
 
 
-def _flash(rng: np.random.Generator, base: Scenario) -> dict[str, Any]:
+def _flash(rng: np.random.Generator, base: Scenario, rg: Ranges) -> dict[str, Any]:
     """A blade that appears upright just above the subject's upper arm (at its start
     configuration) and comes down on it at 1.5–2 m/s: it touches within 1–3 cm / speed."""
     limb = base.limb_model()
@@ -136,8 +167,8 @@ def _flash(rng: np.random.Generator, base: Scenario) -> dict[str, Any]:
     # the arm slopes: the vertical line at x = on_arm[0] meets the arm's axis there, and the
     # capsules touch once the lower end is (r_arm + r_blade) / cos(slope) above it at most
     low = on_arm + np.array([0.0, SEGMENT_RADIUS_M["upper_arm"] + BLADE_RADIUS_M + gap])
-    length = float(rng.uniform(*BLADE_LENGTH_M))
-    start = float(rng.uniform(*ATTACK_START_S))
+    length = float(rng.uniform(*rg.blade_length_m))
+    start = float(rng.uniform(*rg.attack_start_s))
     duration = 0.3
     return {"shape": "segment", "points_m": [(low + [0.0, length]).tolist(), low.tolist()],
             "window_s": [start, start + duration],
@@ -154,19 +185,21 @@ def _start_joints(scenario: Scenario) -> np.ndarray:
     return inverse(scenario.limb_model(), np.asarray(start.hand_m), float(start.alpha_rad))
 
 
-def generate(family: Family, seed: int, base: Scenario) -> Opponent:
-    """The opponent of ``family`` drawn from ``seed``, on the brain's side of ``base`` (its
-    limb, start, speeds, lattice; its opponent, reaction and footwork are replaced)."""
+def generate(family: Family, seed: int, base: Scenario,
+             ranges: Ranges = DEFAULT_RANGES) -> Opponent:
+    """The opponent of ``family`` drawn from ``seed`` within ``ranges``, on the brain's side
+    of ``base`` (its limb, start, speeds, lattice; its opponent, reaction and footwork are
+    replaced)."""
     if family not in FAMILIES:
         raise ValueError(f"family: {family!r} is not one of {', '.join(FAMILIES)}")
     rng = np.random.default_rng([FAMILIES.index(family), seed])
-    body, step = _body(rng)
+    body, step = _body(rng, ranges)
     if family in ("arc-above", "arc-below"):
-        blade = _arc(rng, family == "arc-above")
+        blade = _arc(rng, family == "arc-above", ranges)
     elif family == "thrust":
-        blade = _thrust(rng)
+        blade = _thrust(rng, ranges)
     else:
-        blade = _flash(rng, base)
+        blade = _flash(rng, base, ranges)
     data = base.model_dump(mode="json")
     data.update(
         name=f"{family}-{seed}", description=f"generated opponent: {family}, seed {seed}",
