@@ -114,6 +114,16 @@ COVERED: dict[str, tuple[str, ...]] = {
         "tests/server/test_read_load.py",),
     ".venv/bin/python -m bench.bench_loop --modes virtual --flood --seconds 6": (
         "tests/test_bench_smoke.py::test_bench_loop_prints_the_read_flood_phase",),
+    # docs/memory.md: families (issue 20); planning 200 situations takes hours
+    ".venv/bin/brain memory learn-family config/families/arcs-and-thrusts.yaml --n 200 "
+    "--db out/family.db": ("tests/brain/test_families.py::"
+                           "test_learn_family_on_processes_resumes_after_a_kill",),
+    ".venv/bin/brain memory learn-family config/families/arcs-and-thrusts.yaml --n 200 "
+    "--db out/family.db --resume": ("tests/brain/test_families.py::"
+                                    "test_learn_family_on_processes_resumes_after_a_kill",),
+    ".venv/bin/brain memory recall --situation config/scenarios/parry-riposte.yaml "
+    "--attributes I --db out/family.db": (
+        "tests/brain/test_families.py::test_recall_by_similarity_retimes_the_chain_to_a_later_attack",),
     # writes docs/openapi.json: what test_openapi_json_is_current compares, without writing
     ".venv/bin/python scripts/write_openapi.py": (
         "tests/test_docs.py::test_openapi_json_is_current",),

@@ -281,3 +281,31 @@ def test_learn_family_on_processes_resumes_after_a_kill(tmp_path: Path) -> None:
         names = [s["name"] for s in mem.situations()]
         assert sorted(names) == [f"small/{i:05d}" for i in range(4)]
         assert len(mem.descriptors()) == 4
+
+
+@pytest.mark.slow
+def test_recall_by_similarity_from_the_command_line(
+        learned: tuple[Scenario, Path, ChainTrajectoryMsg], tmp_path: Path) -> None:
+    sc, db, _ = learned
+    new = tmp_path / "new.json"
+    new.write_text(json.dumps(_moved(sc, later_s=0.05).model_dump(mode="json")))
+    out = tmp_path / "chain.json"
+    res = _cli("memory", "recall", "--situation", str(new), "--attributes", "I", "--db",
+               str(db), "--out", str(out), "--json")
+    assert res.returncode == 0, res.stderr
+    got = json.loads(res.stdout)
+    assert got["recalled"] == sc.name and got["distance"] == pytest.approx(0.5)
+    assert got["parry_s"] < got["hit_s"] and out.exists()
+    text = _cli("memory", "recall", "--situation", str(new), "--attributes", "I", "--db",
+                str(db))
+    assert text.returncode == 0 and text.stdout.startswith(f"recalled   {sc.name}")
+    # nothing passes on a scene without a blade: exit 1, one message, no traceback
+    bare = tmp_path / "bare.json"
+    bare.write_text(json.dumps(_moved(sc, blade=False).model_dump(mode="json")))
+    none = _cli("memory", "recall", "--situation", str(bare), "--attributes", "I", "--db",
+                str(db))
+    assert none.returncode == 1 and "passes on" in none.stderr
+    assert "Traceback" not in none.stderr
+    both = _cli("memory", "recall", sc.name, "--situation", str(new), "--attributes", "I",
+                "--db", str(db))
+    assert both.returncode == 2 and "not both" in both.stderr
