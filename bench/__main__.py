@@ -19,6 +19,7 @@ MODULES = [
     "bench.bench_robot_mode",
     "bench.bench_gcm",
     "bench.bench_strategy",
+    "bench.bench_memory",
     "bench.bench_footwork",
     "bench.bench_loop",
     "bench.bench_pypot",  # pypot's column when its venv exists (BENCH_PYPOT=1 installs it)

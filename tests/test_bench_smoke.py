@@ -102,3 +102,15 @@ def test_bench_loop_prints_the_read_flood_phase(capsys: pytest.CaptureFixture[st
     assert re.search(r"read flood: \d+ reads/s answered", out), out
     assert out.count("largest gap between its acks") == 2
     assert "client failures" not in out
+
+
+def test_bench_memory_prints_the_index_and_the_storage(capsys: pytest.CaptureFixture[str],
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    from bench import bench_memory
+
+    monkeypatch.setenv("BENCH_MEMORY_N", "2000")
+    monkeypatch.setenv("BENCH_MEMORY_DB_N", "50")
+    bench_memory.main()
+    out = capsys.readouterr().out
+    assert "index n =   2,000: nearest 8 in" in out and "plain Python sort" in out
+    assert "memory n = 50: written" in out and "(50 rows;" in out
