@@ -29,12 +29,17 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
 from brain._numba import NJIT
+from brain.handspace._kernels import lazy_window_label
+
+if TYPE_CHECKING:
+    from brain.handspace.occupancy import LazyScene
 
 # cell states during the march
 _FAR = 0
@@ -154,12 +159,35 @@ def line_of_sight(medium: NDArray[np.bool_], a0: int, b0: int, k0: int, a1: int,
                   k1: int, t0: float, dist: float, offsets: NDArray[np.int64],
                   t_start: NDArray[np.float64], t_end: NDArray[np.float64],
                   label: NDArray[np.uint8]) -> bool:
+    """:func:`_line_of_sight` on a CSR occupancy."""
+    return _line_of_sight(medium, a0, b0, k0, a1, b1, k1, t0, dist, offsets, t_start, t_end,
+                          label, False, _no_scene())
+
+
+@njit(**NJIT)
+def _no_scene() -> tuple:
+    """An empty ``lz`` tuple of the lazy kernels' types, for the eager path."""
+    f4 = np.zeros((0, 1, 1, 1))
+    return (f4, f4.copy(), f4.copy(), np.zeros((0, 1, 1)), np.zeros(0),
+            np.zeros(0, np.int64), np.zeros((0, 1, 1)), np.zeros(0, np.int64),
+            np.zeros((0, 1)), np.zeros(0, np.bool_), np.zeros(0, np.int64), f4.copy(),
+            np.zeros(0), np.zeros(6), np.zeros((0, 1, 1)), np.zeros((0, 1)),
+            np.full(1, -1, np.int64))
+
+
+@njit(**NJIT)
+def _line_of_sight(medium: NDArray[np.bool_], a0: int, b0: int, k0: int, a1: int, b1: int,
+                   k1: int, t0: float, dist: float, offsets: NDArray[np.int64],
+                   t_start: NDArray[np.float64], t_end: NDArray[np.float64],
+                   label: NDArray[np.uint8], lazy: bool, lz: tuple) -> bool:
     """Whether the straight move from cell (a0, b0, k0) to (a1, b1, k1) of the ``(n, n, K)``
     medium, made at full speed (``dist`` s), stays clear: every cell the segment passes
     through (a 3-D voxel walk, one axis at a time, so that a line never slips diagonally
     between two occupied cells) is in the medium and free when the segment enters it (scene
     time t0 + fraction·dist, and free over the whole span the segment spends in it). The start
-    cell, the subject's configuration at t0, is not tested."""
+    cell, the subject's configuration at t0, is not tested. With ``lazy`` the cells are
+    labelled on demand from the scene ``lz`` (:class:`brain.handspace.occupancy.LazyScene`)
+    instead of the CSR occupancy, with the same result."""
     n1 = medium.shape[1]
     nk = medium.shape[2]
     cur0, cur1, cur2 = a0, b0, k0
@@ -195,6 +223,10 @@ def line_of_sight(medium: NDArray[np.bool_], a0: int, b0: int, k0: int, a1: int,
         c = (cur0 * n1 + cur1) * nk + cur2
         t_lo = t0 + min(f, 1.0) * dist
         t_hi = t0 + min(tm0, tm1, tm2, 1.0) * dist
+        if lazy:
+            if lazy_window_label(lz, c, t_lo, t_hi) != 0:
+                return False
+            continue
         for m in range(offsets[c], offsets[c + 1]):
             if t_start[m] > t_hi:
                 break
@@ -230,7 +262,8 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
                   t_end: NDArray[np.float64], label: NDArray[np.uint8],
                   g: NDArray[np.float64], gf: NDArray[np.float64], bucket_of: NDArray[np.int32],
                   nxt: NDArray[np.int32], ncell: NDArray[np.int32],
-                  g_out: NDArray[np.float64], label_out: NDArray[np.uint8]) -> int:
+                  g_out: NDArray[np.float64], label_out: NDArray[np.uint8],
+                  lazy: bool, lz: tuple) -> int:
     """Group marching from padded flat cell ``start`` (a cell of the medium) over the padded
     lattice.
 
@@ -240,7 +273,9 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
     are work arrays of any content, reset here: :func:`march` keeps them from one march to the
     next (see :func:`_work`). Fills the unpadded ``g_out`` (s since t0; +inf unreached) and
     ``label_out`` (0 free, the occupancy label of effective objects, 255 outside). Returns the
-    number of accepted cells.
+    number of accepted cells. With ``lazy`` each cell is labelled when it is accepted, from
+    the scene ``lz`` (:meth:`brain.handspace.occupancy.LazyScene.kernel_args`), and the CSR
+    arrays are not read: the same labels as the eager occupancy's, for the cells reached only.
 
     Trial cells sit in buckets of width δ = BUCKET_FRACTION/sqrt(Σ_axes 1/h²), a fraction of the
     smallest increment of an upwind update (after Kim's group marching): a bucket is accepted in
@@ -298,8 +333,9 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
                 if state[c] != _FAR:
                     continue
                 # padded (a0, b0, k0) is unpadded (a0 − 1, b0 − 1, k0 − 1)
-                if line_of_sight(medium, a0 - 1, b0 - 1, k0 - 1, a0 - 1 + da, b0 - 1 + db,
-                                 k0 - 1 + dk, t0, d, offsets, t_start, t_end, label):
+                if _line_of_sight(medium, a0 - 1, b0 - 1, k0 - 1, a0 - 1 + da, b0 - 1 + db,
+                                  k0 - 1 + dk, t0, d, offsets, t_start, t_end, label, lazy,
+                                  lz):
                     g[c] = d
                     state[c] = _FIXED
                     used = _bucket_push(head, tail, nxt, ncell, bucket_of, used, c,
@@ -336,6 +372,8 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
             t_lo = t0 + key - window
             t_hi = t0 + key + window
             rank = 0
+            if lazy:
+                lab = lazy_window_label(lz, ci, t_lo, t_hi)
             for m in range(offsets[ci], offsets[ci + 1]):
                 if t_start[m] > t_hi:
                     break
@@ -395,7 +433,8 @@ def march(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
           start: tuple[int, int, int], *, t0: float = 0.0, t_max: float = np.inf,
           occupancy: tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64],
                            NDArray[np.uint8]] | None = None,
-          ball: float | None = None, window: float | None = 0.0
+          ball: float | None = None, window: float | None = 0.0,
+          scene: LazyScene | None = None
           ) -> tuple[NDArray[np.float64], NDArray[np.uint8], int]:
     """Arrival times of the subject's metric on a lattice with moving effective objects.
 
@@ -406,7 +445,7 @@ def march(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
         t0: scene time of the map's start, s (occupancy is queried at t0 + G).
         t_max: cells arriving later than this (s since t0) stay unreached.
         occupancy: CSR ``(offsets, t_start, t_end, label)`` as in :class:`brain.lattice.Occupancy`;
-            None for an empty scene.
+            None for an empty scene (or when ``scene`` is given).
         ball: radius of the exact source ball, s; default :data:`DEFAULT_BALL` cells of the
             coarser axis.
         window: half-width of the swept occupancy test, s: a cell accepted at G is an
@@ -417,6 +456,11 @@ def march(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
             continuous-time check on renewed-attack (a defence cell's blade may come up to
             ``window`` after the foil), so the maps keep the instant test until the legs hold
             their parries over the window (issue 14 A, docs/occupancy.md).
+        scene: instead of ``occupancy``, the scene it would be computed from
+            (:func:`brain.handspace.occupancy.lazy_scene`, same lattice): each cell is
+            labelled when the march accepts it, at the samples its window meets only — the
+            same ``(g, label, accepted)`` as on the eager occupancy, without labelling the
+            cells the march never reaches (docs/occupancy.md, "Lazy labels").
 
     Returns:
         ``(g, label, accepted)``: ``g`` ``(n, n, K)`` s since t0, ``inf`` where unreached;
@@ -432,6 +476,14 @@ def march(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
     a, b, k = (int(v) for v in start)
     if not (0 <= a < n0 and 0 <= b < n and 0 <= k < nk):
         raise ValueError(f"start: {start} is outside the lattice {med.shape}")
+    if scene is not None:
+        if occupancy is not None:
+            raise ValueError("occupancy: give an occupancy or a lazy scene, not both")
+        if len(scene.row_of) != med.size:
+            raise ValueError(f"scene: {len(scene.row_of)} cells, the lattice has {med.size}")
+        lz = scene.kernel_args()
+    else:
+        lz = _eager_scene()
     if occupancy is None:
         occupancy = (np.zeros(med.size + 1, np.int64), np.zeros(0), np.zeros(0),
                      np.zeros(0, np.uint8))
@@ -460,8 +512,18 @@ def march(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
                              np.ascontiguousarray(ts, np.float64),
                              np.ascontiguousarray(te, np.float64),
                              np.ascontiguousarray(lab, np.uint8), w.g, w.gf, w.bucket_of, w.nxt,
-                             w.ncell, g.ravel(), out.ravel())
+                             w.ncell, g.ravel(), out.ravel(), scene is not None, lz)
     return g, out, int(accepted)
+
+
+_EAGER: list[tuple] = []
+
+
+def _eager_scene() -> tuple:
+    """The (empty) lazy-scene tuple the kernel takes on the eager path, made once."""
+    if not _EAGER:
+        _EAGER.append(_no_scene())
+    return _EAGER[0]
 
 
 @dataclass

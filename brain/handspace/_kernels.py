@@ -473,3 +473,170 @@ def sweep_bounds(q: np.ndarray, sub: np.ndarray, upper: float, fore: float, foil
                 bounds[c, p, e, 1] = max(bounds[c, p, e, 1], -u)
                 bounds[c, p, e, 2] = max(bounds[c, p, e, 2], v)
                 bounds[c, p, e, 3] = max(bounds[c, p, e, 3], -v)
+
+
+# ----------------------------------------------------------------------------- lazy labels
+#
+# The same labels as the eager occupancy (:func:`label_span_coherent` then :func:`fill_runs`),
+# computed for one cell at the samples that one query needs (brain.handspace.occupancy.
+# LazyScene; docs/occupancy.md). ``lz`` is the tuple of LazyScene.kernel_args():
+#   0 corners (n, P, 8, 2), 1 offsets (n, P, 4, 2), 2 axes (n, P, 6, 2), 3 aabb (n, P, 4),
+#   4 tip_y (n,), 5 row_of (lattice size,) geometry row of a flat cell (−1: none),
+#   6 blade, 7 n_blade, 8 body, 9 has_body, 10 obs_kind, 11 obs (the scene at every sample),
+#   12 times (N + 1,), 13 params (half, t_from, end, extra, shift, step),
+#   14 hull scratch (P, 8, 2), 15 aabb scratch (P, 4), 16 the row grown in the scratch (1,).
+# The query times are scene times of the (shifted) eager occupancy; sample s stands for the
+# closed window [max(t_s − half, t_from), min(t_s + half, end)] + shift, exactly the floats of
+# :func:`fill_runs` followed by brain.planning.context.shifted.
+
+
+@kernel
+def _grow_row(lz: tuple, row: int) -> None:
+    """The hulls of geometry row ``row`` grown by ``extra`` into the scratch arrays, with the
+    arithmetic of CellGeometry.grown (corners + extra·offsets; the bounding box ± 1.5·extra
+    + 1e-12)."""
+    if lz[16][0] == row:
+        return
+    corners, offsets, aabb, hull, box = lz[0], lz[1], lz[3], lz[14], lz[15]
+    extra = lz[13][3]
+    g = 1.5 * extra + 1e-12
+    for p in range(N_PIECES):
+        for i in range(8):
+            for d in range(2):
+                if extra == 0:
+                    hull[p, i, d] = corners[row, p, i, d]
+                else:
+                    hull[p, i, d] = corners[row, p, i, d] + extra * offsets[row, p, i % 4, d]
+        if extra == 0:
+            for j in range(4):
+                box[p, j] = aabb[row, p, j]
+        else:
+            box[p, 0] = aabb[row, p, 0] + (-g)
+            box[p, 1] = aabb[row, p, 1] + g
+            box[p, 2] = aabb[row, p, 2] + (-g)
+            box[p, 3] = aabb[row, p, 3] + g
+    lz[16][0] = row
+
+
+@kernel
+def _sample_label(lz: tuple, row: int, s: int) -> int:
+    """The label of geometry row ``row`` at sample s (:func:`classify_cell` on the grown
+    hulls; :func:`_grow_row` must have run for ``row``)."""
+    lab, _ = classify_cell(lz[14], lz[2][row], lz[15], lz[4][row], lz[6][s], lz[7][s],
+                           lz[8][s], lz[9][s], lz[10], lz[11][s])
+    return lab
+
+
+@kernel
+def _sample_span(lz: tuple, t_lo: float, t_hi: float) -> tuple[int, int]:
+    """``(s_lo, s_hi)``: the first sample whose window ends at or after ``t_lo`` and the last
+    whose window starts at or before ``t_hi`` (scene times); an interval of samples a..b of
+    the eager occupancy overlaps [t_lo, t_hi] iff a ≤ s_hi and b ≥ s_lo."""
+    times, par = lz[12], lz[13]
+    half, t_from, end, shift, step = par[0], par[1], par[2], par[4], par[5]
+    last = times.shape[0] - 1
+    # a guess from the uniform step, then exact comparisons with fill_runs' floats
+    s = int(min(max((t_hi - shift - t_from) / step, -1.0), float(last)))
+    while s + 1 <= last and max(times[s + 1] - half, t_from) + shift <= t_hi:
+        s += 1
+    while s >= 0 and max(times[s] - half, t_from) + shift > t_hi:
+        s -= 1
+    s_hi = s
+    s = int(min(max((t_lo - shift - t_from) / step, 0.0), float(last + 1)))
+    while s - 1 >= 0 and min(times[s - 1] + half, end) + shift >= t_lo:
+        s -= 1
+    while s <= last and min(times[s] + half, end) + shift < t_lo:
+        s += 1
+    return s, s_hi
+
+
+_LABEL_RANK = np.array([0, 2, 3, 4, 1], np.int64)  # LABEL_PRIORITY rank, index = label
+
+
+@kernel
+def lazy_window_label(lz: tuple, cell: int, t_lo: float, t_hi: float) -> int:
+    """The label of flat cell ``cell`` over the scene-time window [t_lo, t_hi]: of the eager
+    occupancy's intervals that overlap it, the label first in LABEL_PRIORITY (0 when none
+    does) — brain.gcm.fast.occupied_during, without the occupancy."""
+    row = lz[5][cell]
+    if row < 0:
+        return 0
+    s_lo, s_hi = _sample_span(lz, t_lo, t_hi)
+    last = lz[12].shape[0] - 1
+    if s_hi < 0 or s_lo > last:
+        return 0
+    _grow_row(lz, row)
+    if s_lo <= s_hi:
+        best = 0
+        rank = 0
+        for s in range(s_lo, s_hi + 1):
+            lab = _sample_label(lz, row, s)
+            r = _LABEL_RANK[lab]
+            if r > rank:
+                rank = r
+                best = lab
+                if r == 4:
+                    break
+        return best
+    # the window falls between two samples' windows (they can part by a rounding): only a
+    # run of one label through both meets it
+    first = _sample_label(lz, row, s_hi)
+    if first == 0:
+        return 0
+    for s in range(s_hi + 1, s_lo + 1):
+        if _sample_label(lz, row, s) != first:
+            return 0
+    return first
+
+
+@kernel
+def lazy_point(lz: tuple, cell: int, t: float) -> tuple[int, float]:
+    """``(label, height)`` of the first interval (in time) of flat cell ``cell`` that holds
+    scene time t — brain.gcm.fast.occupied_label — with, for an attack, the height fraction
+    the eager occupancy gives it: the one at the run's first sample (NaN otherwise)."""
+    row = lz[5][cell]
+    if row < 0:
+        return 0, np.nan
+    s_lo, s_hi = _sample_span(lz, t, t)
+    last = lz[12].shape[0] - 1
+    if s_hi < 0 or s_lo > last:
+        return 0, np.nan
+    _grow_row(lz, row)
+    x = -1
+    lab = 0
+    if s_lo <= s_hi:
+        for s in range(s_lo, s_hi + 1):
+            lab = _sample_label(lz, row, s)
+            if lab != 0:
+                x = s
+                break
+    else:
+        lab = _sample_label(lz, row, s_hi)
+        for s in range(s_hi + 1, s_lo + 1):
+            if lab != 0 and _sample_label(lz, row, s) != lab:
+                lab = 0
+        x = s_hi if lab != 0 else -1
+    if x < 0:
+        return 0, np.nan
+    if lab != _ATTACK:
+        return lab, np.nan
+    a = x  # the run's first sample: its height is the interval's (fill_runs)
+    while a > 0 and _sample_label(lz, row, a - 1) == _ATTACK:
+        a -= 1
+    body = lz[8]
+    y = min(max(lz[4][row], body[a, 2]), body[a, 3])
+    return lab, (y - body[a, 2]) / (body[a, 3] - body[a, 2])
+
+
+@kernel
+def lazy_points(lz: tuple, cells: np.ndarray, times: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`lazy_point` for each ``(cells[i], times[i])``: ``(labels uint8, heights)``."""
+    n = cells.shape[0]
+    labels = np.zeros(n, np.uint8)
+    heights = np.full(n, np.nan)
+    for i in range(n):
+        lab, h = lazy_point(lz, cells[i], times[i])
+        labels[i] = lab
+        heights[i] = h
+    return labels, heights

@@ -587,3 +587,113 @@ def occupancy(scenario: Scenario, lattice: Lattice, *, parry_time: Parries = Non
         leth[att] = body.lethality_at(height[att])
     return Occupancy(offsets=offsets, t_start=t_start, t_end=t_end, label=label, horizon=end,
                      height=height, lethality=leth)
+
+
+# ----------------------------------------------------------------------------- lazy labels
+
+
+@lru_cache(maxsize=8)
+def _rows(limb: Limb, r: int, k: int) -> NDArray[np.int64]:
+    lat = Lattice(limb, r, k)
+    rows = np.full(lat.size, -1, dtype=np.int64)
+    rows[_geometry(limb, r, k).cells] = np.arange(len(_geometry(limb, r, k).cells))
+    return rows
+
+
+@dataclass(frozen=True, eq=False)
+class LazyScene:
+    """The occupancy of :func:`occupancy`, not computed: what it needs to label any cell at
+    any time on demand, with the same result (docs/occupancy.md, "Lazy labels").
+
+    The scene is sampled at the very times of the eager occupancy (:func:`sample_times`, the
+    blade of :func:`window_scenes`, the hulls grown by the same ``extra``); a query labels
+    only the samples whose windows it meets, so a map tests only the cells it reaches, each
+    around its own arrival. Use it wherever an :class:`~brain.lattice.Occupancy` is read at a
+    few (cell, time) pairs: ``brain.gcm.fast.march(scene=...)``, :meth:`label_at`,
+    :meth:`lethality_at`. Times are scene seconds, ``shift`` added (as
+    ``brain.planning.context.shifted`` adds it to an occupancy's intervals).
+
+    Attributes:
+        geometry: the lattice's :class:`CellGeometry` (scene-independent, cached per lattice).
+        row_of: ``(lattice.size,)`` int64, the geometry row of each flat cell (−1 infeasible).
+        scene: the scene at the samples; times: ``(N + 1,)`` the samples, s, before ``shift``
+            (those of :func:`sample_times`).
+        half: half the time step, s; t_from, end: the eager occupancy's first and last time.
+        extra: the hulls' growth for the motion within a window, m.
+        shift: s added to every time; body: the scenario's body (its lethality profile).
+    """
+
+    geometry: CellGeometry
+    row_of: NDArray[np.int64]
+    scene: SceneArrays
+    times: NDArray[np.float64]
+    half: float
+    t_from: float
+    end: float
+    extra: float
+    shift: float = 0.0
+    body: object = None
+
+    @property
+    def horizon(self) -> float:
+        """The last time it knows, s (an :class:`Occupancy`'s ``horizon``)."""
+        return self.end + self.shift
+
+    def shifted(self, dt: float) -> LazyScene:
+        """The same scene ``dt`` seconds later."""
+        return replace(self, shift=self.shift + dt)
+
+    def kernel_args(self) -> tuple:
+        """The tuple ``lz`` of the lazy kernels (:mod:`._kernels`), with fresh scratch arrays
+        (one tuple per thread: the kernels write the grown hulls of the last cell there)."""
+        g, sc = self.geometry, self.scene
+        step = 2.0 * self.half if self.half > 0 else 1.0
+        par = np.array([self.half, self.t_from, self.end, self.extra, self.shift, step])
+        return (g.corners, g.offsets, g.axes, g.aabb, g.tip_y, self.row_of, sc.blade,
+                sc.n_blade, sc.body, sc.has_body, sc.obs_kind, sc.obs, self.times, par,
+                np.zeros((N_PIECES, 8, 2)), np.zeros((N_PIECES, 4)),
+                np.full(1, -1, dtype=np.int64))
+
+    def label_at(self, cell: int, t: float) -> int:
+        """The label of flat cell ``cell`` at scene time t (:meth:`Occupancy.label_at`)."""
+        return int(_kernels.lazy_point(self.kernel_args(), int(cell), float(t))[0])
+
+    def points(self, cells: NDArray[np.int64], times: NDArray[np.float64]
+               ) -> tuple[NDArray[np.uint8], NDArray[np.float64]]:
+        """``(labels, heights)`` of flat ``cells[i]`` at scene ``times[i]``: the label and the
+        attack height fraction (NaN otherwise) of the first eager interval holding that time."""
+        return _kernels.lazy_points(self.kernel_args(),
+                                    np.ascontiguousarray(cells, dtype=np.int64),
+                                    np.ascontiguousarray(times, dtype=np.float64))
+
+    def lethality_at(self, cells: NDArray[np.int64], times: NDArray[np.float64]
+                     ) -> NDArray[np.float64]:
+        """L of the interval that flat ``cells[i]`` is in at scene ``times[i]``, NaN where it
+        is in none or in one that is not an attack (an :class:`Occupancy`'s ``lethality``)."""
+        _, height = self.points(cells, times)
+        leth = np.full(len(height), np.nan)
+        if self.body is not None:
+            att = np.isfinite(height)
+            leth[att] = self.body.lethality_at(height[att])  # type: ignore[attr-defined]
+        return leth
+
+
+def lazy_scene(scenario: Scenario, lattice: Lattice, *, parry_time: Parries = None,
+               t_from: float = 0.0, horizon: float | None = None,
+               dt: float | None = None) -> LazyScene:
+    """What :func:`occupancy` with the same arguments would label, ready to be labelled on
+    demand (:class:`LazyScene`): the same sample times, scenes and hull growth; no label is
+    computed here. Only the hulls' own bound (``refine_depth`` 0) is offered lazily."""
+    _check_lattice(scenario, lattice)
+    end = scenario.horizon_s if horizon is None else float(horizon)
+    if not (math.isfinite(t_from) and math.isfinite(end) and end > t_from):
+        raise ValueError(f"horizon: {end} s must be a finite time after t_from = {t_from} s")
+    times, step = sample_times(scenario, lattice, t_from, end, dt, parry_time)
+    half = step / 2
+    extra = object_speed(scenario, t_from, end, parry_time) * half
+    sc = pack_scenes(window_scenes(scenario, times, half, parry_time, t_from, end))
+    return LazyScene(geometry=cell_geometry(lattice),
+                     row_of=_rows(lattice.limb, lattice.r, lattice.k), scene=sc, times=times,
+                     half=half,
+                     t_from=float(t_from), end=end, extra=float(extra),
+                     body=scenario.objects.body)
