@@ -3,7 +3,8 @@
 1. The full two-step parry–riposte on ``config/scenarios/parry-riposte.yaml`` at r = K = 32,
    every cell of D1, on all cores and, as the baseline, on one thread: |D1|, time per
    second-order map, the time of each stage and in all, the speed-up of the threads, and the
-   ratio to the target of 1 s in all.
+   ratio to the target of 1 s in all; then the same plan with the eager occupancy (the
+   labels of the whole lattice before the maps) for comparison.
 2. A chain of three motifs by beam search on ``config/scenarios/renewed-attack.yaml`` (the
    opponent attacks again after each parry), on a sample of D1: its stages and maps.
 
@@ -26,8 +27,11 @@ TARGET_S = 1.0
 
 
 def _stages(timings: dict[str, float]) -> str:
-    keys = ("first_occupancy_s", "first_map_s", "reaction_occupancy_s", "second_maps_s",
-            "choice_s")
+    # lazily (the default) the maps label the cells they reach: "first_scene" and
+    # "reaction_scenes" only sample the scene, the labelling is inside first_map and
+    # second_maps; eagerly "first_occupancy" and "reaction_occupancy" label the whole lattice
+    keys = ("first_scene_s", "first_occupancy_s", "first_map_s", "reaction_scenes_s",
+            "reaction_occupancy_s", "second_maps_s", "choice_s")
     return ", ".join(f"{k.removesuffix('_s')} {timings[k]:.2f} s" for k in keys if k in timings)
 
 
@@ -59,6 +63,16 @@ def main() -> None:
               f"{maps_1 / maps_n:.2f}x on the second-order maps")
     print(f"target: {TARGET_S:.0f} s in all; measured {total:.2f} s = {total / TARGET_S:.1f}x the "
           "target" + (" (met)" if total <= TARGET_S else " (not met)"))
+    # the eager path (the occupancy of the whole lattice, then the maps), same plan
+    t = time.perf_counter()
+    eager = parry_riposte(scenario, workers=best_workers, sample=sample,
+                          joint_speed_limits=LIMITS, labels="eager")
+    wall = time.perf_counter() - t
+    same = (eager.best == runs[best_workers][0].best
+            and (eager.d1 == runs[best_workers][0].d1).all())
+    print(f"eager labels, {best_workers} thread(s): total {wall:.2f} s "
+          f"({_stages(eager.timings)}); lazy is {wall / total:.1f}x faster; "
+          f"same D1 and choice: {bool(same)}")
     chosen = runs[best_workers][0]
     print(f"chosen: parry {tuple(int(v) for v in chosen.d1[chosen.best])} "
           if chosen.best >= 0 else "chosen: none", end="")

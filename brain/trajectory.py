@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 from brain.contact import classify_series
 from brain.gcm import MapResult, SpeedsLike
 from brain.gcm.fast import occupied_label
+from brain.handspace.occupancy import LazyScene
 from brain.lattice import FREE, LABEL_NAMES, OUTSIDE, Occupancy
 from protocol.kinematics import check_joint_limits, forward, inverse
 from protocol.scenario import Parries, Scenario, scene_relative_to_shoulder
@@ -178,7 +179,7 @@ def _wider_descent(result: MapResult, cur: NDArray[np.int64], free: NDArray[np.b
     return best
 
 
-def _clear(result: MapResult, occupancy: Occupancy | None, c0: NDArray[np.int64],
+def _clear(result: MapResult, occupancy: Occupancy | LazyScene | None, c0: NDArray[np.int64],
            c1: NDArray[np.int64], t_a: float, t_b: float) -> bool:
     """Whether the straight segment c0 → c1 (cells) crosses only reached free cells, each free
     in the occupancy at the time it is passed (linear between t_a and t_b, s since t0)."""
@@ -195,14 +196,17 @@ def _clear(result: MapResult, occupancy: Occupancy | None, c0: NDArray[np.int64]
         if occupancy is not None:
             flat = (cell[0] * n + cell[1]) * nk + cell[2]
             t = result.t0 + t_a + f * (t_b - t_a)
-            if occupied_label(occupancy.offsets, occupancy.t_start, occupancy.t_end,
-                              occupancy.label, flat, t) != 0:
+            if isinstance(occupancy, Occupancy):
+                if occupied_label(occupancy.offsets, occupancy.t_start, occupancy.t_end,
+                                  occupancy.label, flat, t) != 0:
+                    return False
+            elif occupancy.label_at(flat, t) != 0:  # a lazy scene: the same label
                 return False
     return True
 
 
-def smooth(result: MapResult, path: NDArray[np.int64], occupancy: Occupancy | None = None
-           ) -> NDArray[np.int64]:
+def smooth(result: MapResult, path: NDArray[np.int64],
+           occupancy: Occupancy | LazyScene | None = None) -> NDArray[np.int64]:
     """String pulling: the fewest waypoints of ``path`` joined by clear straight segments."""
     g = result.arrival
     keep = [0]
@@ -221,15 +225,16 @@ def smooth(result: MapResult, path: NDArray[np.int64], occupancy: Occupancy | No
 
 
 def extract(result: MapResult, target: tuple[int, int, int], speeds: SpeedsLike, *,
-            occupancy: Occupancy | None = None, sample_dt: float = SAMPLE_DT) -> Trajectory:
+            occupancy: Occupancy | LazyScene | None = None,
+            sample_dt: float = SAMPLE_DT) -> Trajectory:
     """The trajectory from λ0 to ``target`` (a reached cell, typically of A or D).
 
     Args:
         result: the map.
         target: cell ``(a, b, k)``.
         speeds: the subject's v_max (m/s) and ω_max (rad/s).
-        occupancy: when given, smoothing also checks that the cells a shortcut crosses are
-            free at the time they are passed.
+        occupancy: when given (an occupancy or a lazy scene), smoothing also checks that the
+            cells a shortcut crosses are free at the time they are passed.
         sample_dt: sampling step, s.
     """
     cell = tuple(int(v) for v in target)

@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from brain._numba import NJIT
 from brain.gcm import fast, wave
+from brain.handspace.occupancy import LazyScene
 from brain.lattice import ATTACK, DEFENCE, FREE, OUTSIDE, Lattice, Occupancy
 from protocol.kinematics import Limb, forward
 
@@ -221,7 +222,7 @@ def spacing(lattice: Lattice, speeds: SpeedsLike) -> tuple[float, float]:
     return lattice.cell_m / v, lattice.alpha_step / w
 
 
-def compute_map(lattice: Lattice, occupancy: Occupancy, speeds: SpeedsLike,
+def compute_map(lattice: Lattice, occupancy: Occupancy | LazyScene, speeds: SpeedsLike,
                 start_cell: tuple[int, int, int], *, t0: float = 0.0,
                 horizon: float | None = None, solver: str = "fast",
                 calibration: wave.Calibration | None = None,
@@ -230,7 +231,10 @@ def compute_map(lattice: Lattice, occupancy: Occupancy, speeds: SpeedsLike,
 
     Args:
         lattice: Λ.
-        occupancy: the time-resolved occupancy of Λ's cells (scene seconds).
+        occupancy: the time-resolved occupancy of Λ's cells (scene seconds), or, for the
+            fast solver, the scene it would be computed from
+            (:func:`brain.handspace.occupancy.lazy_scene`): the march then labels only the
+            cells it reaches, at their arrival — the same map (docs/occupancy.md).
         speeds: the subject's v_max (m/s) and ω_max (rad/s), SPEC section 6.
         start_cell: λ0 as array indices ``(a, b, k)``; must be a feasible cell.
         t0: scene time of the map's start, s.
@@ -254,21 +258,30 @@ def compute_map(lattice: Lattice, occupancy: Occupancy, speeds: SpeedsLike,
     if not lattice.feasible[a, b, k]:
         raise ValueError(f"start_cell: {start_cell} is not a feasible cell of the lattice "
                          "(outside the reach or beyond a joint limit)")
-    if len(occupancy.offsets) != lattice.size + 1:
-        raise ValueError(f"occupancy: {len(occupancy.offsets) - 1} cells, the lattice has "
-                         f"{lattice.size}")
+    lazy = isinstance(occupancy, LazyScene)
+    if lazy and solver != "fast":
+        raise ValueError(f"occupancy: the {solver!r} solver needs the eager occupancy of the "
+                         "whole lattice (brain.handspace.occupancy.occupancy), not a lazy scene")
+    cells = len(occupancy.row_of) if lazy else len(occupancy.offsets) - 1
+    if cells != lattice.size:
+        raise ValueError(f"occupancy: {cells} cells, the lattice has {lattice.size}")
     horizon = float(occupancy.horizon if horizon is None else horizon)
     if not horizon > t0:
         raise ValueError(f"horizon: {horizon} s must be after t0 = {t0} s")
     h_hand, h_alpha = spacing(lattice, speeds)
-    occ = (occupancy.offsets, occupancy.t_start, occupancy.t_end, occupancy.label)
     info: dict[str, Any] = {"h_hand_s": h_hand, "h_alpha_s": h_alpha}
     clock = time.perf_counter()
-    if solver == "fast":
+    if isinstance(occupancy, LazyScene):
+        g, lab, accepted = fast.march(lattice.feasible, h_hand, h_alpha, (a, b, k), t0=t0,
+                                      t_max=horizon - t0, scene=occupancy)
+        info["accepted"] = accepted
+    elif solver == "fast":
+        occ = (occupancy.offsets, occupancy.t_start, occupancy.t_end, occupancy.label)
         g, lab, accepted = fast.march(lattice.feasible, h_hand, h_alpha, (a, b, k), t0=t0,
                                       t_max=horizon - t0, occupancy=occ)
         info["accepted"] = accepted
     else:
+        occ = (occupancy.offsets, occupancy.t_start, occupancy.t_end, occupancy.label)
         g, lab, steps, cal, states = wave.network_states(
             lattice.feasible, h_hand, h_alpha, (a, b, k), t0=t0, t_max=horizon - t0,
             occupancy=occ, calibration=calibration, snapshots_s=tuple(snapshots_s))

@@ -97,6 +97,7 @@ def plan_two_step(
     joint_speed_limits: Sequence[float] | None = None,
     require: str = "",
     choose: bool = True,
+    labels: str | None = None,
 ) -> Plan:
     """The two-step parry–riposte over D1 (section 3.3) from a scenario.
 
@@ -120,11 +121,14 @@ def plan_two_step(
             chosen (the Avatar refuses them). None: not checked.
         require: attribute letters among I, L, V the chosen parry must have ("" for any).
         choose: False: evaluate D1 only (``best`` −1, no legs).
+        labels: "lazy" (the default with the fast solver: each map labels the cells it
+            reaches) or "eager" (the occupancy of the whole lattice first; the network's
+            only choice). The same plan either way (docs/occupancy.md).
     """
     t = time.perf_counter()
     ctx = PlanningContext.compile(scenario, lattice, solver=solver,
                                   joint_speed_limits=joint_speed_limits,
-                                  parry_bin_s=parry_bin_s)
+                                  parry_bin_s=parry_bin_s, labels=labels)
     ev = evaluate_d1(ctx, sample=sample, seed=seed, whole_chain=whole_chain,
                      threshold=threshold, workers=workers, progress=progress)
     plan = choose_two_step(ev, motivation, require=require,
@@ -149,12 +153,14 @@ def plan_chain(
     max_tries: int = DEFAULT_MAX_TRIES,
     joint_speed_limits: Sequence[float] | None = None,
     require: str = "",
+    labels: str | None = None,
 ) -> Plan:
     """The best executable chain of ``steps`` motifs (1 to :data:`MAX_STEPS`): a direct
     attack, the two-step strategy (:func:`plan_two_step`), or the beam over D1.
 
     ``require`` applies to the two-step choice (the attributes of its parry); ``beam`` is the
-    beam's width for 3 and 4 motifs; the other arguments are :func:`plan_two_step`'s.
+    beam's width for 3 and 4 motifs; the other arguments (``labels`` too) are
+    :func:`plan_two_step`'s.
     """
     check_chain_options(steps, beam)
     if require and steps != 2:
@@ -164,10 +170,11 @@ def plan_chain(
         return plan_two_step(scenario, lattice=lattice, motivation=motivation, solver=solver,
                              sample=sample, whole_chain=whole_chain, threshold=threshold,
                              workers=workers, progress=progress, max_tries=max_tries,
-                             joint_speed_limits=joint_speed_limits, require=require)
+                             joint_speed_limits=joint_speed_limits, require=require,
+                             labels=labels)
     t = time.perf_counter()
     ctx = PlanningContext.compile(scenario, lattice, solver=solver,
-                                  joint_speed_limits=joint_speed_limits)
+                                  joint_speed_limits=joint_speed_limits, labels=labels)
     if steps == 1:
         plan = direct_attack(ctx, motivation, threshold=threshold, max_tries=max_tries)
     else:

@@ -34,8 +34,8 @@ from numpy.typing import NDArray
 
 from brain.fitness import Fitness, Motivation, fitness
 from brain.gcm import MapResult
-from brain.lattice import DEFENCE, Occupancy
-from brain.planning.context import Cell, PlanningContext
+from brain.lattice import DEFENCE
+from brain.planning.context import Cell, PlanningContext, SceneLabels
 from brain.planning.evaluation import D1Evaluation, attack_lethality, attack_times
 from brain.planning.legs import Leg, Rejection, attack_leg, parry_leg
 from brain.planning.result import Plan, join
@@ -61,7 +61,7 @@ class Prefix:
     legs: list[Leg]
     parries: tuple[float, ...]  # every parry's contact instant, s (the context's first)
     m: MapResult
-    occ: Occupancy
+    occ: SceneLabels
     attack_times: NDArray[np.float64]  # G over the attack set of m, s since its start
     attack_lethality: NDArray[np.float64]
 

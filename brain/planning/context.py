@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 
 from brain.gcm import MapResult, compute_map, scenario_start, start_cell_of
 from brain.handspace import occupancy
+from brain.handspace.occupancy import LazyScene, lazy_scene
 from brain.lattice import Lattice, Occupancy
 from protocol.errors import SettingsError
 from protocol.kinematics import Limb
@@ -35,6 +36,13 @@ log = logging.getLogger(__name__)
 
 Cell = tuple[int, int, int]
 SOLVERS = ("fast", "wave")
+LABELS = ("lazy", "eager")
+"""How the maps learn the scene: ``"lazy"`` (the fast solver's default) labels each cell
+when its march reaches it (:class:`brain.handspace.occupancy.LazyScene`); ``"eager"``
+computes the occupancy of the whole lattice first (the network needs it)."""
+
+SceneLabels = Occupancy | LazyScene
+"""What a map is computed on: the eager occupancy or the lazy scene (the same map)."""
 
 REACTION_START_S = 1e-6
 """The scene after a parry starts this long after its instant: at the instant itself the
@@ -101,8 +109,10 @@ def as_parries(parries: float | Sequence[float] | None) -> tuple[float, ...]:
     return tuple(float(p) for p in parry_instants(parries))
 
 
-def shifted(occ: Occupancy, dt: float) -> Occupancy:
-    """The same occupancy ``dt`` seconds later."""
+def shifted(occ: SceneLabels, dt: float) -> SceneLabels:
+    """The same occupancy (or lazy scene) ``dt`` seconds later."""
+    if isinstance(occ, LazyScene):
+        return occ.shifted(dt)
     return Occupancy(offsets=occ.offsets, t_start=occ.t_start + dt, t_end=occ.t_end + dt,
                      label=occ.label, horizon=occ.horizon + dt, height=occ.height,
                      lethality=occ.lethality)
@@ -140,12 +150,15 @@ def auto_bin(scenario: Scenario, lattice: Lattice) -> float:
 
 
 def reaction_occupancy(scenario: Scenario, lattice: Lattice,
-                       parries: float | Sequence[float], span: float) -> Occupancy:
+                       parries: float | Sequence[float], span: float, *,
+                       labels: str = "eager") -> SceneLabels:
     """The occupancy after the parries (one instant or several), from just after the last of
-    them (:data:`REACTION_START_S`) for ``span`` s."""
+    them (:data:`REACTION_START_S`) for ``span`` s; with ``labels="lazy"`` the scene it
+    would be computed from (:func:`brain.handspace.occupancy.lazy_scene`)."""
     tp = max(parry_instants(parries))
-    return occupancy(scenario, lattice, parry_time=parries, t_from=tp + REACTION_START_S,
-                     horizon=tp + span)
+    make = lazy_scene if labels == "lazy" else occupancy
+    return make(scenario, lattice, parry_time=parries, t_from=tp + REACTION_START_S,
+                horizon=tp + span)
 
 
 class ReactionOccupancies:
@@ -153,26 +166,29 @@ class ReactionOccupancies:
 
     For t_p at or after :func:`shift_invariant_from` one occupancy is computed and shifted,
     exactly. Before it, parry instants are rounded down to a grid of ``bin_s`` and one
-    occupancy is computed per bin.
+    occupancy is computed per bin. With ``labels="lazy"`` each is a lazy scene (the same
+    maps; only its sampling is computed here).
     """
 
     def __init__(self, scenario: Scenario, lattice: Lattice, span_s: float,
-                 bin_s: float | None = None) -> None:
+                 bin_s: float | None = None, labels: str = "eager") -> None:
         if bin_s is None:
             bin_s = auto_bin(scenario, lattice)
         self.scenario, self.lattice, self.span_s, self.bin_s = scenario, lattice, span_s, bin_s
+        self.labels = labels
         self.invariant_from = shift_invariant_from(scenario)
-        self._cache: dict[float, Occupancy] = {}
+        self._cache: dict[float, SceneLabels] = {}
         self._reference: float | None = None
         self.computed = 0
 
-    def _compute(self, tp: float) -> Occupancy:
+    def _compute(self, tp: float) -> SceneLabels:
         if tp not in self._cache:
-            self._cache[tp] = reaction_occupancy(self.scenario, self.lattice, tp, self.span_s)
+            self._cache[tp] = reaction_occupancy(self.scenario, self.lattice, tp, self.span_s,
+                                                 labels=self.labels)
             self.computed += 1
         return self._cache[tp]
 
-    def at(self, tp: float) -> tuple[Occupancy, float]:
+    def at(self, tp: float) -> tuple[SceneLabels, float]:
         """``(occupancy, parry time it stands for)`` for a parry at ``tp``."""
         if tp >= self.invariant_from:
             if self._reference is None:
@@ -182,11 +198,12 @@ class ReactionOccupancies:
         b = math.floor(tp / self.bin_s) * self.bin_s
         return self._compute(b), b
 
-    def exact(self, tp: float) -> Occupancy:
+    def exact(self, tp: float) -> SceneLabels:
         """The reaction occupancy for exactly ``tp`` (never rounded)."""
         if tp >= self.invariant_from:
             return self.at(tp)[0]
-        return reaction_occupancy(self.scenario, self.lattice, tp, self.span_s)
+        return reaction_occupancy(self.scenario, self.lattice, tp, self.span_s,
+                                  labels=self.labels)
 
 
 def start_cell(scenario: Scenario, lattice: Lattice) -> Cell:
@@ -207,8 +224,10 @@ class PlanningContext:
         scenario, lattice, limb: the situation, Λ, and its limb (resolved once).
         solver: "fast" or "wave" for every map.
         limits: ``(3,)`` joint speed limits, rad/s, that every leg must keep (None: unchecked).
-        start: λ0; occ1: the first occupancy (from ``t0`` for ``span_s``); t0: its start, s.
+        start: λ0; occ1: the first occupancy (from ``t0`` for ``span_s``), a lazy scene
+            when ``labels`` is "lazy"; t0: its start, s.
         reactions: the reaction occupancies after one parry.
+        labels: "lazy" or "eager" (:data:`LABELS`).
     """
 
     scenario: Scenario
@@ -219,9 +238,10 @@ class PlanningContext:
     parries: tuple[float, ...]
     start: Cell
     t0: float
-    occ1: Occupancy
+    occ1: SceneLabels
     reactions: ReactionOccupancies
     limits: NDArray[np.float64] | None = None
+    labels: str = "eager"
     timings: dict[str, float] = field(default_factory=dict)
 
     @classmethod
@@ -229,29 +249,42 @@ class PlanningContext:
                 parries: float | Sequence[float] | None = None, solver: str = "fast",
                 joint_speed_limits: Sequence[float] | None = None,
                 parry_bin_s: float | None = None, t0: float = 0.0,
-                start: Cell | None = None) -> PlanningContext:
-        """The context of ``scenario`` on ``lattice`` (default: the scenario's r and K)."""
+                start: Cell | None = None, labels: str | None = None) -> PlanningContext:
+        """The context of ``scenario`` on ``lattice`` (default: the scenario's r and K).
+        ``labels``: "lazy" (the default with the fast solver) or "eager" (the default, and
+        the only choice, with the network)."""
         import time
 
         if solver not in SOLVERS:
             raise ValueError(f"solver: {solver!r} is not one of {', '.join(SOLVERS)}")
+        if labels is None:
+            labels = "lazy" if solver == "fast" else "eager"
+        if labels not in LABELS:
+            raise ValueError(f"labels: {labels!r} is not one of {', '.join(LABELS)}")
+        if labels == "lazy" and solver != "fast":
+            raise ValueError(f"labels: 'lazy' needs the fast solver; the {solver!r} solver "
+                             "needs the eager occupancy of the whole lattice")
         lat = lattice if lattice is not None else make_lattice(scenario)
         done = as_parries(parries)
         t = time.perf_counter()
-        occ1 = (occupancy(scenario, lat, horizon=t0 + scenario.horizon_s) if not done else
-                occupancy(scenario, lat, parry_time=done, t_from=t0,
-                          horizon=t0 + scenario.horizon_s))
-        timings = {"first_occupancy_s": time.perf_counter() - t}
+        make = lazy_scene if labels == "lazy" else occupancy
+        occ1 = (make(scenario, lat, horizon=t0 + scenario.horizon_s) if not done else
+                make(scenario, lat, parry_time=done, t_from=t0,
+                     horizon=t0 + scenario.horizon_s))
+        # lazily, only the scene is sampled here: the labels are computed inside the maps
+        stage = "first_scene_s" if labels == "lazy" else "first_occupancy_s"
+        timings = {stage: time.perf_counter() - t}
         limits = (None if joint_speed_limits is None
                   else np.asarray(joint_speed_limits, dtype=float))
         return cls(scenario=scenario, lattice=lat, limb=lat.limb, solver=solver,
                    span_s=scenario.horizon_s, parries=done,
                    start=start if start is not None else start_cell(scenario, lat), t0=t0,
                    occ1=occ1,
-                   reactions=ReactionOccupancies(scenario, lat, scenario.horizon_s, parry_bin_s),
-                   limits=limits, timings=timings)
+                   reactions=ReactionOccupancies(scenario, lat, scenario.horizon_s, parry_bin_s,
+                                                 labels),
+                   limits=limits, timings=timings, labels=labels)
 
-    def map_from(self, cell: Cell, occ: Occupancy, t0: float) -> MapResult:
+    def map_from(self, cell: Cell, occ: SceneLabels, t0: float) -> MapResult:
         """The map from ``cell`` at scene time ``t0`` on ``occ``, ``span_s`` ahead."""
         return compute_map(self.lattice, occ, self.scenario.speeds, cell, t0=t0,
                            horizon=t0 + self.span_s, solver=self.solver)
@@ -260,10 +293,11 @@ class PlanningContext:
         """M1: the map from λ0 at ``t0``."""
         return self.map_from(self.start, self.occ1, self.t0)
 
-    def reaction(self, parries: tuple[float, ...]) -> Occupancy:
+    def reaction(self, parries: tuple[float, ...]) -> SceneLabels:
         """The exact occupancy after ``parries`` (every parry so far, the context's own
         included): one parry through :attr:`reactions` (shifted where that is exact),
         several computed."""
         if len(parries) == 1:
             return self.reactions.exact(parries[0])
-        return reaction_occupancy(self.scenario, self.lattice, parries, self.span_s)
+        return reaction_occupancy(self.scenario, self.lattice, parries, self.span_s,
+                                  labels=self.labels)

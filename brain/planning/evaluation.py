@@ -25,8 +25,9 @@ from numpy.typing import NDArray
 
 from brain.fitness import ATTRIBUTE_THRESHOLD, Fitness, Motivation, fitness
 from brain.gcm import MapResult, SpeedsLike, compute_map, fast, spacing
-from brain.lattice import ATTACK, DEFENCE, Lattice, Occupancy
-from brain.planning.context import Cell, PlanningContext
+from brain.handspace.occupancy import LazyScene
+from brain.lattice import ATTACK, DEFENCE, Lattice
+from brain.planning.context import Cell, PlanningContext, SceneLabels
 
 log = logging.getLogger(__name__)
 
@@ -46,17 +47,21 @@ def _interval_values(offsets: NDArray[np.int64], t_start: NDArray[np.float64],
     return out
 
 
-def attack_lethality(m: MapResult, occ: Occupancy) -> NDArray[np.float64]:
+def attack_lethality(m: MapResult, occ: SceneLabels) -> NDArray[np.float64]:
     """L(λ2) (eq 23's operator) of every attack cell of a map, in the order of
     ``np.flatnonzero(m.attack)``: the lethality of the occupancy interval the cell was met in."""
     flat = np.flatnonzero(m.attack.ravel())
     return lethality_at(occ, flat, m.t0 + m.arrival.ravel()[flat].astype(np.float64))
 
 
-def lethality_at(occ: Occupancy, flat: NDArray[np.intp], times: NDArray[np.float64]
+def lethality_at(occ: SceneLabels, flat: NDArray[np.intp], times: NDArray[np.float64]
                  ) -> NDArray[np.float64]:
     """The lethality of the occupancy interval that flat cell ``flat[i]`` is in at scene time
-    ``times[i]`` (0 where none)."""
+    ``times[i]`` (0 where none); of a lazy scene, the same value labelled on demand."""
+    if isinstance(occ, LazyScene):
+        if flat.size == 0:
+            return np.zeros(0)
+        return np.nan_to_num(occ.lethality_at(flat.astype(np.int64), times), nan=0.0)
     if occ.lethality.size == 0 or flat.size == 0:
         return np.zeros(len(flat))
     values = _interval_values(occ.offsets, occ.t_start, occ.t_end, occ.lethality,
@@ -69,7 +74,7 @@ def attack_times(m: MapResult) -> NDArray[np.float64]:
     return m.arrival.ravel()[np.flatnonzero(m.attack.ravel())].astype(np.float64)
 
 
-def second_map_features(lat: Lattice, occ: Occupancy, speeds: SpeedsLike, cell: Cell,
+def second_map_features(lat: Lattice, occ: SceneLabels, speeds: SpeedsLike, cell: Cell,
                         t0: float, horizon: float, solver: str = "fast"
                         ) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
     """What eqs 22–24 need of a second-order map: ``(G over A (s since t0), L over A, |D|)``,
@@ -79,8 +84,12 @@ def second_map_features(lat: Lattice, occ: Occupancy, speeds: SpeedsLike, cell: 
         m = compute_map(lat, occ, speeds, cell, t0=t0, horizon=horizon, solver=solver)
         return attack_times(m), attack_lethality(m, occ), int(m.defence.sum())
     h_hand, h_alpha = spacing(lat, speeds)
-    g, lab, _ = fast.march(lat.feasible, h_hand, h_alpha, cell, t0=t0, t_max=horizon - t0,
-                           occupancy=(occ.offsets, occ.t_start, occ.t_end, occ.label))
+    if isinstance(occ, LazyScene):
+        g, lab, _ = fast.march(lat.feasible, h_hand, h_alpha, cell, t0=t0, t_max=horizon - t0,
+                               scene=occ)
+    else:
+        g, lab, _ = fast.march(lat.feasible, h_hand, h_alpha, cell, t0=t0, t_max=horizon - t0,
+                               occupancy=(occ.offsets, occ.t_start, occ.t_end, occ.label))
     g, lab = g.ravel(), lab.ravel()
     reached = np.isfinite(g)
     flat = np.flatnonzero((lab == ATTACK) & reached)
@@ -178,13 +187,15 @@ def evaluate_d1(ctx: PlanningContext, m1: MapResult | None = None, *,
     reactions = ctx.reactions
     # after parries that happened before the first map, each instant's scene is computed
     # exactly (the shifts and bins of ReactionOccupancies are for a first parry)
-    after_earlier: dict[float, Occupancy] = {}
+    after_earlier: dict[float, SceneLabels] = {}
     for tp in sorted(set(t1.tolist())):
         if ctx.parries:
             after_earlier[tp] = ctx.reaction(ctx.parries + (tp,))
         else:
             reactions.at(tp)  # fill the cache before the threads start
-    timings["reaction_occupancy_s"] = time.perf_counter() - t
+    # lazily, only the scenes after the parries are sampled here (labels: in the maps)
+    stage = "reaction_scenes_s" if ctx.labels == "lazy" else "reaction_occupancy_s"
+    timings[stage] = time.perf_counter() - t
 
     lat, speeds, span, solver = ctx.lattice, ctx.scenario.speeds, ctx.span_s, ctx.solver
 
@@ -211,7 +222,8 @@ def evaluate_d1(ctx: PlanningContext, m1: MapResult | None = None, *,
     timings["per_second_map_s"] = timings["second_maps_s"] / max(n, 1)
     feats = fitness(times, lethal, parry_times=t1 if whole_chain else None)
     # the evaluation's own wall time, with the context's first occupancy
-    timings["total_s"] = timings.get("first_occupancy_s", 0.0) + time.perf_counter() - t_all
+    timings["total_s"] = (timings.get("first_occupancy_s", timings.get("first_scene_s", 0.0))
+                          + time.perf_counter() - t_all)
     return D1Evaluation(context=ctx, m1=m1, d1=d1, parry_times=t1, features=feats,
                         attributes=feats.attributes(threshold), threshold=threshold,
                         n_defences=n_defences, whole_chain=whole_chain,

@@ -18,8 +18,8 @@ from numpy.typing import NDArray
 
 from brain.contact import classify_series, physical_tolerance
 from brain.gcm import MapResult
-from brain.lattice import ATTACK, DEFENCE, FREE, LABEL_NAMES, Lattice, Occupancy
-from brain.planning.context import Cell, PlanningContext
+from brain.lattice import ATTACK, DEFENCE, FREE, LABEL_NAMES, Lattice
+from brain.planning.context import Cell, PlanningContext, SceneLabels
 from brain.trajectory import Trajectory, Verification, extract, verify
 from protocol.kinematics import JOINT_NAMES, feasible, forward, inverse
 from protocol.scenario import Scenario, scene_relative_to_shoulder
@@ -127,7 +127,7 @@ def joint_speeds(traj: Trajectory) -> NDArray[np.float64]:
     return np.abs(np.diff(traj.joints, axis=0)[ok] / dt[ok, None]).max(axis=0)
 
 
-def make_leg(ctx: PlanningContext, m: MapResult, cell: Cell, occ: Occupancy, intended: int,
+def make_leg(ctx: PlanningContext, m: MapResult, cell: Cell, occ: SceneLabels, intended: int,
              parries: tuple[float, ...], stage: str) -> Leg | Rejection:
     """Extract, extend by the follow-through, verify in continuous time with the bodies'
     thickness, and cut shortly after the contact; a :class:`Rejection` says why not."""
@@ -180,7 +180,7 @@ def touches_after(traj: Trajectory, scenario: Scenario, lattice: Lattice, t_from
     return None
 
 
-def parry_leg(ctx: PlanningContext, m: MapResult, cell: Cell, occ: Occupancy,
+def parry_leg(ctx: PlanningContext, m: MapResult, cell: Cell, occ: SceneLabels,
               parries: tuple[float, ...], stage: str = "parry") -> Leg | Rejection:
     """A parry at ``cell`` of map ``m``, after the earlier ``parries``: its leg
     (:func:`make_leg`), which must also touch nothing after its contact, on the scene after
@@ -199,7 +199,7 @@ def parry_leg(ctx: PlanningContext, m: MapResult, cell: Cell, occ: Occupancy,
     return leg
 
 
-def attack_leg(ctx: PlanningContext, m: MapResult, cell: Cell, occ: Occupancy,
+def attack_leg(ctx: PlanningContext, m: MapResult, cell: Cell, occ: SceneLabels,
                parries: tuple[float, ...], stage: str = "attack") -> Leg | Rejection:
     """An attack (a riposte after ``parries``) at ``cell`` of map ``m`` (:func:`make_leg`)."""
     return make_leg(ctx, m, cell, occ, ATTACK, parries, stage)

@@ -257,7 +257,11 @@ def test_a_context_after_a_parry_evaluates_d1_on_the_scene_after_both() -> None:
     scenario = load_scenario(CONFIG / "scenarios" / "renewed-attack.yaml")
     lat = Lattice(scenario.limb_model(), 16, 16)
     ctx = PlanningContext.compile(scenario, lat, parries=1.07, t0=1.1)
-    assert ctx.parries == (1.07,) and ctx.occ1.t_start.min() >= 1.1 - 1e-9
+    # lazily (the default) the scene is sampled from t0; eagerly its intervals start there
+    assert ctx.parries == (1.07,) and ctx.labels == "lazy"
+    assert ctx.occ1.times.min() >= 1.1 - 1e-9 and ctx.occ1.t_from == 1.1
+    eager = PlanningContext.compile(scenario, lat, parries=1.07, t0=1.1, labels="eager")
+    assert eager.occ1.t_start.min() >= 1.1 - 1e-9
     ev = evaluate_d1(ctx, sample=3)
     assert len(ev.d1) == 3 and ev.m1.t0 == 1.1
     for i in range(3):
