@@ -171,8 +171,9 @@ def _no_scene() -> tuple:
     return (f4, f4.copy(), f4.copy(), np.zeros((0, 1, 1)), np.zeros(0),
             np.zeros(0, np.int64), np.zeros((0, 1, 1)), np.zeros(0, np.int64),
             np.zeros((0, 1)), np.zeros(0, np.bool_), np.zeros(0, np.int64), f4.copy(),
-            np.zeros(0), np.zeros(6), np.zeros((0, 1, 1)), np.zeros((0, 1)),
-            np.full(1, -1, np.int64))
+            np.zeros(0), np.zeros(10), np.zeros((0, 1, 1)), np.zeros((0, 1)),
+            np.full(1, -1, np.int64), np.zeros(0, np.int64), np.zeros((0, 4), np.int64),
+            np.zeros(0, np.int64))
 
 
 @njit(**NJIT)

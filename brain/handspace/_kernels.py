@@ -23,8 +23,9 @@ Scene arrays (one row per time sample):
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
-from brain._numba import driver, kernel, prange
+from brain._numba import KERNEL, driver, kernel, prange
 from brain.contact import (
     ARM_PIECES,
     FOIL_FIRST,
@@ -484,13 +485,22 @@ def sweep_bounds(q: np.ndarray, sub: np.ndarray, upper: float, fore: float, foil
 #   4 tip_y (n,), 5 row_of (lattice size,) geometry row of a flat cell (−1: none),
 #   6 blade, 7 n_blade, 8 body, 9 has_body, 10 obs_kind, 11 obs (the scene at every sample),
 #   12 times (N + 1,), 13 params (half, t_from, end, extra, shift, step),
-#   14 hull scratch (P, 8, 2), 15 aabb scratch (P, 4), 16 the row grown in the scratch (1,).
+#   14 hull scratch (P, 8, 2), 15 aabb scratch (P, 4), 16 the row grown in the scratch (1,),
+#   17 yseg (N + 1,) the first sample from which the body's height range is that of sample s,
+#   18 runs (N + 1, 4) the first and last sample of the blade's and of the body's presence
+#      run (constant n_blade / has_body) through sample s, 19 free (n,) int64, per geometry
+#      row a range of samples lo..hi (packed lo << 32 | hi) at which the row is known free.
+# params: half, t_from, end, extra, shift, step, then the blade's, the body's and the
+# obstacles' motion bound per sample, m (as label_span_coherent), and 1.0 where those bounds
+# hold across the whole scene (no body jump at a parry), else 0.0.
+# The helpers are inlined: a call that passes this tuple on costs a reference count per array
+# (measured: a march 10x slower than with the occupancy, the calls most of it).
 # The query times are scene times of the (shifted) eager occupancy; sample s stands for the
 # closed window [max(t_s − half, t_from), min(t_s + half, end)] + shift, exactly the floats of
 # :func:`fill_runs` followed by brain.planning.context.shifted.
 
 
-@kernel
+@njit(inline="always", **KERNEL)
 def _grow_row(lz: tuple, row: int) -> None:
     """The hulls of geometry row ``row`` grown by ``extra`` into the scratch arrays, with the
     arithmetic of CellGeometry.grown (corners + extra·offsets; the bounding box ± 1.5·extra
@@ -518,16 +528,103 @@ def _grow_row(lz: tuple, row: int) -> None:
     lz[16][0] = row
 
 
-@kernel
+@njit(inline="always", **KERNEL)
+def _reach(gap: float, step: float, n: int) -> int:
+    """How many samples an object ``gap`` m away, moving at most ``step`` m per sample, takes
+    at least to touch: ⌊gap / step⌋ with :func:`_skip`'s margin for round-off."""
+    g = gap * (1 - 1e-9) - 1e-12
+    if g <= 0:
+        return 0
+    if step <= 0:
+        return n
+    return int(min(g / step, float(n)))
+
+
+@njit(inline="always", **KERNEL)
 def _sample_label(lz: tuple, row: int, s: int) -> int:
     """The label of geometry row ``row`` at sample s (:func:`classify_cell` on the grown
-    hulls; :func:`_grow_row` must have run for ``row``)."""
-    lab, _ = classify_cell(lz[14], lz[2][row], lz[15], lz[4][row], lz[6][s], lz[7][s],
-                           lz[8][s], lz[9][s], lz[10], lz[11][s])
-    return lab
+    hulls, grown here when the row is not the one in the scratch).
+
+    Time coherence, lazily (as :func:`label_span_coherent`, in both directions of time): a
+    row found free at s with every object a gap away is free at every sample that no object
+    can have crossed its gap by (within the object's presence run), and that range is kept in
+    ``free`` for later queries of the row — other maps on the same scene reach the same cells
+    at nearby times. The ranges only ever say free where :func:`classify_cell` does."""
+    free = lz[19]
+    packed = free[row]
+    if (packed >> 32) <= s <= (packed & 0xFFFFFFFF):
+        return 0
+    _grow_row(lz, row)
+    par = lz[13]
+    hull, axes, box = lz[14], lz[2][row], lz[15]
+    if par[9] == 0.0:
+        lab, _ = classify_cell(hull, axes, box, lz[4][row], lz[6][s], lz[7][s], lz[8][s],
+                               lz[9][s], lz[10], lz[11][s])
+        return lab
+    runs = lz[18]
+    n = lz[12].shape[0]
+    lo = 0
+    hi = n - 1
+    touch = False
+    nb = lz[7][s]
+    if nb > 0:
+        blade = lz[6][s]
+        kind = 0 if nb == 1 else 1
+        gap = np.inf
+        for p in range(N_PIECES):
+            g = _piece_gap(kind, blade[0, 0], blade[0, 1], blade[nb - 1, 0], blade[nb - 1, 1],
+                           hull, axes, box, p)
+            if g == 0.0:
+                touch = True
+                break
+            gap = min(gap, g)
+        k = _reach(gap, par[6], n)
+        lo = max(lo, s - k)
+        hi = min(hi, s + k)
+    lo = max(lo, runs[s, 0])
+    hi = min(hi, runs[s, 1])
+    if not touch and lz[9][s]:
+        body = lz[8][s]
+        gap = np.inf
+        for p in range(N_PIECES):
+            g = _piece_gap(2, body[0], body[2], body[1], body[3], hull, axes, box, p)
+            if g == 0.0:
+                touch = True
+                break
+            gap = min(gap, g)
+        k = _reach(gap, par[7], n)
+        lo = max(lo, s - k)
+        hi = min(hi, s + k)
+    lo = max(lo, runs[s, 2])
+    hi = min(hi, runs[s, 3])
+    obs_kind = lz[10]
+    if not touch and obs_kind.shape[0] > 0:
+        obs = lz[11][s]
+        gap = np.inf
+        for o in range(obs_kind.shape[0]):
+            x0, y0, x1, y1 = _obstacle(obs_kind[o], obs[o])
+            for p in range(N_PIECES):
+                g = _piece_gap(obs_kind[o], x0, y0, x1, y1, hull, axes, box, p)
+                if g == 0.0:
+                    touch = True
+                    break
+                gap = min(gap, g)
+            if touch:
+                break
+        k = _reach(gap, par[8], n)
+        lo = max(lo, s - k)
+        hi = min(hi, s + k)
+    if touch:
+        # something meets a hull: the label of classify_cell (its priorities)
+        lab, _ = classify_cell(hull, axes, box, lz[4][row], lz[6][s], nb, lz[8][s], lz[9][s],
+                               obs_kind, lz[11][s])
+        return lab
+    if hi > lo:
+        free[row] = (lo << 32) | hi
+    return 0
 
 
-@kernel
+@njit(inline="always", **KERNEL)
 def _sample_span(lz: tuple, t_lo: float, t_hi: float) -> tuple[int, int]:
     """``(s_lo, s_hi)``: the first sample whose window ends at or after ``t_lo`` and the last
     whose window starts at or before ``t_hi`` (scene times); an interval of samples a..b of
@@ -565,28 +662,25 @@ def lazy_window_label(lz: tuple, cell: int, t_lo: float, t_hi: float) -> int:
     last = lz[12].shape[0] - 1
     if s_hi < 0 or s_lo > last:
         return 0
-    _grow_row(lz, row)
-    if s_lo <= s_hi:
-        best = 0
-        rank = 0
-        for s in range(s_lo, s_hi + 1):
-            lab = _sample_label(lz, row, s)
-            r = _LABEL_RANK[lab]
-            if r > rank:
-                rank = r
-                best = lab
-                if r == 4:
-                    break
-        return best
-    # the window falls between two samples' windows (they can part by a rounding): only a
-    # run of one label through both meets it
-    first = _sample_label(lz, row, s_hi)
-    if first == 0:
-        return 0
-    for s in range(s_hi + 1, s_lo + 1):
-        if _sample_label(lz, row, s) != first:
-            return 0
-    return first
+    # s_lo > s_hi: the window falls between two samples' windows (they can part by a
+    # rounding), and only a run of one label through both meets it
+    between = s_lo > s_hi
+    best = 0
+    rank = 0
+    for s in range(min(s_lo, s_hi), max(s_lo, s_hi) + 1):
+        lab = _sample_label(lz, row, s)  # one inlined copy: the march's hot path
+        if between:
+            if lab == 0 or (best != 0 and lab != best):
+                return 0
+            best = lab
+            continue
+        r = _LABEL_RANK[lab]
+        if r > rank:
+            rank = r
+            best = lab
+            if r == 4:
+                break
+    return best
 
 
 @kernel
@@ -601,7 +695,6 @@ def lazy_point(lz: tuple, cell: int, t: float) -> tuple[int, float]:
     last = lz[12].shape[0] - 1
     if s_hi < 0 or s_lo > last:
         return 0, np.nan
-    _grow_row(lz, row)
     x = -1
     lab = 0
     if s_lo <= s_hi:
@@ -620,9 +713,13 @@ def lazy_point(lz: tuple, cell: int, t: float) -> tuple[int, float]:
         return 0, np.nan
     if lab != _ATTACK:
         return lab, np.nan
-    a = x  # the run's first sample: its height is the interval's (fill_runs)
-    while a > 0 and _sample_label(lz, row, a - 1) == _ATTACK:
-        a -= 1
+    # the height is the one at the run's first sample (fill_runs): the same as at x when the
+    # body's height range has not changed since the scene's first sample (yseg 0), else
+    # found by walking back along the run
+    a = x
+    if lz[17][x] > 0:
+        while a > 0 and _sample_label(lz, row, a - 1) == _ATTACK:
+            a -= 1
     body = lz[8]
     y = min(max(lz[4][row], body[a, 2]), body[a, 3])
     return lab, (y - body[a, 2]) / (body[a, 3] - body[a, 2])

@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
 import numpy as np
@@ -633,6 +633,35 @@ class LazyScene:
     extra: float
     shift: float = 0.0
     body: object = None
+    motion_steps: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    jumps: bool = True
+    free: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+
+    @property
+    def runs(self) -> NDArray[np.int64]:
+        """``(N + 1, 4)``: for each sample, the first and last sample of the run of samples
+        with the same blade presence (``n_blade``) through it, then the same for the body."""
+        out = np.empty((len(self.times), 4), dtype=np.int64)
+        for j, v in enumerate((self.scene.n_blade, self.scene.has_body.astype(np.int64))):
+            idx = np.arange(len(v))
+            start = np.ones(len(v), dtype=bool)
+            start[1:] = v[1:] != v[:-1]
+            first = np.maximum.accumulate(np.where(start, idx, 0))
+            end = np.ones(len(v), dtype=bool)
+            end[:-1] = v[1:] != v[:-1]
+            last = np.minimum.accumulate(np.where(end, idx, len(v))[::-1])[::-1]
+            out[:, 2 * j], out[:, 2 * j + 1] = first, last
+        return out
+
+    @property
+    def yseg(self) -> NDArray[np.int64]:
+        """``(N + 1,)`` for each sample, the first sample from which the body's height range
+        (y_lo, y_hi) has stayed what it is there: an attack's height (of its interval's first
+        sample) is then the one at any sample of the interval after that."""
+        y = self.scene.body[:, 2:4]
+        change = np.ones(len(y), dtype=bool)
+        change[1:] = (y[1:] != y[:-1]).any(axis=1)
+        return np.maximum.accumulate(np.where(change, np.arange(len(y)), 0)).astype(np.int64)
 
     @property
     def horizon(self) -> float:
@@ -648,11 +677,12 @@ class LazyScene:
         (one tuple per thread: the kernels write the grown hulls of the last cell there)."""
         g, sc = self.geometry, self.scene
         step = 2.0 * self.half if self.half > 0 else 1.0
-        par = np.array([self.half, self.t_from, self.end, self.extra, self.shift, step])
+        par = np.array([self.half, self.t_from, self.end, self.extra, self.shift, step,
+                        *self.motion_steps, 0.0 if self.jumps else 1.0])
         return (g.corners, g.offsets, g.axes, g.aabb, g.tip_y, self.row_of, sc.blade,
                 sc.n_blade, sc.body, sc.has_body, sc.obs_kind, sc.obs, self.times, par,
                 np.zeros((N_PIECES, 8, 2)), np.zeros((N_PIECES, 4)),
-                np.full(1, -1, dtype=np.int64))
+                np.full(1, -1, dtype=np.int64), self.yseg, self.runs, self.free)
 
     def label_at(self, cell: int, t: float) -> int:
         """The label of flat cell ``cell`` at scene time t (:meth:`Occupancy.label_at`)."""
@@ -692,8 +722,15 @@ def lazy_scene(scenario: Scenario, lattice: Lattice, *, parry_time: Parries = No
     half = step / 2
     extra = object_speed(scenario, t_from, end, parry_time) * half
     sc = pack_scenes(window_scenes(scenario, times, half, parry_time, t_from, end))
-    return LazyScene(geometry=cell_geometry(lattice),
+    v_blade, v_body = object_speeds(scenario, t_from, end, parry_time)
+    geo = cell_geometry(lattice)
+    # each row's samples known free (empty: lo 1 > hi 0), shared by every map on this scene
+    free = np.full(len(geo.cells), 1 << 32, dtype=np.int64)
+    return LazyScene(geometry=geo,
                      row_of=_rows(lattice.limb, lattice.r, lattice.k), scene=sc, times=times,
                      half=half,
                      t_from=float(t_from), end=end, extra=float(extra),
-                     body=scenario.objects.body)
+                     body=scenario.objects.body,
+                     motion_steps=(v_blade * step, v_body * step,
+                                   obstacle_speed(scenario) * step),
+                     jumps=_body_jumps(scenario, t_from, end, parry_time), free=free)

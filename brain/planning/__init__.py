@@ -121,9 +121,11 @@ def plan_two_step(
             chosen (the Avatar refuses them). None: not checked.
         require: attribute letters among I, L, V the chosen parry must have ("" for any).
         choose: False: evaluate D1 only (``best`` −1, no legs).
-        labels: "lazy" (the default with the fast solver: each map labels the cells it
-            reaches) or "eager" (the occupancy of the whole lattice first; the network's
-            only choice). The same plan either way (docs/occupancy.md).
+        labels: "auto" (the default with the fast solver: the first map and the re-planned
+            ones label the cells they reach, the D1 evaluation's shared reaction scenes are
+            eager occupancies), "lazy" (every map) or "eager" (every occupancy of the whole
+            lattice first; the network's only choice); the same plan every way
+            (:data:`brain.planning.context.LABELS`, docs/occupancy.md).
     """
     t = time.perf_counter()
     ctx = PlanningContext.compile(scenario, lattice, solver=solver,

@@ -36,10 +36,15 @@ log = logging.getLogger(__name__)
 
 Cell = tuple[int, int, int]
 SOLVERS = ("fast", "wave")
-LABELS = ("lazy", "eager")
-"""How the maps learn the scene: ``"lazy"`` (the fast solver's default) labels each cell
-when its march reaches it (:class:`brain.handspace.occupancy.LazyScene`); ``"eager"``
-computes the occupancy of the whole lattice first (the network needs it)."""
+LABELS = ("auto", "lazy", "eager")
+"""How the maps learn the scene. ``"lazy"``: each map labels the cells it reaches when it
+reaches them (:class:`brain.handspace.occupancy.LazyScene`); ``"eager"``: the occupancy of
+the whole lattice is computed first (the network needs it); ``"auto"``, the fast solver's
+default: lazy for the first map and for the maps re-planned one at a time (the chosen
+chain's, the beam's), eager for the reaction scenes that the evaluation of D1 shares among
+many second-order maps — there one eager occupancy, with its time coherence over the whole
+lattice, costs less than labelling each of ~60 maps' ~47,000 reached cells (measured,
+docs/occupancy.md). Every choice gives the same maps."""
 
 SceneLabels = Occupancy | LazyScene
 """What a map is computed on: the eager occupancy or the lazy scene (the same map)."""
@@ -167,15 +172,18 @@ class ReactionOccupancies:
     For t_p at or after :func:`shift_invariant_from` one occupancy is computed and shifted,
     exactly. Before it, parry instants are rounded down to a grid of ``bin_s`` and one
     occupancy is computed per bin. With ``labels="lazy"`` each is a lazy scene (the same
-    maps; only its sampling is computed here).
+    maps; only its sampling is computed here); ``exact_labels`` is the same choice for the
+    exact, unrounded reactions of :meth:`exact` (one map each).
     """
 
     def __init__(self, scenario: Scenario, lattice: Lattice, span_s: float,
-                 bin_s: float | None = None, labels: str = "eager") -> None:
+                 bin_s: float | None = None, labels: str = "eager",
+                 exact_labels: str | None = None) -> None:
         if bin_s is None:
             bin_s = auto_bin(scenario, lattice)
         self.scenario, self.lattice, self.span_s, self.bin_s = scenario, lattice, span_s, bin_s
         self.labels = labels
+        self.exact_labels = labels if exact_labels is None else exact_labels
         self.invariant_from = shift_invariant_from(scenario)
         self._cache: dict[float, SceneLabels] = {}
         self._reference: float | None = None
@@ -203,7 +211,7 @@ class ReactionOccupancies:
         if tp >= self.invariant_from:
             return self.at(tp)[0]
         return reaction_occupancy(self.scenario, self.lattice, tp, self.span_s,
-                                  labels=self.labels)
+                                  labels=self.exact_labels)
 
 
 def start_cell(scenario: Scenario, lattice: Lattice) -> Cell:
@@ -227,7 +235,8 @@ class PlanningContext:
         start: λ0; occ1: the first occupancy (from ``t0`` for ``span_s``), a lazy scene
             when ``labels`` is "lazy"; t0: its start, s.
         reactions: the reaction occupancies after one parry.
-        labels: "lazy" or "eager" (:data:`LABELS`).
+        labels: "lazy" or "eager", for the first map and the re-planned ones (:data:`LABELS`;
+            the reaction scenes of the D1 evaluation follow ``reactions.labels``).
     """
 
     scenario: Scenario
@@ -242,6 +251,7 @@ class PlanningContext:
     reactions: ReactionOccupancies
     limits: NDArray[np.float64] | None = None
     labels: str = "eager"
+    """"lazy" or "eager": the first map and the re-planned maps (:meth:`reaction`)."""
     timings: dict[str, float] = field(default_factory=dict)
 
     @classmethod
@@ -251,19 +261,21 @@ class PlanningContext:
                 parry_bin_s: float | None = None, t0: float = 0.0,
                 start: Cell | None = None, labels: str | None = None) -> PlanningContext:
         """The context of ``scenario`` on ``lattice`` (default: the scenario's r and K).
-        ``labels``: "lazy" (the default with the fast solver) or "eager" (the default, and
-        the only choice, with the network)."""
+        ``labels``: "auto" (the default with the fast solver), "lazy" or "eager" (the
+        network's only choice), see :data:`LABELS`."""
         import time
 
         if solver not in SOLVERS:
             raise ValueError(f"solver: {solver!r} is not one of {', '.join(SOLVERS)}")
         if labels is None:
-            labels = "lazy" if solver == "fast" else "eager"
+            labels = "auto" if solver == "fast" else "eager"
         if labels not in LABELS:
             raise ValueError(f"labels: {labels!r} is not one of {', '.join(LABELS)}")
-        if labels == "lazy" and solver != "fast":
-            raise ValueError(f"labels: 'lazy' needs the fast solver; the {solver!r} solver "
-                             "needs the eager occupancy of the whole lattice")
+        if labels != "eager" and solver != "fast":
+            raise ValueError(f"labels: {labels!r} needs the fast solver; the {solver!r} "
+                             "solver needs the eager occupancy of the whole lattice")
+        bulk = "eager" if labels == "auto" else labels
+        labels = "lazy" if labels == "auto" else labels
         lat = lattice if lattice is not None else make_lattice(scenario)
         done = as_parries(parries)
         t = time.perf_counter()
@@ -281,7 +293,7 @@ class PlanningContext:
                    start=start if start is not None else start_cell(scenario, lat), t0=t0,
                    occ1=occ1,
                    reactions=ReactionOccupancies(scenario, lat, scenario.horizon_s, parry_bin_s,
-                                                 labels),
+                                                 bulk, labels),
                    limits=limits, timings=timings, labels=labels)
 
     def map_from(self, cell: Cell, occ: SceneLabels, t0: float) -> MapResult:

@@ -194,7 +194,8 @@ def evaluate_d1(ctx: PlanningContext, m1: MapResult | None = None, *,
         else:
             reactions.at(tp)  # fill the cache before the threads start
     # lazily, only the scenes after the parries are sampled here (labels: in the maps)
-    stage = "reaction_scenes_s" if ctx.labels == "lazy" else "reaction_occupancy_s"
+    stage = ("reaction_scenes_s" if (ctx.labels if ctx.parries else reactions.labels) == "lazy"
+             else "reaction_occupancy_s")
     timings[stage] = time.perf_counter() - t
 
     lat, speeds, span, solver = ctx.lattice, ctx.scenario.speeds, ctx.span_s, ctx.solver

@@ -258,7 +258,7 @@ def test_a_context_after_a_parry_evaluates_d1_on_the_scene_after_both() -> None:
     lat = Lattice(scenario.limb_model(), 16, 16)
     ctx = PlanningContext.compile(scenario, lat, parries=1.07, t0=1.1)
     # lazily (the default) the scene is sampled from t0; eagerly its intervals start there
-    assert ctx.parries == (1.07,) and ctx.labels == "lazy"
+    assert ctx.parries == (1.07,) and ctx.labels == "lazy"  # "auto": M1 lazily
     assert ctx.occ1.times.min() >= 1.1 - 1e-9 and ctx.occ1.t_from == 1.1
     eager = PlanningContext.compile(scenario, lat, parries=1.07, t0=1.1, labels="eager")
     assert eager.occ1.t_start.min() >= 1.1 - 1e-9
