@@ -29,9 +29,10 @@ TARGET_S = 1.0
 def _stages(timings: dict[str, float]) -> str:
     # lazily (the default) the maps label the cells they reach: "first_scene" and
     # "reaction_scenes" only sample the scene, the labelling is inside first_map and
-    # second_maps; eagerly "first_occupancy" and "reaction_occupancy" label the whole lattice
+    # second_maps; eagerly "first_occupancy" and "reaction_occupancy" label the whole lattice;
+    # "reaction_labels" (labels="auto"): eager where many maps share a reaction scene
     keys = ("first_scene_s", "first_occupancy_s", "first_map_s", "reaction_scenes_s",
-            "reaction_occupancy_s", "second_maps_s", "choice_s")
+            "reaction_occupancy_s", "reaction_labels_s", "second_maps_s", "choice_s")
     return ", ".join(f"{k.removesuffix('_s')} {timings[k]:.2f} s" for k in keys if k in timings)
 
 

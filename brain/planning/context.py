@@ -41,10 +41,17 @@ LABELS = ("auto", "lazy", "eager")
 reaches them (:class:`brain.handspace.occupancy.LazyScene`); ``"eager"``: the occupancy of
 the whole lattice is computed first (the network needs it); ``"auto"``, the fast solver's
 default: lazy for the first map and for the maps re-planned one at a time (the chosen
-chain's, the beam's), eager for the reaction scenes that the evaluation of D1 shares among
-many second-order maps — there one eager occupancy, with its time coherence over the whole
-lattice, costs less than labelling each of ~60 maps' ~47,000 reached cells (measured,
-docs/occupancy.md). Every choice gives the same maps."""
+chain's, the beam's), and for each reaction scene of the evaluation of D1 by how many
+second-order maps share it (:data:`AUTO_EAGER_MAPS`): one eager occupancy, with its time
+coherence over the whole lattice, costs less than labelling the ~47,000 reached cells of each
+of many maps, and more than doing so for a few (docs/occupancy.md). Every choice gives the
+same maps."""
+
+AUTO_EAGER_MAPS = 8
+"""With ``labels="auto"``, a reaction scene that at least this many second-order maps share is
+an eager occupancy, one that fewer share a lazy scene: at r = K = 32 on two cores an eager
+reaction occupancy costs ~0.7–1 s and labelling lazily adds ~0.1 s to each map that uses it
+(docs/occupancy.md), so the break-even is near 8 maps."""
 
 SceneLabels = Occupancy | LazyScene
 """What a map is computed on: the eager occupancy or the lazy scene (the same map)."""
@@ -188,11 +195,31 @@ class ReactionOccupancies:
         self._cache: dict[float, SceneLabels] = {}
         self._reference: float | None = None
         self.computed = 0
+        self._uses: dict[float, int] = {}
+
+    def _key(self, tp: float) -> float:
+        """The parry instant whose scene serves ``tp`` (the reference, or ``tp``'s bin)."""
+        if tp >= self.invariant_from:
+            return tp if self._reference is None else self._reference
+        return math.floor(tp / self.bin_s) * self.bin_s
+
+    def expect(self, tps: Sequence[float]) -> None:
+        """Say which parry instants the next maps will ask for: with ``labels="auto"`` a
+        scene that serves at least :data:`AUTO_EAGER_MAPS` of them is computed eagerly, the
+        others lazily (docs/occupancy.md)."""
+        for tp in sorted(tps):  # the reference: the earliest, as :meth:`at` in order takes it
+            if tp >= self.invariant_from and self._reference is None:
+                self._reference = float(tp)
+            k = self._key(float(tp))
+            self._uses[k] = self._uses.get(k, 0) + 1
 
     def _compute(self, tp: float) -> SceneLabels:
         if tp not in self._cache:
+            labels = self.labels
+            if labels == "auto":
+                labels = "eager" if self._uses.get(tp, 0) >= AUTO_EAGER_MAPS else "lazy"
             self._cache[tp] = reaction_occupancy(self.scenario, self.lattice, tp, self.span_s,
-                                                 labels=self.labels)
+                                                 labels=labels)
             self.computed += 1
         return self._cache[tp]
 
@@ -274,7 +301,7 @@ class PlanningContext:
         if labels != "eager" and solver != "fast":
             raise ValueError(f"labels: {labels!r} needs the fast solver; the {solver!r} "
                              "solver needs the eager occupancy of the whole lattice")
-        bulk = "eager" if labels == "auto" else labels
+        bulk = labels  # "auto": each reaction scene by how many maps share it
         labels = "lazy" if labels == "auto" else labels
         lat = lattice if lattice is not None else make_lattice(scenario)
         done = as_parries(parries)

@@ -188,6 +188,8 @@ def evaluate_d1(ctx: PlanningContext, m1: MapResult | None = None, *,
     # after parries that happened before the first map, each instant's scene is computed
     # exactly (the shifts and bins of ReactionOccupancies are for a first parry)
     after_earlier: dict[float, SceneLabels] = {}
+    if not ctx.parries:
+        reactions.expect(t1.tolist())  # "auto" labels: eager where many maps share a scene
     for tp in sorted(set(t1.tolist())):
         if ctx.parries:
             after_earlier[tp] = ctx.reaction(ctx.parries + (tp,))
@@ -196,6 +198,8 @@ def evaluate_d1(ctx: PlanningContext, m1: MapResult | None = None, *,
     # lazily, only the scenes after the parries are sampled here (labels: in the maps)
     stage = ("reaction_scenes_s" if (ctx.labels if ctx.parries else reactions.labels) == "lazy"
              else "reaction_occupancy_s")
+    if not ctx.parries and reactions.labels == "auto":
+        stage = "reaction_labels_s"  # eager occupancies and lazy scenes, by their use
     timings[stage] = time.perf_counter() - t
 
     lat, speeds, span, solver = ctx.lattice, ctx.scenario.speeds, ctx.span_s, ctx.solver
