@@ -72,7 +72,8 @@ def main() -> None:
     same = (eager.best == runs[best_workers][0].best
             and (eager.d1 == runs[best_workers][0].d1).all())
     print(f"eager labels, {best_workers} thread(s): total {wall:.2f} s "
-          f"({_stages(eager.timings)}); lazy is {wall / total:.1f}x faster; "
+          f"({_stages(eager.timings)}); the default (labels \"auto\") is {wall / total:.2f}x "
+          "faster; "
           f"same D1 and choice: {bool(same)}")
     chosen = runs[best_workers][0]
     print(f"chosen: parry {tuple(int(v) for v in chosen.d1[chosen.best])} "
