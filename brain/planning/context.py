@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 
 from brain.gcm import MapResult, compute_map, scenario_start, start_cell_of
 from brain.handspace import occupancy
+from brain.handspace.occupancy import LazyScene, lazy_scene
 from brain.lattice import Lattice, Occupancy
 from protocol.errors import SettingsError
 from protocol.kinematics import Limb
@@ -35,6 +36,25 @@ log = logging.getLogger(__name__)
 
 Cell = tuple[int, int, int]
 SOLVERS = ("fast", "wave")
+LABELS = ("auto", "lazy", "eager")
+"""How the maps learn the scene. ``"lazy"``: each map labels the cells it reaches when it
+reaches them (:class:`brain.handspace.occupancy.LazyScene`); ``"eager"``: the occupancy of
+the whole lattice is computed first (the network needs it); ``"auto"``, the fast solver's
+default: lazy for the first map and for the maps re-planned one at a time (the chosen
+chain's, the beam's), and for each reaction scene of the evaluation of D1 by how many
+second-order maps share it (:data:`AUTO_EAGER_MAPS`): one eager occupancy, with its time
+coherence over the whole lattice, costs less than labelling the ~47,000 reached cells of each
+of many maps, and more than doing so for a few (docs/occupancy.md). Every choice gives the
+same maps."""
+
+AUTO_EAGER_MAPS = 8
+"""With ``labels="auto"``, a reaction scene that at least this many second-order maps share is
+an eager occupancy, one that fewer share a lazy scene: at r = K = 32 on two cores an eager
+reaction occupancy costs ~0.7–1 s and labelling lazily adds ~0.1 s to each map that uses it
+(docs/occupancy.md), so the break-even is near 8 maps."""
+
+SceneLabels = Occupancy | LazyScene
+"""What a map is computed on: the eager occupancy or the lazy scene (the same map)."""
 
 REACTION_START_S = 1e-6
 """The scene after a parry starts this long after its instant: at the instant itself the
@@ -101,8 +121,10 @@ def as_parries(parries: float | Sequence[float] | None) -> tuple[float, ...]:
     return tuple(float(p) for p in parry_instants(parries))
 
 
-def shifted(occ: Occupancy, dt: float) -> Occupancy:
-    """The same occupancy ``dt`` seconds later."""
+def shifted(occ: SceneLabels, dt: float) -> SceneLabels:
+    """The same occupancy (or lazy scene) ``dt`` seconds later."""
+    if isinstance(occ, LazyScene):
+        return occ.shifted(dt)
     return Occupancy(offsets=occ.offsets, t_start=occ.t_start + dt, t_end=occ.t_end + dt,
                      label=occ.label, horizon=occ.horizon + dt, height=occ.height,
                      lethality=occ.lethality)
@@ -140,12 +162,15 @@ def auto_bin(scenario: Scenario, lattice: Lattice) -> float:
 
 
 def reaction_occupancy(scenario: Scenario, lattice: Lattice,
-                       parries: float | Sequence[float], span: float) -> Occupancy:
+                       parries: float | Sequence[float], span: float, *,
+                       labels: str = "eager") -> SceneLabels:
     """The occupancy after the parries (one instant or several), from just after the last of
-    them (:data:`REACTION_START_S`) for ``span`` s."""
+    them (:data:`REACTION_START_S`) for ``span`` s; with ``labels="lazy"`` the scene it
+    would be computed from (:func:`brain.handspace.occupancy.lazy_scene`)."""
     tp = max(parry_instants(parries))
-    return occupancy(scenario, lattice, parry_time=parries, t_from=tp + REACTION_START_S,
-                     horizon=tp + span)
+    make = lazy_scene if labels == "lazy" else occupancy
+    return make(scenario, lattice, parry_time=parries, t_from=tp + REACTION_START_S,
+                horizon=tp + span)
 
 
 class ReactionOccupancies:
@@ -153,26 +178,52 @@ class ReactionOccupancies:
 
     For t_p at or after :func:`shift_invariant_from` one occupancy is computed and shifted,
     exactly. Before it, parry instants are rounded down to a grid of ``bin_s`` and one
-    occupancy is computed per bin.
+    occupancy is computed per bin. With ``labels="lazy"`` each is a lazy scene (the same
+    maps; only its sampling is computed here); ``exact_labels`` is the same choice for the
+    exact, unrounded reactions of :meth:`exact` (one map each).
     """
 
     def __init__(self, scenario: Scenario, lattice: Lattice, span_s: float,
-                 bin_s: float | None = None) -> None:
+                 bin_s: float | None = None, labels: str = "eager",
+                 exact_labels: str | None = None) -> None:
         if bin_s is None:
             bin_s = auto_bin(scenario, lattice)
         self.scenario, self.lattice, self.span_s, self.bin_s = scenario, lattice, span_s, bin_s
+        self.labels = labels
+        self.exact_labels = labels if exact_labels is None else exact_labels
         self.invariant_from = shift_invariant_from(scenario)
-        self._cache: dict[float, Occupancy] = {}
+        self._cache: dict[float, SceneLabels] = {}
         self._reference: float | None = None
         self.computed = 0
+        self._uses: dict[float, int] = {}
 
-    def _compute(self, tp: float) -> Occupancy:
+    def _key(self, tp: float) -> float:
+        """The parry instant whose scene serves ``tp`` (the reference, or ``tp``'s bin)."""
+        if tp >= self.invariant_from:
+            return tp if self._reference is None else self._reference
+        return math.floor(tp / self.bin_s) * self.bin_s
+
+    def expect(self, tps: Sequence[float]) -> None:
+        """Say which parry instants the next maps will ask for: with ``labels="auto"`` a
+        scene that serves at least :data:`AUTO_EAGER_MAPS` of them is computed eagerly, the
+        others lazily (docs/occupancy.md)."""
+        for tp in sorted(tps):  # the reference: the earliest, as :meth:`at` in order takes it
+            if tp >= self.invariant_from and self._reference is None:
+                self._reference = float(tp)
+            k = self._key(float(tp))
+            self._uses[k] = self._uses.get(k, 0) + 1
+
+    def _compute(self, tp: float) -> SceneLabels:
         if tp not in self._cache:
-            self._cache[tp] = reaction_occupancy(self.scenario, self.lattice, tp, self.span_s)
+            labels = self.labels
+            if labels == "auto":
+                labels = "eager" if self._uses.get(tp, 0) >= AUTO_EAGER_MAPS else "lazy"
+            self._cache[tp] = reaction_occupancy(self.scenario, self.lattice, tp, self.span_s,
+                                                 labels=labels)
             self.computed += 1
         return self._cache[tp]
 
-    def at(self, tp: float) -> tuple[Occupancy, float]:
+    def at(self, tp: float) -> tuple[SceneLabels, float]:
         """``(occupancy, parry time it stands for)`` for a parry at ``tp``."""
         if tp >= self.invariant_from:
             if self._reference is None:
@@ -182,11 +233,12 @@ class ReactionOccupancies:
         b = math.floor(tp / self.bin_s) * self.bin_s
         return self._compute(b), b
 
-    def exact(self, tp: float) -> Occupancy:
+    def exact(self, tp: float) -> SceneLabels:
         """The reaction occupancy for exactly ``tp`` (never rounded)."""
         if tp >= self.invariant_from:
             return self.at(tp)[0]
-        return reaction_occupancy(self.scenario, self.lattice, tp, self.span_s)
+        return reaction_occupancy(self.scenario, self.lattice, tp, self.span_s,
+                                  labels=self.exact_labels)
 
 
 def start_cell(scenario: Scenario, lattice: Lattice) -> Cell:
@@ -207,8 +259,11 @@ class PlanningContext:
         scenario, lattice, limb: the situation, Λ, and its limb (resolved once).
         solver: "fast" or "wave" for every map.
         limits: ``(3,)`` joint speed limits, rad/s, that every leg must keep (None: unchecked).
-        start: λ0; occ1: the first occupancy (from ``t0`` for ``span_s``); t0: its start, s.
+        start: λ0; occ1: the first occupancy (from ``t0`` for ``span_s``), a lazy scene
+            when ``labels`` is "lazy"; t0: its start, s.
         reactions: the reaction occupancies after one parry.
+        labels: "lazy" or "eager", for the first map and the re-planned ones (:data:`LABELS`;
+            the reaction scenes of the D1 evaluation follow ``reactions.labels``).
     """
 
     scenario: Scenario
@@ -219,9 +274,11 @@ class PlanningContext:
     parries: tuple[float, ...]
     start: Cell
     t0: float
-    occ1: Occupancy
+    occ1: SceneLabels
     reactions: ReactionOccupancies
     limits: NDArray[np.float64] | None = None
+    labels: str = "eager"
+    """"lazy" or "eager": the first map and the re-planned maps (:meth:`reaction`)."""
     timings: dict[str, float] = field(default_factory=dict)
 
     @classmethod
@@ -229,29 +286,44 @@ class PlanningContext:
                 parries: float | Sequence[float] | None = None, solver: str = "fast",
                 joint_speed_limits: Sequence[float] | None = None,
                 parry_bin_s: float | None = None, t0: float = 0.0,
-                start: Cell | None = None) -> PlanningContext:
-        """The context of ``scenario`` on ``lattice`` (default: the scenario's r and K)."""
+                start: Cell | None = None, labels: str | None = None) -> PlanningContext:
+        """The context of ``scenario`` on ``lattice`` (default: the scenario's r and K).
+        ``labels``: "auto" (the default with the fast solver), "lazy" or "eager" (the
+        network's only choice), see :data:`LABELS`."""
         import time
 
         if solver not in SOLVERS:
             raise ValueError(f"solver: {solver!r} is not one of {', '.join(SOLVERS)}")
+        if labels is None:
+            labels = "auto" if solver == "fast" else "eager"
+        if labels not in LABELS:
+            raise ValueError(f"labels: {labels!r} is not one of {', '.join(LABELS)}")
+        if labels != "eager" and solver != "fast":
+            raise ValueError(f"labels: {labels!r} needs the fast solver; the {solver!r} "
+                             "solver needs the eager occupancy of the whole lattice")
+        bulk = labels  # "auto": each reaction scene by how many maps share it
+        labels = "lazy" if labels == "auto" else labels
         lat = lattice if lattice is not None else make_lattice(scenario)
         done = as_parries(parries)
         t = time.perf_counter()
-        occ1 = (occupancy(scenario, lat, horizon=t0 + scenario.horizon_s) if not done else
-                occupancy(scenario, lat, parry_time=done, t_from=t0,
-                          horizon=t0 + scenario.horizon_s))
-        timings = {"first_occupancy_s": time.perf_counter() - t}
+        make = lazy_scene if labels == "lazy" else occupancy
+        occ1 = (make(scenario, lat, horizon=t0 + scenario.horizon_s) if not done else
+                make(scenario, lat, parry_time=done, t_from=t0,
+                     horizon=t0 + scenario.horizon_s))
+        # lazily, only the scene is sampled here: the labels are computed inside the maps
+        stage = "first_scene_s" if labels == "lazy" else "first_occupancy_s"
+        timings = {stage: time.perf_counter() - t}
         limits = (None if joint_speed_limits is None
                   else np.asarray(joint_speed_limits, dtype=float))
         return cls(scenario=scenario, lattice=lat, limb=lat.limb, solver=solver,
                    span_s=scenario.horizon_s, parries=done,
                    start=start if start is not None else start_cell(scenario, lat), t0=t0,
                    occ1=occ1,
-                   reactions=ReactionOccupancies(scenario, lat, scenario.horizon_s, parry_bin_s),
-                   limits=limits, timings=timings)
+                   reactions=ReactionOccupancies(scenario, lat, scenario.horizon_s, parry_bin_s,
+                                                 bulk, labels),
+                   limits=limits, timings=timings, labels=labels)
 
-    def map_from(self, cell: Cell, occ: Occupancy, t0: float) -> MapResult:
+    def map_from(self, cell: Cell, occ: SceneLabels, t0: float) -> MapResult:
         """The map from ``cell`` at scene time ``t0`` on ``occ``, ``span_s`` ahead."""
         return compute_map(self.lattice, occ, self.scenario.speeds, cell, t0=t0,
                            horizon=t0 + self.span_s, solver=self.solver)
@@ -260,10 +332,11 @@ class PlanningContext:
         """M1: the map from λ0 at ``t0``."""
         return self.map_from(self.start, self.occ1, self.t0)
 
-    def reaction(self, parries: tuple[float, ...]) -> Occupancy:
+    def reaction(self, parries: tuple[float, ...]) -> SceneLabels:
         """The exact occupancy after ``parries`` (every parry so far, the context's own
         included): one parry through :attr:`reactions` (shifted where that is exact),
         several computed."""
         if len(parries) == 1:
             return self.reactions.exact(parries[0])
-        return reaction_occupancy(self.scenario, self.lattice, parries, self.span_s)
+        return reaction_occupancy(self.scenario, self.lattice, parries, self.span_s,
+                                  labels=self.labels)
