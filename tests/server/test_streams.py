@@ -79,16 +79,17 @@ def test_silent_streaming_client_halts_the_arm_within_100_ms(avatar: Avatar) -> 
     with connect(ws_url(avatar, "/ws/trajectory")) as ws, \
             httpx.Client(base_url=avatar + "/v1") as c:
         traj = send(ws, {"type": "start", "space": "joint"})["trajectory_id"]
-        # the client plans 1 s ahead: the shoulder rises at 1 rad/s ...
+        # the client plans 1 s ahead: the shoulder rises from home at 1 rad/s ... (at 0.1 rad/s,
+        # as this test first had it for its first second, an emulated servo reaches each goal
+        # within an update, a step of 1.5 mrad, and reads 0 rad/s between two: CI saw 0.0)
         q0 = {"shoulder": -0.6, "elbow": 2.2, "wrist": 0.3}
         t_start = time.monotonic()
         last_sent = t_start
         k = 0
         while time.monotonic() - t_start < 0.5:
-            k += 1
             t = 0.05 * k + 1.0
-            send(ws, {"t_s": t, "joints_rad": {**q0, "shoulder": -0.6 + 1.0 * (t - 1.0) + 0.1}}
-                 if k > 1 else {"t_s": 1.0, "joints_rad": {**q0, "shoulder": -0.5}})
+            k += 1
+            send(ws, {"t_s": t, "joints_rad": {**q0, "shoulder": -0.6 + 1.0 * t}})
             last_sent = time.monotonic()
             time.sleep(0.04)
         # ... and then goes silent while the arm is still moving
