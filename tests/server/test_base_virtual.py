@@ -120,6 +120,10 @@ def test_the_watchdog_of_a_silent_stream_halts_the_base(realtime_avatar: Avatar)
     timeout = realtime_avatar.settings.avatar.watchdog_timeout_s
     url = realtime_avatar.replace("http://", "ws://") + "/v1/ws/trajectory"
     with connect(url) as ws, httpx.Client(base_url=realtime_avatar + "/v1") as c:
+        # the client's last frame: the watchdog counts from its arrival, no earlier than this
+        # (CI once took 21 ms for the ack and the PUT below, which an instant taken after them
+        # wrongly counted as silence not yet begun)
+        last_frame = time.monotonic()
         ws.send('{"type": "start", "space": "joint"}')
         ws.recv(timeout=5)
         assert c.put("/base/velocity", json={"velocity_m_s": 0.2}).status_code == 202
@@ -130,5 +134,5 @@ def test_the_watchdog_of_a_silent_stream_halts_the_base(realtime_avatar: Avatar)
         while c.get("/base").json()["commanded_m_s"] != 0.0:
             assert time.monotonic() < deadline, "the base never halted"
             time.sleep(0.005)
-        assert time.monotonic() - silent_since > timeout - 0.02
+        assert time.monotonic() - last_frame > timeout - 0.02
         assert "watchdog" in ws.recv(timeout=2)
