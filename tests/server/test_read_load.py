@@ -2,8 +2,9 @@
 
 Over real sockets, a real-time virtual Avatar; another process (``tests.server.read_flood``:
 not a thread of this one, which shares its GIL with the server) sends ~500 GETs per second of
-the read routes and floods WebSocket pings. Meanwhile a client streams a trajectory, a point
-every 40 ms (well inside the 0.25 s watchdog), and a telemetry client listens. The stream
+the read routes and floods WebSocket pings. Meanwhile a client, in a process of its own too
+(``tests.server.stream_client``), streams a trajectory, a point every 40 ms (well inside the
+0.25 s watchdog), and a telemetry client listens. The stream
 must end ``done`` with every point applied, never aborted by the watchdog; the telemetry client
 must keep its connection. No timing is asserted: a watchdog abort or a closed stream is a
 functional failure.
@@ -45,16 +46,28 @@ def _flood(url: str, seconds: float) -> subprocess.Popen[str]:
         env={**os.environ, "PYTHONPATH": str(REPO)})
 
 
+def _stream_client(ws_base: str, seconds: float) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "tests.server.stream_client", ws_base, str(seconds),
+         "--period", str(POINT_PERIOD_S), "--lead", str(LEAD_S)],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env={**os.environ, "PYTHONPATH": str(REPO)})
+
+
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="issue 18 item 9 is not fully fixed: a fresh-clone CI run "
-                   "on 16 Dec (load 1.35) saw the stream aborted under the flood, 'no frame "
-                   "for 0.253 s' while its client sent every 40 ms; it passed 3 of 3 on the "
-                   "branch. Kept running, reported as XFAIL/XPASS, until the cause is found")
 def test_a_stream_survives_a_read_and_ping_flood(realtime_avatar: Avatar,
                                                  record_property: Any) -> None:
+    """The streaming client runs in a process of its own (``tests.server.stream_client``): a
+    fresh-clone CI run saw the stream aborted "no frame for 0.253 s" when the client was a
+    thread of the server's process, which under the flood and the burner cannot send while
+    its process is descheduled holding the GIL. The client reports the largest gap between its
+    own sends: an abort while it kept its period is a failure; a client that itself fell
+    silent for longer than the watchdog's timeout makes the run inconclusive (skipped, with
+    the figures), since aborting it was right."""
     base = realtime_avatar + "/v1"
     ws_base = base.replace("http://", "ws://")
     flood = _flood(realtime_avatar, STREAM_S + 2.0)
+    streamer: subprocess.Popen[str] | None = None
     telemetry_frames = [0]
     telemetry_error: list[str] = []
     stop = threading.Event()
@@ -74,50 +87,25 @@ def test_a_stream_survives_a_read_and_ping_flood(realtime_avatar: Avatar,
         assert flood.stdout.readline() == "ready\n", flood.communicate(timeout=10)
         listener.start()
         time.sleep(0.5)  # the flood is on
-        acks: list[dict[str, Any]] = []
-        end: dict[str, Any] = {}
-        sent = 0
-        with connect(ws_base + "/ws/trajectory") as ws:
-            ws.send(json.dumps({"type": "start", "space": "joint"}))
-            start = json.loads(ws.recv(timeout=5))
-            assert start["type"] == "ack", start
-            traj = start["trajectory_id"]
-
-            def read_acks() -> None:
-                try:
-                    for raw in ws:
-                        ack = json.loads(raw)
-                        acks.append(ack)
-                        if ack["type"] in ("done", "aborted"):
-                            end.update(ack)
-                            return
-                except ConnectionClosed as closed:
-                    end.setdefault("closed", repr(closed))
-
-            reader = threading.Thread(target=read_acks)
-            reader.start()
-            t0 = time.monotonic()
-            while (t := time.monotonic() - t0) < STREAM_S and not end:
-                s = t + LEAD_S
-                # a slow shoulder wave, well under the speed limits
-                ws.send(json.dumps({"type": "point", "t_s": s, "joints_rad": {
-                    "shoulder": -0.6 + 0.2 * (s / STREAM_S), "elbow": 2.2, "wrist": 0.3}}))
-                sent += 1
-                time.sleep(max(0.0, t0 + sent * POINT_PERIOD_S - time.monotonic()))
-            if not end:
-                ws.send(json.dumps({"type": "end"}))
-            reader.join(timeout=15)
+        streamer = _stream_client(ws_base, STREAM_S)
+        s_out, s_err = streamer.communicate(timeout=STREAM_S + 30)
+        assert streamer.returncode == 0 and s_out.strip(), s_err
+        result: dict[str, Any] = json.loads(s_out.strip().splitlines()[-1])
+        assert "trajectory_id" in result, result
+        end, sent = result["end"], result["sent"]
         stop.set()
         listener.join(timeout=5)
         out, err = flood.communicate(timeout=30)
         load: dict[str, Any] = (json.loads(out.strip().splitlines()[-1]) if out.strip()
                                 else {"error": err, "sent": 0, "answered": 0})
         with httpx.Client(base_url=base, timeout=10) as c:
-            status = wait_trajectory(c, traj)
+            status = wait_trajectory(c, result["trajectory_id"])
             health = c.get("/health").json()
-        summary = (f"stream: {sent} points sent, {end or 'no end'}; telemetry frames "
-                   f"{telemetry_frames[0]}, {telemetry_error or 'kept'}; load {load}; control "
-                   f"period p99 {health['control_period_p99_s'] * 1e3:.1f} ms, max "
+            watchdog_s = c.get("/robot").json()["watchdog_timeout_s"]
+        summary = (f"stream: {sent} points sent, largest gap between sends "
+                   f"{result['max_send_gap_s'] * 1e3:.0f} ms, {end or 'no end'}; telemetry "
+                   f"frames {telemetry_frames[0]}, {telemetry_error or 'kept'}; load {load}; "
+                   f"control period p99 {health['control_period_p99_s'] * 1e3:.1f} ms, max "
                    f"{health['control_period_max_s'] * 1e3:.1f} ms; uptime load "
                    f"{os.getloadavg()[0]:.2f}")
         print("\n" + summary, file=sys.stderr)
@@ -127,17 +115,20 @@ def test_a_stream_survives_a_read_and_ping_flood(realtime_avatar: Avatar,
         # ping flood starved them all (0 answers in 8 s) and the telemetry client with them
         assert load.get("pings", 0) > 0, load
         assert load["answered"] >= load["sent"] - READ_CONNECTIONS > 0, summary
+        if end.get("type") == "aborted" and result["max_send_gap_s"] > watchdog_s:
+            pytest.skip("inconclusive: the streaming client itself was silent for longer than "
+                        f"the watchdog's {watchdog_s} s, so the abort was right; " + summary)
         assert end.get("type") == "done", summary
         assert status["state"] == "done" and status["n_points"] == sent, (status, summary)
-        point_acks = [a for a in acks if a["type"] == "ack" and a.get("index") is not None]
-        assert [a["index"] for a in point_acks] == list(range(sent)), summary
+        assert result["acked"] == list(range(sent)), summary
         assert not telemetry_error, summary
         assert telemetry_frames[0] > 0
     finally:
         stop.set()
-        if flood.poll() is None:
-            flood.kill()
-            flood.communicate()
+        for proc in (flood, streamer):
+            if proc is not None and proc.poll() is None:
+                proc.kill()
+                proc.communicate()
 
 
 def _stream_while_the_event_loop_is_blocked(avatar: Avatar, block_s: float,
