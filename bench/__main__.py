@@ -22,6 +22,7 @@ MODULES = [
     "bench.bench_memory",
     "bench.bench_footwork",
     "bench.bench_loop",
+    "bench.bench_smoothing",
     "bench.bench_pypot",  # pypot's column when its venv exists (BENCH_PYPOT=1 installs it)
 ]
 

@@ -72,6 +72,9 @@ class ServoSettings(_Strict):
 class JointSettings(_Strict):
     limits_rad: tuple[FiniteFloat, FiniteFloat]
     max_speed_rad_s: PositiveFloat
+    # the jerk-limited goals of server/control/smoothing.py: every joint gives both, or none
+    max_acceleration_rad_s2: PositiveFloat | None = None
+    max_jerk_rad_s3: PositiveFloat | None = None
     home_rad: FiniteFloat | None = None
     servo: ServoSettings | None = None
 
@@ -84,7 +87,16 @@ class JointSettings(_Strict):
             raise ValueError(f"limits_rad: span {hi - lo:.4f} rad exceeds one turn (2π)")
         if self.home_rad is not None and not lo <= self.home_rad <= hi:
             raise ValueError(f"home_rad: {self.home_rad} lies outside limits_rad [{lo}, {hi}]")
+        if (self.max_acceleration_rad_s2 is None) != (self.max_jerk_rad_s3 is None):
+            missing = ("max_jerk_rad_s3" if self.max_jerk_rad_s3 is None
+                       else "max_acceleration_rad_s2")
+            raise ValueError(f"{missing}: jerk-limited goals need both max_acceleration_rad_s2 "
+                             "and max_jerk_rad_s3")
         return self
+
+    @property
+    def smoothed(self) -> bool:
+        return self.max_jerk_rad_s3 is not None
 
 
 class JointsSettings(_Strict):
@@ -103,7 +115,18 @@ class JointsSettings(_Strict):
         lo, hi = self.wrist.limits_rad
         if lo <= -math.pi or hi >= math.pi:
             raise ValueError(f"wrist.limits_rad: [{lo}, {hi}] must lie within (−π, π)")
+        smoothed = [name for name, j in self.items() if j.smoothed]
+        if smoothed and len(smoothed) != len(JOINT_NAMES):
+            plain = next(name for name, j in self.items() if not j.smoothed)
+            raise ValueError(f"{plain}.max_acceleration_rad_s2: jerk-limited goals are set for "
+                             f"{', '.join(smoothed)}: give every joint its acceleration and "
+                             "jerk limits, or none")
         return self
+
+    @property
+    def smoothed(self) -> bool:
+        """Jerk-limited goals (every joint has acceleration and jerk limits)."""
+        return all(j.smoothed for _, j in self.items())
 
     def items(self) -> list[tuple[str, JointSettings]]:
         return [(name, getattr(self, name)) for name in JOINT_NAMES]

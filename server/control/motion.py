@@ -35,6 +35,7 @@ from server.control.errors import (
     TrajectoryRunning,
     UnknownTrajectory,
 )
+from server.control.smoothing import JerkLimiter
 from server.planning import JointMove, Plan, plan_joint_move, plan_pose, plan_trajectory
 
 log = logging.getLogger("avatar.control")
@@ -138,6 +139,14 @@ class MotionSupervisor:
         # the present positions, as last read (None before the first reading)
         self.present: FloatArray | None = None
         self._ids = itertools.count(1)
+        # jerk-limited goals before the clamp, where the settings give the limits
+        self.smoother: JerkLimiter | None = None
+        if settings.joints.smoothed:
+            joints = [j for _, j in settings.joints.items()]
+            self.smoother = JerkLimiter(
+                dt_s, self.lower, self.upper, self.max_speed,
+                np.array([j.max_acceleration_rad_s2 for j in joints], dtype=np.float64),
+                np.array([j.max_jerk_rad_s3 for j in joints], dtype=np.float64), self.goal)
 
     # -- the guard --------------------------------------------------------------------------
 
@@ -249,11 +258,15 @@ class MotionSupervisor:
         self.goal[i] = position_rad
         if self.hold is not None:
             self.hold[i] = position_rad
+        if self.smoother is not None:
+            self.smoother.reset(self.goal)
 
     def halt(self) -> None:
         """Goals := where the joints are now; nothing moves until a new command."""
         if self.present is not None:
             self.goal = self.present.copy()
+        if self.smoother is not None:
+            self.smoother.reset(self.goal)  # a stop is not smoothed (server/control/smoothing)
         self.moves.clear()
         self.hold = None
 
@@ -296,10 +309,16 @@ class MotionSupervisor:
 
     def next_goal(self, target: FloatArray) -> FloatArray:
         """The safety clamp: within the joint limits, and within one period's speed limit
-        of the present goal. Nothing a client sends moves a goal past these."""
+        of the present goal. Nothing a client sends moves a goal past these. With jerk-limited
+        goals (``self.smoother``) the generator's next state comes first, then the clamp."""
+        previous = self.goal
+        if self.smoother is not None:
+            target = self.smoother.step(np.clip(target, self.lower, self.upper))
         step = self.max_speed * self.dt_s
-        goal = np.clip(target, self.goal - step, self.goal + step)
+        goal = np.clip(target, previous - step, previous + step)
         self.goal = np.clip(goal, self.lower, self.upper)
+        if self.smoother is not None:
+            self.smoother.sync(self.goal, previous)
         return self.goal
 
     def end_moves(self) -> None:
