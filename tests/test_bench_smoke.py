@@ -114,3 +114,18 @@ def test_bench_memory_prints_the_index_and_the_storage(capsys: pytest.CaptureFix
     out = capsys.readouterr().out
     assert "index n =   2,000: nearest 8 in" in out and "plain Python sort" in out
     assert "memory n = 50: written" in out and "(50 rows;" in out
+
+
+def test_bench_smoothing_prints_both_motions_within_the_limits(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    from bench import bench_smoothing
+
+    bench_smoothing.main()
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 2
+    for line in lines:
+        # "... jerk-limited A, J, ..." : the peaks over their limits, at most 1 (3 decimals)
+        a, j = re.search(r"jerk-limited ([\d.]+), ([\d.]+),", line).groups()  # type: ignore[union-attr]
+        assert float(a) <= 1.0005 and float(j) <= 1.0005, line
+        baseline = re.search(r"\(baseline\) ([\d.]+),", line).group(1)  # type: ignore[union-attr]
+        assert float(baseline) > 10, line
