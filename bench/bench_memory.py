@@ -6,8 +6,12 @@
 2. The memory: ``n`` situations with descriptors written to a SQLite memory, one transaction
    each (what ``learn-family`` does), and :meth:`SemanticMemory.descriptors` read back (what a
    recall reads first), at ``BENCH_MEMORY_DB_N`` situations (default 20 000).
-3. The check: one re-timed, continuous-time check of a learned chain on a new situation
-   (:func:`brain.families.check_chain`), which recall runs per delay tried.
+3. Held-out recall (:func:`brain.families.evaluate_recall`): the shipped family
+   ``config/families/arcs-and-thrusts.yaml`` at r = K = ``BENCH_RECALL_R`` (default 12) learned
+   on situations 0 … n − 1 (``BENCH_RECALL_N``, default 24; 0 skips this part) on 2 processes,
+   then for m held-out situations n … n + m − 1 (``BENCH_RECALL_M``, default 8) recall by
+   similarity against a full plan of the same scenario, one thread each: the rate of
+   chains that execute, their fitness ratio, and the time of each.
 
 Figures are wall-clock medians of repeated runs on this machine.
 """
@@ -23,10 +27,19 @@ from pathlib import Path
 
 import numpy as np
 
-from brain.families import DESCRIPTOR_NAMES, DESCRIPTOR_SCALES, nearest
+from brain.families import (
+    DESCRIPTOR_NAMES,
+    DESCRIPTOR_SCALES,
+    evaluate_recall,
+    learn_family,
+    load_family,
+    nearest,
+)
 from brain.memory import SemanticMemory, SituationRecord
 
 K = 8
+FAMILY = Path(__file__).resolve().parents[1] / "config" / "families" / "arcs-and-thrusts.yaml"
+LIMITS = (6.0, 6.0, 8.0)  # config/virtual.toml's joint speeds, rad/s
 
 
 def _median_s(fn: object, repeat: int) -> float:
@@ -80,10 +93,56 @@ def _database(n: int) -> None:
               f"{read * 1e3:.0f} ms ({len(rows):,} rows; file {size / 1e6:.1f} MB)")
 
 
+def _fmt(v: float | None, spec: str) -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def _recall(n: int, m: int, r: int, attributes: str = "I") -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        fam_file = Path(tmp) / "family.yaml"
+        text = FAMILY.read_text().replace("base: ../scenarios/",
+                                          f"base: {FAMILY.parents[1] / 'scenarios'}/")
+        fam_file.write_text(text + f"lattice: {{r: {r}, k: {r}}}\n")
+        family = load_family(fam_file)
+        db = Path(tmp) / "family.db"
+        learned = learn_family(family, n, db, workers=2, joint_speed_limits=LIMITS)
+        print(f"recall: family {family.name} at r = K = {r}: {len(learned.learned)} situations "
+              f"learned ({learned.with_chains} with a chain) on 2 processes in "
+              f"{learned.wall_s:.0f} s; {m} held out (situations {n} … {n + m - 1}), "
+              f"attributes {attributes}, nearest {K}")
+        with SemanticMemory(db, readonly=True) as mem:
+            ev = evaluate_recall(mem, family, range(n, n + m), attributes, k=K,
+                                 joint_speed_limits=LIMITS)
+        for t in ev.trials:
+            print(f"  {t.situation} {t.kind:9s}: recall "
+                  + (f"passes from {t.recalled} (d = {t.distance:.2f}, delay "
+                     f"{t.delay_s:.2f} s, F {t.recalled_fitness:.3f}, hit {t.recall_hit_s:.3f} s)"
+                     if t.recall_ok else "none passes")
+                  + f" in {t.recall_s:.2f} s; full plan "
+                  + (f"F {t.full_fitness:.3f}, hit {_fmt(t.full_hit_s, '.3f')} s"
+                     + ("" if t.full_verified else " (fails check_chain!)")
+                     if t.full_ok else "no chain")
+                  + f" in {t.full_s:.1f} s")
+        s = ev.summary()
+        print(f"recall: {s['recall_rate']:.0%} of held-out situations recall a chain that "
+              f"executes, the full planner finds one for {s['full_rate']:.0%} "
+              f"(recall where the planner finds one: {_fmt(s['recall_rate_where_full'], '.0%')}); "
+              f"fitness recalled / full: median {_fmt(s['fitness_ratio_median'], '.2f')} "
+              f"[{_fmt(s['fitness_ratio_min'], '.2f')}, {_fmt(s['fitness_ratio_max'], '.2f')}], "
+              f"hit later by {_fmt(s['hit_later_s_median'], '.3f')} s (median); time: recall "
+              f"{_fmt(s['recall_s_median'], '.2f')} s, full plan "
+              f"{_fmt(s['full_s_median'], '.1f')} s (medians, one thread), "
+              f"{_fmt(s['speedup'], '.0f')}x")
+
+
 def main() -> None:
     n_max = int(os.environ.get("BENCH_MEMORY_N", "100000"))
     _index(n_max)
     _database(int(os.environ.get("BENCH_MEMORY_DB_N", "20000")))
+    n = int(os.environ.get("BENCH_RECALL_N", "24"))
+    if n > 0:
+        _recall(n, int(os.environ.get("BENCH_RECALL_M", "8")),
+                int(os.environ.get("BENCH_RECALL_R", "12")))
 
 
 if __name__ == "__main__":

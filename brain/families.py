@@ -54,6 +54,7 @@ from brain.contact import physical_tolerance
 from brain.lattice import ATTACK, DEFENCE
 from brain.memory import SemanticMemory, SituationRecord
 from brain.opponents import FAMILIES, Family, Ranges, generate
+from brain.predict import Prediction
 from protocol.errors import SettingsError
 from protocol.kinematics import forward
 from protocol.messages import ChainTrajectoryMsg
@@ -209,6 +210,81 @@ def describe(scenario: Scenario) -> NDArray[np.float64]:
         out[8] = a.body[0]
         out[9] = (b.body[0] - a.body[0]) / FIT_SPAN_S
     return out
+
+
+def describe_prediction(prediction: Prediction, attack_t: float) -> NDArray[np.float64]:
+    """``(10,)`` the descriptor of an opponent only observed: :func:`describe`'s entries
+    computed from the fits of :class:`brain.predict.Predictor` (no scenario needed), the
+    blade entering at ``attack_t`` (scene time, s: the predictor's ``attack_t``, when the
+    blade was first seen; it is at most one frame later than the true entry).
+
+    The positions are the fitted motion at ``attack_t``, the velocities the same
+    :data:`FIT_SPAN_S` differences as :func:`describe` takes on the fitted motion. From
+    noiseless frames of a rigid arc or thrust, with a frame at the entry and the body's motion
+    linear over the predictor's body window, this is :func:`describe` of the true scenario
+    to rounding (tests/brain/test_families.py)."""
+    out = np.zeros(len(DESCRIPTOR_NAMES))
+    out[0] = attack_t
+    blade = prediction.blade
+    if blade is not None and len(blade.rest) >= 2:
+        pts = blade.at(np.array([attack_t, attack_t + FIT_SPAN_S]))  # (2, n, 2)
+        h0, p0, h1, p1 = pts[0, 0], pts[0, -1], pts[1, 0], pts[1, -1]
+        out[1:3], out[3:5] = h0, p0
+        out[5:7] = (h1 - h0) / FIT_SPAN_S
+        ang0 = math.atan2(*(p0 - h0)[::-1])
+        ang1 = math.atan2(*(p1 - h1)[::-1])
+        out[7] = math.remainder(ang1 - ang0, 2 * math.pi) / FIT_SPAN_S
+    elif blade is not None:  # a point blade: its place and velocity, no angle
+        pts = blade.at(np.array([attack_t, attack_t + FIT_SPAN_S]))
+        out[1:3] = out[3:5] = pts[0, 0]
+        out[5:7] = (pts[1, 0] - pts[0, 0]) / FIT_SPAN_S
+    if prediction.body is not None:
+        a, b = prediction.body.at(attack_t), prediction.body.at(attack_t + FIT_SPAN_S)
+        out[8] = a[0]
+        out[9] = (b[0] - a[0]) / FIT_SPAN_S
+    return out
+
+
+def _later(motion: dict[str, Any] | None, dt: float) -> None:
+    if motion is None:
+        return
+    if motion["kind"] == "arc":
+        motion["start_s"] += dt
+        if motion.get("end_s") is not None:
+            motion["end_s"] += dt
+    else:
+        for f in motion["frames"]:
+            f["t_s"] += dt
+
+
+def observed_scenario(prediction: Prediction, own: Scenario, attack_t: float) -> Scenario:
+    """The opponent as predicted, on the *scene* clock: :func:`brain.predict.predicted_scenario`
+    of the prediction at ``attack_t`` (the blade entering P then, on its fitted motion; the
+    body on its fitted one), its times moved by ``attack_t`` back to the scene clock, with
+    ``own``'s start, horizon, obstacles and reaction to a parry (``after_parry``: a prior,
+    which no observation of the attack shows; with the default prior of
+    :func:`~brain.predict.predicted_scenario` a chain held late for a family's opponent, who
+    steps back after a parry, passed here and missed the true body). This is the scene a
+    chain recalled for this opponent is checked on (:func:`recall_observed`): the limb at its
+    start at t = 0, as in the learned situations."""
+    from brain.predict import predicted_scenario
+
+    sc = predicted_scenario(prediction, own, attack_t)
+    data = sc.model_dump(mode="json")
+    objects = data["objects"]
+    if objects["blade"] is not None:
+        b = objects["blade"]
+        b["window_s"] = [b["window_s"][0] + attack_t, b["window_s"][1] + attack_t]
+        _later(b["motion"], attack_t)
+    if objects["body"] is not None:
+        _later(objects["body"]["motion"], attack_t)
+    objects["obstacles"] = own.model_dump(mode="json")["objects"]["obstacles"]
+    mine = own.model_dump(mode="json")
+    # the reaction to a parry no observation of the attack shows: own's prior (the learned
+    # situations were planned with their family's), not predicted_scenario's default
+    data.update(name=f"{own.name} (observed, attack at {attack_t:.3f} s)"[:200],
+                horizon_s=own.horizon_s, start=mine["start"], after_parry=mine["after_parry"])
+    return Scenario.model_validate(data)
 
 
 def distances(query: NDArray[np.float64], descriptors: NDArray[np.float64]
@@ -434,11 +510,13 @@ def check_chain(msg: ChainTrajectoryMsg, scenario: Scenario, delay_s: float,
 
 
 def retimed(msg: ChainTrajectoryMsg, scenario: Scenario,
-            max_delay_s: float = MAX_DELAY_S, step_s: float = DELAY_STEP_S) -> ChainCheck:
-    """The smallest delay (0, step, … max) at which the chain passes :func:`check_chain` on
-    ``scenario``; the last failure when none does."""
+            max_delay_s: float = MAX_DELAY_S, step_s: float = DELAY_STEP_S, *,
+            min_delay_s: float = 0.0) -> ChainCheck:
+    """The smallest delay (0, step, … max; none below ``min_delay_s``) at which the chain
+    passes :func:`check_chain` on ``scenario``; the last failure when none does."""
     last = ChainCheck(False, 0.0, None, None, "no delay tried")
-    for delay in np.arange(0.0, max_delay_s + step_s / 2, step_s):
+    first = math.ceil(max(min_delay_s, 0.0) / step_s - 1e-9)
+    for delay in np.arange(first * step_s, max_delay_s + step_s / 2, step_s):
         last = check_chain(msg, scenario, float(delay))
         if last.ok:
             return last
@@ -459,9 +537,14 @@ class SimilarRecall:
 
 
 def recall_similar(mem: SemanticMemory, scenario: Scenario, attributes: str,
-                   k: int = DEFAULT_NEAREST) -> SimilarRecall:
+                   k: int = DEFAULT_NEAREST, *, descriptor: NDArray[np.float64] | None = None,
+                   min_delay_s: float = 0.0) -> SimilarRecall:
     """The nearest learned situations' chains for ``attributes``, re-timed and verified on
-    ``scenario`` (the module's docstring)."""
+    ``scenario`` (the module's docstring).
+
+    ``descriptor`` is the query (default :func:`describe` of ``scenario``): from observations
+    it is :func:`describe_prediction`'s, the scenario then being :func:`observed_scenario`.
+    Delays below ``min_delay_s`` are not tried (a chain cannot start in the past)."""
     from brain.learning import recalled_trajectory
 
     rows = mem.descriptors()
@@ -472,7 +555,10 @@ def recall_similar(mem: SemanticMemory, scenario: Scenario, attributes: str,
     if desc.shape[1] != len(DESCRIPTOR_NAMES):
         raise ValueError(f"the memory's descriptors have {desc.shape[1]} entries, this "
                          f"program's {len(DESCRIPTOR_NAMES)}")
-    query = describe(scenario)
+    query = describe(scenario) if descriptor is None else np.asarray(descriptor, float)
+    if query.shape != (len(DESCRIPTOR_NAMES),) or not np.all(np.isfinite(query)):
+        raise ValueError(f"descriptor: {len(DESCRIPTOR_NAMES)} finite numbers needed, got "
+                         f"shape {query.shape}")
     dist = distances(query, desc)
     for i in nearest(query, desc, k):
         name = rows[int(i)][1]
@@ -484,7 +570,7 @@ def recall_similar(mem: SemanticMemory, scenario: Scenario, attributes: str,
             entry["result"] = str(err)
             continue
         msg = recalled_trajectory(got.trajectory)
-        check = retimed(msg, scenario)
+        check = retimed(msg, scenario, min_delay_s=min_delay_s)
         entry["result"] = "passes" if check.ok else check.reason
         if check.ok:
             entry["delay_s"] = check.delay_s
@@ -493,3 +579,154 @@ def recall_similar(mem: SemanticMemory, scenario: Scenario, attributes: str,
             return out
     return out
 
+
+
+
+def recall_observed(mem: SemanticMemory, prediction: Prediction, own: Scenario,
+                    attributes: str, attack_t: float, *, now_s: float = 0.0,
+                    k: int = DEFAULT_NEAREST) -> SimilarRecall:
+    """Recall by similarity for an opponent only observed — the entry point for the online
+    brain (``brain fence``) to use the memory as a reflex.
+
+    Args:
+        mem: the memory, open (read-only is enough).
+        prediction: the latest fit of :class:`brain.predict.Predictor` (its blade needed).
+        own: the brain's own scenario (limb, speeds, lattice, start, horizon, obstacles).
+        attributes: letters among I, L, V.
+        attack_t: when the blade of this attack was first seen, scene time (s): the
+            predictor's ``attack_t``.
+        now_s: the present, scene time (s): the chain is held at the start at least until
+            now (a delay below ``now_s`` would have had to move already). The limb must be
+            at ``own``'s start now: the chains are learned from there.
+        k: how many of the nearest learned situations to try.
+
+    Returns:
+        :class:`SimilarRecall`: the chain (``trajectory``, times on the scene clock from
+        t = 0, to be played held ``check.delay_s`` at the start) verified in continuous time
+        on :func:`observed_scenario`, or ``situation`` None when none passes."""
+    scenario = observed_scenario(prediction, own, attack_t)
+    return recall_similar(mem, scenario, attributes, k,
+                          descriptor=describe_prediction(prediction, attack_t),
+                          min_delay_s=now_s)
+
+# ------------------------------------------------------------------------------ held-out recall
+
+@dataclass(frozen=True)
+class RecallTrial:
+    """One held-out situation: recall by similarity against a full plan on the same scenario.
+
+    ``recalled_fitness`` is the fitness the recalled chain had in the situation it was
+    learned in (eqs 22–25 are normalised by maxima over that situation's D1), ``full_fitness``
+    the full plan's on this one; ``*_hit_s`` are the hits found by :func:`check_chain` on this
+    scenario (the same measure for both); times are wall-clock seconds on one thread."""
+
+    seed: int
+    situation: str
+    kind: str
+    learned: bool
+    recalled: str | None
+    distance: float | None
+    recall_ok: bool
+    recalled_fitness: float | None
+    recall_hit_s: float | None
+    recall_s: float
+    full_ok: bool
+    full_verified: bool
+    full_fitness: float | None
+    full_hit_s: float | None
+    full_s: float
+    trajectory: ChainTrajectoryMsg | None = None
+    delay_s: float | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        out = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "trajectory"}
+        return out
+
+
+def _median(values: Sequence[float]) -> float | None:
+    return float(np.median(values)) if values else None
+
+
+@dataclass
+class RecallEvaluation:
+    """Held-out recall (:func:`evaluate_recall`): one :class:`RecallTrial` per seed."""
+
+    family: str
+    attributes: str
+    learned: int
+    trials: list[RecallTrial] = field(default_factory=list)
+
+    def summary(self) -> dict[str, Any]:
+        """Rates, fitness ratios (recalled F / full F where both exist) and median times."""
+        n = len(self.trials)
+        both = [t for t in self.trials if t.recall_ok and t.full_ok]
+        ratios = [t.recalled_fitness / t.full_fitness for t in both  # type: ignore[operator]
+                  if t.full_fitness]
+        later = [t.recall_hit_s - t.full_hit_s for t in both  # type: ignore[operator]
+                 if t.recall_hit_s is not None and t.full_hit_s is not None]
+        rec_s = [t.recall_s for t in self.trials]
+        full_s = [t.full_s for t in self.trials]
+        return {"family": self.family, "attributes": self.attributes, "learned": self.learned,
+                "held_out": n,
+                "recall_rate": sum(t.recall_ok for t in self.trials) / n if n else None,
+                "full_rate": sum(t.full_ok for t in self.trials) / n if n else None,
+                "recall_rate_where_full": (len(both) / sum(t.full_ok for t in self.trials)
+                                           if any(t.full_ok for t in self.trials) else None),
+                "fitness_ratio_median": _median(ratios),
+                "fitness_ratio_min": min(ratios) if ratios else None,
+                "fitness_ratio_max": max(ratios) if ratios else None,
+                "hit_later_s_median": _median(later),
+                "recall_s_median": _median(rec_s), "full_s_median": _median(full_s),
+                "speedup": (_median(full_s) / _median(rec_s)  # type: ignore[operator]
+                            if rec_s and _median(rec_s) else None)}
+
+
+def evaluate_recall(mem: SemanticMemory, family: SituationFamily, seeds: Sequence[int],
+                    attributes: str, *, k: int = DEFAULT_NEAREST, sample: int | None = None,
+                    joint_speed_limits: Sequence[float] | None = None,
+                    progress: Callable[[RecallTrial], None] | None = None) -> RecallEvaluation:
+    """For each situation ``seeds`` of ``family`` (held out: not learned; a learned one is
+    flagged ``learned``), recall by similarity from ``mem`` and plan it in full, on the same
+    scenario, one thread each, timed.
+
+    The full plan is what learning stores for ``attributes`` (:func:`brain.learning.chain_for`
+    on the full offline evaluation, with the same ``sample`` and ``joint_speed_limits`` as the
+    learner's), so that a situation learned recalls its own chain with the same fitness. The
+    full plan's chain is also run through :func:`check_chain` at delay 0 (``full_verified``):
+    the two rates are then measured by one check."""
+    from brain.learning import chain_for, recalled_trajectory
+    from brain.memory import canonical_attributes
+    from brain.planning import PlanningContext, evaluate_d1
+
+    combo = canonical_attributes(attributes)
+    limits = None if joint_speed_limits is None else tuple(float(v) for v in joint_speed_limits)
+    known = {s["name"] for s in mem.situations()}
+    out = RecallEvaluation(family.name, combo, len(mem.descriptors()))
+    for seed in seeds:
+        sc = situation(family, seed)
+        t = time.perf_counter()
+        rec = recall_similar(mem, sc, combo, k)
+        recall_s = time.perf_counter() - t
+        t = time.perf_counter()
+        ctx = PlanningContext.compile(sc, None, joint_speed_limits=limits)
+        ev = evaluate_d1(ctx, sample=sample, workers=1)
+        chain = chain_for(ev, combo)
+        full_s = time.perf_counter() - t
+        full_check = None
+        if chain is not None:
+            full_check = check_chain(recalled_trajectory(chain.trajectory), sc, 0.0)
+        ok = rec.check is not None and rec.check.ok
+        trial = RecallTrial(
+            seed=seed, situation=sc.name, kind=sc.description.split(": ")[1].split(",")[0],
+            learned=sc.name in known, recalled=rec.situation, distance=rec.distance,
+            recall_ok=ok, recalled_fitness=rec.fitness,
+            recall_hit_s=rec.check.hit_s if ok and rec.check is not None else None,
+            recall_s=recall_s, full_ok=chain is not None,
+            full_verified=full_check is not None and full_check.ok,
+            full_fitness=None if chain is None else chain.fitness,
+            full_hit_s=None if full_check is None else full_check.hit_s, full_s=full_s,
+            trajectory=rec.trajectory, delay_s=rec.check.delay_s if ok and rec.check else None)
+        out.trials.append(trial)
+        if progress is not None:
+            progress(trial)
+    return out

@@ -18,7 +18,7 @@ from typing import Any
 from brain.fitness import Motivation
 from brain.lattice import Lattice
 from brain.memory import ChainRecord, MapRecord, MotifRecord, SituationRecord
-from brain.planning import PlanningContext, choose_two_step, evaluate_d1
+from brain.planning import D1Evaluation, PlanningContext, choose_two_step, evaluate_d1
 from brain.planning.result import ChainTrajectory
 from protocol.messages import ChainTrajectoryMsg
 from protocol.scenario import Scenario
@@ -47,18 +47,28 @@ def learn_situation(scenario: Scenario, lattice: Lattice | None = None, *,
                           int(ev.features.n_attacks[i])) for i in range(len(ev.d1))]
     chains = []
     for combo in COMBINATIONS:
-        # the chain for a query: its attributes weighted 1, the others 0
-        w = Motivation(*(1.0 if c in combo else 0.0 for c in "ILV"))
-        plan = choose_two_step(ev, w, require=combo)
-        if plan.trajectory is None:
+        chain = chain_for(ev, combo)
+        if chain is None:
             log.info("%s: no chain for %s", scenario.name, combo)
             continue
-        chosen = plan.chosen()
-        chains.append(ChainRecord(combo, float(chosen["fitness"]), list(chosen["motifs"]),
-                                  plan.trajectory.to_message().model_dump(mode="json")))
+        chains.append(chain)
     return SituationRecord(name=scenario.name, scenario=scenario.model_dump(mode="json"),
                            maps=maps, motifs=motifs, chains=chains,
                            descriptor=None if descriptor is None else list(descriptor))
+
+
+def chain_for(ev: D1Evaluation, combo: str) -> ChainRecord | None:
+    """The chain a query for the attributes ``combo`` wants from the evaluation ``ev``: its
+    attributes weighted 1 in eq 25, the others 0, among the parries that have all of them;
+    None when no such chain executes. What :func:`learn_situation` stores per combination,
+    and what a full plan for one query is (:func:`brain.families.evaluate_recall`)."""
+    w = Motivation(*(1.0 if c in combo else 0.0 for c in "ILV"))
+    plan = choose_two_step(ev, w, require=combo)
+    if plan.trajectory is None:
+        return None
+    chosen = plan.chosen()
+    return ChainRecord(combo, float(chosen["fitness"]), list(chosen["motifs"]),
+                       plan.trajectory.to_message().model_dump(mode="json"))
 
 
 def recalled_trajectory(data: dict[str, Any]) -> ChainTrajectoryMsg:

@@ -23,19 +23,25 @@ from brain.families import (
     DESCRIPTOR_SCALES,
     FIT_SPAN_S,
     FamilyError,
+    SituationFamily,
     check_chain,
     describe,
+    describe_prediction,
     distances,
+    evaluate_recall,
     load_family,
     nearest,
+    observed_scenario,
+    recall_observed,
     recall_similar,
     retimed,
     situation,
 )
 from brain.learning import learn_situation, recalled_trajectory
 from brain.memory import SemanticMemory
+from brain.predict import Observation, Predictor
 from protocol.messages import ChainTrajectoryMsg
-from protocol.scenario import Scenario, load_scenario
+from protocol.scenario import Scenario, load_scenario, scene_at
 from tests.conftest import CONFIG
 
 SHIPPED = CONFIG / "families" / "arcs-and-thrusts.yaml"
@@ -309,3 +315,135 @@ def test_recall_by_similarity_from_the_command_line(
     both = _cli("memory", "recall", sc.name, "--situation", str(new), "--attributes", "I",
                 "--db", str(db))
     assert both.returncode == 2 and "not both" in both.stderr
+
+
+def _family16(tmp_path: Path) -> SituationFamily:
+    """The shipped family at r = K = 16: its situation 5 is the ``learned`` fixture's."""
+    text = SHIPPED.read_text().replace("base: ../scenarios/", f"base: {BASE.parent}/")
+    return load_family(_family(tmp_path, text + "lattice: {r: 16, k: 16}\n"))
+
+
+@pytest.mark.slow
+def test_held_out_recall_counts_only_chains_that_execute(
+        learned: tuple[Scenario, Path, ChainTrajectoryMsg], tmp_path: Path) -> None:
+    """evaluate_recall's numbers, re-checked independently: the learned seed recalls its own
+    chain with the full plan's fitness (ratio 1); a chain counted as executing verifies on the
+    held-out scenario; one counted as failing fails at every delay (~40 s: one full plan at
+    r = K = 16 and two cheap ones)."""
+    sc5, db, _ = learned
+    family = _family16(tmp_path)
+    assert situation(family, 5).model_dump() == sc5.model_dump()
+    seeds = [5, 3, 6]
+    with SemanticMemory(db, readonly=True) as mem:
+        ev = evaluate_recall(mem, family, seeds, "I", joint_speed_limits=LIMITS)
+        stored = recalled_trajectory(mem.recall(sc5.name, "I").trajectory)
+    assert [t.seed for t in ev.trials] == seeds and ev.learned == 1
+    same, *held = ev.trials
+    assert same.learned and not any(t.learned for t in held)
+    assert same.recalled == sc5.name and same.distance == pytest.approx(0.0, abs=1e-12)
+    assert same.recall_ok and same.full_ok and same.full_verified
+    assert same.recalled_fitness == same.full_fitness  # the same plan: the ratio is exactly 1
+    assert same.recall_hit_s == pytest.approx(same.full_hit_s, abs=1e-9)
+    for t in ev.trials:
+        sc = situation(family, t.seed)
+        if t.recall_ok:
+            # re-checked here: the chain as recalled, held its delay, on the scenario itself
+            assert t.trajectory is not None and t.delay_s is not None
+            again = check_chain(t.trajectory, sc, t.delay_s)
+            assert again.ok and again.hit_s == pytest.approx(t.recall_hit_s, abs=1e-12)
+        else:
+            # counted as failing: the memory's one chain passes at no delay
+            assert t.recall_hit_s is None and t.delay_s is None and t.recalled is None
+            assert not retimed(stored, sc).ok, t
+        assert t.full_ok == (t.full_fitness is not None)
+        if t.full_ok:
+            assert t.full_verified  # the planner's own chain passes the same check
+        assert t.recall_s > 0 and t.full_s > 0
+    s = ev.summary()
+    assert s["held_out"] == 3
+    assert s["recall_rate"] == sum(t.recall_ok for t in ev.trials) / 3
+    assert s["full_rate"] == sum(t.full_ok for t in ev.trials) / 3
+    ratios = [t.recalled_fitness / t.full_fitness for t in ev.trials  # type: ignore[operator]
+              if t.recall_ok and t.full_ok and t.full_fitness]
+    assert 1.0 in ratios
+    assert s["fitness_ratio_median"] == pytest.approx(float(np.median(ratios)))
+
+
+def _observations(sc: Scenario, until: float, period: float = 0.02) -> list[Observation]:
+    """Noiseless 50 Hz frames of the scene up to ``until``, one of them at the blade's entry."""
+    assert sc.objects.blade is not None
+    t_in = float(sc.objects.blade.window_s[0])
+    n_before = int(t_in / period)
+    times = t_in + period * np.arange(-n_before, int((until - t_in) / period + 1e-9) + 1)
+    return [Observation.of_state(scene_at(sc, float(t))) for t in times]
+
+
+def _body_linear(sc: Scenario, t0: float, t1: float) -> bool:
+    """The body moves at one velocity over [t0, t1] (no keyframe corner inside)."""
+    xs = np.array([scene_at(sc, float(t)).body[0] for t in np.linspace(t0, t1, 9)])
+    return bool(np.ptp(np.diff(xs)) < 1e-12)
+
+
+def _predicted(sc: Scenario) -> tuple[Predictor, float]:
+    p = Predictor()
+    assert sc.objects.blade is not None
+    t_in = float(sc.objects.blade.window_s[0])
+    for o in _observations(sc, t_in + FIT_SPAN_S + 1e-9):
+        p.add(o)
+    assert p.prediction is not None and p.attack_t is not None
+    return p, t_in
+
+
+def test_the_descriptor_of_a_prediction_is_the_scenarios() -> None:
+    """From noiseless frames, the descriptor of the fit is the scenario's to 1e-6 of its
+    scales when a frame falls at the entry and the body moves linearly over the predictor's
+    window (else the body's velocity may differ: stated, and checked to be the only entry)."""
+    family = load_family(CONFIG / "families" / "arcs-and-thrusts.yaml")
+    linear = 0
+    for i in range(24):
+        sc = situation(family, i)
+        p, t_in = _predicted(sc)
+        assert p.attack_t == pytest.approx(t_in, abs=1e-12)
+        got = describe_prediction(p.prediction, p.attack_t)  # type: ignore[arg-type]
+        want = describe(sc)
+        err = np.abs(got - want) / DESCRIPTOR_SCALES
+        assert err[:8].max() < 1e-6, (i, sc.description, err)  # blade: the fits are exact
+        if _body_linear(sc, t_in - p.body_window_s - 0.02, t_in + FIT_SPAN_S):
+            linear += 1
+            assert err[8:].max() < 1e-6, (i, err)
+        # the observed scenario (what the recalled chain is checked on) describes the same
+        obs = observed_scenario(p.prediction, sc, p.attack_t)  # type: ignore[arg-type]
+        np.testing.assert_allclose(describe(obs)[:8], want[:8], atol=1e-6)
+    assert linear >= 8  # the comparison of the body's entries was made often enough
+
+
+@pytest.mark.slow
+def test_recall_from_observations_executes_on_the_true_scenario(
+        learned: tuple[Scenario, Path, ChainTrajectoryMsg]) -> None:
+    """Noiseless frames of the learned situation, fitted: the descriptor recalls it, and the
+    chain recalled on the observed scenario executes on the true one."""
+    sc, db, msg = learned
+    p, t_in = _predicted(sc)
+    assert p.prediction is not None and p.attack_t is not None
+    with SemanticMemory(db, readonly=True) as mem:
+        got = recall_observed(mem, p.prediction, sc, "I", p.attack_t)
+        now = p.prediction.t_ref
+        late = recall_observed(mem, p.prediction, sc, "I", p.attack_t, now_s=now)
+    assert got.situation == sc.name and got.distance is not None and got.distance < 1e-5
+    assert got.check is not None and got.trajectory is not None
+    assert got.trajectory.model_dump() == msg.model_dump()
+    true = check_chain(got.trajectory, sc, got.check.delay_s)  # on the TRUE scenario
+    assert true.ok, true
+    assert true.parry_s == pytest.approx(got.check.parry_s, abs=0.01)
+    # asked to start no earlier than now (~0.5 s): held that long the chain misses the body
+    # on the observed scene, and on the true one too; whatever passes starts after now
+    if late.check is not None:
+        assert late.check.delay_s >= now - 1e-9
+        assert check_chain(late.trajectory, sc, late.check.delay_s).ok  # type: ignore[arg-type]
+    else:
+        assert not retimed(msg, sc, min_delay_s=now).ok
+    # no delay below the minimum is tried, passing or not
+    for lo in (0.0, 0.3, 0.45):
+        r = retimed(msg, _moved(sc, later_s=0.3), min_delay_s=lo)
+        assert r.delay_s >= lo - 1e-9, (lo, r)
+    assert retimed(msg, sc, min_delay_s=1.0).reason == "no delay tried"
