@@ -132,7 +132,9 @@ def _recall(n: int, m: int, r: int, attributes: str = "I") -> None:
               f"hit later by {_fmt(s['hit_later_s_median'], '.3f')} s (median); time: recall "
               f"{_fmt(s['recall_s_median'], '.2f')} s, full plan "
               f"{_fmt(s['full_s_median'], '.1f')} s (medians, one thread), "
-              f"{_fmt(s['speedup'], '.0f')}x")
+              f"full / recall {_fmt(s['speedup'], '.2f')}x; recall that passes "
+              f"{_fmt(s['recall_s_median_passed'], '.2f')} s, that finds none "
+              f"{_fmt(s['recall_s_median_failed'], '.2f')} s (medians)")
 
 
 def main() -> None:

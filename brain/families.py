@@ -349,7 +349,6 @@ class _Engine:
         self.workers = workers
         self.ray_address = ray_address
         self._pool: ProcessPoolExecutor | None = None
-        self._ray: Any = None
         self.name = "processes"
 
     def __enter__(self) -> _Engine:
@@ -361,7 +360,6 @@ class _Engine:
                                    "(or learn on this machine's cores without --ray)") from None
             ray.init(address=self.ray_address, ignore_reinit_error=True,
                      log_to_driver=False)
-            self._ray = ray
             self._remote = ray.remote(_learn_one)
             self.name = f"ray ({self.ray_address})"
         else:
@@ -513,7 +511,12 @@ def retimed(msg: ChainTrajectoryMsg, scenario: Scenario,
             max_delay_s: float = MAX_DELAY_S, step_s: float = DELAY_STEP_S, *,
             min_delay_s: float = 0.0) -> ChainCheck:
     """The smallest delay (0, step, … max; none below ``min_delay_s``) at which the chain
-    passes :func:`check_chain` on ``scenario``; the last failure when none does."""
+    passes :func:`check_chain` on ``scenario``; the last failure when none does.
+
+    Up to 61 checks per candidate. Classifying the held samples once for every delay (they
+    are the same pose against the same scene) gave the same answers and no speed-up (0.8–0.9×
+    on 13 scenes, docs/memory.md): the time goes to the riposte's leg, on the scene after a
+    parry that moves with the delay."""
     last = ChainCheck(False, 0.0, None, None, "no delay tried")
     first = math.ceil(max(min_delay_s, 0.0) / step_s - 1e-9)
     for delay in np.arange(first * step_s, max_delay_s + step_s / 2, step_s):
@@ -677,6 +680,10 @@ class RecallEvaluation:
                 "fitness_ratio_max": max(ratios) if ratios else None,
                 "hit_later_s_median": _median(later),
                 "recall_s_median": _median(rec_s), "full_s_median": _median(full_s),
+                "recall_s_median_passed": _median([t.recall_s for t in self.trials
+                                                   if t.recall_ok]),
+                "recall_s_median_failed": _median([t.recall_s for t in self.trials
+                                                   if not t.recall_ok]),
                 "speedup": (_median(full_s) / _median(rec_s)  # type: ignore[operator]
                             if rec_s and _median(rec_s) else None)}
 

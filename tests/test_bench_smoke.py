@@ -110,6 +110,7 @@ def test_bench_memory_prints_the_index_and_the_storage(capsys: pytest.CaptureFix
 
     monkeypatch.setenv("BENCH_MEMORY_N", "2000")
     monkeypatch.setenv("BENCH_MEMORY_DB_N", "50")
+    monkeypatch.setenv("BENCH_RECALL_N", "0")  # the held-out part plans for minutes
     bench_memory.main()
     out = capsys.readouterr().out
     assert "index n =   2,000: nearest 8 in" in out and "plain Python sort" in out
