@@ -226,7 +226,8 @@ def compute_map(lattice: Lattice, occupancy: Occupancy | LazyScene, speeds: Spee
                 start_cell: tuple[int, int, int], *, t0: float = 0.0,
                 horizon: float | None = None, solver: str = "fast",
                 calibration: wave.Calibration | None = None,
-                snapshots_s: tuple[float, ...] = (), order: int = 1) -> MapResult:
+                snapshots_s: tuple[float, ...] = (), order: int = 1,
+                window: float | None = 0.0, refine_depth: int = 0) -> MapResult:
     """The GCM from λ0 = ``start_cell`` at scene time ``t0`` (eqs 15, 17–19).
 
     Args:
@@ -247,6 +248,13 @@ def compute_map(lattice: Lattice, occupancy: Occupancy | LazyScene, speeds: Spee
             u (Figure 3B); in ``MapResult.states``.
         order: for ``"fast"``, the upwind update's order (:func:`brain.gcm.fast.march`): 1,
             the default, or 2 (shorter, more accurate detours; docs/solvers.md).
+        window: for ``"fast"``, the half-width of the swept occupancy test, s
+            (:func:`brain.gcm.fast.march`): None for the crossing time of a cell (no
+            tunnelling of objects faster than the wave), 0 (still the default) the instant
+            test of arrival (docs/occupancy.md).
+        refine_depth: for ``"fast"`` on a lazy scene, levels of subdivision of the attack
+            and defence cells the march freezes, over their own windows
+            (:func:`refined_march`); 0: the hulls alone.
 
     Returns:
         :class:`MapResult` with arrival in seconds since t0.
@@ -274,15 +282,28 @@ def compute_map(lattice: Lattice, occupancy: Occupancy | LazyScene, speeds: Spee
     h_hand, h_alpha = spacing(lattice, speeds)
     info: dict[str, Any] = {"h_hand_s": h_hand, "h_alpha_s": h_alpha}
     clock = time.perf_counter()
+    if refine_depth and not lazy:
+        raise ValueError("refine_depth: refining the frozen cells needs a lazy scene "
+                         "(brain.handspace.occupancy.lazy_scene); an eager occupancy is "
+                         "refined when computed (occupancy(..., refine_depth=))")
     if isinstance(occupancy, LazyScene):
-        g, lab, accepted = fast.march(lattice.feasible, h_hand, h_alpha, (a, b, k), t0=t0,
-                                      t_max=horizon - t0, scene=occupancy, order=order)
+        if refine_depth:
+            g, lab, accepted, rounds, refined = refined_march(
+                lattice, occupancy, h_hand, h_alpha, (a, b, k), t0=t0, t_max=horizon - t0,
+                order=order, window=window, depth=refine_depth)
+            info.update(refine_rounds=rounds, refined_cells=refined,
+                        refine_capped=rounds >= MAX_REFINE_ROUNDS)
+        else:
+            g, lab, accepted = fast.march(lattice.feasible, h_hand, h_alpha, (a, b, k),
+                                          t0=t0, t_max=horizon - t0, scene=occupancy,
+                                          order=order, window=window)
         info["accepted"] = accepted
         info["order"] = order
     elif solver == "fast":
         occ = (occupancy.offsets, occupancy.t_start, occupancy.t_end, occupancy.label)
         g, lab, accepted = fast.march(lattice.feasible, h_hand, h_alpha, (a, b, k), t0=t0,
-                                      t_max=horizon - t0, occupancy=occ, order=order)
+                                      t_max=horizon - t0, occupancy=occ, order=order,
+                                      window=window)
         info["accepted"] = accepted
         info["order"] = order
     else:
@@ -309,6 +330,69 @@ def compute_map(lattice: Lattice, occupancy: Occupancy | LazyScene, speeds: Spee
                      pieces=find_pieces(lattice, arrival, label), info=info,
                      states=states if solver == "wave" and snapshots_s else None,
                      states_s=tuple(float(t) for t in snapshots_s) if solver == "wave" else ())
+
+
+MAX_REFINE_ROUNDS = 16
+"""Marches of :func:`refined_march` at most. Each round refutes the shell of cells where the
+front stops, and the front then stops one shell further: measured 3–14 rounds at
+r = K = 12, the cap at r = K = 32 on renewed-attack (3,755 cells refined); at the cap the
+cells frozen last keep the hull's label (conservative)."""
+
+
+def refined_march(lattice: Lattice, scene: LazyScene, h_hand: float, h_alpha: float,
+                  start: tuple[int, int, int], *, t0: float, t_max: float, order: int = 1,
+                  window: float | None = 0.0, depth: int = 1, ball: float | None = None
+                  ) -> tuple[NDArray[np.float64], NDArray[np.uint8], int, int, int]:
+    """The fast march on a lazy scene with the attack and defence cells it freezes refined
+    over their own windows (issue 14 B, lazily: only where the front stops).
+
+    A cell the hull labels attack or defence may hold no configuration that touches (the
+    hull over-inflates a box, most at the foil's tip and near the straight arm). Each round
+    marches, then refines (:func:`brain.handspace.occupancy.refine_windows`, ``depth``
+    levels) every frozen attack or defence cell over the window it was tested on; a cell so
+    refuted takes its refined label over that window (``refuted`` of
+    :func:`brain.gcm.fast.march`) and the march runs again, until no frozen cell changes. At
+    that fixed point every frozen cell carries the label the eager refined occupancy gives
+    it over its window, so the map is the march on ``occupancy(..., refine_depth=depth)``
+    (the source ball's straight moves excepted: they keep the hull's labels, conservative).
+
+    Cost (two cores shared with other sessions, load 3–5): the children's geometry
+    (:func:`brain.handspace.occupancy.box_geometry`) dominates, ~2–4 ms a refined cell;
+    renewed-attack's M1 at r = K = 12 1.2 s (7 rounds, 293 cells), at r = K = 32 ~9 s
+    (16 rounds, 3,755 cells) against 0.16 s unrefined: an option, not the planner's default
+    (docs/occupancy.md).
+
+    Returns ``(g, label, accepted, rounds, refined)``: :func:`brain.gcm.fast.march`'s, the
+    marches made and the cells refined.
+    """
+    from brain.handspace.occupancy import refine_windows
+
+    w = fast.crossing_half_time(h_hand, h_alpha) if window is None else float(window)
+    size = lattice.size
+    ov_lo = np.full(size, np.inf)
+    ov_hi = np.full(size, -np.inf)
+    ov_lab = np.zeros(size, np.uint8)
+    refined = 0
+    rounds = 0
+    while True:
+        g, lab, accepted = fast.march(lattice.feasible, h_hand, h_alpha, start, t0=t0,
+                                      t_max=t_max, scene=scene, order=order, window=w,
+                                      ball=ball,
+                                      refuted=(ov_lo, ov_hi, ov_lab) if refined else None)
+        rounds += 1
+        gf, lf = g.ravel(), lab.ravel()
+        t_lo, t_hi = t0 + gf - w, t0 + gf + w
+        todo = np.flatnonzero(((lf == ATTACK) | (lf == DEFENCE)) & np.isfinite(gf)
+                              & ~((ov_lo <= t_lo) & (t_hi <= ov_hi)))
+        if not len(todo) or rounds >= MAX_REFINE_ROUNDS:
+            # at the cap, the cells found last keep the hull's label: conservative
+            break
+        new = refine_windows(scene, lattice.limb, todo, t_lo[todo], t_hi[todo], depth)
+        refined += len(todo)
+        ov_lo[todo], ov_hi[todo], ov_lab[todo] = t_lo[todo], t_hi[todo], new
+        if (new == lf[todo]).all():
+            break
+    return g, lab, accepted, rounds, refined
 
 
 def paper_bias(lattice: Lattice, speeds: SpeedsLike) -> dict[str, float]:

@@ -335,7 +335,8 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
                   g: NDArray[np.float64], gf: NDArray[np.float64], bucket_of: NDArray[np.int32],
                   nxt: NDArray[np.int32], ncell: NDArray[np.int32],
                   g_out: NDArray[np.float64], label_out: NDArray[np.uint8],
-                  lazy: bool, lz: tuple, order: int = 1) -> int:
+                  lazy: bool, lz: tuple, order: int, ov_lo: NDArray[np.float64],
+                  ov_hi: NDArray[np.float64], ov_label: NDArray[np.uint8]) -> int:
     """Group marching from padded flat cell ``start`` (a cell of the medium) over the padded
     lattice.
 
@@ -349,6 +350,9 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
     the scene ``lz`` (:meth:`brain.handspace.occupancy.LazyScene.kernel_args`), and the CSR
     arrays are not read: the same labels as the eager occupancy's, for the cells reached only.
     ``order`` selects the upwind update: 2 :func:`_update2`, else :func:`_update`.
+    ``ov_lo``, ``ov_hi``, ``ov_label`` (unpadded flat, or empty): a cell whose window lies
+    within [ov_lo, ov_hi] takes ``ov_label`` instead of its occupancy's label (the refined
+    label over that window, :func:`brain.gcm.refined_march`).
 
     Trial cells sit in buckets of width δ = BUCKET_FRACTION/sqrt(Σ_axes 1/h²), a fraction of the
     smallest increment of an upwind update (after Kim's group marching): a bucket is accepted in
@@ -452,9 +456,14 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
             t_lo = t0 + key - window
             t_hi = t0 + key + window
             rank = 0
-            if lazy:
+            if ov_lo.shape[0] > 0 and ov_lo[ci] <= t_lo and t_hi <= ov_hi[ci]:
+                # the label refined over a window that holds this one (no CSR read below:
+                # the eager arrays are empty on the lazy path, and skipped here)
+                lab = ov_label[ci]
+                rank = 5
+            elif lazy:
                 lab = lazy_window_label(lz, ci, t_lo, t_hi)
-            for m in range(offsets[ci], offsets[ci + 1]):
+            for m in range(offsets[ci], offsets[ci + 1] if rank < 5 else offsets[ci]):
                 if t_start[m] > t_hi:
                     break
                 if t_end[m] >= t_lo:
@@ -531,8 +540,9 @@ def march(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
           occupancy: tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64],
                            NDArray[np.uint8]] | None = None,
           ball: float | None = None, window: float | None = 0.0,
-          scene: LazyScene | None = None, order: int = 1
-          ) -> tuple[NDArray[np.float64], NDArray[np.uint8], int]:
+          scene: LazyScene | None = None, order: int = 1,
+          refuted: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.uint8]]
+          | None = None) -> tuple[NDArray[np.float64], NDArray[np.uint8], int]:
     """Arrival times of the subject's metric on a lattice with moving effective objects.
 
     Args:
@@ -549,10 +559,13 @@ def march(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
             effective object when occupied at any time of [t0 + G − window, t0 + G + window];
             None for :func:`crossing_half_time`, which keeps a wall of effective objects
             closed against an object faster than the wave. The default is still 0, the instant
-            test of arrival: with the swept test the planner's parry legs fail their
-            continuous-time check on renewed-attack (a defence cell's blade may come up to
-            ``window`` after the foil), so the maps keep the instant test until the legs hold
-            their parries over the window (issue 14 A, docs/occupancy.md).
+            test of arrival: with the swept test the front stops one cell earlier at a
+            blade, at cells whose *hull* the blade reaches within ``window`` but whose centre
+            configuration it does not touch (the hull's over-inflation, issue 14 B), and on
+            renewed-attack the beam then loses the low-line parry its chain needs. Refining
+            the frozen cells (``compute_map(refine_depth=)``) brings it back, too slowly yet
+            to be the default (issue 14 A/B, docs/occupancy.md, "Why the swept maps lose the
+            chain").
         scene: instead of ``occupancy``, the scene it would be computed from
             (:func:`brain.handspace.occupancy.lazy_scene`, same lattice): each cell is
             labelled when the march accepts it, at the samples its window meets only — the
@@ -564,6 +577,12 @@ def march(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
             (scikit-fmm 0.67 %), the empty box 1.9 % → 0.0 % (median), for ~30–45 % more time
             per march. First order stays the default until the references that agree with
             it only because they err the same way are fixed (docs/solvers.md).
+
+        refuted: ``(lo, hi, label)``, each ``(n·n·K,)`` (flat, C order; ``lo`` +inf where
+            none): a cell accepted with its window [t0 + G − window, t0 + G + window] inside
+            [lo, hi] takes ``label``, its label refined over [lo, hi], instead of the
+            occupancy's (:func:`brain.gcm.refined_march`). The source ball's straight moves
+            keep the occupancy's labels (conservative).
 
     Returns:
         ``(g, label, accepted)``: ``g`` ``(n, n, K)`` s since t0, ``inf`` where unreached;
@@ -601,6 +620,13 @@ def march(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
         raise ValueError(f"window: {window} s must be a finite time ≥ 0")
     if order not in (1, 2):
         raise ValueError(f"order: {order!r} must be 1 (first-order upwind) or 2 (second-order)")
+    if refuted is None:
+        ov = (_NO_OV, _NO_OV, np.zeros(0, np.uint8))
+    else:
+        ov = tuple(np.ascontiguousarray(v, dt) for v, dt in
+                   zip(refuted, (np.float64, np.float64, np.uint8), strict=True))
+        if any(len(v) != med.size for v in ov):
+            raise ValueError(f"refuted: expected three arrays of {med.size} cells")
     if not med[a, b, k]:
         out = np.zeros(med.shape, np.uint8)
         out[~med] = 255
@@ -618,11 +644,12 @@ def march(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
                              np.ascontiguousarray(te, np.float64),
                              np.ascontiguousarray(lab, np.uint8), w.g, w.gf, w.bucket_of, w.nxt,
                              w.ncell, g.ravel(), out.ravel(), scene is not None, lz,
-                             int(order))
+                             int(order), *ov)
     return g, out, int(accepted)
 
 
 _EAGER: list[tuple] = []
+_NO_OV = np.zeros(0)
 
 
 def _eager_scene() -> tuple:

@@ -737,3 +737,14 @@ def lazy_points(lz: tuple, cells: np.ndarray, times: np.ndarray
         labels[i] = lab
         heights[i] = h
     return labels, heights
+
+
+# ------------------------------------------------------------------ serial twins, small work
+#
+# A parallel driver's launch waits for every worker thread: with a few hundred boxes of work
+# and cores shared with other processes, that wait (a scheduler's time slice, ~5–15 ms
+# measured on two loaded cores) is most of the call. The lazy refinement of a map's frozen
+# cells (brain.handspace.occupancy.refine_windows) makes many such small calls; these twins
+# run the same code in one thread (prange is range without parallel=True): the same numbers.
+sweep_bounds_serial = kernel(sweep_bounds.py_func)
+label_span_serial = kernel(label_span.py_func)

@@ -192,9 +192,12 @@ def box_geometry(limb: Limb, hand: NDArray[np.float64], alpha: NDArray[np.float6
     bounds = np.zeros(along.shape[:-1] + (2, 4))  # (n, P, end, fwd/back/left/right)
     along, normal = np.ascontiguousarray(along), np.ascontiguousarray(normal)
 
+    # small work in one thread (a parallel launch costs more than it saves, _kernels)
+    fold = _kernels.sweep_bounds if len(hand) >= SERIAL_BELOW else _kernels.sweep_bounds_serial
+
     def bound(sub: NDArray[np.intp], q: NDArray[np.float64]) -> None:
-        _kernels.sweep_bounds(np.ascontiguousarray(q), sub.astype(np.int64), limb.upper_arm,
-                              limb.forearm, limb.foil, ends0, along, normal, bounds)
+        fold(np.ascontiguousarray(q), sub.astype(np.int64), limb.upper_arm, limb.forearm,
+              limb.foil, ends0, along, normal, bounds)
 
     if sweep and len(hand):
         for da in STENCIL_WRIST:  # the centre's hand with the wrist's offsets
@@ -227,6 +230,9 @@ def box_geometry(limb: Limb, hand: NDArray[np.float64], alpha: NDArray[np.float6
                         c(axes), c(aabb), hand, alpha, float(cell_m), float(alpha_step))
 
 
+SERIAL_BELOW = 4096
+"""Boxes below which :func:`box_geometry` bounds the sweep in one thread (the same numbers;
+a parallel launch costs a time slice on loaded cores)."""
 SPLIT = 3
 """A refined box is cut into SPLIT³ children (odd: the centre child keeps the centre)."""
 REFINE_DEPTH = 0
@@ -734,3 +740,68 @@ def lazy_scene(scenario: Scenario, lattice: Lattice, *, parry_time: Parries = No
                      motion_steps=(v_blade * step, v_body * step,
                                    obstacle_speed(scenario) * step),
                      jumps=_body_jumps(scenario, t_from, end, parry_time), free=free)
+
+
+REFINE_CHUNK = 64
+"""Cells refined together by :func:`refine_windows` (bounds its work arrays: a chunk's
+children × its samples)."""
+
+
+def _subset(geo: CellGeometry, rows: NDArray[np.int64]) -> CellGeometry:
+    """The rows ``rows`` of a geometry (``cells`` renumbered 0 .. len − 1)."""
+    return CellGeometry(np.arange(len(rows), dtype=np.int64), geo.points[rows],
+                        geo.corners[rows], geo.offsets[rows], geo.axes[rows], geo.aabb[rows],
+                        geo.hand[rows], geo.alpha[rows], geo.cell_m, geo.alpha_step)
+
+
+def refine_windows(scene: LazyScene, limb: Limb, cells: NDArray[np.int64],
+                   t_lo: NDArray[np.float64], t_hi: NDArray[np.float64],
+                   depth: int = 1) -> NDArray[np.uint8]:
+    """The label of each flat cell ``cells[i]`` over the scene-time window
+    [t_lo[i], t_hi[i]] with its attacks and defences refined ``depth`` levels
+    (:func:`refine`): the label first in LABEL_PRIORITY over the samples whose windows meet
+    it — what the eager ``occupancy(..., refine_depth=depth)`` gives there (docs/occupancy.md,
+    "Refinement where the maps freeze").
+
+    Only those samples of those cells are labelled: the lazy counterpart of the eager
+    subdivision, for the few cells a map freezes (:func:`brain.gcm.refined_march`)."""
+    cells = np.asarray(cells, dtype=np.int64)
+    out = np.zeros(len(cells), dtype=np.uint8)
+    if not len(cells):
+        return out
+    sc = scene.scene
+    # the samples' windows (fill_runs' floats, then the shift): s meets [lo, hi] iff its
+    # window starts at or before hi and ends at or after lo
+    start = np.maximum(scene.times - scene.half, scene.t_from) + scene.shift
+    end = np.minimum(scene.times + scene.half, scene.end) + scene.shift
+    s_hi = np.searchsorted(start, np.asarray(t_hi, float), side="right") - 1
+    s_lo = np.searchsorted(end, np.asarray(t_lo, float), side="left")
+    # a query between two samples' windows (s_lo = s_hi + 1, a rounding): both samples
+    s_lo, s_hi = np.minimum(s_lo, s_hi), np.maximum(s_lo, s_hi)
+    s_lo = np.clip(s_lo, 0, len(start) - 1)
+    s_hi = np.clip(s_hi, 0, len(start) - 1)
+    rows_all = scene.row_of[cells]
+    if (rows_all < 0).any():
+        raise ValueError("cells: refine_windows needs feasible cells")
+    order = np.argsort(s_lo, kind="stable")
+    for c0 in range(0, len(order), REFINE_CHUNK):
+        idx = order[c0:c0 + REFINE_CHUNK]
+        a, b = int(s_lo[idx].min()), int(s_hi[idx].max()) + 1
+        part = SceneArrays(sc.times[a:b], sc.blade[a:b], sc.n_blade[a:b], sc.body[a:b],
+                           sc.has_body[a:b], sc.obs_kind, sc.obs[a:b])
+
+        def run(g: CellGeometry, lo: NDArray[np.int64], hi: NDArray[np.int64],
+                part: SceneArrays = part) -> NDArray[np.uint8]:
+            hull, aabb = g.grown(scene.extra)
+            return _kernels.label_span_serial(hull, g.axes, aabb, g.tip_y, part.blade,
+                                              part.n_blade, part.body, part.has_body,
+                                              part.obs_kind, part.obs,
+                                              np.ascontiguousarray(lo, np.int64),
+                                              np.ascontiguousarray(hi, np.int64))
+
+        geo = _subset(scene.geometry, rows_all[idx])
+        lo = (s_lo[idx] - a).astype(np.int64)
+        hi = (s_hi[idx] - a + 1).astype(np.int64)
+        labels = refine(run(geo, lo, hi), geo, limb, run, depth)
+        out[idx] = _OF_RANK[_RANK[labels].max(axis=1)]
+    return out

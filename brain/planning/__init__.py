@@ -98,6 +98,7 @@ def plan_two_step(
     require: str = "",
     choose: bool = True,
     labels: str | None = None,
+    window: float | None = 0.0,
 ) -> Plan:
     """The two-step parry–riposte over D1 (section 3.3) from a scenario.
 
@@ -126,11 +127,14 @@ def plan_two_step(
             eager occupancies), "lazy" (every map) or "eager" (every occupancy of the whole
             lattice first; the network's only choice); the same plan every way
             (:data:`brain.planning.context.LABELS`, docs/occupancy.md).
+        window: the fast solver's swept occupancy test in every map
+            (:attr:`brain.planning.context.PlanningContext.window`; 0, the default: the
+            instant test).
     """
     t = time.perf_counter()
     ctx = PlanningContext.compile(scenario, lattice, solver=solver,
                                   joint_speed_limits=joint_speed_limits,
-                                  parry_bin_s=parry_bin_s, labels=labels)
+                                  parry_bin_s=parry_bin_s, labels=labels, window=window)
     ev = evaluate_d1(ctx, sample=sample, seed=seed, whole_chain=whole_chain,
                      threshold=threshold, workers=workers, progress=progress)
     plan = choose_two_step(ev, motivation, require=require,
@@ -156,6 +160,7 @@ def plan_chain(
     joint_speed_limits: Sequence[float] | None = None,
     require: str = "",
     labels: str | None = None,
+    window: float | None = 0.0,
 ) -> Plan:
     """The best executable chain of ``steps`` motifs (1 to :data:`MAX_STEPS`): a direct
     attack, the two-step strategy (:func:`plan_two_step`), or the beam over D1.
@@ -173,10 +178,11 @@ def plan_chain(
                              sample=sample, whole_chain=whole_chain, threshold=threshold,
                              workers=workers, progress=progress, max_tries=max_tries,
                              joint_speed_limits=joint_speed_limits, require=require,
-                             labels=labels)
+                             labels=labels, window=window)
     t = time.perf_counter()
     ctx = PlanningContext.compile(scenario, lattice, solver=solver,
-                                  joint_speed_limits=joint_speed_limits, labels=labels)
+                                  joint_speed_limits=joint_speed_limits, labels=labels,
+                                  window=window)
     if steps == 1:
         plan = direct_attack(ctx, motivation, threshold=threshold, max_tries=max_tries)
     else:

@@ -280,16 +280,26 @@ class PlanningContext:
     labels: str = "eager"
     """"lazy" or "eager": the first map and the re-planned maps (:meth:`reaction`)."""
     timings: dict[str, float] = field(default_factory=dict)
+    window: float | None = 0.0
+    """The fast solver's swept occupancy test for every map (``compute_map(window=)``): 0,
+    the default, the instant test; None the crossing time of a cell (no tunnelling; with it
+    the beam finds no chain on renewed-attack, docs/occupancy.md)."""
+    refine_depth: int = 0
+    """Levels of subdivision of the frozen attack and defence cells in the maps computed one
+    at a time on lazy scenes (M1, the re-planned ones: ``compute_map(refine_depth=)``); the
+    evaluation of D1's second-order maps keeps the hulls. 0: off (docs/occupancy.md)."""
 
     @classmethod
     def compile(cls, scenario: Scenario, lattice: Lattice | None = None, *,
                 parries: float | Sequence[float] | None = None, solver: str = "fast",
                 joint_speed_limits: Sequence[float] | None = None,
                 parry_bin_s: float | None = None, t0: float = 0.0,
-                start: Cell | None = None, labels: str | None = None) -> PlanningContext:
+                start: Cell | None = None, labels: str | None = None,
+                window: float | None = 0.0, refine_depth: int = 0) -> PlanningContext:
         """The context of ``scenario`` on ``lattice`` (default: the scenario's r and K).
         ``labels``: "auto" (the default with the fast solver), "lazy" or "eager" (the
-        network's only choice), see :data:`LABELS`."""
+        network's only choice), see :data:`LABELS`; ``window``, ``refine_depth``: the
+        attributes."""
         import time
 
         if solver not in SOLVERS:
@@ -298,6 +308,9 @@ class PlanningContext:
             labels = "auto" if solver == "fast" else "eager"
         if labels not in LABELS:
             raise ValueError(f"labels: {labels!r} is not one of {', '.join(LABELS)}")
+        if refine_depth and (solver != "fast" or labels == "eager"):
+            raise ValueError("refine_depth: the lazy refinement of the frozen cells needs the "
+                             "fast solver on lazy scenes (labels 'auto' or 'lazy')")
         if labels != "eager" and solver != "fast":
             raise ValueError(f"labels: {labels!r} needs the fast solver; the {solver!r} "
                              "solver needs the eager occupancy of the whole lattice")
@@ -321,12 +334,16 @@ class PlanningContext:
                    occ1=occ1,
                    reactions=ReactionOccupancies(scenario, lat, scenario.horizon_s, parry_bin_s,
                                                  bulk, labels),
-                   limits=limits, timings=timings, labels=labels)
+                   limits=limits, timings=timings, labels=labels, window=window,
+                   refine_depth=int(refine_depth))
 
     def map_from(self, cell: Cell, occ: SceneLabels, t0: float) -> MapResult:
         """The map from ``cell`` at scene time ``t0`` on ``occ``, ``span_s`` ahead."""
         return compute_map(self.lattice, occ, self.scenario.speeds, cell, t0=t0,
-                           horizon=t0 + self.span_s, solver=self.solver)
+                           horizon=t0 + self.span_s, solver=self.solver,
+                           **({"window": self.window,
+                               "refine_depth": self.refine_depth if isinstance(occ, LazyScene)
+                               else 0} if self.solver == "fast" else {}))
 
     def first_map(self) -> MapResult:
         """M1: the map from λ0 at ``t0``."""

@@ -12,7 +12,10 @@ import pytest
 from brain import gcm
 from brain.gcm import fast
 from brain.handspace import labels_at, occupancy
+from brain.handspace.occupancy import lazy_scene
 from brain.lattice import ATTACK, BLOCK, DEFENCE, FREE, HIT, Lattice
+from brain.planning.context import PlanningContext
+from brain.planning.evaluation import second_map_features
 from protocol.scenario import load_scenario, scene_relative_to_shoulder
 from tests.brain import naive_gcm as naive
 from tests.brain.brute_force import box_flags, dilate, reference_map
@@ -154,3 +157,102 @@ def test_subdivision_confirms_the_attack_cells_of_the_static_target() -> None:
     assert plain < 0.9
     assert refined >= 0.99
     assert missed0 == 0 and missed2 == 0
+
+
+# ------------------------------------ the maps' own options: window and lazy refinement
+
+
+def test_compute_map_takes_the_swept_window_on_both_label_paths() -> None:
+    """``compute_map(window=None)`` (eager occupancy or lazy scene) is the swept march, and
+    on the fast blade it does not tunnel: nothing reached more than one cell beyond the
+    instant test's reach is lost, and the reach shrinks (the instant map slips through the
+    blade). Checked on the map the planner computes, not only on ``fast.march``."""
+    s = load_scenario(SCENES / "fast-sweep.yaml")
+    lat = Lattice(s.limb_model(), 12, 12)
+    start = gcm.start_cell_of(lat, *gcm.scenario_start(s, lat.limb))
+    occ = occupancy(s, lat)
+    hh, ha = gcm.spacing(lat, s.speeds)
+    o = (occ.offsets, occ.t_start, occ.t_end, occ.label)
+    g_swept, lab_swept, _ = fast.march(lat.feasible, hh, ha, start, t_max=s.horizon_s,
+                                       occupancy=o, window=None)
+    g_inst, _, _ = fast.march(lat.feasible, hh, ha, start, t_max=s.horizon_s, occupancy=o,
+                              window=0.0)
+    lazy = lazy_scene(s, lat)
+    for labels in (occ, lazy):
+        m = gcm.compute_map(lat, labels, s.speeds, start, window=None)
+        np.testing.assert_array_equal(np.isfinite(m.arrival), np.isfinite(g_swept))
+        np.testing.assert_array_equal(m.label[m.reached], lab_swept[np.isfinite(g_swept)])
+        inst = gcm.compute_map(lat, labels, s.speeds, start, window=0.0)
+        np.testing.assert_array_equal(inst.reached, np.isfinite(g_inst))
+    # the instant test reaches far more (measured 763 against 362 at r = K = 12)
+    assert np.isfinite(g_inst).sum() > 1.5 * np.isfinite(g_swept).sum()
+    # the planner's maps: M1 of the context and the features of a second-order map
+    for window, g in ((None, g_swept), (0.0, g_inst)):
+        ctx = PlanningContext.compile(s, lat, window=window)
+        np.testing.assert_array_equal(ctx.first_map().reached, np.isfinite(g))
+        m = gcm.compute_map(lat, lazy, s.speeds, start, window=window)
+        times, _, n_def = second_map_features(lat, lazy, s.speeds, start, 0.0, s.horizon_s,
+                                              "fast", window)
+        np.testing.assert_array_equal(times, m.arrival.ravel()[np.flatnonzero(m.attack)])
+        assert n_def == int(m.defence.sum())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("window", [0.0, None])
+def test_lazy_refinement_of_the_frozen_cells_is_the_eager_refined_map(
+        window: float | None) -> None:
+    """``gcm.refined_march`` (refine only the attack and defence cells the march freezes,
+    over their own windows, and march again) ends on the very map of the march on the
+    eager occupancy refined everywhere (``occupancy(refine_depth=1)``), on the renewed
+    attack and the fast blade at r = K = 8 (no source ball, whose straight moves keep the
+    hull's labels); the hull alone gives another map (tens of cells)."""
+    for path in (CONFIG / "scenarios" / "renewed-attack.yaml", SCENES / "fast-sweep.yaml"):
+        s = load_scenario(path)
+        lat = Lattice(s.limb_model(), 8, 8)
+        start = gcm.start_cell_of(lat, *gcm.scenario_start(s, lat.limb))
+        hh, ha = gcm.spacing(lat, s.speeds)
+        eo = occupancy(s, lat, refine_depth=1)
+        o = (eo.offsets, eo.t_start, eo.t_end, eo.label)
+        ge, le, ae = fast.march(lat.feasible, hh, ha, start, t_max=s.horizon_s, occupancy=o,
+                                window=window, ball=0.0)
+        lz = lazy_scene(s, lat)
+        gl, ll, al, rounds, refined = gcm.refined_march(
+            lat, lz, hh, ha, start, t0=0.0, t_max=s.horizon_s, window=window, ball=0.0)
+        np.testing.assert_array_equal(gl, ge)
+        np.testing.assert_array_equal(ll, le)
+        assert al == ae and rounds >= 2 and refined > 0
+        _, l0, _ = fast.march(lat.feasible, hh, ha, start, t_max=s.horizon_s, scene=lz,
+                              window=window, ball=0.0)
+        assert (l0 != le).sum() >= 5  # the hull's map is another one
+        m = gcm.compute_map(lat, lz, s.speeds, start, window=window, refine_depth=1)
+        assert m.info["refine_rounds"] >= 2
+    with pytest.raises(ValueError, match="refine_depth: .*lazy scene"):
+        gcm.compute_map(lat, eo, s.speeds, start, refine_depth=1)
+
+
+@pytest.mark.slow
+def test_refined_maps_attack_only_where_a_configuration_touches_at_the_edge_of_reach() -> None:
+    """tests/brain/scenes/edge-of-reach.yaml (the body 5 cm inside the straight limb's
+    reach) at r = K = 12, the swept map on the lazy scene: with the hulls alone ~1/3 of its
+    attack cells have a configuration of their box (11×11×11 samples, exact distances)
+    within 5 mm of the body (measured 34 %); with two levels of subdivision of the frozen
+    cells every one does (measured 100 %, 98.5 % at exact contact). The other way, at both
+    depths: no reached free cell has a sampled configuration that touches the body."""
+    s = load_scenario(SCENES / "edge-of-reach.yaml")
+    lat = Lattice(s.limb_model(), 12, 12)
+    start = gcm.start_cell_of(lat, *gcm.scenario_start(s, lat.limb))
+    lz = lazy_scene(s, lat)
+    body = np.asarray(scene_relative_to_shoulder(s, 0.0).body)
+    rng = np.random.default_rng(0)
+    shares = {}
+    for depth in (0, 2):
+        m = gcm.compute_map(lat, lz, s.speeds, start, window=None, refine_depth=depth)
+        cells = [tuple(int(v) for v in c) for c in np.argwhere(m.attack)]
+        assert len(cells) > 20
+        shares[depth] = float(box_flags(lat, cells, None, body, 0.005)[:, ATTACK].mean())
+        free = np.argwhere(m.reached & (m.label == FREE))
+        pick = free[rng.choice(len(free), min(400, len(free)), replace=False)]
+        flags = box_flags(lat, [tuple(int(v) for v in c) for c in pick], None, body, 0.0, 7, 7)
+        assert not flags[:, ATTACK].any(), depth
+    assert shares[0] < 0.5
+    assert shares[2] >= 0.98
