@@ -8,8 +8,11 @@ compute it with the same definitions:
 * ``"fast"`` (the default): group marching on the subject's metric (:mod:`brain.gcm.fast`);
 * ``"wave"``: the paper's excitable network, eq 15 (:mod:`brain.gcm.wave`).
 
-In both a cell's occupancy is tested at scene time t0 + G(λ); an occupied cell becomes an
-effective object with its label and does not propagate the wave.
+In both a cell's occupancy is tested at scene time t0 + G(λ) (the fast solver's default;
+``compute_map(window=None)`` tests it over the time the front takes to cross the cell, which
+no object faster than the wave tunnels through, and ``refine_depth=`` refines the attack and
+defence cells a map freezes: :func:`refined_march`, docs/occupancy.md); an occupied cell
+becomes an effective object with its label and does not propagate the wave.
 """
 
 from __future__ import annotations

@@ -256,3 +256,14 @@ def test_refined_maps_attack_only_where_a_configuration_touches_at_the_edge_of_r
         assert not flags[:, ATTACK].any(), depth
     assert shares[0] < 0.5
     assert shares[2] >= 0.98
+
+
+def test_refinement_of_the_frozen_cells_needs_the_fast_solver_on_lazy_scenes() -> None:
+    s = load_scenario(SCENES / "edge-of-reach.yaml")
+    lat = Lattice(s.limb_model(), 8, 8)
+    for kw in ({"labels": "eager"}, {"solver": "wave"}):
+        with pytest.raises(ValueError, match="refine_depth: .*lazy scenes"):
+            PlanningContext.compile(s, lat, refine_depth=1, **kw)  # type: ignore[arg-type]
+    ctx = PlanningContext.compile(s, lat, window=None, refine_depth=1)
+    m = ctx.first_map()
+    assert m.info["refine_rounds"] >= 1 and ctx.refine_depth == 1
