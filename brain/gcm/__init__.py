@@ -285,6 +285,9 @@ def compute_map(lattice: Lattice, occupancy: Occupancy | LazyScene, speeds: Spee
     h_hand, h_alpha = spacing(lattice, speeds)
     info: dict[str, Any] = {"h_hand_s": h_hand, "h_alpha_s": h_alpha}
     clock = time.perf_counter()
+    if solver != "fast" and (window is None or window != 0):
+        raise ValueError(f"window: {window!r}: the swept occupancy test is the fast solver's "
+                         "(the network's is not merged, docs/occupancy.md)")
     if refine_depth and not lazy:
         raise ValueError("refine_depth: refining the frozen cells needs a lazy scene "
                          "(brain.handspace.occupancy.lazy_scene); an eager occupancy is "

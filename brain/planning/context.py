@@ -308,6 +308,9 @@ class PlanningContext:
             labels = "auto" if solver == "fast" else "eager"
         if labels not in LABELS:
             raise ValueError(f"labels: {labels!r} is not one of {', '.join(LABELS)}")
+        if solver != "fast" and (window is None or window != 0):
+            raise ValueError(f"window: {window!r}: the swept occupancy test is the fast "
+                             "solver's (the network's is not merged, docs/occupancy.md)")
         if refine_depth and (solver != "fast" or labels == "eager"):
             raise ValueError("refine_depth: the lazy refinement of the frozen cells needs the "
                              "fast solver on lazy scenes (labels 'auto' or 'lazy')")

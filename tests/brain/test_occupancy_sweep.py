@@ -258,12 +258,17 @@ def test_refined_maps_attack_only_where_a_configuration_touches_at_the_edge_of_r
     assert shares[2] >= 0.98
 
 
-def test_refinement_of_the_frozen_cells_needs_the_fast_solver_on_lazy_scenes() -> None:
+def test_the_swept_test_and_the_refinement_are_the_fast_solvers_own() -> None:
     s = load_scenario(SCENES / "edge-of-reach.yaml")
     lat = Lattice(s.limb_model(), 8, 8)
     for kw in ({"labels": "eager"}, {"solver": "wave"}):
         with pytest.raises(ValueError, match="refine_depth: .*lazy scenes"):
             PlanningContext.compile(s, lat, refine_depth=1, **kw)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="window: None: the swept occupancy test is the fast"):
+        PlanningContext.compile(s, lat, solver="wave", window=None)
+    with pytest.raises(ValueError, match="window: 0.01: the swept occupancy test is the fast"):
+        start = gcm.start_cell_of(lat, *gcm.scenario_start(s, lat.limb))
+        gcm.compute_map(lat, occupancy(s, lat), s.speeds, start, solver="wave", window=0.01)
     ctx = PlanningContext.compile(s, lat, window=None, refine_depth=1)
     m = ctx.first_map()
     assert m.info["refine_rounds"] >= 1 and ctx.refine_depth == 1
