@@ -99,6 +99,7 @@ def plan_two_step(
     choose: bool = True,
     labels: str | None = None,
     window: float | None = 0.0,
+    refine_depth: int = 0,
 ) -> Plan:
     """The two-step parry–riposte over D1 (section 3.3) from a scenario.
 
@@ -130,11 +131,15 @@ def plan_two_step(
         window: the fast solver's swept occupancy test in every map
             (:attr:`brain.planning.context.PlanningContext.window`; 0, the default: the
             instant test).
+        refine_depth: subdivision of the cells frozen as attack or defence in M1 and the
+            re-planned maps (:attr:`brain.planning.context.PlanningContext.refine_depth`; 0,
+            the default: the hulls alone).
     """
     t = time.perf_counter()
     ctx = PlanningContext.compile(scenario, lattice, solver=solver,
                                   joint_speed_limits=joint_speed_limits,
-                                  parry_bin_s=parry_bin_s, labels=labels, window=window)
+                                  parry_bin_s=parry_bin_s, labels=labels, window=window,
+                                  refine_depth=refine_depth)
     ev = evaluate_d1(ctx, sample=sample, seed=seed, whole_chain=whole_chain,
                      threshold=threshold, workers=workers, progress=progress)
     plan = choose_two_step(ev, motivation, require=require,
@@ -161,6 +166,7 @@ def plan_chain(
     require: str = "",
     labels: str | None = None,
     window: float | None = 0.0,
+    refine_depth: int = 0,
 ) -> Plan:
     """The best executable chain of ``steps`` motifs (1 to :data:`MAX_STEPS`): a direct
     attack, the two-step strategy (:func:`plan_two_step`), or the beam over D1.
@@ -178,11 +184,11 @@ def plan_chain(
                              sample=sample, whole_chain=whole_chain, threshold=threshold,
                              workers=workers, progress=progress, max_tries=max_tries,
                              joint_speed_limits=joint_speed_limits, require=require,
-                             labels=labels, window=window)
+                             labels=labels, window=window, refine_depth=refine_depth)
     t = time.perf_counter()
     ctx = PlanningContext.compile(scenario, lattice, solver=solver,
                                   joint_speed_limits=joint_speed_limits, labels=labels,
-                                  window=window)
+                                  window=window, refine_depth=refine_depth)
     if steps == 1:
         plan = direct_attack(ctx, motivation, threshold=threshold, max_tries=max_tries)
     else:

@@ -14,6 +14,7 @@ from brain.gcm import fast
 from brain.handspace import labels_at, occupancy
 from brain.handspace.occupancy import lazy_scene
 from brain.lattice import ATTACK, BLOCK, DEFENCE, FREE, HIT, Lattice
+from brain.planning import plan_chain
 from brain.planning.context import PlanningContext
 from brain.planning.evaluation import second_map_features
 from protocol.scenario import load_scenario, scene_relative_to_shoulder
@@ -272,3 +273,16 @@ def test_the_swept_test_and_the_refinement_are_the_fast_solvers_own() -> None:
     ctx = PlanningContext.compile(s, lat, window=None, refine_depth=1)
     m = ctx.first_map()
     assert m.info["refine_rounds"] >= 1 and ctx.refine_depth == 1
+
+
+def test_a_direct_attack_on_the_refined_swept_maps_touches_at_the_edge_of_reach() -> None:
+    """``plan_chain(steps=1, window=None, refine_depth=2)`` on edge-of-reach at r = K = 8:
+    the planner's path with both options; the attack chosen executes (its leg makes the
+    intended contact) and is an attack cell of the refined map."""
+    s = load_scenario(SCENES / "edge-of-reach.yaml")
+    lat = Lattice(s.limb_model(), 8, 8)
+    plan = plan_chain(s, 1, lattice=lat, window=None, refine_depth=2)
+    assert plan.best == 0 and plan.attack is not None and plan.trajectory is not None
+    assert plan.context.window is None and plan.context.refine_depth == 2
+    assert plan.m1.attack[plan.attack[0]] and plan.m1.info["refine_rounds"] >= 1
+    assert plan.legs[-1].verification.intended_made
