@@ -100,6 +100,7 @@ def plan_two_step(
     labels: str | None = None,
     window: float | None = 0.0,
     refine_depth: int = 0,
+    count_speed_refusals: bool = True,
 ) -> Plan:
     """The two-step parry–riposte over D1 (section 3.3) from a scenario.
 
@@ -134,12 +135,16 @@ def plan_two_step(
         refine_depth: subdivision of the cells frozen as attack or defence in M1 and the
             re-planned maps (:attr:`brain.planning.context.PlanningContext.refine_depth`; 0,
             the default: the hulls alone).
+        count_speed_refusals: whether ripostes refused for a joint's speed count against
+            ``max_tries`` (:attr:`brain.planning.context.PlanningContext.count_speed_refusals`;
+            True, the default).
     """
     t = time.perf_counter()
     ctx = PlanningContext.compile(scenario, lattice, solver=solver,
                                   joint_speed_limits=joint_speed_limits,
                                   parry_bin_s=parry_bin_s, labels=labels, window=window,
-                                  refine_depth=refine_depth)
+                                  refine_depth=refine_depth,
+                                  count_speed_refusals=count_speed_refusals)
     ev = evaluate_d1(ctx, sample=sample, seed=seed, whole_chain=whole_chain,
                      threshold=threshold, workers=workers, progress=progress)
     plan = choose_two_step(ev, motivation, require=require,
@@ -167,12 +172,14 @@ def plan_chain(
     labels: str | None = None,
     window: float | None = 0.0,
     refine_depth: int = 0,
+    count_speed_refusals: bool = True,
 ) -> Plan:
     """The best executable chain of ``steps`` motifs (1 to :data:`MAX_STEPS`): a direct
     attack, the two-step strategy (:func:`plan_two_step`), or the beam over D1.
 
     ``require`` applies to the two-step choice (the attributes of its parry); ``beam`` is the
-    beam's width for 3 and 4 motifs; the other arguments (``labels`` too) are
+    beam's width for 3 and 4 motifs; the other arguments (``labels``, ``window``,
+    ``refine_depth``, ``count_speed_refusals`` too) are
     :func:`plan_two_step`'s.
     """
     check_chain_options(steps, beam)
@@ -184,11 +191,13 @@ def plan_chain(
                              sample=sample, whole_chain=whole_chain, threshold=threshold,
                              workers=workers, progress=progress, max_tries=max_tries,
                              joint_speed_limits=joint_speed_limits, require=require,
-                             labels=labels, window=window, refine_depth=refine_depth)
+                             labels=labels, window=window, refine_depth=refine_depth,
+                             count_speed_refusals=count_speed_refusals)
     t = time.perf_counter()
     ctx = PlanningContext.compile(scenario, lattice, solver=solver,
                                   joint_speed_limits=joint_speed_limits, labels=labels,
-                                  window=window, refine_depth=refine_depth)
+                                  window=window, refine_depth=refine_depth,
+                                  count_speed_refusals=count_speed_refusals)
     if steps == 1:
         plan = direct_attack(ctx, motivation, threshold=threshold, max_tries=max_tries)
     else:

@@ -131,7 +131,9 @@ def first_executable(ctx: PlanningContext, order: Sequence[int],
                      max_tries: int) -> Found:
     """The one chooser: the first candidate of ``order`` (at most ``max_tries``) whose prefix
     executes (``prefix_of``) with an attack of its map, among the first ``max_tries`` by
-    :func:`riposte_order`, whose leg passes the checks."""
+    :func:`riposte_order`, whose leg passes the checks (with
+    ``ctx.count_speed_refusals`` False, the ripostes refused for a joint's speed do not count
+    among the ``max_tries``)."""
     rejected: list[Rejection] = []
     for i in list(order)[:max_tries]:
         p = prefix_of(i)
@@ -139,10 +141,15 @@ def first_executable(ctx: PlanningContext, order: Sequence[int],
             rejected.append(p)
             continue
         stage = f"riposte after {p.cells}" if p.cells else "attack"
-        for cell, g, leth in riposte_order(p.m, p.attack_lethality, motivation)[:max_tries]:
+        tried = 0
+        for cell, g, leth in riposte_order(p.m, p.attack_lethality, motivation):
+            if tried >= max_tries:
+                break
             leg = attack_leg(ctx, p.m, cell, p.occ, p.parries, stage)
             if isinstance(leg, Rejection):
                 rejected.append(leg)
+                if ctx.count_speed_refusals or leg.check != "speed":
+                    tried += 1
                 continue
             return i, p, leg, (cell, g, leth), rejected
         last = p.cells[-1] if p.cells else ctx.start

@@ -288,6 +288,12 @@ class PlanningContext:
     """Levels of subdivision of the frozen attack and defence cells in the maps computed one
     at a time on lazy scenes (M1, the re-planned ones: ``compute_map(refine_depth=)``); the
     evaluation of D1's second-order maps keeps the hulls. 0: off (docs/occupancy.md)."""
+    count_speed_refusals: bool = True
+    """Whether a riposte refused for a joint's speed counts against ``max_tries`` (the
+    default, as before). False: only the other refusals do, so that the many cells of A at the
+    straight arm, cheap to refuse, do not use up the tries before an executable riposte
+    (renewed-attack on refined swept maps: the first at rank 65, docs/occupancy.md); at most
+    every cell of A is then tried."""
 
     @classmethod
     def compile(cls, scenario: Scenario, lattice: Lattice | None = None, *,
@@ -295,11 +301,12 @@ class PlanningContext:
                 joint_speed_limits: Sequence[float] | None = None,
                 parry_bin_s: float | None = None, t0: float = 0.0,
                 start: Cell | None = None, labels: str | None = None,
-                window: float | None = 0.0, refine_depth: int = 0) -> PlanningContext:
+                window: float | None = 0.0, refine_depth: int = 0,
+                count_speed_refusals: bool = True) -> PlanningContext:
         """The context of ``scenario`` on ``lattice`` (default: the scenario's r and K).
         ``labels``: "auto" (the default with the fast solver), "lazy" or "eager" (the
-        network's only choice), see :data:`LABELS`; ``window``, ``refine_depth``: the
-        attributes."""
+        network's only choice), see :data:`LABELS`; ``window``, ``refine_depth``,
+        ``count_speed_refusals``: the attributes."""
         import time
 
         if solver not in SOLVERS:
@@ -338,7 +345,8 @@ class PlanningContext:
                    reactions=ReactionOccupancies(scenario, lat, scenario.horizon_s, parry_bin_s,
                                                  bulk, labels),
                    limits=limits, timings=timings, labels=labels, window=window,
-                   refine_depth=int(refine_depth))
+                   refine_depth=int(refine_depth),
+                   count_speed_refusals=bool(count_speed_refusals))
 
     def map_from(self, cell: Cell, occ: SceneLabels, t0: float) -> MapResult:
         """The map from ``cell`` at scene time ``t0`` on ``occ``, ``span_s`` ahead."""

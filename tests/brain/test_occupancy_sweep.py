@@ -286,3 +286,37 @@ def test_a_direct_attack_on_the_refined_swept_maps_touches_at_the_edge_of_reach(
     assert plan.context.window is None and plan.context.refine_depth == 2
     assert plan.m1.attack[plan.attack[0]] and plan.m1.info["refine_rounds"] >= 1
     assert plan.legs[-1].verification.intended_made
+
+
+def test_speed_refusals_can_be_left_out_of_the_riposte_budget(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """``count_speed_refusals``: the direct attack on edge-of-reach (r = K = 8) is the
+    attack of rank R in ``riposte_order`` (R refusals before it). With the first three
+    attacks refused for a joint's speed (made so here) and ``max_tries=R``, the default
+    budget is spent before rank R and nothing is chosen; with speed refusals left out of the
+    budget, the same attack is chosen, after the same cells tried in the same order."""
+    import brain.planning.chooser as chooser
+
+    s = load_scenario(SCENES / "edge-of-reach.yaml")
+    lat = Lattice(s.limb_model(), 8, 8)
+    plain = plan_chain(s, 1, lattice=lat)
+    rank = len(plain.rejected)
+    assert plain.best == 0 and plain.attack is not None and rank >= 4
+    real = chooser.attack_leg
+    calls: list[tuple[int, int, int]] = []
+
+    def slow_first(ctx, m, cell, occ, parries, stage="attack"):  # type: ignore[no-untyped-def]
+        calls.append(cell)
+        if len(calls) <= 3:
+            return chooser.Rejection(stage, cell, "speed", "made too fast for the test")
+        return real(ctx, m, cell, occ, parries, stage)
+
+    monkeypatch.setattr(chooser, "attack_leg", slow_first)
+    plan = plan_chain(s, 1, lattice=lat, max_tries=rank)
+    assert plan.best == -1 and len(calls) == rank
+    assert [r.check for r in plan.rejected[:3]] == ["speed"] * 3
+    calls.clear()
+    plan = plan_chain(s, 1, lattice=lat, max_tries=rank, count_speed_refusals=False)
+    assert plan.best == 0 and plan.attack is not None
+    assert plan.attack[0] == plain.attack[0] and len(calls) == rank + 1
+    assert [r.cell for r in plan.rejected] == [r.cell for r in plain.rejected]
