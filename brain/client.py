@@ -392,3 +392,137 @@ class TelemetryRecorder:
             self.error = f"{type(err).__name__}: {err}"
         finally:
             self._open.set()
+
+
+class TrajectoryStream:
+    """A ``/v1/ws/trajectory`` stream fed while it runs: points are :meth:`push`-ed from any
+    thread as the brain plans them (the anytime bout streams its parry, then its riposte),
+    and a thread of its own sends each about ``lead_s`` ahead of its time, and a keepalive
+    whenever it has had nothing to send for ``keepalive_s`` (the Avatar's watchdog halts the
+    arm after 0.25 s of silence). With no points left the arm holds the last one.
+
+    The stream's t = 0 is when the Avatar took the ``start`` frame; :attr:`t_start` is the
+    ``time.monotonic()`` instant its acknowledgement came back. :meth:`finish` says no more
+    points will come (``end`` is sent after the last); :meth:`close` waits for the Avatar's
+    last word. Use it as a context manager.
+
+    Attributes:
+        acks: the Avatar's answers, in order; first_sent: ``time.monotonic()`` when the first
+            point was sent (None before); sent: points sent; error: why it stopped early.
+    """
+
+    def __init__(self, client: AvatarClient, *, space: Literal["hand", "joint"] = "joint",
+                 lead_s: float = 0.2, keepalive_s: float = 0.1,
+                 open_timeout_s: float = 10.0) -> None:
+        self.url = client._ws_url("/ws/trajectory")
+        self.headers = {"Authorization": f"Bearer {client.token}"} if client.token else None
+        self.space, self.lead_s, self.keepalive_s = space, lead_s, keepalive_s
+        self.open_timeout_s = open_timeout_s
+        self.acks: list[StreamAck] = []
+        self.t_start: float | None = None
+        self.first_sent: float | None = None
+        self.sent = 0
+        self.error: str | None = None
+        self._points: list[TrajectoryPoint] = []
+        self._lock = threading.Lock()
+        self._finished = False
+        self._open = threading.Event()
+        self._thread = threading.Thread(target=lambda: asyncio.run(self._run()),
+                                        name="trajectory-stream", daemon=True)
+
+    def __enter__(self) -> TrajectoryStream:
+        self._thread.start()
+        self._open.wait(self.open_timeout_s + 1.0)
+        if self.t_start is None:
+            raise AvatarError(None, f"trajectory stream: {self.error or 'did not open'}")
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.finish()
+        self.close()
+
+    def push(self, points: Sequence[TrajectoryPoint]) -> None:
+        """Queue points (times after the ones before, s on the stream's clock)."""
+        with self._lock:
+            if self._finished:
+                raise ValueError("points: the stream is finished")
+            self._points.extend(points)
+
+    def finish(self) -> None:
+        """No more points: ``end`` follows the last one queued."""
+        with self._lock:
+            self._finished = True
+
+    @property
+    def elapsed_s(self) -> float:
+        """The stream's clock now, as the client estimates it, s (0 before it opened)."""
+        return 0.0 if self.t_start is None else time.monotonic() - self.t_start
+
+    @property
+    def last_sent_t_s(self) -> float | None:
+        """The time of the last point sent, s on the stream's clock."""
+        with self._lock:
+            return self._points[self.sent - 1].t_s if self.sent else None
+
+    def close(self, timeout_s: float = 30.0) -> list[StreamAck]:
+        """Wait for the stream to end (after :meth:`finish`); the answers."""
+        self._thread.join(timeout=timeout_s)
+        return self.acks
+
+    async def _run(self) -> None:
+        try:
+            async with websockets.connect(self.url, additional_headers=self.headers,
+                                          open_timeout=self.open_timeout_s) as ws:
+                await self._stream(ws)
+        except Exception as err:  # the thread reports, the bout decides
+            self.error = f"{type(err).__name__}: {err}"
+        finally:
+            self._open.set()
+
+    async def _stream(self, ws: Any) -> None:
+        def frame(f: StreamFrame) -> str:
+            return f.model_dump_json(exclude_none=True)
+
+        await ws.send(frame(StreamFrame(type="start", space=self.space)))
+        ack = StreamAck.model_validate_json(await ws.recv())
+        self.acks.append(ack)
+        if ack.type != "ack":
+            self.error = f"the stream was refused: {ack.message or ack.detail}"
+            return
+        self.t_start = time.monotonic()
+        self._open.set()
+        last_frame = time.monotonic()
+        while True:
+            with self._lock:
+                nxt = self._points[self.sent] if self.sent < len(self._points) else None
+                done = self._finished and nxt is None
+            if done:
+                break
+            now = time.monotonic()
+            if nxt is not None and nxt.t_s - self.lead_s <= now - self.t_start:
+                await ws.send(frame(StreamFrame(type="point", t_s=nxt.t_s, hand_m=nxt.hand_m,
+                                                alpha_rad=nxt.alpha_rad,
+                                                joints_rad=nxt.joints_rad)))
+                if self.first_sent is None:
+                    self.first_sent = time.monotonic()
+                last_frame = time.monotonic()
+                ack = StreamAck.model_validate_json(await ws.recv())
+                self.acks.append(ack)
+                with self._lock:
+                    self.sent += 1
+                if ack.type in ("error", "aborted"):
+                    return
+                continue
+            if now - last_frame >= self.keepalive_s:
+                await ws.send(frame(StreamFrame(type="keepalive")))
+                last_frame = now
+            await asyncio.sleep(0.002)
+        await ws.send(frame(StreamFrame(type="end")))
+        horizon = self._points[-1].t_s if self._points else 0.0
+        while True:
+            ack = StreamAck.model_validate_json(
+                await asyncio.wait_for(ws.recv(), timeout=horizon + 30))
+            self.acks.append(ack)
+            if ack.type in ("done", "aborted", "error"):
+                return

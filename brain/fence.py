@@ -12,25 +12,30 @@ a first version).
    robot's description and the scene's clock and horizon);
 3. **detect**: the attack is detected at the frame from which the predictor has a fit of the
    blade (:data:`brain.predict.MIN_BLADE_FRAMES` frames of it);
-4. **decide**: the prediction becomes a scenario whose t = 0 is the *deadline* — the detection
-   instant plus the decision budget (``--budget-s``, default 0.25 s, the issue's target) — with
-   the arm where it stands now, and the existing planner plans on it
-   (:func:`brain.strategy.parry_riposte`, its public function, unchanged);
-5. **act, or refuse a stale plan** (part 6): the plan is valid only if it starts at the
-   deadline. If the planner is done before it, the brain waits for the deadline on the scene
-   clock and streams the chain then; if not, it sends nothing — the arm stays where it is
-   (and :func:`stop_if_moving` halts it if a motion of the brain's is under way) — and the
-   bout reports ``late``;
+4. **decide, anytime** (issue 16 part 3): the prediction becomes a scenario whose t = 0 is
+   the *deadline* — the detection instant plus the decision budget (``--budget-s``, default
+   0.25 s) — with the arm where it stands now. The anytime planner
+   (:class:`brain.planning.anytime.AnytimePlanner`, built and warmed once before the first
+   bout: the lattice, its cell geometry, the kernels) chooses a parry from the first map
+   alone and verifies it in continuous time;
+5. **act, or refuse a stale plan** (part 6): the parry is streamed at once on
+   ``/v1/ws/trajectory`` (:class:`brain.client.TrajectoryStream`; the arm holds where it is
+   until the deadline, then moves) — unless the deadline is already too near, when nothing
+   is sent and the bout reports ``late``. While the arm moves, the planner computes the
+   second-order map from the chosen parry on the exact scene after it and picks a riposte;
+   its points follow the parry's on the same stream, so the chain is one continuous
+   motion. A riposte ready too late to stream, or none that executes, is not sent: the arm
+   holds the parry, and the bout says so. The stream's watchdog halts the arm if the brain
+   falls silent;
 6. **report**: detection time (scene clock), ``decision_latency_s`` (wall clock from the
-   detection frame's arrival to the first point streamed, or to the plan's completion when
-   it was too late to stream), the planned parry and hit against what happened, judged on
-   the Avatar's contact events as ``brain run`` does (:func:`brain.run.judge`).
+   detection frame's arrival to the first point of the chain sent on the stream, or to the
+   moment the brain gave up), ``planning_s`` (the parry's stage) and ``riposte_s`` (the
+   riposte's), the planned parry and hit against what happened, judged on the Avatar's
+   contact events as ``brain run`` does (:func:`brain.run.judge`).
 
-Known limits of this first version, reported rather than hidden: the planner takes seconds at
-the shipped lattice (r = K = 32), far over the 250 ms budget, so at the default budget every
-bout is ``late`` and the brain does not move; a smaller lattice (``--r``, ``--k``) or a
-larger budget trades resolution or reaction time for it. The prediction is planned once per
-bout; a re-plan trigger during the bout is counted and reported, not yet acted on.
+Known limits, reported rather than hidden: the prediction is planned once per bout; a re-plan
+trigger during the bout is counted and reported, not yet acted on. The latency figures are
+``bench/bench_fence.py``'s (docs/anytime.md).
 """
 
 from __future__ import annotations
@@ -38,24 +43,34 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 
-from brain.client import AvatarClient, AvatarError, TelemetryRecorder
+from brain.client import AvatarClient, AvatarError, TelemetryRecorder, TrajectoryStream
+from brain.planning.anytime import AnytimePlanner, lead_in, warm_lattice
 from brain.planning.context import check_lattice_size
-from brain.predict import Observation, Predictor, predicted_scenario
+from brain.planning.result import ChainTrajectory
+from brain.predict import Observation, Prediction, Predictor, predicted_scenario
 from brain.run import judge, move_to
 from protocol.kinematics import JOINT_NAMES
-from protocol.messages import Telemetry, TrajectoryPoint
-from protocol.scenario import Scenario
+from protocol.messages import RobotInfo, Telemetry, TrajectoryPoint
+from protocol.scenario import Scenario, load_scenario
+from protocol.settings import config_dir
 
 DEFAULT_BUDGET_S = 0.25
 GUARD_JOINTS = (-0.9, 2.0, 1.03)
 """En garde (the shipped scenarios' start): hand at (0.24, -0.08) m, foil 45° down-forward."""
 STREAM_STEP_S = 0.01
+FIRST_POINT_S = 0.01
+"""The stream's first point — the arm where it stands — is at this time of the stream's
+clock, s: sent at once, it is the first point of the chain streamed (the decision)."""
+OPEN_MARGIN_S = 0.03
+"""A parry is streamed only if the stream can open this long before its start, s."""
+STALE_MARGIN_S = 0.02
+"""The riposte is streamed only if its first point is still this far ahead of the stream's
+clock, s; later, the arm holds the parry (part 6: no stale plan)."""
 IDLE_END_S = 1.0
 """A bout ends once its clock has not moved on for this long, s (a tracker gone quiet)."""
 
@@ -72,6 +87,9 @@ class BoutReport:
     """Wall clock from the detection frame's arrival to the first point streamed (or to the
     plan's end when it came too late to stream), s."""
     planning_s: float | None = None
+    """The parry's stage of the anytime planner (detection to a verified parry), s."""
+    riposte_s: float | None = None
+    """The riposte's stage (while the arm moves to the parry), s."""
     budget_s: float = DEFAULT_BUDGET_S
     late: bool = False
     streamed: bool = False
@@ -92,12 +110,19 @@ class BoutReport:
         else:
             out.append(f"  attack detected at t = {self.detection_t_s:.3f} s "
                        f"({self.predicted_kind} predicted)")
-            out.append(f"  decision latency {self.decision_latency_s:.3f} s (planning "
-                       f"{self.planning_s:.3f} s, budget {self.budget_s:.3f} s)"
+            planning = ("" if self.planning_s is None
+                        else f"parry chosen in {self.planning_s:.3f} s, ")
+            riposte = ("" if self.riposte_s is None
+                       else f", riposte chosen {self.riposte_s:.3f} s later")
+            latency = ("n/a" if self.decision_latency_s is None
+                       else f"{self.decision_latency_s:.3f} s")
+            out.append(f"  decision latency {latency} ({planning}budget "
+                       f"{self.budget_s:.3f} s{riposte})"
                        + (": too late, no stale plan sent" if self.late else ""))
         if self.planned_parry_s is not None:
-            out.append(f"  planned parry at {self.planned_parry_s:.3f} s, hit at "
-                       f"{self.planned_hit_s:.3f} s")
+            hit_at = ("none" if self.planned_hit_s is None
+                      else f"{self.planned_hit_s:.3f} s")
+            out.append(f"  planned parry at {self.planned_parry_s:.3f} s, hit at {hit_at}")
         happened = "none" if self.parry_s is None else f"{self.parry_s:.3f} s"
         hit = "none" if self.hit_s is None else f"{self.hit_s:.3f} s"
         leth = "" if self.lethality is None else f" (lethality {self.lethality:.2f})"
@@ -115,7 +140,12 @@ def own_scenario(client: AvatarClient, horizon_s: float, speeds: tuple[float, fl
                  lattice: tuple[int, int], joints: tuple[float, float, float]) -> Scenario:
     """The brain's own side, from the Avatar's description of the robot (limb, joint
     limits), the arm where it stands, and the brain's own speeds and lattice; no opponent."""
-    robot = client.robot()
+    return own_scenario_of(client.robot(), horizon_s, speeds, lattice, joints)
+
+
+def own_scenario_of(robot: RobotInfo, horizon_s: float, speeds: tuple[float, float],
+                    lattice: tuple[int, int], joints: tuple[float, float, float]) -> Scenario:
+    """:func:`own_scenario` from a description of the robot already fetched."""
     limits = {j.name: (j.lower_rad, j.upper_rad) for j in robot.joints}
     return Scenario.model_validate({
         "name": "fence", "start": {"joints_rad": list(joints)},
@@ -142,93 +172,75 @@ def stop_if_moving(client: AvatarClient, trajectory_id: str | None) -> bool:
 
 
 class Bout:
-    """One bout on a live Avatar (module docstring)."""
+    """One bout on a live Avatar (module docstring).
+
+    ``planner``: the anytime planner (:class:`brain.planning.anytime.AnytimePlanner`, built
+    and warmed from the Avatar's robot when None) or any object with its two methods
+    ``parry(scenario)`` (an object with ``trajectory()``: the first part of the chain to
+    stream, or None) and ``riposte(choice)`` (an object with ``trajectory``: the whole chain,
+    or None) — tests pass doubles."""
 
     def __init__(self, client: AvatarClient, index: int, *, budget_s: float = DEFAULT_BUDGET_S,
                  speeds: tuple[float, float] = (0.3, 2.0), lattice: tuple[int, int] = (32, 32),
                  noise_m: float = 0.0, timeout_s: float = 60.0,
-                 plan_options: dict[str, Any] | None = None,
-                 planner: Callable[..., Any] | None = None,
+                 planner: Any = None,
                  guard: tuple[float, float, float] | None = GUARD_JOINTS) -> None:
         self.client = client
         self.report = BoutReport(bout=index, budget_s=budget_s)
         self.speeds, self.lattice = speeds, lattice
         self.predictor = Predictor(noise_m=noise_m)
         self.timeout_s = timeout_s
-        self.plan_options = plan_options or {}
-        # the planner: brain.strategy.parry_riposte (tests pass a double to exercise the
-        # streaming path without the seconds the real one takes)
         self.planner = planner
         self.guard = guard
+        self.stream: TrajectoryStream | None = None
 
     def run(self) -> BoutReport:
-        if self.planner is None:
-            from brain.strategy import parry_riposte
-            self.planner = parry_riposte
         client, rep = self.client, self.report
+        robot = client.robot()  # once: the limb and limits do not change during a bout
+        if self.planner is None:
+            self.planner = make_planner(robot, self.speeds, self.lattice)
         if self.guard is not None:
             # take guard before the bout (a fencer does): the plan starts from where the arm
             # stands at the detection, whatever that is
             move_to(client, np.asarray(self.guard, dtype=float))
         since = max((e.seq for e in client.events()), default=0)
-        with TelemetryRecorder(client) as rec:
-            frames = _Frames(rec)
-            self._wait_start(frames)
-            horizon = self._horizon()  # the scene's, now that it runs
-            plan = None
-            progress = (-1.0, time.monotonic())  # the last clock reading that moved on
-            while True:
-                f = frames.next(timeout_s=IDLE_END_S)
-                if f is None or self._over(f, horizon):
-                    break
-                clock = _clock(f)
-                if clock is None:
-                    clock = -1.0
-                if clock > progress[0]:
-                    progress = (clock, time.monotonic())
-                elif time.monotonic() - progress[1] > IDLE_END_S:
-                    break  # the clock stopped (a tracker gone quiet, a scene removed)
-                obs = f.opponent
-                if obs is None or (self.predictor.prediction is not None
-                                   and obs.t_s <= self.predictor.prediction.t_ref):
-                    continue
-                update = self.predictor.add(Observation.of(obs))
-                rep.replan_triggers += int(update.replan)
-                pred = update.prediction
-                if rep.detected or pred is None or pred.blade is None:
-                    continue
-                # detected: decide for the deadline, on the scene clock
-                detect_wall = frames.arrival[-1]
-                rep.detected, rep.detection_t_s = True, obs.t_s
-                rep.predicted_kind = pred.blade.kind
-                deadline = obs.t_s + rep.budget_s
-                own = own_scenario(client, horizon, self.speeds, self.lattice, joints_of(f))
-                scenario = predicted_scenario(pred, own, deadline)
-                self.predictor.commit(pred)
-                t0 = time.monotonic()
-                result = self.planner(scenario, **self.plan_options)
-                rep.planning_s = time.monotonic() - t0
-                plan = result.trajectory
-                now = frames.latest_scene_t()
-                rep.late = now is None or now > deadline
-                if plan is None:
-                    rep.problems.append("the planner found no executable parry and riposte "
-                                        "on the prediction")
-                    rep.decision_latency_s = time.monotonic() - detect_wall
-                    continue
-                rep.planned_parry_s = (None if plan.parry_time_s is None
-                                       else deadline + plan.parry_time_s)
-                rep.planned_hit_s = deadline + plan.hit_time_s
-                if rep.late:
-                    rep.decision_latency_s = time.monotonic() - detect_wall
-                    stop_if_moving(client, None)  # nothing of ours moves in this version
-                    continue
-                if not frames.wait_scene_t(deadline, timeout_s=rep.budget_s + 1.0):
-                    rep.problems.append("the scene clock stopped before the deadline")
-                    continue
-                rep.decision_latency_s = time.monotonic() - detect_wall
-                rep.streamed = True
-                self._stream(plan)
+        plan = None
+        try:
+            with TelemetryRecorder(client) as rec:
+                frames = _Frames(rec)
+                self._wait_start(frames)
+                horizon = self._horizon()  # the scene's, now that it runs
+                progress = (-1.0, time.monotonic())  # the last clock reading that moved on
+                while True:
+                    f = frames.next(timeout_s=IDLE_END_S)
+                    if f is None or self._over(f, horizon):
+                        break
+                    clock = _clock(f)
+                    if clock is None:
+                        clock = -1.0
+                    if clock > progress[0]:
+                        progress = (clock, time.monotonic())
+                    elif time.monotonic() - progress[1] > IDLE_END_S:
+                        break  # the clock stopped (a tracker gone quiet, a scene removed)
+                    obs = f.opponent
+                    if obs is None or (self.predictor.prediction is not None
+                                       and obs.t_s <= self.predictor.prediction.t_ref):
+                        continue
+                    update = self.predictor.add(Observation.of(obs))
+                    rep.replan_triggers += int(update.replan)
+                    pred = update.prediction
+                    if rep.detected or pred is None or pred.blade is None:
+                        continue
+                    plan = self._decide(robot, frames, f, pred, horizon)
+        finally:
+            if self.stream is not None:
+                self.stream.finish()
+                acks = self.stream.close()
+                last = acks[-1].type if acks else "no acknowledgement"
+                if self.stream.error is not None:
+                    rep.problems.append(f"the stream failed: {self.stream.error}")
+                elif last != "done":
+                    rep.problems.append(f"the stream ended with {last}")
         events = client.events(since=since)
         status = client.scene() if client.health().mode == "virtual" else None
         parry_times = status.parry_times_s if status is not None else None
@@ -238,8 +250,93 @@ class Bout:
         rep.hit_s = None if hit is None else hit.t_s
         rep.lethality = None if hit is None else hit.lethality
         rep.problems += problems
-        rep.ok = ok and rep.streamed
+        rep.ok = ok and rep.streamed and rep.planned_hit_s is not None
         return rep
+
+    def _decide(self, robot: RobotInfo, frames: _Frames, f: Telemetry, pred: Prediction,
+                horizon: float) -> Any:
+        """Detected at frame ``f``: plan for the deadline (detection + budget), stream the
+        parry as soon as it is chosen, then the riposte; the chain streamed (None: none)."""
+        rep = self.report
+        obs = f.opponent
+        assert obs is not None and pred.blade is not None
+        detect_wall = frames.arrival[-1]
+        rep.detected, rep.detection_t_s = True, obs.t_s
+        rep.predicted_kind = pred.blade.kind
+        deadline = obs.t_s + rep.budget_s
+        q_now = joints_of(f)
+        own = own_scenario_of(robot, horizon, self.speeds, self.lattice, q_now)
+        scenario = predicted_scenario(pred, own, deadline)
+        self.predictor.commit(pred)
+        t0 = time.monotonic()
+        choice = self.planner.parry(scenario)
+        rep.planning_s = time.monotonic() - t0
+        first = choice.trajectory()
+        if first is None:
+            rep.problems.append("no executable parry on the prediction")
+            rep.decision_latency_s = time.monotonic() - detect_wall
+            return None
+
+        def scene_now() -> float:  # the scene clock runs with the wall clock (realtime)
+            return obs.t_s + (time.monotonic() - detect_wall)
+
+        limits = [j.max_speed_rad_s for j in sorted(robot.joints, key=lambda j: j.index)]
+        limb = scenario.limb_model()
+        rep.planned_parry_s = deadline + float(first.parry_times_s[0])
+        if scene_now() > deadline - OPEN_MARGIN_S:
+            # part 6: a plan whose start has passed is stale; the arm stays where it is
+            rep.late = True
+            rep.decision_latency_s = time.monotonic() - detect_wall
+            return None
+        stream = TrajectoryStream(self.client, space="joint")
+        try:
+            stream.__enter__()
+        except AvatarError as err:
+            rep.problems.append(str(err))
+            rep.decision_latency_s = time.monotonic() - detect_wall
+            return None
+        self.stream = stream
+        assert stream.t_start is not None
+        # the stream's t = 0 on the plan's clock (scene time − deadline)
+        origin = obs.t_s + (stream.t_start - detect_wall) - deadline
+        try:
+            sent = lead_in(first, limb, q_now, origin + FIRST_POINT_S, limits)
+        except ValueError as err:  # too late to get to λ0 in time: nothing moves
+            rep.late = True
+            rep.problems.append(f"the parry cannot start in time: {err}")
+            rep.decision_latency_s = time.monotonic() - detect_wall
+            return None
+        # the lead-in's first point is where the arm stands, FIRST_POINT_S into the stream:
+        # sent at once (the arm holds there until the deadline, then goes to λ0 and on)
+        stream.push(_points(sent, origin))
+        end = time.monotonic() + 0.5
+        while stream.first_sent is None and stream.error is None and time.monotonic() < end:
+            time.sleep(0.001)
+        rep.decision_latency_s = (stream.first_sent or time.monotonic()) - detect_wall
+        rep.streamed = stream.first_sent is not None
+        # stage 2, while the arm moves: the riposte from the chosen parry
+        t1 = time.monotonic()
+        plan = self.planner.riposte(choice)
+        rep.riposte_s = time.monotonic() - t1
+        chain = plan.trajectory
+        if chain is None:
+            rep.problems.append("no riposte executes after the chosen parry: the arm holds "
+                                "the parry")
+            stream.finish()
+            return first
+        rest = chain.t_s > float(first.t_s[-1]) + 1e-12
+        points = _points(ChainTrajectory(chain.t_s[rest], chain.joints_rad[rest],
+                                         chain.hand_m[rest], chain.alpha_rad[rest],
+                                         chain.parry_times_s, chain.hit_time_s), origin)
+        if not points or points[0].t_s - stream.elapsed_s < STALE_MARGIN_S:
+            rep.problems.append("the riposte was ready too late to stream: the arm holds the "
+                                "parry")
+            stream.finish()
+            return first
+        stream.push(points)
+        stream.finish()
+        rep.planned_hit_s = deadline + chain.hit_time_s
+        return chain
 
     def _horizon(self) -> float:
         try:
@@ -268,15 +365,36 @@ class Bout:
     def _over(f: Telemetry, horizon: float) -> bool:
         return f.scene_t_s is not None and f.scene_t_s >= horizon - 1e-9
 
-    def _stream(self, plan: Any) -> None:
-        sent = plan.decimated(STREAM_STEP_S)
-        points = [TrajectoryPoint(t_s=float(t), joints_rad=dict(zip(JOINT_NAMES, map(float, q),
-                                                                     strict=True)))
-                  for t, q in zip(sent.t_s, sent.joints_rad, strict=True)]
-        acks = self.client.stream_trajectory(points, space="joint")
-        last = acks[-1].type if acks else "no acknowledgement"
-        if last != "done":
-            self.report.problems.append(f"the stream ended with {last}")
+
+def _points(chain: ChainTrajectory, origin: float) -> list[TrajectoryPoint]:
+    """The chain's samples every :data:`STREAM_STEP_S` from its first (kept) to its last
+    (kept) as stream points, at ``t − origin`` on the stream's clock."""
+    t = chain.t_s
+    keep = np.unique(np.concatenate([[0], np.searchsorted(t, np.arange(t[0], t[-1],
+                                                                       STREAM_STEP_S)),
+                                     [len(t) - 1]]))
+    return [TrajectoryPoint(t_s=float(t[i] - origin),
+                            joints_rad=dict(zip(JOINT_NAMES, map(float, chain.joints_rad[i]),
+                                                strict=True)))
+            for i in keep]
+
+
+def make_planner(robot: RobotInfo, speeds: tuple[float, float], lattice: tuple[int, int]
+                 ) -> AnytimePlanner:
+    """The anytime planner for the Avatar's limb at (r, K), warm: its lattice and cell
+    geometry built and every kernel compiled (or loaded) by one plan on the shipped
+    parry-riposte situation, so that the first bout pays none of it (~2–10 s, before the
+    bout)."""
+    own = own_scenario_of(robot, 4.0, speeds, lattice, GUARD_JOINTS)
+    planner = AnytimePlanner(warm_lattice(own.limb_model(), *lattice),
+                             joint_speed_limits=[j.max_speed_rad_s for j in
+                                                 sorted(robot.joints, key=lambda j: j.index)])
+    shipped = load_scenario(config_dir() / "scenarios" / "parry-riposte.yaml")
+    data = shipped.model_dump()
+    data.update(limb=own.model_dump()["limb"], start=own.model_dump()["start"],
+                speeds=own.model_dump()["speeds"], lattice=own.model_dump()["lattice"])
+    planner.plan(Scenario.model_validate(data))
+    return planner
 
 
 def _clock(f: Telemetry) -> float | None:
@@ -323,7 +441,10 @@ class _Frames:
 
 
 def fence(client: AvatarClient, bouts: int = 1, **options: Any) -> list[BoutReport]:
-    """``bouts`` bouts in a row; their reports."""
+    """``bouts`` bouts in a row on one warm planner; their reports."""
+    if options.get("planner") is None:
+        options["planner"] = make_planner(client.robot(), options.get("speeds", (0.3, 2.0)),
+                                          options.get("lattice", (32, 32)))
     return [Bout(client, i + 1, **options).run() for i in range(bouts)]
 
 
@@ -355,7 +476,6 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--wrist-speed", type=float, default=2.0, help="rad/s (default 2.0)")
     p.add_argument("--r", type=int, default=32, help="lattice radius r (default 32)")
     p.add_argument("--k", type=int, default=32, help="wrist divisions K (default 32)")
-    p.add_argument("--sample", type=int, help="evaluate only N cells of D1 (default: all)")
     p.add_argument("--guard", type=float, nargs=3, default=list(GUARD_JOINTS),
                    metavar=("SHOULDER", "ELBOW", "WRIST"),
                    help="joints to take guard at before each bout, rad (default: en garde "
@@ -373,11 +493,14 @@ def command(args: argparse.Namespace) -> int:
         raise ValueError(f"--budget-s: must be positive, got {args.budget_s}")
     options = {"budget_s": args.budget_s, "speeds": (args.hand_speed, args.wrist_speed),
                "lattice": (args.r, args.k), "noise_m": args.noise_m, "timeout_s": args.wait,
-               "plan_options": {} if args.sample is None else {"sample": args.sample},
                "guard": tuple(args.guard)}
     reports = []
     with AvatarClient(args.avatar, token=args.token) as client:
         client.wait_healthy(timeout_s=args.wait)
+        # warm before the first bout: the lattice, its geometry, the kernels (kept across
+        # bouts: they depend on the limb and (r, K) only)
+        options["planner"] = make_planner(client.robot(), options["speeds"],
+                                          options["lattice"])
         for i in range(args.bouts):
             rep = Bout(client, i + 1, **options).run()
             reports.append(rep)

@@ -71,6 +71,7 @@ from protocol.scenario import (
     Scenario,
     SceneState,
     Start,
+    scene_at,
 )
 
 Array = NDArray[np.float64]
@@ -509,3 +510,20 @@ def predicted_scenario(prediction: Prediction, own: Scenario, t0: float,
                 after_parry=AfterParry().model_dump(), footwork=None)
     # validated like a scenario file: what the maps get is a scenario they accept
     return Scenario.model_validate(data)
+
+
+def detect(scenario: Scenario, frame_s: float = 0.02, noise_m: float = 0.0,
+           until_s: float | None = None) -> tuple[Prediction, float] | None:
+    """The attack of ``scenario`` as the brain first sees it: the true scene
+    (:func:`protocol.scenario.scene_at`) observed every ``frame_s`` (50 Hz, the telemetry's
+    rate) from t = 0, fed to a fresh :class:`Predictor` (``noise_m`` is what it is told of
+    the sensor) until its first fit of the blade. ``(prediction, detection time s)``, or None
+    when no blade is seen before ``until_s`` (default: the horizon)."""
+    end = scenario.horizon_s if until_s is None else until_s
+    p = Predictor(noise_m=noise_m)
+    for i in range(int(math.floor(end / frame_s + 1e-9)) + 1):
+        t = round(i * frame_s, 9)
+        update = p.add(Observation.of_state(scene_at(scenario, t)))
+        if update.prediction is not None and update.prediction.blade is not None:
+            return update.prediction, t
+    return None

@@ -41,7 +41,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -100,8 +100,10 @@ class CellGeometry:
     cell_m: float
     alpha_step: float
 
-    @property
+    @cached_property
     def tip_y(self) -> NDArray[np.float64]:
+        # cached: the lazy kernels ask for it at every query (a copy of every feasible cell's
+        # tip height each time was most of the cost of a single-cell label, issue 16)
         return np.ascontiguousarray(self.points[:, 3, 1])
 
     def grown(self, extra: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -637,7 +639,7 @@ class LazyScene:
     jumps: bool = True
     free: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
 
-    @property
+    @cached_property
     def runs(self) -> NDArray[np.int64]:
         """``(N + 1, 4)``: for each sample, the first and last sample of the run of samples
         with the same blade presence (``n_blade``) through it, then the same for the body."""
@@ -653,7 +655,7 @@ class LazyScene:
             out[:, 2 * j], out[:, 2 * j + 1] = first, last
         return out
 
-    @property
+    @cached_property
     def yseg(self) -> NDArray[np.int64]:
         """``(N + 1,)`` for each sample, the first sample from which the body's height range
         (y_lo, y_hi) has stayed what it is there: an attack's height (of its interval's first

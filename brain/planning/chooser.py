@@ -95,6 +95,14 @@ def extend(ctx: PlanningContext, parent: Prefix, cell: Cell) -> Prefix | Rejecti
     leg = parry_leg(ctx, parent.m, cell, parent.occ, parent.parries, stage)
     if isinstance(leg, Rejection):
         return leg
+    return extend_with(ctx, parent, cell, leg)
+
+
+def extend_with(ctx: PlanningContext, parent: Prefix, cell: Cell, leg: Leg) -> Prefix:
+    """The parent followed by the parry ``leg`` to ``cell`` (already executed:
+    :func:`brain.planning.legs.parry_leg` passed it), re-planned on the exact scene after its
+    contact: the second half of :func:`extend`, for a caller that verified the leg first (the
+    anytime planner streams it before the map after it is computed)."""
     tp = leg.contact_time
     assert tp is not None
     parries = parent.parries + (tp,)

@@ -15,8 +15,8 @@ import pytest
 
 from brain.client import AvatarClient
 from brain.fence import GUARD_JOINTS, Bout, BoutReport
+from brain.planning.result import ChainTrajectory
 from brain.predict import MIN_BLADE_FRAMES
-from brain.strategy import JointTrajectory
 from protocol.scenario import Scenario, load_scenario
 from protocol.settings import Settings
 from tests.conftest import CONFIG
@@ -31,17 +31,24 @@ def avatar(virtual_settings: Settings) -> Iterator[Avatar]:
         yield url
 
 
+class Spy:
+    """A planner that records the scenarios it is given and passes them to ``inner``."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner, self.seen = inner, []
+
+    def parry(self, scenario: Scenario) -> Any:
+        self.seen.append(scenario)
+        return self.inner.parry(scenario)
+
+    def riposte(self, choice: Any) -> Any:
+        return self.inner.riposte(choice)
+
+
 def bout_against(avatar: Avatar, **options: Any) -> tuple[BoutReport, list[Scenario]]:
     """One bout on a thread while the opponent (this test) loads parry-riposte withheld and
     starts the clock; the report and the scenarios the planner was given."""
-    seen: list[Scenario] = []
-    planner = options.pop("planner", None)
-
-    def spy(scenario: Scenario, **kw: Any) -> Any:
-        seen.append(scenario)
-        assert planner is not None
-        return planner(scenario, **kw)
-
+    spy = Spy(options.pop("planner"))
     out: list[BoutReport] = []
     with AvatarClient(avatar) as client:
         bout = Bout(client, 1, planner=spy, timeout_s=20, **options)
@@ -55,41 +62,51 @@ def bout_against(avatar: Avatar, **options: Any) -> tuple[BoutReport, list[Scena
             assert c.post("/scene/start").status_code == 200
         t.join(timeout=60)
     assert out, "the bout did not end"
-    return out[0], seen
+    return out[0], spy.seen
 
 
 class Still:
-    """A planner double: a 'chain' that holds the arm where it is for 0.5 s (no parry, no
-    hit), so that the streaming path runs without the seconds the real planner takes."""
+    """A planner double: a 'parry' that holds the arm where it is for 0.5 s (its planned
+    contact at 0.3 s) and no riposte, so that the streaming path runs without the real
+    planner."""
 
-    def __call__(self, scenario: Scenario, **_: Any) -> Any:
+    delay_s = 0.0
+
+    def parry(self, scenario: Scenario) -> Any:
+        time.sleep(self.delay_s)
         q = np.asarray(scenario.start.joints_rad, dtype=float)
         t = np.linspace(0.0, 0.5, 51)
-        traj = JointTrajectory(t, np.repeat(q[None], len(t), 0), np.zeros((len(t), 2)),
-                               np.zeros(len(t)), (0.3,), 0.45)
+        traj = ChainTrajectory(t, np.repeat(q[None], len(t), 0), np.zeros((len(t), 2)),
+                               np.repeat(q[2], len(t)), (0.3,), float("nan"))
 
-        class Result:
-            trajectory = traj
-        return Result()
+        class Choice:
+            @staticmethod
+            def trajectory() -> ChainTrajectory:
+                return traj
+        return Choice()
+
+    def riposte(self, choice: Any) -> Any:
+        class NoChain:
+            trajectory = None
+        return NoChain()
 
 
 def test_a_late_decision_sends_nothing_and_says_so(avatar: Avatar) -> None:
-    """A planner slower than the budget (the real one takes seconds; this double 0.1 s
-    against a 10 ms budget): the brain must not stream a stale plan (part 6), and the bout
-    still reports the detection and the latency."""
+    """A planner slower than the budget (this double takes 0.1 s against a 10 ms budget):
+    the brain must not stream a stale plan (part 6), and the bout still reports the
+    detection and the latency."""
 
-    def slow(scenario: Scenario, **kw: Any) -> Any:
-        time.sleep(0.1)
-        return Still()(scenario)
+    class Slow(Still):
+        delay_s = 0.1
 
-    rep, seen = bout_against(avatar, budget_s=0.01, planner=slow)
+    rep, seen = bout_against(avatar, budget_s=0.01, planner=Slow())
     assert rep.detected
     # detected at the third frame of the blade: 50 Hz telemetry, within a frame or two
     assert ATTACK_S + (MIN_BLADE_FRAMES - 1) * 0.02 - 1e-9 <= rep.detection_t_s <= ATTACK_S + 0.12
     assert rep.predicted_kind == "arc"
     assert rep.late and not rep.streamed and not rep.ok
     assert rep.decision_latency_s is not None and rep.planning_s is not None
-    assert rep.decision_latency_s >= rep.planning_s
+    assert rep.decision_latency_s >= rep.planning_s >= 0.1
     with httpx.Client(base_url=avatar + "/v1") as c:
         # nothing was sent but the move to the guard
         assert [t["kind"] for t in c.get("/arm/trajectories").json()] == ["trajectory"]
@@ -103,24 +120,28 @@ def test_a_late_decision_sends_nothing_and_says_so(avatar: Avatar) -> None:
     assert blade.motion.pivot_m == pytest.approx((0.62, 0.15), abs=1e-6)
 
 
-def test_a_timely_decision_is_streamed_at_its_deadline(avatar: Avatar) -> None:
-    # a budget of 1.5 s: the double plans at once, and even a loaded machine's requests
-    # (the robot's description) fit in it — this test is about the path, not the timing
+def test_a_timely_parry_is_streamed_at_once_and_moves_at_its_deadline(avatar: Avatar) -> None:
+    """The parry is streamed as soon as it is chosen (the old first version waited for the
+    deadline to send anything: its test asserted a latency of the whole budget); the plan's
+    t = 0 is still the deadline, so the motion itself starts then."""
+    # a budget of 1.5 s: even a loaded machine's requests fit in it — this test is about
+    # the path, not the timing
     rep, seen = bout_against(avatar, budget_s=1.5, planner=Still())
     assert rep.detected and rep.streamed and not rep.late, rep
     # it took guard first, and planned from there
     (scenario,) = seen
     assert scenario.start.joints_rad == pytest.approx(GUARD_JOINTS, abs=0.01)
-    # it waited for the deadline on the scene clock (which lags the wall clock, never leads)
-    assert rep.decision_latency_s is not None and rep.decision_latency_s >= 1.5 - 0.1
+    assert rep.decision_latency_s is not None and rep.decision_latency_s < 1.5
     assert rep.detection_t_s is not None
     assert rep.planned_parry_s == pytest.approx(rep.detection_t_s + 1.5 + 0.3)
     with httpx.Client(base_url=avatar + "/v1") as c:
         trajs = c.get("/arm/trajectories").json()
     assert [t["kind"] for t in trajs] == ["trajectory", "stream"]  # guard, then the chain
-    # a still 'chain' never ripostes: judged on the events, the bout is not a success (the
-    # blade may still meet the foil held at guard, late in the bout)
-    assert not rep.ok and rep.hit_s is None
+    assert trajs[-1]["state"] == "done", trajs[-1]
+    # a still 'parry' with no riposte: the bout says so, and is not a success (the blade may
+    # still meet the foil held at guard, late in the bout)
+    assert any("no riposte" in p for p in rep.problems), rep.problems
+    assert not rep.ok and rep.hit_s is None and rep.planned_hit_s is None
 
 
 def test_a_scene_left_frozen_at_its_horizon_is_not_a_start(avatar: Avatar) -> None:
@@ -146,3 +167,33 @@ def test_a_bad_lattice_is_refused_before_anything_moves(
     assert main(["fence", "--avatar", "http://127.0.0.1:9", "--r", r]) == 2
     err = capsys.readouterr().err
     assert "r" in err and "Traceback" not in err and "127.0.0.1:9" not in err
+
+
+@pytest.mark.slow
+def test_the_anytime_planner_fences_the_shipped_attack(avatar: Avatar) -> None:
+    """The real planner (warmed first, as ``brain fence`` does before its first bout) over a
+    real socket, at the shipped lattice r = K = 32 and a budget of 0.6 s (this test is about
+    the path, not the latency: ``bench_fence`` has the figures): the parry is streamed at
+    once, the riposte follows on the same stream before it runs out, and the Avatar plays
+    the whole chain (~15 s). Whether PyBullet then shows the parry and the hit is printed,
+    not asserted: in the runs of 16 Dec the riposte hit where planned (+40 ms) but the parry,
+    a graze in the plan, was missed by the simulated arm (docs/anytime.md)."""
+    from brain.fence import make_planner
+
+    with AvatarClient(avatar) as client:
+        planner = make_planner(client.robot(), (0.3, 2.0), (32, 32))
+    rep, _ = bout_against(avatar, budget_s=0.6, planner=planner)
+    assert rep.detected and rep.streamed and not rep.late, rep
+    assert rep.decision_latency_s is not None and rep.decision_latency_s < 0.6
+    assert rep.riposte_s is not None and rep.planned_hit_s is not None, rep.problems
+    assert rep.planned_parry_s is not None and rep.planned_parry_s < rep.planned_hit_s
+    assert not any("stream" in p for p in rep.problems), rep.problems
+    with httpx.Client(base_url=avatar + "/v1") as c:
+        trajs = c.get("/arm/trajectories").json()
+    assert [t["kind"] for t in trajs] == ["trajectory", "stream"]  # one stream: the chain
+    assert trajs[-1]["state"] == "done", trajs[-1]
+    # the stream ran past the planned hit: the riposte's points were played, not dropped
+    assert rep.detection_t_s is not None
+    print(f"anytime bout: latency {rep.decision_latency_s:.3f} s, planned parry "
+          f"{rep.planned_parry_s:.3f} s / hit {rep.planned_hit_s:.3f} s; happened parry "
+          f"{rep.parry_s} hit {rep.hit_s}; {rep.problems}")

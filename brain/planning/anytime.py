@@ -1,0 +1,417 @@
+"""Anytime two-step planning for the live bout (issue 16, part 3): a parry first, the riposte
+while the arm moves.
+
+The offline strategy (:func:`brain.planning.plan_two_step`) evaluates the second-order map of
+every cell of D1 before choosing (seconds at r = K = 32). A fencer that has 250 ms to react
+cannot wait for that, so the live bout splits the same pipeline in two stages:
+
+1. **The parry** (:meth:`AnytimePlanner.parry`): compile the context on the predicted scene
+   (the lattice and its cell geometry are warm, :func:`warm_lattice`), compute the first map
+   M1, rank the cells λ1 of D1 by a cheap screen computed from M1 alone (:func:`screen_d1`),
+   and verify them in that order with :func:`brain.planning.legs.parry_leg` (the same
+   continuous-time checks as the offline chooser) until one executes. Its leg — the motion
+   from the arm's configuration to λ1, the hold, the contact — can be streamed at once.
+2. **The riposte** (:meth:`AnytimePlanner.riposte`): while the arm moves to the parry, the
+   second-order map M2(λ1) from the chosen parry on the exact scene after its contact
+   (:func:`brain.planning.chooser.extend_with`), and its attacks tried in
+   :func:`brain.planning.chooser.riposte_order` with :func:`brain.planning.legs.attack_leg`
+   (:func:`brain.planning.chooser.first_executable`): the chain, joined, as a
+   :class:`brain.planning.result.Plan`.
+
+The screen (stated, cheap, from M1 only; no second-order map):
+
+* **held contact** — the limb held at λ1's configuration from the instant M1 reaches it for
+  the parry's follow-through (:data:`brain.planning.legs.FOLLOW_THROUGH_S`), sampled every
+  :data:`SCREEN_STEP_S`, first touches the blade with the foil (not the arm), with the
+  bodies' thickness. A parry leg ends by holding at its cell, so a cell that fails this
+  rarely makes its contact (the check the offline chooser's earliest candidates fail most);
+  cells that fail are still tried, after those that pass.
+* **estimated riposte time** T̂(λ1) — the least time from λ1 to an attack cell of M1 at the
+  limb's speeds (the larger of the hand's distance over the hand speed and the wrist's turn
+  over the wrist speed). Eq 22's imminence is 1 − T(λ1)/max T, and versatility grows with the
+  attack cells within reach, so a parry close to the opponent's body scores well on both
+  (measured on parry-riposte.yaml: Spearman ρ ≈ 0.96 between −T̂ and eq 25 "opening" over D1,
+  docs/anytime.md). Ties: the earlier parry first.
+
+What the screen loses against the exhaustive choice is measured, not assumed: the benchmark
+``bench/bench_fence.py`` and ``tests/brain/test_anytime.py`` compare eq 25 of the chosen λ1
+with the exhaustive plan's, both read from the exhaustive evaluation of D1 on the same
+predicted scenario.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from brain._numba import kernel
+from brain.contact import (
+    FOIL_FIRST,
+    UPPER_ARM,
+    physical_tolerance,
+    pieces,
+    point_segment_distance,
+    segment_distance,
+)
+from brain.fitness import ATTRIBUTE_THRESHOLD, PRESETS, Motivation
+from brain.gcm import MapResult
+from brain.handspace.occupancy import cell_geometry
+from brain.lattice import DEFENCE, Lattice
+from brain.planning.chooser import (
+    DEFAULT_MAX_TRIES,
+    _choose_level,
+    extend_with,
+    root,
+)
+from brain.planning.context import Cell, PlanningContext, check_lattice_size
+from brain.planning.legs import FOLLOW_THROUGH_S, Leg, Rejection, parry_leg
+from brain.planning.result import ChainTrajectory, Plan, join
+from protocol.kinematics import JOINT_NAMES, Limb, forward
+from protocol.scenario import Scenario, scene_series
+
+SCREEN_STEP_S = 0.01
+"""Sampling of the held-contact screen, s."""
+
+# the pieces of :func:`brain.contact.pieces`: the arm's, then the foil's
+_ARM = slice(UPPER_ARM, FOIL_FIRST)
+_FOIL = slice(FOIL_FIRST, None)
+
+
+def warm_lattice(limb: Limb, r: int, k: int) -> Lattice:
+    """The lattice of ``limb`` at (r, K) with what every context on it shares computed now:
+    the feasible cells, their joints, and the per-cell geometry of the lazy labels (cached per
+    (limb, r, K) by :mod:`brain.handspace.occupancy`; ~2 s at r = K = 32). Keep it: the next
+    :meth:`PlanningContext.compile` on it is then cheap."""
+    check_lattice_size(r, k)
+    lat = Lattice(limb, r, k)
+    _ = lat.feasible, lat.joints, lat.hand_grid, lat.alphas
+    cell_geometry(lat)
+    return lat
+
+
+@dataclass
+class Screen:
+    """The ranking of D1 by the module's screen.
+
+    Attributes:
+        d1: ``(n, 3)`` the cells of D1; arrival ``(n,)`` G_λ0(λ1), s since M1's start.
+        held_contact: ``(n,)`` whether the held limb meets the blade with the foil first.
+        riposte_estimate: ``(n,)`` T̂(λ1), s (inf when M1 has no attack cell).
+        order: indices into ``d1``, the order in which the parries are tried.
+    """
+
+    d1: NDArray[np.int64]
+    arrival: NDArray[np.float64]
+    held_contact: NDArray[np.bool_]
+    riposte_estimate: NDArray[np.float64]
+    order: NDArray[np.int64]
+
+    def cell(self, i: int) -> Cell:
+        return (int(self.d1[i, 0]), int(self.d1[i, 1]), int(self.d1[i, 2]))
+
+
+def _held_inputs(ctx: PlanningContext, d1: NDArray[np.int64], arrival: NDArray[np.float64],
+                 hold_s: float, step_s: float
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                            NDArray[np.bool_], int] | None:
+    """(piece starts (n, P, 2), ends, blade (n·m, k, 2), present (n·m,), m) of the screen, the
+    blade sampled at each cell's own instants; None when no blade is in the plane then."""
+    lat = ctx.lattice
+    offsets = np.arange(0.0, hold_s + 1e-9, step_s)
+    times = ctx.t0 + (arrival[:, None] + offsets[None, :]).ravel()
+    series = scene_series(ctx.scenario, times, ctx.parries or None)
+    if series.blade is None or not series.present.any():
+        return None
+    pts = forward(lat.limb, lat.joints[tuple(d1.T)]).points()  # (n, 4, 2)
+    start, end = pieces(pts)  # (n, P, 2)
+    return (np.ascontiguousarray(start), np.ascontiguousarray(end),
+            np.ascontiguousarray(series.blade, dtype=np.float64),
+            np.ascontiguousarray(series.present), len(offsets))
+
+
+@kernel
+def _point_segment(px: float, py: float, ax: float, ay: float, bx: float, by: float
+                   ) -> float:  # pragma: no cover - compiled
+    # brain.contact.point_segment_distance, one pair (the same arithmetic)
+    abx, aby = bx - ax, by - ay
+    denom = abx * abx + aby * aby
+    u = ((px - ax) * abx + (py - ay) * aby) / denom if denom > 0 else 0.0
+    u = min(max(u, 0.0), 1.0)
+    dx, dy = px - (ax + u * abx), py - (ay + u * aby)
+    return np.sqrt(dx * dx + dy * dy)
+
+
+@kernel
+def _segment_segment(p0x: float, p0y: float, p1x: float, p1y: float, q0x: float, q0y: float,
+                     q1x: float, q1y: float) -> float:  # pragma: no cover - compiled
+    # brain.contact.segment_distance, one pair
+    d1 = (q1x - q0x) * (p0y - q0y) - (q1y - q0y) * (p0x - q0x)
+    d2 = (q1x - q0x) * (p1y - q0y) - (q1y - q0y) * (p1x - q0x)
+    d3 = (p1x - p0x) * (q0y - p0y) - (p1y - p0y) * (q0x - p0x)
+    d4 = (p1x - p0x) * (q1y - p0y) - (p1y - p0y) * (q1x - p0x)
+    if d1 * d2 <= 0 and d3 * d4 <= 0 and not (d1 == 0 and d2 == 0):
+        return 0.0
+    return min(_point_segment(p0x, p0y, q0x, q0y, q1x, q1y),
+               _point_segment(p1x, p1y, q0x, q0y, q1x, q1y),
+               _point_segment(q0x, q0y, p0x, p0y, p1x, p1y),
+               _point_segment(q1x, q1y, p0x, p0y, p1x, p1y))
+
+
+@kernel
+def _held_kernel(start: NDArray[np.float64], end: NDArray[np.float64],
+                 blade: NDArray[np.float64], present: NDArray[np.bool_],
+                 tol: NDArray[np.float64], m: int, foil_first: int
+                 ) -> NDArray[np.bool_]:  # pragma: no cover - compiled
+    n, n_pieces = start.shape[0], start.shape[1]
+    out = np.zeros(n, dtype=np.bool_)
+    for c in range(n):
+        for j in range(m):
+            s = c * m + j
+            if not present[s]:
+                continue
+            foil = False
+            arm = False
+            for q in range(n_pieces):
+                if blade.shape[1] == 1:
+                    d = _point_segment(blade[s, 0, 0], blade[s, 0, 1], start[c, q, 0],
+                                       start[c, q, 1], end[c, q, 0], end[c, q, 1])
+                else:
+                    d = _segment_segment(start[c, q, 0], start[c, q, 1], end[c, q, 0],
+                                         end[c, q, 1], blade[s, 0, 0], blade[s, 0, 1],
+                                         blade[s, 1, 0], blade[s, 1, 1])
+                if d <= tol[q]:
+                    if q >= foil_first:
+                        foil = True
+                    else:
+                        arm = True
+            if foil or arm:
+                out[c] = foil and not arm
+                break
+    return out
+
+
+def held_contact(ctx: PlanningContext, d1: NDArray[np.int64], arrival: NDArray[np.float64],
+                 hold_s: float = FOLLOW_THROUGH_S[DEFENCE], step_s: float = SCREEN_STEP_S
+                 ) -> NDArray[np.bool_]:
+    """The held-contact screen (:func:`held_contact_reference`), compiled: the same
+    answer, a loop that stops at each cell's first touch."""
+    if len(d1) == 0:
+        return np.zeros(0, dtype=bool)
+    got = _held_inputs(ctx, d1, arrival, hold_s, step_s)
+    if got is None:
+        return np.zeros(len(d1), dtype=bool)
+    start, end, blade, present, m = got
+    return _held_kernel(start, end, blade, present, physical_tolerance(), m, FOIL_FIRST)
+
+
+def held_contact_reference(ctx: PlanningContext, d1: NDArray[np.int64],
+                           arrival: NDArray[np.float64],
+                           hold_s: float = FOLLOW_THROUGH_S[DEFENCE],
+                           step_s: float = SCREEN_STEP_S) -> NDArray[np.bool_]:
+    """``(n,)`` for each cell of ``d1`` reached at ``arrival`` (s since the context's first
+    map started): whether the limb held at the cell's configuration over
+    [arrival, arrival + hold_s] first touches the blade with its foil (the blade within the
+    pieces' radii plus its own, :func:`brain.contact.physical_tolerance`), not with the arm.
+    The blade only: the body and obstacles are the leg's verification's business. Plain
+    NumPy (:mod:`brain.contact`'s distances), the reference of :func:`held_contact`."""
+    n = len(d1)
+    if n == 0:
+        return np.zeros(0, dtype=bool)
+    got = _held_inputs(ctx, d1, arrival, hold_s, step_s)
+    if got is None:
+        return np.zeros(n, dtype=bool)
+    start, end, blade, present, m = got
+    a = np.repeat(start, m, axis=0)
+    b = np.repeat(end, m, axis=0)
+    if blade.shape[1] == 1:
+        d = point_segment_distance(blade[:, None, 0], a, b)
+    else:
+        d = segment_distance(a, b, blade[:, None, 0], blade[:, None, 1])
+    near = (d <= physical_tolerance()[None, :]) & present[:, None]
+    foil = near[:, _FOIL].any(-1).reshape(n, m)
+    arm = near[:, _ARM].any(-1).reshape(n, m)
+    touched = foil | arm
+    first = np.argmax(touched, axis=1)
+    rows = np.arange(n)
+    return touched.any(axis=1) & foil[rows, first] & ~arm[rows, first]
+
+
+def riposte_estimate(ctx: PlanningContext, m1: MapResult, d1: NDArray[np.int64]
+                     ) -> NDArray[np.float64]:
+    """``(n,)`` T̂(λ1), s: the least time from each cell of ``d1`` to an attack cell of M1 in
+    the maps' own metric, a straight move at the scenario's speeds (τ = hypot(|Δhand| / v,
+    |Δα| / ω), as :func:`brain.trajectory._metric`); inf when M1 has no attack cell."""
+    lat = ctx.lattice
+    a1 = np.argwhere(m1.attack)
+    if len(a1) == 0 or len(d1) == 0:
+        return np.full(len(d1), np.inf)
+    speeds = ctx.scenario.speeds
+    hand = lat.hand_grid[d1[:, 0], d1[:, 1]] / speeds.hand_m_s
+    alpha = lat.alphas[d1[:, 2]] / speeds.wrist_rad_s
+    target = lat.hand_grid[a1[:, 0], a1[:, 1]] / speeds.hand_m_s
+    talpha = lat.alphas[a1[:, 2]] / speeds.wrist_rad_s
+    out = np.empty(len(d1))
+    for lo in range(0, len(d1), 256):  # bounded memory: 256 × |A1| at a time
+        hi = min(lo + 256, len(d1))
+        dx = hand[lo:hi, None, 0] - target[None, :, 0]
+        dy = hand[lo:hi, None, 1] - target[None, :, 1]
+        da = alpha[lo:hi, None] - talpha[None, :]
+        out[lo:hi] = np.sqrt((dx * dx + dy * dy + da * da).min(axis=1))
+    return out
+
+
+def screen_d1(ctx: PlanningContext, m1: MapResult) -> Screen:
+    """D1 of ``m1`` ranked by the module's screen: cells with a held contact first, each group
+    by the estimated riposte time, then the earlier parry."""
+    d1 = np.argwhere(m1.defence).astype(np.int64)
+    arrival = m1.arrival[tuple(d1.T)].astype(np.float64) if len(d1) else np.zeros(0)
+    held = held_contact(ctx, d1, arrival)
+    est = riposte_estimate(ctx, m1, d1)
+    order = np.lexsort((arrival, est, ~held)).astype(np.int64)
+    return Screen(d1, arrival, held, est, order)
+
+
+@dataclass
+class ParryChoice:
+    """Stage 1: the chosen parry, or none.
+
+    Attributes:
+        context, m1, screen: what it was chosen on.
+        index: into ``screen.d1`` (−1: none executed); leg: its verified leg.
+        tried: parries verified; rejected: why the others were refused.
+        timings: seconds per stage ("compile_s", "first_map_s", "screen_s", "parry_s",
+            "total_s").
+    """
+
+    context: PlanningContext
+    m1: MapResult
+    screen: Screen
+    index: int
+    leg: Leg | None
+    tried: int
+    rejected: list[Rejection] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def cell(self) -> Cell | None:
+        return None if self.index < 0 else self.screen.cell(self.index)
+
+    def trajectory(self) -> ChainTrajectory | None:
+        """The parry leg alone as a joined motion (scene time from the context's 0): what can
+        be streamed before the riposte is chosen. Its ``hit_time_s`` is NaN (none yet)."""
+        if self.leg is None:
+            return None
+        tp = self.leg.contact_time
+        assert tp is not None
+        return join([self.leg.trajectory], (tp,), float("nan"))
+
+
+@dataclass
+class AnytimePlanner:
+    """The two stages of the module's docstring, on one warm lattice kept across bouts.
+
+    Args:
+        lattice: from :func:`warm_lattice` (the brain's limb at its r and K).
+        motivation: eq 25's weights for the riposte's order (and the fitness it reports).
+        joint_speed_limits: (shoulder, elbow, wrist) rad/s every leg must keep.
+        max_tries: parries verified at most, and ripostes per parry.
+    """
+
+    lattice: Lattice
+    motivation: Motivation = field(default_factory=lambda: PRESETS["opening"])
+    joint_speed_limits: Sequence[float] | None = None
+    max_tries: int = DEFAULT_MAX_TRIES
+    threshold: float = ATTRIBUTE_THRESHOLD
+
+    def context(self, scenario: Scenario) -> PlanningContext:
+        if scenario.limb_model() != self.lattice.limb:
+            raise ValueError("scenario: its limb is not the warm lattice's")
+        return PlanningContext.compile(scenario, self.lattice,
+                                       joint_speed_limits=self.joint_speed_limits,
+                                       labels="lazy")
+
+    def parry(self, scenario: Scenario) -> ParryChoice:
+        """Stage 1 (the module's docstring)."""
+        t_all = t = time.perf_counter()
+        ctx = self.context(scenario)
+        timings = {"compile_s": time.perf_counter() - t}
+        t = time.perf_counter()
+        m1 = ctx.first_map()
+        timings["first_map_s"] = time.perf_counter() - t
+        t = time.perf_counter()
+        screen = screen_d1(ctx, m1)
+        timings["screen_s"] = time.perf_counter() - t
+        t = time.perf_counter()
+        rejected: list[Rejection] = []
+        index, leg, tried = -1, None, 0
+        for i in screen.order[:self.max_tries]:
+            tried += 1
+            got = parry_leg(ctx, m1, screen.cell(int(i)), ctx.occ1, ctx.parries, "parry 1")
+            if isinstance(got, Rejection):
+                rejected.append(got)
+                continue
+            index, leg = int(i), got
+            break
+        timings["parry_s"] = time.perf_counter() - t
+        timings["total_s"] = time.perf_counter() - t_all
+        return ParryChoice(ctx, m1, screen, index, leg, tried, rejected, timings)
+
+    def riposte(self, choice: ParryChoice) -> Plan:
+        """Stage 2: the chain through the chosen parry (:class:`Plan`, ``best`` −1 when no
+        riposte executes or there was no parry). Its ``features`` and ``compound`` are over
+        this one parry: eq 25's imminence and versatility are relative to the other cells of
+        D1, which the anytime planner does not evaluate, so compare chains by the exhaustive
+        evaluation's fitness at the chosen cell (docs/anytime.md)."""
+        t = time.perf_counter()
+        ctx, m1 = choice.context, choice.m1
+        timings = {f"parry_{k}": v for k, v in choice.timings.items()}
+        rejected = list(choice.rejected)
+        level = []
+        if choice.leg is not None and choice.cell is not None:
+            level = [extend_with(ctx, root(ctx, m1), choice.cell, choice.leg)]
+        timings["second_map_s"] = time.perf_counter() - t
+        plan = _choose_level(ctx, self.motivation, 2, m1, None, level, False, self.threshold,
+                             self.max_tries, rejected, timings)
+        plan.timings["riposte_s"] = time.perf_counter() - t
+        return plan
+
+    def plan(self, scenario: Scenario) -> tuple[ParryChoice, Plan]:
+        """Both stages at once (the tests and the benchmark)."""
+        choice = self.parry(scenario)
+        return choice, self.riposte(choice)
+
+
+
+def lead_in(trajectory: ChainTrajectory, limb: Limb, joints: Sequence[float], t_from: float,
+            limits: Sequence[float] | None = None) -> ChainTrajectory:
+    """The chain preceded by the arm's own configuration ``joints`` (rad) at scene time
+    ``t_from`` (s, before the chain's first sample): what is streamed, so that its first
+    point is where the arm stands (the Avatar requires it). The plan starts at the centre of
+    λ0, the cell nearest the arm; the straight move there must keep ``limits`` (rad/s).
+
+    Raises:
+        ValueError: naming ``t_from`` when it is not before the chain, or the joint whose
+            speed the lead-in would exceed.
+    """
+    q0 = np.asarray(joints, dtype=float).reshape(3)
+    t1 = float(trajectory.t_s[0])
+    if not t_from < t1:
+        raise ValueError(f"t_from: {t_from:.4f} s is not before the chain's start "
+                         f"{t1:.4f} s")
+    if limits is not None:
+        need = np.abs(trajectory.joints_rad[0] - q0) / (t1 - t_from)
+        fast = need > np.asarray(limits, dtype=float)
+        if fast.any():
+            j = int(np.argmax(fast))
+            raise ValueError(f"t_from: the lead-in to the plan's start asks "
+                             f"{need[j]:.2f} rad/s of the {JOINT_NAMES[j]}, above its limit")
+    hand = np.asarray(forward(limb, q0).hand, dtype=float).reshape(2)
+    return ChainTrajectory(np.concatenate([[t_from], trajectory.t_s]),
+                           np.concatenate([q0[None], trajectory.joints_rad]),
+                           np.concatenate([hand[None], trajectory.hand_m]),
+                           np.concatenate([[q0[2]], trajectory.alpha_rad]),
+                           trajectory.parry_times_s, trajectory.hit_time_s)

@@ -1,0 +1,234 @@
+"""The anytime planner of the live bout (issue 16 part 3, ``brain/planning/anytime.py``): the
+chain it returns executes (checked again here, independently of the planner's own checks, in
+continuous time against the predicted scene and, for the parry, against the true one), starts
+where the arm stands, keeps the joints' speeds; and its fitness (eq 25) is compared with the
+exhaustive plan's on the same predicted scenario, both ways. No timing is asserted (the
+figures are ``bench/bench_fence.py``'s).
+
+At r = K = 16 (the exhaustive plan at 32 takes ~16 s a scenario); about 30 s in all on two
+cores."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from functools import cache
+
+import numpy as np
+import pytest
+
+from brain.contact import physical_tolerance
+from brain.fitness import PRESETS
+from brain.lattice import ATTACK, DEFENCE
+from brain.opponents import generate
+from brain.planning import plan_two_step
+from brain.planning.anytime import (
+    AnytimePlanner,
+    held_contact,
+    held_contact_reference,
+    lead_in,
+    warm_lattice,
+)
+from brain.planning.legs import joint_speeds
+from brain.predict import detect, predicted_scenario
+from brain.trajectory import verify
+from protocol.kinematics import check_joint_limits
+from protocol.scenario import Scenario, load_scenario
+from tests.conftest import CONFIG
+
+LIMITS = (6.0, 6.0, 8.0)  # config/virtual.toml
+BUDGET_S = 0.25
+R = K = 16
+
+
+def _base() -> Scenario:
+    return load_scenario(CONFIG / "scenarios" / "parry-riposte.yaml")
+
+
+def _cases() -> dict[str, Scenario]:
+    base = _base()
+    out = {"parry-riposte": base}
+    for family, seed in (("arc-above", 3), ("arc-below", 5), ("thrust", 7), ("arc-above", 11)):
+        out[f"{family}-{seed}"] = generate(family, seed, base).scenario  # type: ignore[arg-type]
+    return out
+
+
+CASES = _cases()
+
+
+@cache
+def _planner() -> AnytimePlanner:
+    return AnytimePlanner(warm_lattice(_base().limb_model(), R, K), joint_speed_limits=LIMITS)
+
+
+@cache
+def _situation(name: str) -> tuple[Scenario, float]:
+    """The predicted scenario the bout plans on (t = 0 at detection + the budget), and its
+    t = 0 on the scene clock."""
+    truth = CASES[name]
+    got = detect(truth)
+    assert got is not None, name
+    prediction, t_detect = got
+    t0 = t_detect + BUDGET_S
+    scenario = predicted_scenario(prediction, truth, t0)
+    return scenario.model_copy(update={"lattice": scenario.lattice.model_copy(
+        update={"r": R, "k": K})}), t0
+
+
+@cache
+def _anytime(name: str):  # type: ignore[no-untyped-def]
+    return _planner().plan(_situation(name)[0])
+
+
+@cache
+def _exhaustive(name: str):  # type: ignore[no-untyped-def]
+    return plan_two_step(_situation(name)[0], lattice=_planner().lattice,
+                         joint_speed_limits=LIMITS)
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_the_anytime_chain_executes(name: str) -> None:
+    """Every case has a parry (the screen finds one); where a riposte exists (the exhaustive
+    plan finds a chain) the anytime planner finds one too, and both legs execute; where none
+    does (two of these opponents stand out of reach after the parry at r = K = 16) it says
+    so and the parry alone is what the arm makes."""
+    scenario, t0 = _situation(name)
+    choice, plan = _anytime(name)
+    assert choice.leg is not None, f"{name}: no parry ({choice.rejected[:3]})"
+    limb = scenario.limb_model()
+    tol = physical_tolerance()
+    parry = choice.leg
+    # the parry, replayed on the predicted scene: the foil meets the blade, nothing before
+    check = verify(parry.trajectory, scenario, limb, intended=DEFENCE, tol=tol)
+    assert check.ok and check.intended_made, (name, check)
+    tp = parry.contact_time
+    assert tp is not None
+    # and on the true scene (the opponent's script, which the brain never saw), at the same
+    # instants of the scene clock: the prediction was right, so is the parry
+    truth = CASES[name]
+    on_truth = verify(replace(parry.trajectory, t0=parry.trajectory.t0 + t0), truth, limb,
+                      intended=DEFENCE, tol=tol)
+    assert on_truth.ok and on_truth.intended_made, (name, on_truth)
+    assert on_truth.first_contact_s == pytest.approx(check.first_contact_s, abs=2e-3)
+    assert (joint_speeds(parry.trajectory) <= np.asarray(LIMITS)).all()
+    first = choice.trajectory()
+    assert first is not None and first.parry_times_s == (tp,)
+    exhaustive = _exhaustive(name)
+    assert (plan.best >= 0) == (exhaustive.best >= 0), (name, plan.why_none())
+    if plan.best < 0:
+        assert plan.trajectory is None and plan.why_none()
+        return
+    assert plan.trajectory is not None
+    assert plan.legs[0] is parry and plan.trajectory.parry_times_s == (tp,)
+    riposte = plan.legs[1]
+    # the riposte, on the scene after that parry: it hits, nothing before
+    hit = verify(riposte.trajectory, scenario, limb, parry_time=(tp,), intended=ATTACK)
+    assert hit.ok and hit.intended_made, (name, hit)
+    assert riposte.trajectory.t0 == pytest.approx(parry.end_time)  # one continuous motion
+    # the streamed parry is the chain's beginning
+    n = len(first.t_s)
+    np.testing.assert_array_equal(plan.trajectory.joints_rad[:n], first.joints_rad)
+    # streamed as the bout streams it: from where the arm stands, within limits and speeds
+    sent = lead_in(plan.trajectory, limb, scenario.start.joints_rad, -0.05, LIMITS)
+    assert sent.joints_rad[0] == pytest.approx(scenario.start.joints_rad, abs=1e-12)
+    check_joint_limits(limb, sent.joints_rad, field="chain")
+    speeds = np.abs(np.diff(sent.joints_rad, axis=0) / np.diff(sent.t_s)[:, None]).max(0)
+    assert (speeds <= np.asarray(LIMITS) + 1e-9).all(), (name, speeds)
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_the_anytime_fitness_against_the_exhaustive_plan(name: str) -> None:
+    """Eq 25 of the anytime parry, read in the exhaustive evaluation of D1 (the features are
+    relative to the whole of D1): never above the exhaustive choice's (that one is the best
+    executable parry in fitness order, and the anytime parry executes with a riposte on the
+    same checks: above it, one of the two is wrong). How far below is the benchmark's figure
+    (at r = K = 16 it loses up to ~10 % on these cases; at 32, the slow test below)."""
+    choice, plan = _anytime(name)
+    exhaustive = _exhaustive(name)
+    if plan.best < 0:
+        assert exhaustive.best < 0
+        return
+    ev = exhaustive.evaluation
+    assert ev is not None and exhaustive.best >= 0
+    f = ev.compound(PRESETS["opening"])
+    cells = [ev.cell(i) for i in range(len(ev.d1))]
+    assert choice.cell in cells  # the same first map, the same D1
+    f_any = f[cells.index(choice.cell)]
+    f_ex = f[exhaustive.best]
+    assert f_any <= f_ex + 1e-12, (name, f_any, f_ex)
+    assert f_any > 0
+
+
+@pytest.mark.slow
+def test_at_the_shipped_lattice_the_anytime_parry_is_within_5_percent() -> None:
+    """parry-riposte.yaml at r = K = 32 (the bout's lattice): the anytime chain's eq 25
+    within 5 % of the exhaustive one's (the issue's figure for a coarse ranking), and not
+    above it (~20 s: one exhaustive plan)."""
+    truth = _base()
+    got = detect(truth)
+    assert got is not None
+    scenario = predicted_scenario(got[0], truth, got[1] + BUDGET_S)
+    planner = AnytimePlanner(warm_lattice(truth.limb_model(), 32, 32), joint_speed_limits=LIMITS)
+    choice, plan = planner.plan(scenario)
+    assert plan.best == 0 and plan.trajectory is not None
+    exhaustive = plan_two_step(scenario, lattice=planner.lattice, joint_speed_limits=LIMITS)
+    ev = exhaustive.evaluation
+    assert ev is not None and exhaustive.best >= 0
+    f = ev.compound(PRESETS["opening"])
+    f_any = f[[ev.cell(i) for i in range(len(ev.d1))].index(choice.cell)]
+    f_ex = f[exhaustive.best]
+    assert 0.95 * f_ex <= f_any <= f_ex + 1e-12, (f_any, f_ex)
+
+
+def test_the_screen_kernel_is_its_reference() -> None:
+    """The compiled held-contact screen against the plain-NumPy one, on every cell of D1 of
+    each case, and on a blade held in the way (every cell then touches) and one far off."""
+    planner = _planner()
+    n_true = n_all = 0
+    for name in CASES:
+        choice = _anytime(name)[0]
+        s = choice.screen
+        got = held_contact(choice.context, s.d1, s.arrival)
+        ref = held_contact_reference(choice.context, s.d1, s.arrival)
+        np.testing.assert_array_equal(got, ref)
+        n_true += int(got.sum())
+        n_all += len(got)
+    assert 0 < n_true < n_all  # neither all nor none: the comparison is not vacuous
+    del planner
+
+
+def test_the_screen_orders_the_held_contacts_first() -> None:
+    choice = _anytime("parry-riposte")[0]
+    s = choice.screen
+    held = s.held_contact[s.order]
+    assert held.any() and not held[np.argmax(~held):].any()  # True..., then False...
+    est = s.riposte_estimate[s.order][held]
+    assert (np.diff(est) >= 0).all()
+    assert choice.tried >= 1 and choice.index == s.order[choice.tried - 1]
+
+
+def test_the_lead_in_refuses_a_move_too_fast() -> None:
+    scenario, _ = _situation("parry-riposte")
+    plan = _anytime("parry-riposte")[1]
+    assert plan.trajectory is not None
+    limb = scenario.limb_model()
+    far = np.asarray(plan.trajectory.joints_rad[0]) + np.array([0.5, 0.0, 0.0])
+    with pytest.raises(ValueError, match="shoulder"):
+        lead_in(plan.trajectory, limb, far, -0.05, LIMITS)  # 10 rad/s
+    with pytest.raises(ValueError, match="t_from"):
+        lead_in(plan.trajectory, limb, far, plan.trajectory.t_s[0], LIMITS)
+    ok = lead_in(plan.trajectory, limb, far, -0.1, LIMITS)  # 5 rad/s
+    assert ok.joints_rad[0] == pytest.approx(far)
+
+
+def test_a_flash_attack_gets_no_chain_and_says_why() -> None:
+    """An opponent that touches within 40 ms of entering P (brain.opponents' flash): by the
+    time it is detected and the budget spent, nothing parries it — the planner says so."""
+    truth = generate("flash", 2, _base()).scenario
+    got = detect(truth)
+    assert got is not None
+    scenario = predicted_scenario(got[0], truth, got[1] + BUDGET_S)
+    scenario = scenario.model_copy(update={"lattice": scenario.lattice.model_copy(
+        update={"r": R, "k": K})})
+    choice, plan = _planner().plan(scenario)
+    assert plan.best == -1 and plan.trajectory is None
+    assert plan.why_none()
