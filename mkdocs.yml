@@ -41,6 +41,7 @@ nav:
       - Strategies and semantics: strategies.md
       - The planning pipeline: planning.md
       - Live fencing: live-fencing.md
+      - Deciding within 250 ms (anytime): anytime.md
       - Semantic memory: memory.md
   - Quality:
       - Reliability: reliability.md

@@ -57,6 +57,7 @@ from protocol.scenario import (
     blade_passes,
     parry_instants,
     scene_relative_to_shoulder,
+    scene_series,
 )
 
 MOTION_FRACTION = 0.5
@@ -354,7 +355,41 @@ def window_scenes(scenario: Scenario, times: NDArray[np.float64], half: float,
     """The scene that stands for each window [t − half, t + half] ∩ [t_from, horizon]: the
     objects at t, and the blade, when one of its passes overlaps the window, at the nearest
     time it is present. (The bounds matter after a parry: the blade leaves at the parry
-    instant, and a map starting just after it must not see the blade in its first window.)"""
+    instant, and a map starting just after it must not see the blade in its first window.)
+
+    Vectorised with :func:`protocol.scenario.scene_series` (the scenes of a context were a
+    third of the live bout's decision, one :func:`scene_relative_to_shoulder` per sample);
+    the same scenes, bit for bit, as :func:`window_scenes_reference`."""
+    wins = _blade_windows(scenario, parry_time)
+    t = np.asarray(times, dtype=float).reshape(-1)
+    if len(t) == 0:
+        return []
+    series = scene_series(scenario, t, parry_time)
+    out = [series.state(i) for i in range(len(t))]
+    nearest: dict[int, float] = {}
+    for i, s in enumerate(out):
+        if s.blade is not None:
+            continue
+        ti = float(t[i])
+        lo, hi = max(ti - half, t_from), min(ti + half, horizon)
+        near = [min(max(ti, w0), w1) for w0, w1 in wins if w0 <= hi and w1 >= lo]
+        if near:
+            nearest[i] = min(near, key=lambda x: abs(x - ti))
+    if nearest:
+        idx = list(nearest)
+        blades = scene_series(scenario, np.array([nearest[i] for i in idx]), parry_time)
+        for j, i in enumerate(idx):
+            s = out[i]
+            out[i] = SceneState(t=s.t, body=s.body, blade=blades.state(j).blade,
+                                obstacles=s.obstacles)
+    return out
+
+
+def window_scenes_reference(scenario: Scenario, times: NDArray[np.float64], half: float,
+                            parry_time: Parries = None, t_from: float = -math.inf,
+                            horizon: float = math.inf) -> list[SceneState]:
+    """:func:`window_scenes` one sample at a time (:func:`scene_relative_to_shoulder`): its
+    reference in the tests."""
     wins = _blade_windows(scenario, parry_time)
     out = []
     for t in times:

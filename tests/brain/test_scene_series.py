@@ -164,3 +164,33 @@ def test_segment_rect_distance_against_the_edges() -> None:
     rows = np.broadcast_to(r0, (50, 4))
     np.testing.assert_allclose(segment_rect_distance(a, b, rows),
                                _segment_rect_by_edges(a, b, rows[:, None, :]), atol=1e-12)
+
+
+def test_the_window_scenes_are_their_reference_bit_for_bit() -> None:
+    """The occupancy's scenes per time window (``window_scenes``, vectorised for the live
+    bout) against the one-sample-at-a-time reference, packed as the kernels read them: equal
+    bit for bit (not within a tolerance: a label on a boundary must not move), on every case
+    above, the generated opponents of every family, before and after a parry."""
+    from brain.handspace.occupancy import (
+        pack_scenes,
+        sample_times,
+        window_scenes,
+        window_scenes_reference,
+    )
+    from brain.lattice import Lattice
+    from brain.opponents import opponents
+
+    base = load_scenario(CONFIG / "scenarios" / "parry-riposte.yaml")
+    scenarios = [c[1] for c in CASES] + [o.scenario for o in opponents(8, 3, base)]
+    compared = 0
+    for scenario in scenarios:
+        lat = Lattice(scenario.limb_model(), 8, 8)
+        for parries, t_from in ((None, 0.0), ((0.9,), 0.9 + 1e-6)):
+            times, step = sample_times(scenario, lat, t_from, scenario.horizon_s, None, parries)
+            args = (scenario, times, step / 2, parries, t_from, scenario.horizon_s)
+            got = pack_scenes(window_scenes(*args))
+            ref = pack_scenes(window_scenes_reference(*args))
+            for name in ("times", "blade", "n_blade", "body", "has_body", "obs_kind", "obs"):
+                np.testing.assert_array_equal(getattr(got, name), getattr(ref, name), name)
+            compared += int(ref.n_blade.sum() > 0)
+    assert compared > 10  # blades in view in most: the comparison is not vacuous
