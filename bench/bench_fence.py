@@ -19,7 +19,9 @@ its time, and whether it is ready before the parry's points run out on the strea
 Baseline, in the same run: the exhaustive planner (:func:`brain.planning.plan_two_step`, every
 cell of D1) on the same predicted scenario, for the first ``BENCH_FENCE_EXHAUSTIVE`` (default
 4) situations (each takes seconds), with the fitness (eq 25, "opening") the anytime choice
-loses against it, both read from the exhaustive evaluation of D1.
+loses against it, both read from the exhaustive evaluation of D1. ``BENCH_FENCE_PARRY_HORIZON``
+sets the anytime first map's horizon (s, or "none"; default
+:data:`brain.planning.anytime.PARRY_HORIZON_S`).
 """
 
 from __future__ import annotations
@@ -74,7 +76,11 @@ def main() -> None:
     limb = situations[0][1].limb_model()
     t = time.perf_counter()
     lattice = warm_lattice(limb, 32, 32)
+    horizon_env = os.environ.get("BENCH_FENCE_PARRY_HORIZON")
     planner = AnytimePlanner(lattice, joint_speed_limits=LIMITS)
+    if horizon_env:  # "none": the bout's whole horizon, as the offline first map
+        planner.parry_horizon_s = None if horizon_env == "none" else float(horizon_env)
+    print(f"first map's horizon: {planner.parry_horizon_s or 'the bout'}")
     warm_geometry = time.perf_counter() - t
     t = time.perf_counter()
     planner.plan(situations[0][1])  # the kernels, compiled or loaded from the cache

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -209,6 +210,7 @@ class Bout:
             with TelemetryRecorder(client) as rec:
                 frames = _Frames(rec)
                 self._wait_start(frames)
+                frames.restart()
                 horizon = self._horizon()  # the scene's, now that it runs
                 progress = (-1.0, time.monotonic())  # the last clock reading that moved on
                 while True:
@@ -277,9 +279,9 @@ class Bout:
             rep.decision_latency_s = time.monotonic() - detect_wall
             return None
 
-        def scene_now() -> float:  # the scene clock runs with the wall clock (realtime)
-            return obs.t_s + (time.monotonic() - detect_wall)
-
+        # the scene clock runs with the wall clock (realtime); its offset is the frames' least
+        # (arrival − clock): the detection frame itself may have waited in the socket
+        scene_now = frames.scene_now
         limits = [j.max_speed_rad_s for j in sorted(robot.joints, key=lambda j: j.index)]
         limb = scenario.limb_model()
         rep.planned_parry_s = deadline + float(first.parry_times_s[0])
@@ -298,7 +300,7 @@ class Bout:
         self.stream = stream
         assert stream.t_start is not None
         # the stream's t = 0 on the plan's clock (scene time − deadline)
-        origin = obs.t_s + (stream.t_start - detect_wall) - deadline
+        origin = (stream.t_start - frames.offset) - deadline
         try:
             sent = lead_in(first, limb, q_now, origin + FIRST_POINT_S, limits)
         except ValueError as err:  # too late to get to λ0 in time: nothing moves
@@ -412,6 +414,18 @@ class _Frames:
         self.rec = rec
         self.i = 0
         self.arrival: list[float] = []
+        self.offset = math.inf
+        """min over the frames since :meth:`restart` of (arrival − the frame's clock), s: the
+        wall clock minus the bout's clock, up to the fastest frame's transit (frames queued
+        behind a busy brain only raise it)."""
+
+    def restart(self) -> None:
+        """Forget the clock offset (the bout's clock has just started moving)."""
+        self.offset = math.inf
+
+    def scene_now(self) -> float:
+        """The bout's clock now, from the wall clock and :attr:`offset`, s."""
+        return time.monotonic() - self.offset
 
     def next(self, timeout_s: float) -> Telemetry | None:
         end = time.monotonic() + timeout_s
@@ -422,6 +436,9 @@ class _Frames:
         f = self.rec.frames[self.i]
         self.i += 1
         self.arrival.append(time.monotonic())
+        clock = _clock(f)
+        if clock is not None:
+            self.offset = min(self.offset, self.arrival[-1] - clock)
         return f
 
     def latest_scene_t(self) -> float | None:

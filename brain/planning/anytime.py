@@ -58,7 +58,7 @@ from brain.contact import (
     segment_distance,
 )
 from brain.fitness import ATTRIBUTE_THRESHOLD, PRESETS, Motivation
-from brain.gcm import MapResult
+from brain.gcm import MapResult, compute_map
 from brain.handspace.occupancy import cell_geometry
 from brain.lattice import DEFENCE, Lattice
 from brain.planning.chooser import (
@@ -75,6 +75,13 @@ from protocol.scenario import Scenario, scene_series
 
 SCREEN_STEP_S = 0.01
 """Sampling of the held-contact screen, s."""
+PARRY_HORIZON_S = 1.2
+"""How far ahead of its start the anytime first map looks, s: parries later than this after
+the deadline are not considered (the prediction is then an extrapolation of 1.5 s or more,
+and a blade may leave before: the predictor cannot know when a pass ends). The map of the
+whole bout reaches up to the whole lattice; this one stops sooner — at r = K = 32 the first
+map's median went from 173 to 95 ms in ``bench_fence`` (load ~4), with the same parries on the
+shipped scenarios (docs/anytime.md)."""
 
 # the pieces of :func:`brain.contact.pieces`: the arm's, then the foil's
 _ARM = slice(UPPER_ARM, FOIL_FIRST)
@@ -316,6 +323,8 @@ class AnytimePlanner:
 
     Args:
         lattice: from :func:`warm_lattice` (the brain's limb at its r and K).
+        parry_horizon_s: the first map's horizon (:data:`PARRY_HORIZON_S`; None: the
+            scenario's whole horizon, as the offline M1).
         motivation: eq 25's weights for the riposte's order (and the fitness it reports).
         joint_speed_limits: (shoulder, elbow, wrist) rad/s every leg must keep.
         max_tries: parries verified at most, and ripostes per parry.
@@ -326,6 +335,7 @@ class AnytimePlanner:
     joint_speed_limits: Sequence[float] | None = None
     max_tries: int = DEFAULT_MAX_TRIES
     threshold: float = ATTRIBUTE_THRESHOLD
+    parry_horizon_s: float | None = PARRY_HORIZON_S
 
     def context(self, scenario: Scenario) -> PlanningContext:
         if scenario.limb_model() != self.lattice.limb:
@@ -334,13 +344,23 @@ class AnytimePlanner:
                                        joint_speed_limits=self.joint_speed_limits,
                                        labels="lazy")
 
+    def first_map(self, ctx: PlanningContext) -> MapResult:
+        """M1, looking :attr:`parry_horizon_s` ahead (None: the context's whole span). The
+        march is Dijkstra's: a shorter horizon gives the same arrival and labels to every
+        cell it reaches, and stops sooner (the map of the whole bout labels up to the whole
+        lattice, ~45,000 cells at r = K = 32)."""
+        span = ctx.span_s if self.parry_horizon_s is None else min(ctx.span_s,
+                                                                    self.parry_horizon_s)
+        return compute_map(ctx.lattice, ctx.occ1, ctx.scenario.speeds, ctx.start, t0=ctx.t0,
+                           horizon=ctx.t0 + span, solver=ctx.solver)
+
     def parry(self, scenario: Scenario) -> ParryChoice:
         """Stage 1 (the module's docstring)."""
         t_all = t = time.perf_counter()
         ctx = self.context(scenario)
         timings = {"compile_s": time.perf_counter() - t}
         t = time.perf_counter()
-        m1 = ctx.first_map()
+        m1 = self.first_map(ctx)
         timings["first_map_s"] = time.perf_counter() - t
         t = time.perf_counter()
         screen = screen_d1(ctx, m1)

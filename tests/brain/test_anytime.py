@@ -232,3 +232,22 @@ def test_a_flash_attack_gets_no_chain_and_says_why() -> None:
     choice, plan = _planner().plan(scenario)
     assert plan.best == -1 and plan.trajectory is None
     assert plan.why_none()
+
+
+@pytest.mark.parametrize("name", ["parry-riposte", "thrust-7"])
+def test_the_shorter_first_map_is_the_full_one_where_it_reaches(name: str) -> None:
+    """The anytime M1 looks PARRY_HORIZON_S ahead: every cell it reaches has the arrival and
+    the label of the offline M1 (the whole bout's), and it reaches exactly the cells the full
+    one reaches by then — so its D1 is the part of the exhaustive D1 within the horizon."""
+    choice = _anytime(name)[0]
+    ctx = choice.context
+    short = choice.m1
+    full = ctx.first_map()
+    assert _planner().parry_horizon_s is not None
+    assert ctx.span_s > _planner().parry_horizon_s  # the horizon does cut something
+    within = np.isfinite(full.arrival) & (full.arrival <= _planner().parry_horizon_s)
+    reached = np.isfinite(short.arrival)
+    np.testing.assert_array_equal(reached, within)
+    np.testing.assert_array_equal(short.arrival[reached], full.arrival[reached])
+    np.testing.assert_array_equal(short.label[reached], full.label[reached])
+    assert reached.sum() < np.isfinite(full.arrival).sum()  # the horizon did cut the map
