@@ -17,8 +17,9 @@ Then the riposte stage (the second-order map from the chosen parry and its attac
 its time, and whether it is ready before the parry's points run out on the stream.
 
 Baseline, in the same run: the exhaustive planner (:func:`brain.planning.plan_two_step`, every
-cell of D1) on the same predicted scenario, for the first ``BENCH_FENCE_EXHAUSTIVE`` (default
-4) situations (each takes seconds), with the fitness (eq 25, "opening") the anytime choice
+cell of D1) on the same predicted scenario, for the shipped situations and the first
+``BENCH_FENCE_EXHAUSTIVE`` (default 2) generated ones with an anytime chain and as many with a
+parry but no riposte (each takes seconds), with the fitness (eq 25, "opening") the anytime choice
 loses against it, both read from the exhaustive evaluation of D1. ``BENCH_FENCE_PARRY_HORIZON``
 sets the anytime first map's horizon (s, or "none"; default
 :data:`brain.planning.anytime.PARRY_HORIZON_S`).
@@ -70,7 +71,7 @@ def _observe(truth: Scenario) -> list[Observation] | None:
 def main() -> None:
     n = int(os.environ.get("BENCH_FENCE_N", "20"))
     repeats = int(os.environ.get("BENCH_FENCE_REPEATS", "3"))
-    n_exhaustive = int(os.environ.get("BENCH_FENCE_EXHAUSTIVE", "4"))
+    n_exhaustive = int(os.environ.get("BENCH_FENCE_EXHAUSTIVE", "2"))
     print(f"load average at start {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     situations = _situations(n)
     limb = situations[0][1].limb_model()
@@ -158,10 +159,16 @@ def main() -> None:
     print(f"  parries verified before one passed: median {np.median(tried):.0f}, "
           f"max {max(tried)}")
 
+    # the baseline on the shipped situations, and on the first generated ones where the anytime
+    # planner found a chain, and where it found a parry but no riposte (does the exhaustive?)
+    chosen = [r for r in rows if r[0] in SHIPPED]
+    chosen += [r for r in rows if r[0] not in SHIPPED and r[4].best >= 0][:n_exhaustive]
+    chosen += [r for r in rows if r[0] not in SHIPPED and r[3].leg is not None
+               and r[4].best < 0][:n_exhaustive]
     print(f"baseline: the exhaustive plan (every cell of D1) on the same predicted scenario, "
-          f"first {n_exhaustive} situations")
+          f"{len(chosen)} situations")
     losses = []
-    for name, _, scenario, choice, plan, ready, _, _ in rows[:n_exhaustive]:
+    for name, _, scenario, choice, plan, ready, _, _ in chosen:
         t = time.perf_counter()
         ex = plan_two_step(scenario, lattice=lattice, joint_speed_limits=LIMITS)
         ex_s = time.perf_counter() - t

@@ -82,6 +82,11 @@ and a blade may leave before: the predictor cannot know when a pass ends). The m
 whole bout reaches up to the whole lattice; this one stops sooner — at r = K = 32 the first
 map's median went from 173 to 95 ms in ``bench_fence`` (load ~4), with the same parries on the
 shipped scenarios (docs/anytime.md)."""
+RIPOSTE_HORIZON_S = 1.0
+"""How far ahead of the parry the anytime second-order map looks, s: the riposte must be
+streamed before the parry's points run out, and a riposte later than this after the parry is
+not one (the same map where it reaches; eq 23's lethality and the riposte order by imminence
+are unchanged on the attacks it keeps)."""
 
 # the pieces of :func:`brain.contact.pieces`: the arm's, then the foil's
 _ARM = slice(UPPER_ARM, FOIL_FIRST)
@@ -325,6 +330,8 @@ class AnytimePlanner:
         lattice: from :func:`warm_lattice` (the brain's limb at its r and K).
         parry_horizon_s: the first map's horizon (:data:`PARRY_HORIZON_S`; None: the
             scenario's whole horizon, as the offline M1).
+        riposte_horizon_s: the second-order map's (:data:`RIPOSTE_HORIZON_S`; None: the
+            context's span, as the offline M2).
         motivation: eq 25's weights for the riposte's order (and the fitness it reports).
         joint_speed_limits: (shoulder, elbow, wrist) rad/s every leg must keep.
         max_tries: parries verified at most, and ripostes per parry.
@@ -336,6 +343,7 @@ class AnytimePlanner:
     max_tries: int = DEFAULT_MAX_TRIES
     threshold: float = ATTRIBUTE_THRESHOLD
     parry_horizon_s: float | None = PARRY_HORIZON_S
+    riposte_horizon_s: float | None = RIPOSTE_HORIZON_S
 
     def context(self, scenario: Scenario) -> PlanningContext:
         if scenario.limb_model() != self.lattice.limb:
@@ -392,7 +400,8 @@ class AnytimePlanner:
         rejected = list(choice.rejected)
         level = []
         if choice.leg is not None and choice.cell is not None:
-            level = [extend_with(ctx, root(ctx, m1), choice.cell, choice.leg)]
+            level = [extend_with(ctx, root(ctx, m1), choice.cell, choice.leg,
+                                 self.riposte_horizon_s)]
         timings["second_map_s"] = time.perf_counter() - t
         plan = _choose_level(ctx, self.motivation, 2, m1, None, level, False, self.threshold,
                              self.max_tries, rejected, timings)

@@ -98,16 +98,18 @@ def extend(ctx: PlanningContext, parent: Prefix, cell: Cell) -> Prefix | Rejecti
     return extend_with(ctx, parent, cell, leg)
 
 
-def extend_with(ctx: PlanningContext, parent: Prefix, cell: Cell, leg: Leg) -> Prefix:
+def extend_with(ctx: PlanningContext, parent: Prefix, cell: Cell, leg: Leg,
+                span_s: float | None = None) -> Prefix:
     """The parent followed by the parry ``leg`` to ``cell`` (already executed:
     :func:`brain.planning.legs.parry_leg` passed it), re-planned on the exact scene after its
     contact: the second half of :func:`extend`, for a caller that verified the leg first (the
-    anytime planner streams it before the map after it is computed)."""
+    anytime planner streams it before the map after it is computed). ``span_s``: how far
+    the map after it looks (default: the context's span)."""
     tp = leg.contact_time
     assert tp is not None
     parries = parent.parries + (tp,)
     occ = ctx.reaction(parries)
-    m = ctx.map_from(cell, occ, leg.end_time)
+    m = ctx.map_from(cell, occ, leg.end_time, span_s)
     return Prefix(parent.cells + (cell,),
                   parent.planned + (parent.m.t0 + float(parent.m.arrival[cell]),),
                   parent.legs + [leg], parries, m, occ, attack_times(m),

@@ -323,10 +323,13 @@ class PlanningContext:
                                                  bulk, labels),
                    limits=limits, timings=timings, labels=labels)
 
-    def map_from(self, cell: Cell, occ: SceneLabels, t0: float) -> MapResult:
-        """The map from ``cell`` at scene time ``t0`` on ``occ``, ``span_s`` ahead."""
+    def map_from(self, cell: Cell, occ: SceneLabels, t0: float,
+                 span_s: float | None = None) -> MapResult:
+        """The map from ``cell`` at scene time ``t0`` on ``occ``, ``span_s`` ahead (default:
+        the context's; a shorter one is the same map where it reaches, sooner done)."""
+        span = self.span_s if span_s is None else min(span_s, self.span_s)
         return compute_map(self.lattice, occ, self.scenario.speeds, cell, t0=t0,
-                           horizon=t0 + self.span_s, solver=self.solver)
+                           horizon=t0 + span, solver=self.solver)
 
     def first_map(self) -> MapResult:
         """M1: the map from λ0 at ``t0``."""
