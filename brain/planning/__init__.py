@@ -18,6 +18,10 @@ module:
   (:func:`first_executable`): a direct attack, the two-step parry–riposte over D1
   (:func:`choose_two_step`), and the beam over D1 for three and four motifs
   (:func:`beam_search`).
+* :mod:`~brain.planning.anytime` — the live bout's two stages on the same parts: a parry
+  chosen from the first map by a stated screen and verified, then the riposte from its
+  second-order map while the arm moves (:class:`~brain.planning.anytime.AnytimePlanner`,
+  docs/anytime.md).
 * :mod:`~brain.planning.result` — :class:`Plan`, the one result type, serialised as
   :class:`protocol.messages.PlannedChain`; :class:`ChainTrajectory`, the chain's motion, on
   the wire as :class:`protocol.messages.ChainTrajectoryMsg` (ROS ``JointTrajectory``-shaped).
