@@ -43,7 +43,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -185,7 +187,8 @@ class Bout:
                  speeds: tuple[float, float] = (0.3, 2.0), lattice: tuple[int, int] = (32, 32),
                  noise_m: float = 0.0, timeout_s: float = 60.0,
                  planner: Any = None,
-                 guard: tuple[float, float, float] | None = GUARD_JOINTS) -> None:
+                 guard: tuple[float, float, float] | None = GUARD_JOINTS,
+                 on_watch: Callable[[int], None] | None = None) -> None:
         self.client = client
         self.report = BoutReport(bout=index, budget_s=budget_s)
         self.speeds, self.lattice = speeds, lattice
@@ -193,6 +196,9 @@ class Bout:
         self.timeout_s = timeout_s
         self.planner = planner
         self.guard = guard
+        # told the bout's number once the arm is on guard and the telemetry is watched (an
+        # opponent that starts the clock then is seen from its first frame)
+        self.on_watch = on_watch
         self.stream: TrajectoryStream | None = None
 
     def run(self) -> BoutReport:
@@ -209,6 +215,8 @@ class Bout:
         try:
             with TelemetryRecorder(client) as rec:
                 frames = _Frames(rec)
+                if self.on_watch is not None:
+                    self.on_watch(self.report.bout)
                 self._wait_start(frames)
                 frames.restart()
                 horizon = self._horizon()  # the scene's, now that it runs
@@ -510,7 +518,10 @@ def command(args: argparse.Namespace) -> int:
         raise ValueError(f"--budget-s: must be positive, got {args.budget_s}")
     options = {"budget_s": args.budget_s, "speeds": (args.hand_speed, args.wrist_speed),
                "lattice": (args.r, args.k), "noise_m": args.noise_m, "timeout_s": args.wait,
-               "guard": tuple(args.guard)}
+               "guard": tuple(args.guard),
+               # on stderr, for a person or a program playing the opponent: start the clock now
+               "on_watch": lambda n: print(f"brain fence: bout {n}: on guard, watching",
+                                           file=sys.stderr, flush=True)}
     reports = []
     with AvatarClient(args.avatar, token=args.token) as client:
         client.wait_healthy(timeout_s=args.wait)

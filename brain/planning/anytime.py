@@ -87,6 +87,11 @@ RIPOSTE_HORIZON_S = 1.0
 streamed before the parry's points run out, and a riposte later than this after the parry is
 not one (the same map where it reaches; eq 23's lethality and the riposte order by imminence
 are unchanged on the attacks it keeps)."""
+LIVE_PARRY_HOLD_S = 0.06
+"""How long the live parry holds its cell after its planned contact before the riposte
+leaves, s (the offline legs: :data:`brain.planning.legs.AFTER_CONTACT_S`, 10 ms). Against a
+live Avatar the arm runs 20–40 ms behind the plan (measured, docs/anytime.md): with 10 ms the
+riposte pulled the foil away before it reached the blade, and PyBullet never saw the parry."""
 
 # the pieces of :func:`brain.contact.pieces`: the arm's, then the foil's
 _ARM = slice(UPPER_ARM, FOIL_FIRST)
@@ -332,6 +337,7 @@ class AnytimePlanner:
             scenario's whole horizon, as the offline M1).
         riposte_horizon_s: the second-order map's (:data:`RIPOSTE_HORIZON_S`; None: the
             context's span, as the offline M2).
+        parry_hold_s: how long the parry holds after its contact (:data:`LIVE_PARRY_HOLD_S`).
         motivation: eq 25's weights for the riposte's order (and the fitness it reports).
         joint_speed_limits: (shoulder, elbow, wrist) rad/s every leg must keep.
         max_tries: parries verified at most, and ripostes per parry.
@@ -344,6 +350,7 @@ class AnytimePlanner:
     threshold: float = ATTRIBUTE_THRESHOLD
     parry_horizon_s: float | None = PARRY_HORIZON_S
     riposte_horizon_s: float | None = RIPOSTE_HORIZON_S
+    parry_hold_s: float = LIVE_PARRY_HOLD_S
 
     def context(self, scenario: Scenario) -> PlanningContext:
         if scenario.limb_model() != self.lattice.limb:
@@ -378,7 +385,8 @@ class AnytimePlanner:
         index, leg, tried = -1, None, 0
         for i in screen.order[:self.max_tries]:
             tried += 1
-            got = parry_leg(ctx, m1, screen.cell(int(i)), ctx.occ1, ctx.parries, "parry 1")
+            got = parry_leg(ctx, m1, screen.cell(int(i)), ctx.occ1, ctx.parries, "parry 1",
+                            self.parry_hold_s)
             if isinstance(got, Rejection):
                 rejected.append(got)
                 continue

@@ -128,9 +128,12 @@ def joint_speeds(traj: Trajectory) -> NDArray[np.float64]:
 
 
 def make_leg(ctx: PlanningContext, m: MapResult, cell: Cell, occ: SceneLabels, intended: int,
-             parries: tuple[float, ...], stage: str) -> Leg | Rejection:
+             parries: tuple[float, ...], stage: str, after_contact_s: float | None = None
+             ) -> Leg | Rejection:
     """Extract, extend by the follow-through, verify in continuous time with the bodies'
-    thickness, and cut shortly after the contact; a :class:`Rejection` says why not."""
+    thickness, and cut ``after_contact_s`` after the contact (default
+    :data:`AFTER_CONTACT_S`, at most the follow-through's end); a :class:`Rejection` says why
+    not."""
     scenario, lattice, limb = ctx.scenario, ctx.lattice, ctx.limb
     parry_time = parries or None
     try:
@@ -149,7 +152,8 @@ def make_leg(ctx: PlanningContext, m: MapResult, cell: Cell, occ: SceneLabels, i
     if not check.intended_made or check.first_contact_s is None:
         return Rejection(stage, cell, "contact", CHECKS["contact"])
     # never before the cell is reached: the next leg starts there
-    traj = truncated(traj, max(traj.arrival_s, check.first_contact_s + AFTER_CONTACT_S[intended]))
+    after = AFTER_CONTACT_S[intended] if after_contact_s is None else after_contact_s
+    traj = truncated(traj, max(traj.arrival_s, check.first_contact_s + after))
     if ctx.limits is not None:
         speeds = joint_speeds(traj)
         fast = speeds > ctx.limits
@@ -181,11 +185,13 @@ def touches_after(traj: Trajectory, scenario: Scenario, lattice: Lattice, t_from
 
 
 def parry_leg(ctx: PlanningContext, m: MapResult, cell: Cell, occ: SceneLabels,
-              parries: tuple[float, ...], stage: str = "parry") -> Leg | Rejection:
+              parries: tuple[float, ...], stage: str = "parry",
+              after_contact_s: float | None = None) -> Leg | Rejection:
     """A parry at ``cell`` of map ``m``, after the earlier ``parries``: its leg
-    (:func:`make_leg`), which must also touch nothing after its contact, on the scene after
-    it, and hold at its cell (the next leg starts there)."""
-    leg = make_leg(ctx, m, cell, occ, DEFENCE, parries, stage)
+    (:func:`make_leg`, held ``after_contact_s`` after its contact), which must also touch
+    nothing after its contact, on the scene after it, and hold at its cell (the next leg
+    starts there)."""
+    leg = make_leg(ctx, m, cell, occ, DEFENCE, parries, stage, after_contact_s)
     if isinstance(leg, Rejection):
         return leg
     tp = leg.contact_time

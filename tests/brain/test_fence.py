@@ -175,9 +175,10 @@ def test_the_anytime_planner_fences_the_shipped_attack(avatar: Avatar) -> None:
     real socket, at the shipped lattice r = K = 32 and a budget of 0.6 s (this test is about
     the path, not the latency: ``bench_fence`` has the figures): the parry is streamed at
     once, the riposte follows on the same stream before it runs out, and the Avatar plays
-    the whole chain (~15 s). Whether PyBullet then shows the parry and the hit is printed,
-    not asserted: in the runs of 16 Dec the riposte hit where planned (+40 ms) but the parry,
-    a graze in the plan, was missed by the simulated arm (docs/anytime.md)."""
+    the whole chain (~15 s), and PyBullet shows the planned parry, then the hit. (With the
+    offline legs' 10 ms between the parry's contact and the riposte, the arm, 20-40 ms behind
+    the plan, left before it reached the blade: the parry was missed in every run of 16 Dec;
+    the live parry now holds ``LIVE_PARRY_HOLD_S``.)"""
     from brain.fence import make_planner
 
     with AvatarClient(avatar) as client:
@@ -197,3 +198,5 @@ def test_the_anytime_planner_fences_the_shipped_attack(avatar: Avatar) -> None:
     print(f"anytime bout: latency {rep.decision_latency_s:.3f} s, planned parry "
           f"{rep.planned_parry_s:.3f} s / hit {rep.planned_hit_s:.3f} s; happened parry "
           f"{rep.parry_s} hit {rep.hit_s}; {rep.problems}")
+    assert rep.ok and rep.parry_s is not None and rep.hit_s is not None, rep
+    assert rep.parry_s < rep.hit_s

@@ -1,0 +1,137 @@
+"""Issue 16, part 5: `brain fence` against 20 seeded opponents it has never seen, over real
+processes (`avatar-server`, `brain fence`, and this test playing the opponent: it loads each
+generated script withheld, `PUT /v1/scene?observe_only=true`, and starts the clock once the
+brain says it is on guard). The outcome of each bout is judged on the Avatar's contact events
+(PyBullet's), by the brain's own report, and printed with the rates and the decision latencies.
+
+The bouts run once (a module fixture); two tests read them:
+
+* what holds, bout by bout: every bout ends with a report; every parryable attack is detected
+  and gets a parry planned, streamed when it is ready by its deadline, and otherwise nothing
+  is sent and the bout says why (no stale plan); a bout whose opponent cannot be parried in
+  time (the `flash` family) streams nothing and says why; a hit comes after its parry.
+* the rate the issue names, parry then hit in PyBullet in at least 80 % of the parryable bouts:
+  **not met** (measured 16 Dec 2026: 1 of 15; most chosen parries have no riposte that
+  executes, and some streamed parries are missed: docs/anytime.md). It is an ``xfail``
+  (not strict) with the figures printed, until the planner gets there.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+import pytest
+
+from brain.opponents import opponents
+from protocol.scenario import load_scenario
+from tests.conftest import CONFIG, REPO
+from tests.e2e.test_end_to_end import _avatar_server
+
+BIN = Path(sys.executable).parent
+BOUTS = 20
+SEED = 16
+
+
+@pytest.fixture(scope="module")
+def bouts() -> list[tuple[Any, dict[str, Any]]]:
+    """The 20 bouts: (the opponent, the brain's JSON report of its bout)."""
+    base = load_scenario(CONFIG / "scenarios" / "parry-riposte.yaml")
+    drawn = opponents(BOUTS, SEED, base)
+    with _avatar_server() as url:
+        brain = subprocess.Popen(
+            [str(BIN / "brain"), "fence", "--avatar", url, "--bouts", str(BOUTS), "--json",
+             "--wait", "120"], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+            text=True)
+        reports: list[dict[str, Any]] = []
+        err_lines: list[str] = []
+        watching = threading.Semaphore(0)
+
+        def read_err() -> None:
+            assert brain.stderr is not None
+            for line in brain.stderr:
+                err_lines.append(line)
+                if "on guard, watching" in line:
+                    watching.release()
+
+        reader = threading.Thread(target=read_err, daemon=True)
+        reader.start()
+        try:
+            with httpx.Client(base_url=url + "/v1", timeout=30) as c:
+                assert brain.stdout is not None
+                for op in drawn:
+                    assert watching.acquire(timeout=180), "".join(err_lines[-20:])
+                    time.sleep(0.3)  # the recorder's first frames are in
+                    data = op.scenario.model_dump(mode="json")
+                    r = c.put("/scene", json=data, params={"observe_only": "true"})
+                    assert r.status_code == 200, r.text
+                    assert c.post("/scene/start").status_code == 200
+                    line = brain.stdout.readline()
+                    assert line, "".join(err_lines[-20:])
+                    reports.append(json.loads(line))
+            brain.wait(timeout=60)
+        finally:
+            if brain.poll() is None:
+                brain.kill()
+                brain.wait()
+            reader.join(timeout=5)
+            for f in (brain.stdout, brain.stderr):
+                if f is not None:
+                    f.close()
+    rows = [f"{op.family:10s} seed {op.seed:>10d}: latency "
+            f"{rep['decision_latency_s'] or float('nan'):.3f} s, planned parry "
+            f"{rep['planned_parry_s']} hit {rep['planned_hit_s']}; happened parry "
+            f"{rep['parry_s']} hit {rep['hit_s']}; ok {rep['ok']}; {rep['problems']}"
+            for op, rep in zip(drawn, reports, strict=True)]
+    print("\n" + "\n".join(rows) + "\n" + _summary(list(zip(drawn, reports, strict=True))),
+          file=sys.stderr)
+    return list(zip(drawn, reports, strict=True))
+
+
+def _summary(bouts: list[tuple[Any, dict[str, Any]]]) -> str:
+    parryable = [rep for op, rep in bouts if op.parryable]
+    both = sum(1 for rep in parryable if rep["ok"])
+    lat = np.array([rep["decision_latency_s"] for _, rep in bouts
+                    if rep["streamed"] and rep["decision_latency_s"] is not None])
+    return (f"parry then hit in {both} of {len(parryable)} parryable bouts "
+            f"({100 * both / max(len(parryable), 1):.0f} %, the issue asks 80 %); "
+            f"{sum(rep['late'] for rep in parryable)} late (nothing sent); decision "
+            f"latency over {lat.size} streamed bouts: p50 "
+            f"{np.median(lat) if lat.size else float('nan'):.3f} s, max "
+            f"{lat.max() if lat.size else float('nan'):.3f} s")
+
+
+@pytest.mark.slow
+def test_twenty_unseen_opponents_are_fenced_safely(
+        bouts: list[tuple[Any, dict[str, Any]]]) -> None:
+    assert len(bouts) == BOUTS
+    for op, rep in bouts:
+        where = f"{op.family} seed {op.seed}: {rep}"
+        assert not (rep["late"] and rep["streamed"]), where  # no stale plan
+        if not op.parryable:
+            assert not rep["streamed"] and rep["problems"], where
+            continue
+        assert rep["detected"] and rep["planned_parry_s"] is not None, where
+        assert rep["decision_latency_s"] is not None and rep["decision_latency_s"] < 1.0, where
+        if rep["late"]:  # past its deadline: nothing sent, and the bout says why
+            assert not rep["streamed"] and rep["problems"], where
+        else:
+            assert rep["streamed"], where
+        if rep["hit_s"] is not None and rep["parry_s"] is not None:
+            assert rep["parry_s"] < rep["hit_s"], where
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=False, reason="issue 16 part 5 not met: parry then hit in 1 of 15 "
+                   "parryable bouts on 16 Dec 2026 (docs/anytime.md)")
+def test_most_parryable_opponents_are_parried_then_hit(
+        bouts: list[tuple[Any, dict[str, Any]]]) -> None:
+    parryable = [rep for op, rep in bouts if op.parryable]
+    assert sum(rep["ok"] for rep in parryable) >= 0.8 * len(parryable), _summary(bouts)
