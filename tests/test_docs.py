@@ -124,6 +124,9 @@ COVERED: dict[str, tuple[str, ...]] = {
     ".venv/bin/brain memory recall --situation config/scenarios/parry-riposte.yaml "
     "--attributes I --db out/family.db": (
         "tests/brain/test_families.py::test_recall_by_similarity_retimes_the_chain_to_a_later_attack",),
+    # the held-out part of bench_memory (minutes): evaluate_recall, tested on a small family
+    "BENCH_RECALL_N=24 BENCH_RECALL_M=8 BENCH_RECALL_R=12 .venv/bin/python -m bench.bench_memory": (
+        "tests/brain/test_families.py::test_held_out_recall_counts_only_chains_that_execute",),
     # writes docs/openapi.json: what test_openapi_json_is_current compares, without writing
     ".venv/bin/python scripts/write_openapi.py": (
         "tests/test_docs.py::test_openapi_json_is_current",),
