@@ -23,7 +23,21 @@ import time
 from typing import Any
 
 from websockets.exceptions import ConnectionClosed
-from websockets.sync.client import connect
+from websockets.sync.client import ClientConnection, connect
+
+
+def read_acks(ws: ClientConnection, acks: list[dict[str, Any]], end: dict[str, Any]) -> None:
+    """Read a trajectory stream's answers into ``acks`` until its final frame (``done`` or
+    ``aborted``, copied into ``end``) or its close (``end["closed"]``)."""
+    try:
+        for raw in ws:
+            ack = json.loads(raw)
+            acks.append(ack)
+            if ack["type"] in ("done", "aborted"):
+                end.update(ack)
+                return
+    except ConnectionClosed as closed:
+        end.setdefault("closed", repr(closed))
 
 
 def stream(ws_base: str, seconds: float, period_s: float, lead_s: float) -> dict[str, Any]:
@@ -38,18 +52,7 @@ def stream(ws_base: str, seconds: float, period_s: float, lead_s: float) -> dict
         if start.get("type") != "ack":
             return {"start": start}
 
-        def read_acks() -> None:
-            try:
-                for raw in ws:
-                    ack = json.loads(raw)
-                    acks.append(ack)
-                    if ack["type"] in ("done", "aborted"):
-                        end.update(ack)
-                        return
-            except ConnectionClosed as closed:
-                end.setdefault("closed", repr(closed))
-
-        reader = threading.Thread(target=read_acks)
+        reader = threading.Thread(target=read_acks, args=(ws, acks, end))
         reader.start()
         t0 = time.monotonic()
         while (t := time.monotonic() - t0) < seconds and not end:

@@ -27,6 +27,7 @@ from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
 from tests.server.conftest import Avatar, wait_trajectory
+from tests.server.stream_client import read_acks
 
 REPO = Path(__file__).resolve().parents[2]
 STREAM_S = 6.0
@@ -142,17 +143,7 @@ def _stream_while_the_event_loop_is_blocked(avatar: Avatar, block_s: float,
         ws.send(json.dumps({"type": "start", "space": "joint"}))
         assert json.loads(ws.recv(timeout=5))["type"] == "ack"
 
-        def read_acks() -> None:
-            try:
-                for raw in ws:
-                    ack = json.loads(raw)
-                    if ack["type"] in ("done", "aborted"):
-                        end.update(ack)
-                        return
-            except ConnectionClosed as closed:
-                end.setdefault("closed", repr(closed))
-
-        reader = threading.Thread(target=read_acks)
+        reader = threading.Thread(target=read_acks, args=(ws, [], end))
         reader.start()
         sent = 0
         t0 = time.monotonic()
