@@ -313,6 +313,12 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--resume", action="store_true", help="skip the situations the memory "
                    "already holds (after a learner was stopped)")
     f.add_argument("--sample", type=int, help="evaluate only N cells of D1 (default: all)")
+    f.add_argument("--live", action="store_true", help="learn each situation as the live "
+                   "bout sees it (planned from the prediction at its detection, t = 0 at "
+                   "the decision's deadline), for brain fence --memory")
+    f.add_argument("--budget-s", type=float, default=0.25, help="with --live: the decision "
+                   "budget the situations are learned for (brain fence --budget-s; default "
+                   "0.25 s)")
     r.add_argument("situation", nargs="?", help="a learned situation's name, or its scenario "
                    "file (an exact recall)")
     r.add_argument("--situation", dest="similar", metavar="SCENARIO", help="a new "

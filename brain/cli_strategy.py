@@ -243,6 +243,8 @@ def _learn_family(args: argparse.Namespace, db: str) -> int:
         raise ValueError(f"--n: {args.n} must be at least 1")
     if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers: {args.workers} must be at least 1")
+    if args.live and not args.budget_s > 0:
+        raise ValueError(f"--budget-s: must be positive, got {args.budget_s}")
     t0 = time.monotonic()
 
     def progress(done: int, total: int, elapsed_s: float) -> None:
@@ -255,7 +257,8 @@ def _learn_family(args: argparse.Namespace, db: str) -> int:
         summary = learn_family(family, args.n, db, workers=args.workers,
                                ray_address=args.ray, resume=args.resume, sample=args.sample,
                                joint_speed_limits=_settings_speeds(args.settings),
-                               progress=progress)
+                               progress=progress,
+                               live_budget_s=args.budget_s if args.live else None)
     except RuntimeError as err:  # the engine: ray missing, a worker process died
         print(f"brain: {err}", file=sys.stderr)
         return 2

@@ -37,6 +37,7 @@ from __future__ import annotations
 import math
 import multiprocessing
 import os
+import re
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -171,6 +172,21 @@ def load_family(path: str | Path) -> SituationFamily:
 
 def situation_name(family: SituationFamily, index: int) -> str:
     return f"{family.name}/{index:05d}"
+
+
+_LIVE = re.compile(r" @live(\d+\.\d{3})$")
+
+
+def live_name(name: str, budget_s: float) -> str:
+    """The memory's name of situation ``name`` learned as the live bout sees it with a
+    decision budget ``budget_s`` (s) (:mod:`brain.reflex`)."""
+    return f"{name} @live{budget_s:.3f}"
+
+
+def live_budget(name: str) -> float | None:
+    """The decision budget in a live situation's name (s); None for an offline one."""
+    m = _LIVE.search(name)
+    return None if m is None else float(m.group(1))
 
 
 def situation(family: SituationFamily, index: int) -> Scenario:
@@ -332,14 +348,15 @@ class LearnSummary:
 
 
 def _learn_one(scenario_json: dict[str, Any], sample: int | None,
-               limits: tuple[float, ...] | None) -> SituationRecord:
+               limits: tuple[float, ...] | None,
+               parry_hold_s: float | None = None) -> SituationRecord:
     """One situation, in a worker: the full offline evaluation, one thread (the workers are
     the parallelism)."""
     from brain.learning import learn_situation  # in the worker process
 
     scenario = Scenario.model_validate(scenario_json)
     return learn_situation(scenario, sample=sample, joint_speed_limits=limits, workers=1,
-                           descriptor=describe(scenario).tolist())
+                           descriptor=describe(scenario).tolist(), parry_hold_s=parry_hold_s)
 
 
 class _Engine:
@@ -384,8 +401,15 @@ def learn_family(family: SituationFamily, n: int, db: str | Path, *,
                  workers: int | None = None, ray_address: str | None = None,
                  resume: bool = False, sample: int | None = None,
                  joint_speed_limits: Sequence[float] | None = None,
-                 progress: Callable[[int, int, float], None] | None = None) -> LearnSummary:
+                 progress: Callable[[int, int, float], None] | None = None,
+                 live_budget_s: float | None = None) -> LearnSummary:
     """Learn situations 0 … n − 1 of ``family`` into the memory ``db``.
+
+    With ``live_budget_s`` each is learned as the live bout sees it, for the reflex of
+    ``brain fence`` (:mod:`brain.reflex`): on the prediction at its detection, t = 0 at the
+    detection + ``live_budget_s``, its parries holding as the live parry does, named
+    :func:`brain.reflex.live_name`; a situation whose attack is never detected is reported
+    failed.
 
     The plans run in ``workers`` processes (default: every core) or on the Ray cluster at
     ``ray_address``; this process alone writes the memory, one transaction per situation, as
@@ -399,9 +423,20 @@ def learn_family(family: SituationFamily, n: int, db: str | Path, *,
     limits = None if joint_speed_limits is None else tuple(float(v) for v in joint_speed_limits)
     summary = LearnSummary(family.name, str(db), n, workers=workers)
     t_start = time.perf_counter()
+    if live_budget_s is not None and not live_budget_s > 0:
+        raise ValueError(f"live_budget_s: must be positive, got {live_budget_s}")
+    hold = None
+
+    def name_of(i: int) -> str:
+        name = situation_name(family, i)
+        return name if live_budget_s is None else live_name(name, live_budget_s)
+
+    if live_budget_s is not None:
+        from brain.reflex import LIVE_PARRY_HOLD_S, live_situation
+        hold = LIVE_PARRY_HOLD_S
     with SemanticMemory(db) as mem:
         known = {s["name"] for s in mem.situations()}
-        todo = [i for i in range(n) if situation_name(family, i) not in known]
+        todo = [i for i in range(n) if name_of(i) not in known]
         summary.resumed = n - len(todo)
         if summary.resumed and not resume:
             raise ValueError(f"db: {db} already holds {summary.resumed} of these {n} "
@@ -416,7 +451,14 @@ def learn_family(family: SituationFamily, n: int, db: str | Path, *,
             def fill() -> None:
                 for i in queue:
                     sc = situation(family, i)
-                    pending[engine.submit(sc.model_dump(mode="json"), sample, limits)] = sc.name
+                    if live_budget_s is not None:
+                        live = live_situation(sc, live_budget_s)
+                        if live is None:
+                            summary.failed.append((name_of(i), "no attack is detected"))
+                            continue
+                        sc = live.scenario
+                    pending[engine.submit(sc.model_dump(mode="json"), sample, limits,
+                                          hold)] = sc.name
                     if len(pending) >= 2 * workers:
                         return
 
@@ -550,7 +592,8 @@ def recall_similar(mem: SemanticMemory, scenario: Scenario, attributes: str,
     Delays below ``min_delay_s`` are not tried (a chain cannot start in the past)."""
     from brain.learning import recalled_trajectory
 
-    rows = mem.descriptors()
+    # the live situations (brain.reflex) are on another clock: t = 0 at a live deadline
+    rows = [row for row in mem.descriptors() if live_budget(row[1]) is None]
     out = SimilarRecall(None, None, None, None, None)
     if not rows:
         return out

@@ -41,6 +41,7 @@ trigger during the bout is counted and reported, not yet acted on. The latency f
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
@@ -56,6 +57,7 @@ from brain.planning.anytime import AnytimePlanner, lead_in, warm_lattice
 from brain.planning.context import check_lattice_size
 from brain.planning.result import ChainTrajectory
 from brain.predict import Observation, Prediction, Predictor, predicted_scenario
+from brain.reflex import DEFAULT_REFLEX_K, DEFAULT_REFLEX_S, Reflex
 from brain.run import judge, move_to
 from protocol.kinematics import JOINT_NAMES
 from protocol.messages import RobotInfo, Telemetry, TrajectoryPoint
@@ -74,6 +76,10 @@ OPEN_MARGIN_S = 0.03
 STALE_MARGIN_S = 0.02
 """The riposte is streamed only if its first point is still this far ahead of the stream's
 clock, s; later, the arm holds the parry (part 6: no stale plan)."""
+DEFAULT_REFLEX_ATTRIBUTES = "I"
+"""``--attributes``' default: imminence alone, the query a situation most often has a chain
+for (the memory learns one chain per combination of attributes, and a combination needs a
+parry with all of them)."""
 IDLE_END_S = 1.0
 """A bout ends once its clock has not moved on for this long, s (a tracker gone quiet)."""
 
@@ -93,6 +99,14 @@ class BoutReport:
     """The parry's stage of the anytime planner (detection to a verified parry), s."""
     riposte_s: float | None = None
     """The riposte's stage (while the arm moves to the parry), s."""
+    source: str = "planner"
+    """"planner" (the anytime planner's chain) or "memory" (the reflex's, ``--memory``)."""
+    recall_s: float | None = None
+    """The reflex's recall (``--memory``), s: spent before the planner when it fails."""
+    recalled: str | None = None
+    """The live situation whose chain the reflex streamed."""
+    recall_tried: list[dict[str, Any]] = field(default_factory=list)
+    """The reflex's candidates: situation, distance, and "passes" or why not."""
     budget_s: float = DEFAULT_BUDGET_S
     late: bool = False
     streamed: bool = False
@@ -115,6 +129,10 @@ class BoutReport:
                        f"({self.predicted_kind} predicted)")
             planning = ("" if self.planning_s is None
                         else f"parry chosen in {self.planning_s:.3f} s, ")
+            if self.recall_s is not None:
+                planning = (f"recalled from {self.recalled} in {self.recall_s:.3f} s, "
+                            if self.source == "memory" else
+                            f"nothing recalled in {self.recall_s:.3f} s, ") + planning
             riposte = ("" if self.riposte_s is None
                        else f", riposte chosen {self.riposte_s:.3f} s later")
             latency = ("n/a" if self.decision_latency_s is None
@@ -188,7 +206,8 @@ class Bout:
                  noise_m: float = 0.0, timeout_s: float = 60.0,
                  planner: Any = None,
                  guard: tuple[float, float, float] | None = GUARD_JOINTS,
-                 on_watch: Callable[[int], None] | None = None) -> None:
+                 on_watch: Callable[[int], None] | None = None,
+                 reflex: Reflex | None = None) -> None:
         self.client = client
         self.report = BoutReport(bout=index, budget_s=budget_s)
         self.speeds, self.lattice = speeds, lattice
@@ -199,6 +218,8 @@ class Bout:
         # told the bout's number once the arm is on guard and the telemetry is watched (an
         # opponent that starts the clock then is seen from its first frame)
         self.on_watch = on_watch
+        # the memory as a reflex (brain.reflex): a whole chain recalled before the planner
+        self.reflex = reflex
         self.stream: TrajectoryStream | None = None
 
     def run(self) -> BoutReport:
@@ -278,6 +299,19 @@ class Bout:
         own = own_scenario_of(robot, horizon, self.speeds, self.lattice, q_now)
         scenario = predicted_scenario(pred, own, deadline)
         self.predictor.commit(pred)
+        limits = [j.max_speed_rad_s for j in sorted(robot.joints, key=lambda j: j.index)]
+        limb = scenario.limb_model()
+        if self.reflex is not None:
+            recalled = self._recall(scenario)
+            if recalled is not None:
+                rep.planned_parry_s = deadline + float(recalled.parry_times_s[0])
+                if self._send_first(frames, recalled, deadline, q_now, limb, limits,
+                                    detect_wall) is None:
+                    return None
+                assert self.stream is not None
+                self.stream.finish()
+                rep.planned_hit_s = deadline + recalled.hit_time_s
+                return recalled
         t0 = time.monotonic()
         choice = self.planner.parry(scenario)
         rep.planning_s = time.monotonic() - t0
@@ -286,14 +320,64 @@ class Bout:
             rep.problems.append("no executable parry on the prediction")
             rep.decision_latency_s = time.monotonic() - detect_wall
             return None
+        rep.planned_parry_s = deadline + float(first.parry_times_s[0])
+        origin = self._send_first(frames, first, deadline, q_now, limb, limits, detect_wall)
+        if origin is None:
+            return None
+        stream = self.stream
+        assert stream is not None
+        # stage 2, while the arm moves: the riposte from the chosen parry
+        t1 = time.monotonic()
+        plan = self.planner.riposte(choice)
+        rep.riposte_s = time.monotonic() - t1
+        chain = plan.trajectory
+        if chain is None:
+            rep.problems.append("no riposte executes after the chosen parry: the arm holds "
+                                "the parry")
+            stream.finish()
+            return first
+        rest = chain.t_s > float(first.t_s[-1]) + 1e-12
+        points = _points(ChainTrajectory(chain.t_s[rest], chain.joints_rad[rest],
+                                         chain.hand_m[rest], chain.alpha_rad[rest],
+                                         chain.parry_times_s, chain.hit_time_s), origin)
+        if not points or points[0].t_s - stream.elapsed_s < STALE_MARGIN_S:
+            rep.problems.append("the riposte was ready too late to stream: the arm holds the "
+                                "parry")
+            stream.finish()
+            return first
+        stream.push(points)
+        stream.finish()
+        rep.planned_hit_s = deadline + chain.hit_time_s
+        return chain
 
+    def _recall(self, scenario: Scenario) -> ChainTrajectory | None:
+        """The reflex: a whole chain recalled and checked on the bout's predicted scenario
+        (t = 0 at the deadline), played from its delay; None when none passes in time."""
+        assert self.reflex is not None
+        rep = self.report
+        got = self.reflex.recall(scenario)
+        rep.recall_s, rep.recall_tried = got.elapsed_s, got.tried
+        if not got.ok:
+            return None
+        assert got.trajectory is not None and got.check is not None
+        chain = ChainTrajectory.from_message(got.trajectory, scenario.limb_model())
+        delay = got.check.delay_s
+        rep.source, rep.recalled = "memory", got.situation
+        assert got.check.parry_s is not None and got.check.hit_s is not None
+        # the check's times: of the chain held ``delay`` at its start (the lead-in holds it)
+        return ChainTrajectory(chain.t_s + delay, chain.joints_rad, chain.hand_m,
+                               chain.alpha_rad, (got.check.parry_s,), got.check.hit_s)
+
+    def _send_first(self, frames: _Frames, first: ChainTrajectory, deadline: float,
+                    q_now: tuple[float, float, float], limb: Any, limits: list[float],
+                    detect_wall: float) -> float | None:
+        """Open the stream and send ``first`` (plan clock: t = 0 at ``deadline``) after a
+        lead-in from where the arm stands; the stream's origin on the plan's clock, or None
+        (nothing moves, the reason in the report) when it is too late or refused."""
+        rep = self.report
         # the scene clock runs with the wall clock (realtime); its offset is the frames' least
         # (arrival − clock): the detection frame itself may have waited in the socket
-        scene_now = frames.scene_now
-        limits = [j.max_speed_rad_s for j in sorted(robot.joints, key=lambda j: j.index)]
-        limb = scenario.limb_model()
-        rep.planned_parry_s = deadline + float(first.parry_times_s[0])
-        if scene_now() > deadline - OPEN_MARGIN_S:
+        if frames.scene_now() > deadline - OPEN_MARGIN_S:
             # part 6: a plan whose start has passed is stale; the arm stays where it is
             rep.late = True
             rep.decision_latency_s = time.monotonic() - detect_wall
@@ -324,29 +408,7 @@ class Bout:
             time.sleep(0.001)
         rep.decision_latency_s = (stream.first_sent or time.monotonic()) - detect_wall
         rep.streamed = stream.first_sent is not None
-        # stage 2, while the arm moves: the riposte from the chosen parry
-        t1 = time.monotonic()
-        plan = self.planner.riposte(choice)
-        rep.riposte_s = time.monotonic() - t1
-        chain = plan.trajectory
-        if chain is None:
-            rep.problems.append("no riposte executes after the chosen parry: the arm holds "
-                                "the parry")
-            stream.finish()
-            return first
-        rest = chain.t_s > float(first.t_s[-1]) + 1e-12
-        points = _points(ChainTrajectory(chain.t_s[rest], chain.joints_rad[rest],
-                                         chain.hand_m[rest], chain.alpha_rad[rest],
-                                         chain.parry_times_s, chain.hit_time_s), origin)
-        if not points or points[0].t_s - stream.elapsed_s < STALE_MARGIN_S:
-            rep.problems.append("the riposte was ready too late to stream: the arm holds the "
-                                "parry")
-            stream.finish()
-            return first
-        stream.push(points)
-        stream.finish()
-        rep.planned_hit_s = deadline + chain.hit_time_s
-        return chain
+        return origin
 
     def _horizon(self) -> float:
         try:
@@ -507,6 +569,18 @@ def add_parser(sub: Any) -> None:
                    "-0.9 2.0 1.03)")
     p.add_argument("--wait", type=float, default=60.0,
                    help="seconds to wait for each bout's clock to start (default 60)")
+    p.add_argument("--memory", metavar="DB", help="the memory as a reflex: at each detection "
+                   "first try the chains of the nearest live situations of DB (learned with "
+                   "brain memory learn-family FAMILY --live), then the planner")
+    p.add_argument("--attributes", default=DEFAULT_REFLEX_ATTRIBUTES,
+                   help="with --memory: the recalled chains' attributes, letters among I, L, "
+                   f"V (default {DEFAULT_REFLEX_ATTRIBUTES})")
+    p.add_argument("--reflex-s", type=float, default=DEFAULT_REFLEX_S,
+                   help="with --memory: wall time the recall may take before the planner "
+                   f"(default {DEFAULT_REFLEX_S:g} s)")
+    p.add_argument("--reflex-k", type=int, default=DEFAULT_REFLEX_K,
+                   help="with --memory: nearest live situations tried (default "
+                   f"{DEFAULT_REFLEX_K})")
     p.set_defaults(func=command)
 
 
@@ -522,8 +596,16 @@ def command(args: argparse.Namespace) -> int:
                # on stderr, for a person or a program playing the opponent: start the clock now
                "on_watch": lambda n: print(f"brain fence: bout {n}: on guard, watching",
                                            file=sys.stderr, flush=True)}
+    reflex = None
+    if args.memory is not None:
+        # before the arm moves: a memory without live situations is refused here
+        reflex = Reflex(args.memory, args.attributes, args.budget_s, k=args.reflex_k,
+                        reflex_s=args.reflex_s)
+        options["reflex"] = reflex
     reports = []
-    with AvatarClient(args.avatar, token=args.token) as client:
+    with contextlib.ExitStack() as stack, AvatarClient(args.avatar, token=args.token) as client:
+        if reflex is not None:
+            stack.enter_context(reflex)
         client.wait_healthy(timeout_s=args.wait)
         # warm before the first bout: the lattice, its geometry, the kernels (kept across
         # bouts: they depend on the limb and (r, K) only)

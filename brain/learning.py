@@ -33,12 +33,16 @@ def learn_situation(scenario: Scenario, lattice: Lattice | None = None, *,
                     solver: str = "fast", sample: int | None = None,
                     joint_speed_limits: Sequence[float] | None = None,
                     workers: int | None = None, descriptor: Sequence[float] | None = None,
-                    progress: Callable[[int, int], None] | None = None) -> SituationRecord:
+                    progress: Callable[[int, int], None] | None = None,
+                    parry_hold_s: float | None = None) -> SituationRecord:
     """What the memory keeps of ``scenario`` (the module's docstring); ``workers`` threads
     for the second-order maps (default: all cores), ``descriptor`` the situation's place
-    among situations (:func:`brain.families.describe`), stored with it."""
+    among situations (:func:`brain.families.describe`), stored with it; ``parry_hold_s``
+    how long each parry holds after its contact (None: the offline planner's; the live
+    reflex's chains hold as the live parry does, :mod:`brain.reflex`)."""
     ctx = PlanningContext.compile(scenario, lattice, solver=solver,
-                                  joint_speed_limits=joint_speed_limits)
+                                  joint_speed_limits=joint_speed_limits,
+                                  parry_hold_s=parry_hold_s)
     ev = evaluate_d1(ctx, sample=sample, workers=workers, progress=progress)
     maps = [MapRecord("M1", ev.m1.start, 0.0, ev.m1.summary())]
     motifs = [MotifRecord("defence", ev.cell(i), float(ev.parry_times[i]),

@@ -521,6 +521,17 @@ class SemanticMemory:
         return [dict(id=r[0], name=r[1], hash=r[2], learned_at=r[3], motifs=r[4], chains=r[5])
                 for r in rows]
 
+    def scenario_of(self, name: str) -> dict[str, Any]:
+        """The scenario a situation was learned from, as JSON data.
+
+        Raises:
+            LookupError: no situation of that name."""
+        row = self._db.execute("SELECT scenario_json FROM situations WHERE name = ?",
+                               (name,)).fetchone()
+        if row is None:
+            raise LookupError(f"situation {name!r} has not been learned")
+        return dict(json.loads(row[0]))
+
     def descriptors(self) -> list[tuple[int, str, list[float]]]:
         """``(id, name, descriptor)`` of every situation that has a descriptor, by id; none in
         a version-1 database read as it is (it has no descriptor column)."""

@@ -92,7 +92,7 @@ def extend(ctx: PlanningContext, parent: Prefix, cell: Cell) -> Prefix | Rejecti
     stage = f"parry {len(parent.cells) + 1}"
     if not parent.m.defence[cell]:
         return Rejection(stage, cell, "map", "not a defence cell of its map")
-    leg = parry_leg(ctx, parent.m, cell, parent.occ, parent.parries, stage)
+    leg = parry_leg(ctx, parent.m, cell, parent.occ, parent.parries, stage, ctx.parry_hold_s)
     if isinstance(leg, Rejection):
         return leg
     return extend_with(ctx, parent, cell, leg)

@@ -294,6 +294,13 @@ class PlanningContext:
     straight arm, cheap to refuse, do not use up the tries before an executable riposte
     (renewed-attack on refined swept maps: the first at rank 65, docs/occupancy.md); at most
     every cell of A is then tried."""
+    parry_hold_s: float | None = None
+    """How long every parry leg of the chooser holds after its contact before the next leg,
+    s, held still past the follow-through's end if need be (None: the offline
+    :data:`brain.planning.legs.AFTER_CONTACT_S`, at most to the follow-through's end). Chains
+    learned for the live bout's reflex hold as the live parry does
+    (:data:`brain.planning.anytime.LIVE_PARRY_HOLD_S`): the arm runs behind the plan, and a
+    parry left at once is never made (docs/memory.md)."""
 
     @classmethod
     def compile(cls, scenario: Scenario, lattice: Lattice | None = None, *,
@@ -302,11 +309,12 @@ class PlanningContext:
                 parry_bin_s: float | None = None, t0: float = 0.0,
                 start: Cell | None = None, labels: str | None = None,
                 window: float | None = 0.0, refine_depth: int = 0,
-                count_speed_refusals: bool = True) -> PlanningContext:
+                count_speed_refusals: bool = True,
+                parry_hold_s: float | None = None) -> PlanningContext:
         """The context of ``scenario`` on ``lattice`` (default: the scenario's r and K).
         ``labels``: "auto" (the default with the fast solver), "lazy" or "eager" (the
         network's only choice), see :data:`LABELS`; ``window``, ``refine_depth``,
-        ``count_speed_refusals``: the attributes."""
+        ``count_speed_refusals``, ``parry_hold_s``: the attributes."""
         import time
 
         if solver not in SOLVERS:
@@ -346,7 +354,8 @@ class PlanningContext:
                                                  bulk, labels),
                    limits=limits, timings=timings, labels=labels, window=window,
                    refine_depth=int(refine_depth),
-                   count_speed_refusals=bool(count_speed_refusals))
+                   count_speed_refusals=bool(count_speed_refusals),
+                   parry_hold_s=None if parry_hold_s is None else float(parry_hold_s))
 
     def map_from(self, cell: Cell, occ: SceneLabels, t0: float,
                  span_s: float | None = None) -> MapResult:

@@ -11,6 +11,7 @@ user can count them (``brain strategy`` prints the counts when no chain executes
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -111,6 +112,20 @@ def follow_through(traj: Trajectory, intended: int, lattice: Lattice) -> Traject
                    joints=np.concatenate([traj.joints, joints]))
 
 
+def held(traj: Trajectory, t_end: float) -> Trajectory:
+    """The leg held still at its last sample until ``t_end`` (s since the map's start),
+    sampled as the leg."""
+    dt = float(traj.times[1] - traj.times[0]) if len(traj.times) > 1 else 0.001
+    n = int(math.ceil((t_end - float(traj.times[-1])) / dt - 1e-9))
+    if n <= 0:
+        return traj
+    times = traj.times[-1] + dt * np.arange(1, n + 1)
+    return replace(traj, times=np.concatenate([traj.times, times]),
+                   hand=np.concatenate([traj.hand, np.repeat(traj.hand[-1:], n, axis=0)]),
+                   alpha=np.concatenate([traj.alpha, np.repeat(traj.alpha[-1:], n)]),
+                   joints=np.concatenate([traj.joints, np.repeat(traj.joints[-1:], n, axis=0)]))
+
+
 def truncated(traj: Trajectory, t_end: float) -> Trajectory:
     """The leg up to ``t_end`` (s since the map's start)."""
     keep = traj.times <= t_end + 1e-12
@@ -153,7 +168,15 @@ def make_leg(ctx: PlanningContext, m: MapResult, cell: Cell, occ: SceneLabels, i
         return Rejection(stage, cell, "contact", CHECKS["contact"])
     # never before the cell is reached: the next leg starts there
     after = AFTER_CONTACT_S[intended] if after_contact_s is None else after_contact_s
-    traj = truncated(traj, max(traj.arrival_s, check.first_contact_s + after))
+    t_cut = max(traj.arrival_s, check.first_contact_s + after)
+    if ctx.parry_hold_s is not None and intended == DEFENCE and t_cut > traj.times[-1]:
+        # the context's parry hold (the reflex's learned chains: the arm runs behind the plan)
+        # is kept even when the blade comes onto the foil at the end of the follow-through,
+        # which would cut it short (measured: a learned parry left 1 ms after its contact
+        # instead of 60, and was missed in PyBullet). The anytime planner's own hold keeps
+        # the cut (its chain on the shipped attack was tuned and tested with it).
+        traj = held(traj, t_cut)
+    traj = truncated(traj, t_cut)
     if ctx.limits is not None:
         speeds = joint_speeds(traj)
         fast = speeds > ctx.limits

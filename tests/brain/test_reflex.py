@@ -1,0 +1,231 @@
+"""The memory as a reflex for the live bout (brain/reflex.py, issue 20).
+
+One live situation — the shipped attack as ``brain fence`` sees it at its deadline — is
+learned once for the module (r = K = 16, ~10-20 s) and recalled: by itself, on the true
+scene, by a live bout over a real socket (the reflex streams its whole chain, the planner is
+never asked, PyBullet shows the parry then the hit), and refused where it must be.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+import pytest
+
+from brain.client import AvatarClient
+from brain.families import check_chain, live_budget, live_name, recall_similar
+from brain.fence import Bout, BoutReport
+from brain.memory import SemanticMemory
+from brain.planning.anytime import LIVE_PARRY_HOLD_S
+from brain.predict import detect, predicted_scenario
+from brain.reflex import Reflex, learn_live_situation, live_situation
+from protocol.scenario import Scenario, load_scenario
+from protocol.settings import Settings
+from tests.conftest import CONFIG
+from tests.server.conftest import run_avatar
+
+BUDGET_S = 0.25
+LIMITS = (6.0, 6.0, 8.0)  # config/virtual.toml
+
+
+def _shipped(r: int = 16) -> Scenario:
+    data = load_scenario(CONFIG / "scenarios" / "parry-riposte.yaml").model_dump(mode="json")
+    data.update(horizon_s=3.0, lattice={"r": r, "k": r})
+    return Scenario.model_validate(data)
+
+
+@pytest.fixture(scope="module")
+def live_db(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    db = tmp_path_factory.mktemp("reflex") / "live.db"
+    record = learn_live_situation(_shipped(), BUDGET_S, joint_speed_limits=LIMITS)
+    assert record is not None and record.chains, "the shipped attack's live situation"
+    with SemanticMemory(db) as mem:
+        mem.learn(record)
+    return db
+
+
+def test_live_names_carry_their_budget() -> None:
+    assert live_budget(live_name("arcs-and-thrusts/00003", 0.25)) == 0.25
+    assert live_budget(live_name("x @live", 0.1)) == 0.1
+    assert live_budget("arcs-and-thrusts/00003") is None
+    assert live_budget("parry-riposte @live") is None
+
+
+def test_a_live_situation_is_the_prediction_at_the_deadline() -> None:
+    """t = 0 at detection + budget, the blade as predicted then, the limb at the start."""
+    truth = _shipped()
+    live = live_situation(truth, BUDGET_S)
+    assert live is not None
+    pred, t_det = detect(truth)  # type: ignore[misc]
+    assert live.detection_s == t_det and live.deadline_s == pytest.approx(t_det + BUDGET_S)
+    assert 0.6 < t_det < 0.7  # the blade enters at 0.6 s, seen from its third frame
+    want = predicted_scenario(pred, truth, t_det + BUDGET_S).model_dump(mode="json")
+    got = live.scenario.model_dump(mode="json")
+    assert got.pop("name") == live_name(truth.name, BUDGET_S)
+    want.pop("name")
+    assert got == want
+    assert live.scenario.start == truth.start
+    # a scene whose blade never comes: nothing to learn
+    data = truth.model_dump(mode="json")
+    data["objects"]["blade"] = None
+    assert live_situation(Scenario.model_validate(data), BUDGET_S) is None
+
+
+def test_live_chains_hold_the_parry_as_the_live_parry_does(live_db: Path) -> None:
+    """The arm runs 20-40 ms behind the plan: a parry leg asked to hold (the live parry's
+    LIVE_PARRY_HOLD_S) goes on that long after its contact before the riposte may start; the
+    offline legs for 10 ms. The same cells, the same contacts: the learned chain's parry and
+    the 30 earliest cells of D1 of the shipped attack's live situation (r = K = 16)."""
+    from brain.planning.chooser import extend, root
+    from brain.planning.context import PlanningContext
+
+    live = live_situation(_shipped(), BUDGET_S)
+    assert live is not None
+    with SemanticMemory(live_db, readonly=True) as mem:
+        chain = mem.recall(live.scenario.name, "I")
+    parry = tuple(chain.motifs[0]["cell"])
+    ends = {}
+    for hold in (None, LIVE_PARRY_HOLD_S):
+        ctx = PlanningContext.compile(live.scenario, joint_speed_limits=LIMITS,
+                                      parry_hold_s=hold)
+        m1 = ctx.first_map()
+        start = root(ctx, m1)
+        cells = [tuple(int(v) for v in c) for c in np.argwhere(m1.defence)]
+        cells.sort(key=lambda c: float(m1.arrival[c]))
+        out = {}
+        for cell in [parry] + cells[:30]:
+            got = extend(ctx, start, cell)
+            if hasattr(got, "legs"):
+                leg = got.legs[-1]
+                assert leg.contact_time is not None
+                out[cell] = (leg.contact_time, leg.end_time)
+        ends[hold] = out
+    assert parry in ends[None] and parry in ends[LIVE_PARRY_HOLD_S]
+    for cell in set(ends[None]) & set(ends[LIVE_PARRY_HOLD_S]):
+        (c0, e0), (c1, e1) = ends[None][cell], ends[LIVE_PARRY_HOLD_S][cell]
+        assert c1 == pytest.approx(c0, abs=1e-9)
+        # held the whole time asked for (to a sample, 1 ms), even when the blade comes at the
+        # follow-through's end (before: cut there; the learned parry (26, 8, 4) left 1 ms
+        # after its contact, and was missed in PyBullet), and never before the cell is
+        # reached (then both legs end there)
+        dt = 1.5e-3
+        assert c1 + LIVE_PARRY_HOLD_S - dt <= e1 <= max(e0, c1 + LIVE_PARRY_HOLD_S) + dt, \
+            (cell, c0, e0, c1, e1)
+
+
+def test_the_reflex_recalls_a_learned_situation_and_it_executes_on_the_truth(
+        live_db: Path) -> None:
+    truth = _shipped()
+    live = live_situation(truth, BUDGET_S)
+    assert live is not None
+    with Reflex(str(live_db), "I", BUDGET_S, reflex_s=5.0) as reflex:
+        got = reflex.recall(live.scenario)
+    assert got.ok and got.distance == pytest.approx(0.0, abs=1e-12), got.tried
+    assert got.check is not None and got.check.delay_s == 0.0
+    assert got.trajectory is not None and got.check.parry_s is not None
+    assert got.check.hit_s is not None and got.check.parry_s < got.check.hit_s
+    # the true scene, which the chain was never checked on: the chain held until the deadline
+    true = check_chain(got.trajectory, truth, live.deadline_s)
+    assert true.ok, true.reason
+    assert true.parry_s == pytest.approx(live.deadline_s + got.check.parry_s, abs=0.03)
+
+
+def test_the_reflex_refuses_what_it_must(live_db: Path, tmp_path: Path) -> None:
+    truth = _shipped()
+    live = live_situation(truth, BUDGET_S)
+    assert live is not None
+    with Reflex(str(live_db), "I", BUDGET_S, reflex_s=5.0) as reflex:
+        # the arm elsewhere than the chains' start: not tried
+        data = live.scenario.model_dump(mode="json")
+        data["start"] = {"joints_rad": [-0.9, 2.1, 1.03]}
+        far = reflex.recall(Scenario.model_validate(data))
+        assert not far.ok and far.tried[0]["result"].startswith("learned from another start")
+        # no blade on the scene: the chain never parries (it reaches the body first)
+        data = live.scenario.model_dump(mode="json")
+        data["objects"]["blade"] = None
+        none = reflex.recall(Scenario.model_validate(data))
+        assert not none.ok and "before the intended defence" in none.tried[0]["result"]
+        # a recall that may take no time gives up before the first check
+    with Reflex(str(live_db), "I", BUDGET_S, reflex_s=1e-9) as quick:
+        late = quick.recall(live.scenario)
+        assert not late.ok and late.tried[0]["result"] == "out of time"
+    # another budget's memory, a bad query, an offline memory: refused, naming why
+    with pytest.raises(ValueError, match="no live situation for a 0.1 s budget"):
+        Reflex(str(live_db), "I", 0.1)
+    with pytest.raises(ValueError, match="attributes"):
+        Reflex(str(live_db), "IX", BUDGET_S)
+    offline = tmp_path / "offline.db"
+    with SemanticMemory(offline):
+        pass
+    with pytest.raises(ValueError, match="learn-family FAMILY --live"):
+        Reflex(str(offline), "I", BUDGET_S)
+
+
+def test_the_offline_recall_never_takes_a_live_situation(live_db: Path) -> None:
+    """A live chain is on another clock (t = 0 at a deadline): recall by similarity for a
+    scenario ignores it, even for the scenario it came from."""
+    with SemanticMemory(live_db, readonly=True) as mem:
+        got = recall_similar(mem, _shipped(), "I")
+    assert got.situation is None and got.tried == []
+
+
+class NoPlanner:
+    """The planner a bout must not need when its reflex passes."""
+
+    asked = 0
+
+    def parry(self, scenario: Scenario) -> Any:
+        NoPlanner.asked += 1
+
+        class NoParry:
+            @staticmethod
+            def trajectory() -> None:
+                return None
+        return NoParry()
+
+    def riposte(self, choice: Any) -> Any:
+        raise AssertionError("the planner was asked although the reflex passed")
+
+
+@pytest.mark.slow
+def test_a_live_bout_streams_the_recalled_chain_and_it_happens_in_pybullet(
+        live_db: Path, virtual_settings: Settings) -> None:
+    """Over a real socket, the opponent's script withheld: the reflex recalls the shipped
+    attack's live chain within its 0.1 s, streams it whole at once (parry and riposte known
+    before the arm moves), the planner is never asked, and the Avatar's contact events show
+    the planned parry, then the hit."""
+    out: list[BoutReport] = []
+    with run_avatar(virtual_settings) as url, AvatarClient(url) as client, \
+            Reflex(str(live_db), "I", BUDGET_S) as reflex:
+        bout = Bout(client, 1, planner=NoPlanner(), timeout_s=20, reflex=reflex,
+                    budget_s=BUDGET_S)
+        t = threading.Thread(target=lambda: out.append(bout.run()))
+        t.start()
+        time.sleep(0.5)  # the brain is watching
+        data = _shipped(32).model_dump(mode="json")
+        with httpx.Client(base_url=url + "/v1", timeout=10) as c:
+            assert c.put("/scene", json=data, params={"observe_only": "true"}).status_code == 200
+            assert c.post("/scene/start").status_code == 200
+        t.join(timeout=60)
+        with httpx.Client(base_url=url + "/v1") as c:
+            trajs = c.get("/arm/trajectories").json()
+    assert out, "the bout did not end"
+    rep = out[0]
+    print(f"reflex bout: recall {rep.recall_s}, latency {rep.decision_latency_s}, planned "
+          f"parry {rep.planned_parry_s} hit {rep.planned_hit_s}; happened parry {rep.parry_s} "
+          f"hit {rep.hit_s}; {rep.problems}; tried {rep.recall_tried}")
+    assert NoPlanner.asked == 0
+    assert rep.source == "memory" and rep.recalled == live_name(_shipped().name, BUDGET_S)
+    assert rep.recall_s is not None and rep.decision_latency_s is not None
+    assert rep.streamed and not rep.late and rep.decision_latency_s < BUDGET_S
+    assert [t["kind"] for t in trajs] == ["trajectory", "stream"]  # guard, then the chain
+    assert trajs[-1]["state"] == "done", trajs[-1]
+    assert rep.ok and rep.parry_s is not None and rep.hit_s is not None, rep
+    assert rep.planned_parry_s is not None and rep.planned_hit_s is not None
+    assert abs(rep.parry_s - rep.planned_parry_s) < 0.05
+    assert rep.parry_s < rep.hit_s
