@@ -269,9 +269,12 @@ def _phase(url: str, seconds: float, name: str, reads: int, goals: int,
     return {"loop": h, "loads": loads, "ws": ws}
 
 
-def _settings(folder: Path, source: Path, port: str | None) -> Path:
+def _settings(folder: Path, source: Path, port: str | None, design: str = "thread") -> Path:
     text = source.read_text(encoding="utf-8")
     text = text.replace("telemetry_rate_hz = 50", f"telemetry_rate_hz = {TELEMETRY_HZ}")
+    if design == "process":
+        assert "\n[avatar]\n" in text
+        text = text.replace("\n[avatar]\n", "\n[avatar]\ncontrol_process = true\n", 1)
     if port is not None:
         text = text.replace('port = "/dev/ttyUSB0"', f'port = "{port}"')
         text = without_base(text)  # the arm's loop alone
@@ -280,17 +283,20 @@ def _settings(folder: Path, source: Path, port: str | None) -> Path:
     return path
 
 
-def run_mode(mode: str, seconds: float, folder: Path, flood: bool = False) -> None:
+def run_mode(mode: str, seconds: float, folder: Path, flood: bool = False,
+             design: str = "thread") -> None:
     source = "virtual.toml" if mode == "virtual" else "poppy-torso.toml"
-    print(f"{mode} mode (config/{source}, telemetry {TELEMETRY_HZ} Hz), "
+    where = ("the loop in a process of its own (avatar.control_process = true)"
+             if design == "process" else "the loop a thread of the web server")
+    print(f"{mode} mode (config/{source}, telemetry {TELEMETRY_HZ} Hz), {where}, "
           f"load average {os.getloadavg()[0]:.2f}:")
     with contextlib.ExitStack() as stack:
         if mode == "virtual":
-            settings = _settings(folder, REPO / "config" / "virtual.toml", None)
+            settings = _settings(folder, REPO / "config" / "virtual.toml", None, design)
         else:
             from tests.server.conftest import dxl_settings_for, emulator_for
             emu = stack.enter_context(emulator_for(dxl_settings_for(1.0)))
-            settings = _settings(folder, REPO / "config" / "poppy-torso.toml", emu.port)
+            settings = _settings(folder, REPO / "config" / "poppy-torso.toml", emu.port, design)
         url = stack.enter_context(_serve([*SERVER, "--settings", str(settings)], "/v1/health"))
         with httpx.Client(base_url=url) as c:
             time.sleep(min(2.0, seconds))
@@ -309,6 +315,9 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--seconds", type=float, default=PHASE_S, help="each loaded phase, s")
     p.add_argument("--modes", default="virtual,robot", help="comma-separated: virtual,robot")
+    p.add_argument("--designs", default="thread,process",
+                   help="comma-separated: thread (the loop a thread of the web server), process "
+                   "(avatar.control_process = true), each measured in the same run")
     p.add_argument("--flood", action="store_true",
                    help="add the phase of issue 18 item 9: a read flood and a ping flood")
     p.add_argument("--clients", metavar="URL", help=argparse.SUPPRESS)
@@ -322,7 +331,8 @@ def main(argv: list[str] | None = None) -> None:
           "shared machine makes every figure indicative)")
     with tempfile.TemporaryDirectory(prefix="bench-loop-") as tmp:
         for mode in args.modes.split(","):
-            run_mode(mode.strip(), args.seconds, Path(tmp), args.flood)
+            for design in args.designs.split(","):
+                run_mode(mode.strip(), args.seconds, Path(tmp), args.flood, design.strip())
 
 
 if __name__ == "__main__":

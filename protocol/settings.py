@@ -190,6 +190,10 @@ class AvatarSettings(_Strict):
     # PUT /v1/scene withholds the opponent's script by default (a PUT's ?observe_only=
     # overrides it either way); false: only with ?observe_only=true (issue 16)
     observe_only: bool = False
+    # the control loop and its backend in a process of their own, out of the web server's
+    # GIL (issue 17; server/control/process.py, docs/controller.md); false: a thread of the
+    # web server's process
+    control_process: bool = False
 
 
 class ServerSettings(_Strict):

@@ -49,7 +49,7 @@ from server.planning import JointMove, joint_index
 from server.scene import OpponentFeed, SceneRunner
 
 T = TypeVar("T")
-__all__ = ["LOOP_STATS_TICKS", "Controller", "HealthView", "Snapshot", "Trajectory"]
+__all__ = ["LOOP_STATS_TICKS", "Controller", "HealthView", "Snapshot", "Trajectory", "health_of"]
 
 # The loop is degraded when the p99 of its tick periods over the last LOOP_STATS_TICKS ticks
 # exceeds this many control periods (50 ms at 100 Hz): a stream's points then arrive late at
@@ -70,6 +70,26 @@ class HealthView:
     t_s: float
     step: int
     degraded_p99_s: float
+
+
+def health_of(faults: dict[str, str], base_fault: str | None, loop_error: str | None,
+              estopped: bool, realtime: bool, ticks: int, p99_s: float, dt_s: float,
+              t_s: float, step: int) -> HealthView:
+    """The health of a controller from its state (shared by :class:`Controller` and
+    :class:`server.control.process.ProcessController`): faults, then the stop, then a
+    degraded loop, else ok."""
+    if base_fault is not None:
+        faults = {**faults, "base": base_fault}
+    bound = DEGRADED_P99_PERIODS * dt_s
+    status: Literal["ok", "stopped", "degraded", "fault"] = "ok"
+    if faults or loop_error:
+        status = "fault"
+    elif estopped:
+        status = "stopped"
+    elif realtime and ticks >= DEGRADED_MIN_TICKS and p99_s > bound:
+        status = "degraded"
+    return HealthView(status=status, faults=faults, estopped=estopped, t_s=t_s, step=step,
+                      degraded_p99_s=bound)
 
 
 class Controller:
@@ -170,21 +190,11 @@ class Controller:
         flat out has no pace to miss), else ok."""
         base_fault = self.base.state().fault if self.base is not None else None
         ticks, _, p99, _ = self.loop.loop_stats()
-        bound = DEGRADED_P99_PERIODS * self.dt_s
         with self.loop.api():
             m = self.motion
-            faults = dict(m.faults)
-            if base_fault is not None:
-                faults["base"] = base_fault
-            status: Literal["ok", "stopped", "degraded", "fault"] = "ok"
-            if faults or m.loop_error:
-                status = "fault"
-            elif m.estopped:
-                status = "stopped"
-            elif self.loop.realtime and ticks >= DEGRADED_MIN_TICKS and p99 > bound:
-                status = "degraded"
-            return HealthView(status=status, faults=faults, estopped=m.estopped,
-                              t_s=self.loop.t_s, step=self.loop.step, degraded_p99_s=bound)
+            return health_of(dict(m.faults), base_fault, m.loop_error, m.estopped,
+                             self.loop.realtime, ticks, p99, self.dt_s, self.loop.t_s,
+                             self.loop.step)
 
     def trajectory_status(self, traj_id: str) -> TrajectoryStatus:
         with self.loop.api():
@@ -326,20 +336,24 @@ class Controller:
         """A camera image ``(height, width, 3)`` of the scene as it is now, drawn by the
         renderer process from a snapshot (:mod:`server.control.render`): the loop does not
         wait for it. Refused when too large or too soon after the last."""
-        runner = self._runner()
+        self._runner()
         self.renderer.admit(width, height)
+        return self.renderer.draw(self.render_request(width, height))
+
+    def render_request(self, width: int, height: int) -> RenderRequest:
+        """What the renderer draws of the scene as it is now (the snapshot, the scenario)."""
+        runner = self._runner()
         with self.loop.api():
             snap = self.wait_snapshot()
         with runner.lock:
             scenario = runner.scenario
             parries = tuple(runner.parry_times_s)
-        request = RenderRequest(
+        return RenderRequest(
             width=width, height=height,
             joints_rad=tuple(snap.readings[n].position_rad for n in JOINT_NAMES),
             base_x_m=snap.base_x_m if self.base is not None else None,
             scenario_json=None if scenario is None else scenario.model_dump_json(),
             scene_t_s=snap.scene_t_s, parry_times_s=parries)
-        return self.renderer.draw(request)
 
     def scene_status(self) -> SceneStatus:
         return self._runner().status(self.loop.t_s)

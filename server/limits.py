@@ -20,6 +20,7 @@
 from __future__ import annotations
 
 import json
+import os
 import socket
 import struct
 import threading
@@ -174,6 +175,19 @@ class SocketArrivals:
     def note_read(self, n: int) -> None:
         with self._lock:
             self._read += n
+
+    def read_total(self) -> int:
+        """The bytes the event loop has read so far."""
+        with self._lock:
+            return self._read
+
+    def dup_socket(self) -> socket.socket | None:
+        """A socket on a duplicate of the connection's descriptor (for the control process's
+        watchdog, which asks the kernel itself); None once the connection is lost."""
+        with self._lock:
+            if not self._open:
+                return None
+            return socket.socket(fileno=os.dup(self._fd))
 
     def close(self) -> None:
         """The connection is lost (called before its socket closes: its number is not ours

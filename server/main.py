@@ -1,6 +1,7 @@
 """The Avatar's web application: ``create_app(settings)`` (SPEC section 10).
 
-The lifespan starts the control loop (a thread that owns the backend) and stops it; every
+The lifespan starts the control loop (a thread that owns the backend, or with
+``avatar.control_process`` a process of its own) and stops it; every
 route reaches the robot through the :class:`server.controller.Controller` only.
 """
 
@@ -21,6 +22,7 @@ from server import redact
 from server.api import arm, base, health, joints, observe, page, scene, streams
 from server.auth import AccessGuard, HostPolicy
 from server.backends import Backend, create_backend
+from server.control.process import ProcessController
 from server.controller import Controller
 from server.errors import install_handlers
 from server.limits import BodyLimit, websocket_protocol
@@ -51,7 +53,11 @@ def create_app(settings: Settings,
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        controller = Controller(settings, backend_factory)
+        controller: Controller | ProcessController
+        if settings.avatar.control_process:
+            controller = ProcessController(settings, backend_factory)
+        else:
+            controller = Controller(settings, backend_factory)
         controller.start()
         app.state.controller = controller
         try:

@@ -103,6 +103,9 @@ class ControlLoop:
         self.scene: SceneRunner | None = None
         # the wheeled base (settings [base]), set once the backend exists
         self.base: BaseControl | None = None
+        # called on the loop thread after each tick with its wall-clock period (s), outside
+        # the lock: the control process publishes its state with it (server/control/process)
+        self.on_tick: Callable[[float], None] | None = None
 
     # -- lifecycle -------------------------------------------------------------------------
 
@@ -199,6 +202,8 @@ class ControlLoop:
                 now = time.perf_counter()
                 with self._lock:
                     self.tick_periods.append(now - last_tick)
+                if self.on_tick is not None:
+                    self.on_tick(now - last_tick)
                 last_tick = now
                 if self.realtime:
                     next_tick += self.dt_s

@@ -115,6 +115,12 @@ class Renderer:
                 raise RenderRefused(max(wait, RENDER_MIN_INTERVAL_S if self._busy else 0.0))
             self._busy = True
 
+    def cancel_admission(self) -> None:
+        """An admitted frame that will not be drawn (its request failed)."""
+        with self._lock:
+            self._busy = False
+            self._last_end = time.monotonic()
+
     def draw(self, request: RenderRequest) -> concurrent.futures.Future[np.ndarray]:
         """Draw an admitted request on the renderer's thread (which waits for the process)."""
         return self._pool.submit(self._draw, request)
