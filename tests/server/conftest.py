@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import json
 import threading
 import time
@@ -161,9 +162,9 @@ def run_robot_avatar(protocol: float, **avatar: Any) -> Iterator[Avatar]:
     with emulator_for(dxl_settings_for(protocol)) as emu:
         settings = with_avatar(dxl_settings_for(protocol, emu.port), **avatar)
 
-        def factory(s: Settings) -> Backend:
-            return DynamixelBackend(s, reconnect_interval_s=0.05)
-
+        # a partial, not a closure: it crosses to the control process with
+        # avatar.control_process = true (tests/server/test_control_process.py)
+        factory = functools.partial(DynamixelBackend, reconnect_interval_s=0.05)
         with run_avatar(settings, factory) as url:
             url.emulator = emu
             yield url
