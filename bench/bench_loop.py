@@ -51,6 +51,7 @@ from websockets.asyncio.client import connect
 from bench import _load
 from bench._timing import without_base
 from bench.bench_server import _serve
+from server.control.loop import SCHED_ENV
 
 REPO = Path(__file__).resolve().parents[1]
 SERVER = [str(Path(sys.executable).parent / "avatar-server"), "--log-level", "warning"]
@@ -272,7 +273,7 @@ def _phase(url: str, seconds: float, name: str, reads: int, goals: int,
 def _settings(folder: Path, source: Path, port: str | None, design: str = "thread") -> Path:
     text = source.read_text(encoding="utf-8")
     text = text.replace("telemetry_rate_hz = 50", f"telemetry_rate_hz = {TELEMETRY_HZ}")
-    if design == "process":
+    if design.split("+")[0] == "process":
         assert "\n[avatar]\n" in text
         text = text.replace("\n[avatar]\n", "\n[avatar]\ncontrol_process = true\n", 1)
     if port is not None:
@@ -283,11 +284,28 @@ def _settings(folder: Path, source: Path, port: str | None, design: str = "threa
     return path
 
 
+@contextlib.contextmanager
+def _environ(name: str, value: str | None) -> Iterator[None]:
+    """The variable set (None: unset) for the server started in the block."""
+    old = os.environ.pop(name, None)
+    if value is not None:
+        os.environ[name] = value
+    try:
+        yield
+    finally:
+        os.environ.pop(name, None)
+        if old is not None:
+            os.environ[name] = old
+
+
 def run_mode(mode: str, seconds: float, folder: Path, flood: bool = False,
              design: str = "thread") -> None:
     source = "virtual.toml" if mode == "virtual" else "poppy-torso.toml"
+    kind, _, policy = design.partition("+")
     where = ("the loop in a process of its own (avatar.control_process = true)"
-             if design == "process" else "the loop a thread of the web server")
+             if kind == "process" else "the loop a thread of the web server")
+    if policy:
+        where += f", {SCHED_ENV}={policy}"
     print(f"{mode} mode (config/{source}, telemetry {TELEMETRY_HZ} Hz), {where}, "
           f"load average {os.getloadavg()[0]:.2f}:")
     with contextlib.ExitStack() as stack:
@@ -297,6 +315,7 @@ def run_mode(mode: str, seconds: float, folder: Path, flood: bool = False,
             from tests.server.conftest import dxl_settings_for, emulator_for
             emu = stack.enter_context(emulator_for(dxl_settings_for(1.0)))
             settings = _settings(folder, REPO / "config" / "poppy-torso.toml", emu.port, design)
+        stack.enter_context(_environ(SCHED_ENV, policy or None))
         url = stack.enter_context(_serve([*SERVER, "--settings", str(settings)], "/v1/health"))
         with httpx.Client(base_url=url) as c:
             time.sleep(min(2.0, seconds))
@@ -317,7 +336,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--modes", default="virtual,robot", help="comma-separated: virtual,robot")
     p.add_argument("--designs", default="thread,process",
                    help="comma-separated: thread (the loop a thread of the web server), process "
-                   "(avatar.control_process = true), each measured in the same run")
+                   "(avatar.control_process = true), each measured in the same run; a suffix "
+                   f"+fifo, +nice or +default sets {SCHED_ENV} for the server (the loop's "
+                   "scheduling: docs/controller.md)")
     p.add_argument("--flood", action="store_true",
                    help="add the phase of issue 18 item 9: a read flood and a ping flood")
     p.add_argument("--clients", metavar="URL", help=argparse.SUPPRESS)

@@ -26,6 +26,7 @@ from __future__ import annotations
 import concurrent.futures
 import contextlib
 import logging
+import os
 import threading
 import time
 from collections import deque
@@ -49,6 +50,41 @@ from server.scene import SceneRunner
 
 log = logging.getLogger("avatar.control")
 T = TypeVar("T")
+
+# The loop's scheduling policy, for the bench's comparisons (docs/controller.md): "fifo"
+# (SCHED_FIFO, priority CONTROL_FIFO_PRIORITY), "nice" (nice CONTROL_NICE) or "default";
+# AVATAR_CONTROL_CPU=N pins it to CPU N. The control process asks for "fifo" by default; the
+# loop thread asks for nothing unless the variable is set.
+SCHED_ENV = "AVATAR_CONTROL_SCHED"
+CPU_ENV = "AVATAR_CONTROL_CPU"
+CONTROL_FIFO_PRIORITY = 10
+CONTROL_NICE = -10
+
+
+def apply_scheduling(policy: str) -> str:
+    """Apply a policy (see :data:`SCHED_ENV`) to the calling thread (and the threads it starts
+    from now on); what was granted, in words (a refusal leaves the default, and says why)."""
+    granted = "the default"
+    try:
+        if policy == "fifo":
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(CONTROL_FIFO_PRIORITY))
+            granted = f"SCHED_FIFO priority {CONTROL_FIFO_PRIORITY}"
+        elif policy == "nice":
+            os.setpriority(os.PRIO_PROCESS, 0, CONTROL_NICE)
+            granted = f"nice {CONTROL_NICE}"
+        elif policy != "default":
+            return f"the default ({SCHED_ENV}={policy!r} is none of fifo, nice, default)"
+    except (OSError, AttributeError) as err:
+        granted = f"the default ({policy} refused: {err})"
+    cpu = os.environ.get(CPU_ENV)
+    if cpu:
+        try:
+            os.sched_setaffinity(0, {int(cpu)})
+            granted += f", on CPU {int(cpu)}"
+        except (OSError, ValueError) as err:
+            granted += f" (CPU {cpu!r} refused: {err})"
+    return granted
+
 
 # How many recent ticks the loop statistics of /v1/health cover.
 LOOP_STATS_TICKS = 1000
@@ -181,6 +217,9 @@ class ControlLoop:
         return backend
 
     def _run(self) -> None:
+        policy = os.environ.get(SCHED_ENV)
+        if policy:  # a thread of its own: Linux schedules threads, not processes
+            log.warning("control loop thread: scheduling %s", apply_scheduling(policy))
         try:
             backend = self._open()
         except BaseException as err:  # report it to start() and end the thread

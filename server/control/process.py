@@ -68,7 +68,7 @@ from protocol.settings import Settings
 from server.backends.interface import Backend
 from server.control.errors import LoopStopped, NoBase, NoScene
 from server.control.events import KEEP_EVENTS
-from server.control.loop import LOOP_STATS_TICKS, Snapshot
+from server.control.loop import LOOP_STATS_TICKS, SCHED_ENV, Snapshot, apply_scheduling
 from server.control.motion import JOINT_INDEX, ArrivalProbe, Space
 from server.control.render import Renderer
 from server.controller import Controller, HealthView, health_of
@@ -153,25 +153,9 @@ def _picklable(value: object) -> bool:
 # when a tick runs; a real-time policy runs the loop's thread as soon as its sleep ends. The
 # loop sleeps ~90 % of each period in real time; Linux's RT throttling (95 % of each second by
 # default) bounds what a runaway could take. Not with ``realtime = false`` (a flat-out loop).
-CHILD_FIFO_PRIORITY = 10
-CHILD_NICE = -10
-
-
-def _raise_priority(realtime: bool) -> str:
-    """Ask for a real-time policy (else a lower nice value) for this process's threads to come;
-    what was granted, in words."""
-    if not realtime:
-        return "the default (realtime = false)"
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(CHILD_FIFO_PRIORITY))
-        return f"SCHED_FIFO priority {CHILD_FIFO_PRIORITY}"
-    except (OSError, AttributeError):
-        pass
-    try:
-        os.setpriority(os.PRIO_PROCESS, 0, CHILD_NICE)
-        return f"nice {CHILD_NICE}"
-    except (OSError, AttributeError):
-        return "the default (no permission for a real-time policy or a lower nice value)"
+# The environment variable AVATAR_CONTROL_SCHED (fifo, nice, default) overrides it, for the
+# bench's comparisons (bench/bench_loop.py --designs).
+DEFAULT_CHILD_POLICY = "fifo"
 
 
 class _RemoteArrivals:
@@ -377,7 +361,9 @@ def _child(conn: multiprocessing.connection.Connection, settings: Settings,
     """The control process: the loop (a thread), and this thread answering the web side."""
     sys.setswitchinterval(CHILD_SWITCH_INTERVAL_S)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    granted = _raise_priority(settings.avatar.realtime)
+    policy = os.environ.get(SCHED_ENV, DEFAULT_CHILD_POLICY)
+    granted = (apply_scheduling(policy) if settings.avatar.realtime
+               else "the default (realtime = false)")
     log.info("control process %d: scheduling %s", os.getpid(), granted)
     try:
         controller = Controller(settings, backend_factory)

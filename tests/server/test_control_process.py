@@ -6,7 +6,7 @@ never moves the arm by itself afterwards, bad input refused with 4xx. Then what 
 has: its death (503 with the reason, a stream aborted, health ``fault``), the web side's death
 (the control process halts and leaves), and no process left behind by a shutdown.
 
-Cost: 13 servers started, each spawning its control process: ~75 s on 2 cores at load 4.7.
+Cost: 14 servers started, each spawning its control process: ~75 s on 2 cores at load 4.7.
 """
 
 from __future__ import annotations
@@ -41,6 +41,7 @@ from tests.server.test_joints import (
 from tests.server.test_joints import (
     test_rotation_reaches_its_target_and_telemetry_shows_the_motion as rotation_reaches,
 )
+from tests.server.test_render import test_render_is_bounded_in_size_and_rate as render_bounded
 from tests.server.test_robot_faults import (
     test_after_a_fault_clears_the_arm_holds_where_it_is as fault_clears_holds,
 )
@@ -104,6 +105,7 @@ SHARED: list[tuple[Callable[[Avatar], None], str, bool]] = [
     (silent_client_halts, "robot", True),
     (disconnected, "virtual", True),
     (strict_stream_points, "virtual", False),
+    (render_bounded, "virtual", False),
     (fault_clears_holds, "robot", True),
 ]
 
