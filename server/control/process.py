@@ -31,6 +31,7 @@ import concurrent.futures
 import contextlib
 import fcntl
 import functools
+import gc
 import itertools
 import logging
 import multiprocessing
@@ -372,6 +373,9 @@ def _child(conn: multiprocessing.connection.Connection, settings: Settings,
         with contextlib.suppress(OSError):
             conn.send(("start_error", _Refusal.of(err)))
         return
+    # what start-up made (modules, PyBullet's world, the settings) is never garbage: out of the
+    # collector's sight, a full collection scans only what came since, not the whole heap
+    gc.freeze()
     server = _ChildServer(conn, controller)
     controller.loop.on_tick = server.on_tick
     try:
