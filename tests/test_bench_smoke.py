@@ -82,11 +82,14 @@ def test_bench_pypot_skips_without_its_venv(tmp_path: Path, monkeypatch: pytest.
 
 @pytest.mark.slow
 def test_bench_loop_prints_its_figures(capsys: pytest.CaptureFixture[str]) -> None:
-    bench_loop.main(["--seconds", "1", "--modes", "virtual,robot"])
+    # both designs in the same run (issue 17): the loop a thread, and a process of its own;
+    # robot mode only, for time (virtual mode: the flood test below, and tests/server)
+    bench_loop.main(["--seconds", "1", "--modes", "robot"])
     out = capsys.readouterr().out
-    for mode in ("virtual", "robot"):
-        assert f"{mode} mode (config/" in out
-    assert out.count("control period over") == 6  # idle + two loaded phases, two modes
+    assert out.count("robot mode (config/poppy-torso.toml") == 2
+    assert out.count("the loop a thread of the web server") == 1
+    assert out.count("the loop in a process of its own") == 1
+    assert out.count("control period over") == 6  # idle + two loaded phases, two designs
     assert out.count("telemetry, 10 clients at 100 Hz") == 4
     assert len(re.findall(r"trajectory stream: \d+ points", out)) == 2
     assert "client failures" not in out
@@ -95,8 +98,10 @@ def test_bench_loop_prints_its_figures(capsys: pytest.CaptureFixture[str]) -> No
 @pytest.mark.slow
 def test_bench_loop_prints_the_read_flood_phase(capsys: pytest.CaptureFixture[str]) -> None:
     """``--flood`` (issue 18 item 9, docs/load.md): the read and ping flood of
-    tests/server/read_flood.py, with the stream's largest gap between acknowledgements."""
-    bench_loop.main(["--seconds", "1", "--modes", "virtual", "--flood"])
+    tests/server/read_flood.py, with the stream's largest gap between acknowledgements; over
+    the control process, whose stream watchdog reads the client's socket from its own process
+    (the thread's is tests/server/test_read_load.py's)."""
+    bench_loop.main(["--seconds", "1", "--modes", "virtual", "--flood", "--designs", "process"])
     out = capsys.readouterr().out
     assert out.count("control period over") == 4  # idle + three loaded phases
     assert re.search(r"read flood: \d+ reads/s answered", out), out
