@@ -3,7 +3,10 @@
 Starts ``avatar-server`` from the command line as its own process (so it measures whatever the
 server is: the loop in a thread or in a process of its own), with telemetry at 100 Hz, in
 virtual mode (``config/virtual.toml``) and in robot mode (``config/poppy-torso.toml``, its bus
-on the servo emulator ``tests/server/dxl_emulator.py`` on a pseudo-terminal in this process).
+on the servo emulator ``tests/server/dxl_emulator.py`` on a pseudo-terminal, in a process of its
+own with its thread at SCHED_FIFO priority 20 where allowed: servos answer in their own time).
+``--designs thread,process`` (the default) measures the loop as a thread of the web server and
+as a process of its own (``avatar.control_process = true``) in the same run.
 In each mode, three phases:
 
 * **idle**: nothing but the server;
@@ -25,7 +28,7 @@ load's end), and per telemetry client the frames dropped (expected at 100 Hz ove
 listened, minus received) and the largest gap between arrivals; beside it the largest gap
 between consecutive frames' ``wall_time_s`` (the server's clock), which tells a server that
 sent late from a client that read late. The WebSocket clients run in a child process
-(``--clients``), so that they do not share a GIL with the servo emulator. Targets (issue 17)
+(``--clients``). Targets (issue 17)
 are printed beside each figure with pass / miss; nothing is asserted.
 """
 
@@ -284,6 +287,55 @@ def _settings(folder: Path, source: Path, port: str | None, design: str = "threa
     return path
 
 
+# The servo emulator stands in for servos, which answer in their own time: on a loaded machine
+# its thread would otherwise wait for a core (and, in this process, for a GIL), and every tick
+# of the loop, which waits for the bus, with it. It runs in a process of its own, its thread at
+# a real-time priority above the control process's where the system allows it (both designs
+# alike).
+EMULATOR_FIFO_PRIORITY = 20
+
+
+def _hardware_like(thread_id: int | None) -> str:
+    """Ask for SCHED_FIFO for the emulator's thread; what was granted, in words."""
+    try:
+        assert thread_id is not None
+        os.sched_setscheduler(thread_id, os.SCHED_FIFO, os.sched_param(EMULATOR_FIFO_PRIORITY))
+    except (OSError, AttributeError, AssertionError) as err:
+        return f"at the default priority ({err or 'no thread'})"
+    return f"at SCHED_FIFO priority {EMULATOR_FIFO_PRIORITY}"
+
+
+@contextlib.contextmanager
+def _emulator_process() -> Iterator[tuple[str, str]]:
+    """The servo emulator (poppy-torso's bus, protocol 1.0) in a child process: its port and
+    its thread's scheduling, in words; it leaves when its stdin closes."""
+    proc = subprocess.Popen([sys.executable, "-m", "bench.bench_loop", "--emulator"], cwd=REPO,
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert proc.stdout is not None and proc.stdin is not None
+    port, _, granted = proc.stdout.readline().rstrip("\n").partition("\t")
+    if not port:
+        proc.kill()
+        raise RuntimeError("the servo emulator did not start")
+    try:
+        yield port, granted
+    finally:
+        proc.stdin.close()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def _serve_emulator() -> None:
+    """``--emulator``: serve the bus until stdin closes (see :func:`_emulator_process`)."""
+    from tests.server.conftest import dxl_settings_for, emulator_for
+    with emulator_for(dxl_settings_for(1.0)) as emu:
+        print(f"{emu.port}\t{_hardware_like(emu.thread_id)}", flush=True)
+        sys.stdin.read()
+
+
 @contextlib.contextmanager
 def _environ(name: str, value: str | None) -> Iterator[None]:
     """The variable set (None: unset) for the server started in the block."""
@@ -306,15 +358,15 @@ def run_mode(mode: str, seconds: float, folder: Path, flood: bool = False,
              if kind == "process" else "the loop a thread of the web server")
     if policy:
         where += f", {SCHED_ENV}={policy}"
-    print(f"{mode} mode (config/{source}, telemetry {TELEMETRY_HZ} Hz), {where}, "
-          f"load average {os.getloadavg()[0]:.2f}:")
     with contextlib.ExitStack() as stack:
         if mode == "virtual":
             settings = _settings(folder, REPO / "config" / "virtual.toml", None, design)
         else:
-            from tests.server.conftest import dxl_settings_for, emulator_for
-            emu = stack.enter_context(emulator_for(dxl_settings_for(1.0)))
-            settings = _settings(folder, REPO / "config" / "poppy-torso.toml", emu.port, design)
+            port, granted = stack.enter_context(_emulator_process())
+            where += f"; the servo emulator in a process of its own, {granted}"
+            settings = _settings(folder, REPO / "config" / "poppy-torso.toml", port, design)
+        print(f"{mode} mode (config/{source}, telemetry {TELEMETRY_HZ} Hz), {where}, "
+              f"load average {os.getloadavg()[0]:.2f}:")
         stack.enter_context(_environ(SCHED_ENV, policy or None))
         url = stack.enter_context(_serve([*SERVER, "--settings", str(settings)], "/v1/health"))
         with httpx.Client(base_url=url) as c:
@@ -342,8 +394,12 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--flood", action="store_true",
                    help="add the phase of issue 18 item 9: a read flood and a ping flood")
     p.add_argument("--clients", metavar="URL", help=argparse.SUPPRESS)
+    p.add_argument("--emulator", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--stream", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv if argv is not None else [])
+    if args.emulator:
+        _serve_emulator()
+        return
     if args.clients:
         print(json.dumps(asyncio.run(_clients(args.clients, args.seconds, args.stream))))
         return

@@ -308,6 +308,12 @@ class DxlBusEmulator:
         self._wake_r, self._wake_w = os.pipe()
         self._plug()
 
+    @property
+    def thread_id(self) -> int | None:
+        """The kernel's id of the thread that answers the bus (for a scheduling policy: the
+        bench runs it as a real-time thread, as hardware answers in its own time)."""
+        return self._thread.native_id if self._thread is not None else None
+
     # --- life cycle --------------------------------------------------------------------------
 
     def _plug(self) -> None:
