@@ -78,7 +78,8 @@ class Health(_Output):
         "stopped")
     faults: dict[str, str] = Field(
         default_factory=dict, description="what is faulted and why: a joint's name, or "
-        "\"base\" (a silent Pioneer, its port gone), with the reason; empty when none is")
+        "\"base\" (a silent Pioneer, its port gone), or \"control\" (the control loop has stopped: "
+        "a failed backend, a control process that died), with the reason; empty when none is")
     mode: Literal["virtual", "robot"]
     uptime_s: float
     control_time_s: float = Field(description="time of the control loop's clock, s")

@@ -80,6 +80,8 @@ def health_of(faults: dict[str, str], base_fault: str | None, loop_error: str | 
     degraded loop, else ok."""
     if base_fault is not None:
         faults = {**faults, "base": base_fault}
+    if loop_error:
+        faults = {**faults, "control": loop_error}  # the reason, where a client can read it
     bound = DEGRADED_P99_PERIODS * dt_s
     status: Literal["ok", "stopped", "degraded", "fault"] = "ok"
     if faults or loop_error:

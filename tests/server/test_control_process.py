@@ -163,7 +163,9 @@ def test_a_killed_control_process_halts_everything_and_answers_503(
                 assert refused["type"] == "error" and "control process died" in refused["message"]
             # reads still answer (the last state), and say the loop is gone
             assert c.get("/joints/shoulder").status_code == 200
-            assert c.get("/health").json()["status"] == "fault"
+            health = c.get("/health").json()
+            assert health["status"] == "fault"
+            assert "control process died" in health["faults"]["control"], health
 
 
 def _free_port() -> int:
