@@ -336,6 +336,61 @@ def _serve_emulator() -> None:
         sys.stdin.read()
 
 
+def _view_cost(n: int = 2000) -> str:
+    """What publishing a tick's state costs the control process (server/control/process.py):
+    building its view and pickling it, beside the baseline of a pure-numpy snapshot of the
+    same joints written to shared memory (position, velocity, goal, load, ... per joint)."""
+    import pickle
+    from multiprocessing import shared_memory
+
+    import numpy as np
+
+    from protocol.settings import load_settings
+    from server.backends import create_backend
+    from server.control.process import _ChildServer
+    from server.controller import Controller
+
+    class _Null:
+        def send(self, message: object) -> None:
+            pass
+
+    c = Controller(load_settings(REPO / "config" / "virtual.toml"), create_backend)
+    c.start()
+    try:
+        server = _ChildServer(_Null(), c)  # type: ignore[arg-type]
+        time.sleep(0.2)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            with server.send_lock:
+                view = server._view()
+        t1 = time.perf_counter()
+        for _ in range(n):
+            blob = pickle.dumps(("view", view))
+        t2 = time.perf_counter()
+        shm = shared_memory.SharedMemory(create=True, size=8 * 32)
+        try:
+            out = np.ndarray((32,), dtype=np.float64, buffer=shm.buf)
+            snap = view.snapshot
+            for _ in range(n):
+                row = [snap.step, snap.t_s]
+                for r in snap.readings.values():
+                    row += [r.position_rad, r.velocity_rad_s, r.load or 0.0,
+                            r.temperature_c or 0.0]
+                out[: len(row)] = row
+                out[-1] += 1  # the sequence number a reader would check
+            t3 = time.perf_counter()
+            del out
+        finally:
+            shm.close()
+            shm.unlink()
+    finally:
+        c.stop()
+    us = 1e6 / n
+    return (f"a tick's state, published by the control process: view built "
+            f"{(t1 - t0) * us:.0f} us, pickled {(t2 - t1) * us:.0f} us ({len(blob)} bytes); "
+            f"baseline, the joints as a numpy row in shared memory: {(t3 - t2) * us:.1f} us")
+
+
 @contextlib.contextmanager
 def _environ(name: str, value: str | None) -> Iterator[None]:
     """The variable set (None: unset) for the server started in the block."""
@@ -406,6 +461,8 @@ def main(argv: list[str] | None = None) -> None:
     print(f"load generator: {'wrk ' + str(_load.wrk_path()) if _load.wrk_path() else 'Python'}"
           f"; load average at start {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (a "
           "shared machine makes every figure indicative)")
+    if "process" in args.designs:
+        print(_view_cost())
     with tempfile.TemporaryDirectory(prefix="bench-loop-") as tmp:
         for mode in args.modes.split(","):
             for design in args.designs.split(","):
