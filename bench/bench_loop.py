@@ -316,6 +316,9 @@ def _emulator_process() -> Iterator[tuple[str, str]]:
     port, _, granted = proc.stdout.readline().rstrip("\n").partition("\t")
     if not port:
         proc.kill()
+        proc.wait()
+        proc.stdin.close()
+        proc.stdout.close()
         raise RuntimeError("the servo emulator did not start")
     try:
         yield port, granted
@@ -326,6 +329,7 @@ def _emulator_process() -> Iterator[tuple[str, str]]:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+        proc.stdout.close()
 
 
 def _serve_emulator() -> None:

@@ -47,6 +47,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from multiprocessing.reduction import ForkingPickler
 from typing import Any, Literal, TypeVar
 
 import numpy as np
@@ -321,9 +322,15 @@ class _ChildServer:
                     if time.monotonic() - self.last_view >= IDLE_VIEW_S:
                         self.publish()  # the loop has stopped (a fault): still say so
                     continue
-                message = self.conn.recv()
+                data = self.conn.recv_bytes()
             except (EOFError, OSError):
                 return
+            try:
+                # a socket in the message is fetched from the web side as it unpickles
+                message = ForkingPickler.loads(data)
+            except Exception:  # noqa: BLE001 - one bad message is no reason to stop the arm
+                log.exception("a message from the web side could not be read: dropped")
+                continue
             kind = message[0]
             if kind == "stop":
                 return
