@@ -3,7 +3,10 @@
 Starts ``avatar-server`` from the command line as its own process (so it measures whatever the
 server is: the loop in a thread or in a process of its own), with telemetry at 100 Hz, in
 virtual mode (``config/virtual.toml``) and in robot mode (``config/poppy-torso.toml``, its bus
-on the servo emulator ``tests/server/dxl_emulator.py`` on a pseudo-terminal in this process).
+on the servo emulator ``tests/server/dxl_emulator.py`` on a pseudo-terminal, in a process of its
+own with its thread at SCHED_FIFO priority 20 where allowed: servos answer in their own time).
+``--designs thread,process`` (the default) measures the loop as a thread of the web server and
+as a process of its own (``avatar.control_process = true``) in the same run.
 In each mode, three phases:
 
 * **idle**: nothing but the server;
@@ -25,7 +28,7 @@ load's end), and per telemetry client the frames dropped (expected at 100 Hz ove
 listened, minus received) and the largest gap between arrivals; beside it the largest gap
 between consecutive frames' ``wall_time_s`` (the server's clock), which tells a server that
 sent late from a client that read late. The WebSocket clients run in a child process
-(``--clients``), so that they do not share a GIL with the servo emulator. Targets (issue 17)
+(``--clients``). Targets (issue 17)
 are printed beside each figure with pass / miss; nothing is asserted.
 """
 
@@ -51,6 +54,7 @@ from websockets.asyncio.client import connect
 from bench import _load
 from bench._timing import without_base
 from bench.bench_server import _serve
+from server.control.loop import SCHED_ENV
 
 REPO = Path(__file__).resolve().parents[1]
 SERVER = [str(Path(sys.executable).parent / "avatar-server"), "--log-level", "warning"]
@@ -269,9 +273,12 @@ def _phase(url: str, seconds: float, name: str, reads: int, goals: int,
     return {"loop": h, "loads": loads, "ws": ws}
 
 
-def _settings(folder: Path, source: Path, port: str | None) -> Path:
+def _settings(folder: Path, source: Path, port: str | None, design: str = "thread") -> Path:
     text = source.read_text(encoding="utf-8")
     text = text.replace("telemetry_rate_hz = 50", f"telemetry_rate_hz = {TELEMETRY_HZ}")
+    if design.split("+")[0] == "process":
+        assert "\n[avatar]\n" in text
+        text = text.replace("\n[avatar]\n", "\n[avatar]\ncontrol_process = true\n", 1)
     if port is not None:
         text = text.replace('port = "/dev/ttyUSB0"', f'port = "{port}"')
         text = without_base(text)  # the arm's loop alone
@@ -280,17 +287,146 @@ def _settings(folder: Path, source: Path, port: str | None) -> Path:
     return path
 
 
-def run_mode(mode: str, seconds: float, folder: Path, flood: bool = False) -> None:
+# The servo emulator stands in for servos, which answer in their own time: on a loaded machine
+# its thread would otherwise wait for a core (and, in this process, for a GIL), and every tick
+# of the loop, which waits for the bus, with it. It runs in a process of its own, its thread at
+# a real-time priority above the control process's where the system allows it (both designs
+# alike).
+EMULATOR_FIFO_PRIORITY = 20
+
+
+def _hardware_like(thread_id: int | None) -> str:
+    """Ask for SCHED_FIFO for the emulator's thread; what was granted, in words."""
+    try:
+        assert thread_id is not None
+        os.sched_setscheduler(thread_id, os.SCHED_FIFO, os.sched_param(EMULATOR_FIFO_PRIORITY))
+    except (OSError, AttributeError, AssertionError) as err:
+        return f"at the default priority ({err or 'no thread'})"
+    return f"at SCHED_FIFO priority {EMULATOR_FIFO_PRIORITY}"
+
+
+@contextlib.contextmanager
+def _emulator_process() -> Iterator[tuple[str, str]]:
+    """The servo emulator (poppy-torso's bus, protocol 1.0) in a child process: its port and
+    its thread's scheduling, in words; it leaves when its stdin closes."""
+    proc = subprocess.Popen([sys.executable, "-m", "bench.bench_loop", "--emulator"], cwd=REPO,
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert proc.stdout is not None and proc.stdin is not None
+    port, _, granted = proc.stdout.readline().rstrip("\n").partition("\t")
+    if not port:
+        proc.kill()
+        proc.wait()
+        proc.stdin.close()
+        proc.stdout.close()
+        raise RuntimeError("the servo emulator did not start")
+    try:
+        yield port, granted
+    finally:
+        proc.stdin.close()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        proc.stdout.close()
+
+
+def _serve_emulator() -> None:
+    """``--emulator``: serve the bus until stdin closes (see :func:`_emulator_process`)."""
+    from tests.server.conftest import dxl_settings_for, emulator_for
+    with emulator_for(dxl_settings_for(1.0)) as emu:
+        print(f"{emu.port}\t{_hardware_like(emu.thread_id)}", flush=True)
+        sys.stdin.read()
+
+
+def _view_cost(n: int = 2000) -> str:
+    """What publishing a tick's state costs the control process (server/control/process.py):
+    building its view and pickling it, beside the baseline of a pure-numpy snapshot of the
+    same joints written to shared memory (position, velocity, goal, load, ... per joint)."""
+    import pickle
+    from multiprocessing import shared_memory
+
+    import numpy as np
+
+    from protocol.settings import load_settings
+    from server.backends import create_backend
+    from server.control.process import _ChildServer
+    from server.controller import Controller
+
+    class _Null:
+        def send(self, message: object) -> None:
+            pass
+
+    c = Controller(load_settings(REPO / "config" / "virtual.toml"), create_backend)
+    c.start()
+    try:
+        server = _ChildServer(_Null(), c)  # type: ignore[arg-type]
+        time.sleep(0.2)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            with server.send_lock:
+                view = server._view()
+        t1 = time.perf_counter()
+        for _ in range(n):
+            blob = pickle.dumps(("view", view))
+        t2 = time.perf_counter()
+        shm = shared_memory.SharedMemory(create=True, size=8 * 32)
+        try:
+            out = np.ndarray((32,), dtype=np.float64, buffer=shm.buf)
+            snap = view.snapshot
+            for _ in range(n):
+                row = [snap.step, snap.t_s]
+                for r in snap.readings.values():
+                    row += [r.position_rad, r.velocity_rad_s, r.load or 0.0,
+                            r.temperature_c or 0.0]
+                out[: len(row)] = row
+                out[-1] += 1  # the sequence number a reader would check
+            t3 = time.perf_counter()
+            del out
+        finally:
+            shm.close()
+            shm.unlink()
+    finally:
+        c.stop()
+    us = 1e6 / n
+    return (f"a tick's state, published by the control process: view built "
+            f"{(t1 - t0) * us:.0f} us, pickled {(t2 - t1) * us:.0f} us ({len(blob)} bytes); "
+            f"baseline, the joints as a numpy row in shared memory: {(t3 - t2) * us:.1f} us")
+
+
+@contextlib.contextmanager
+def _environ(name: str, value: str | None) -> Iterator[None]:
+    """The variable set (None: unset) for the server started in the block."""
+    old = os.environ.pop(name, None)
+    if value is not None:
+        os.environ[name] = value
+    try:
+        yield
+    finally:
+        os.environ.pop(name, None)
+        if old is not None:
+            os.environ[name] = old
+
+
+def run_mode(mode: str, seconds: float, folder: Path, flood: bool = False,
+             design: str = "thread") -> None:
     source = "virtual.toml" if mode == "virtual" else "poppy-torso.toml"
-    print(f"{mode} mode (config/{source}, telemetry {TELEMETRY_HZ} Hz), "
-          f"load average {os.getloadavg()[0]:.2f}:")
+    kind, _, policy = design.partition("+")
+    where = ("the loop in a process of its own (avatar.control_process = true)"
+             if kind == "process" else "the loop a thread of the web server")
+    if policy:
+        where += f", {SCHED_ENV}={policy}"
     with contextlib.ExitStack() as stack:
         if mode == "virtual":
-            settings = _settings(folder, REPO / "config" / "virtual.toml", None)
+            settings = _settings(folder, REPO / "config" / "virtual.toml", None, design)
         else:
-            from tests.server.conftest import dxl_settings_for, emulator_for
-            emu = stack.enter_context(emulator_for(dxl_settings_for(1.0)))
-            settings = _settings(folder, REPO / "config" / "poppy-torso.toml", emu.port)
+            port, granted = stack.enter_context(_emulator_process())
+            where += f"; the servo emulator in a process of its own, {granted}"
+            settings = _settings(folder, REPO / "config" / "poppy-torso.toml", port, design)
+        print(f"{mode} mode (config/{source}, telemetry {TELEMETRY_HZ} Hz), {where}, "
+              f"load average {os.getloadavg()[0]:.2f}:")
+        stack.enter_context(_environ(SCHED_ENV, policy or None))
         url = stack.enter_context(_serve([*SERVER, "--settings", str(settings)], "/v1/health"))
         with httpx.Client(base_url=url) as c:
             time.sleep(min(2.0, seconds))
@@ -309,20 +445,32 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--seconds", type=float, default=PHASE_S, help="each loaded phase, s")
     p.add_argument("--modes", default="virtual,robot", help="comma-separated: virtual,robot")
+    p.add_argument("--designs", default="thread,process",
+                   help="comma-separated: thread (the loop a thread of the web server), process "
+                   "(avatar.control_process = true), each measured in the same run; a suffix "
+                   f"+fifo, +nice or +default sets {SCHED_ENV} for the server (the loop's "
+                   "scheduling: docs/controller.md)")
     p.add_argument("--flood", action="store_true",
                    help="add the phase of issue 18 item 9: a read flood and a ping flood")
     p.add_argument("--clients", metavar="URL", help=argparse.SUPPRESS)
+    p.add_argument("--emulator", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--stream", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv if argv is not None else [])
+    if args.emulator:
+        _serve_emulator()
+        return
     if args.clients:
         print(json.dumps(asyncio.run(_clients(args.clients, args.seconds, args.stream))))
         return
     print(f"load generator: {'wrk ' + str(_load.wrk_path()) if _load.wrk_path() else 'Python'}"
           f"; load average at start {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (a "
           "shared machine makes every figure indicative)")
+    if "process" in args.designs:
+        print(_view_cost())
     with tempfile.TemporaryDirectory(prefix="bench-loop-") as tmp:
         for mode in args.modes.split(","):
-            run_mode(mode.strip(), args.seconds, Path(tmp), args.flood)
+            for design in args.designs.split(","):
+                run_mode(mode.strip(), args.seconds, Path(tmp), args.flood, design.strip())
 
 
 if __name__ == "__main__":
