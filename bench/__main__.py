@@ -20,6 +20,7 @@ MODULES = [
     "bench.bench_gcm",
     "bench.bench_strategy",
     "bench.bench_fence",  # the live bout's decision: detection → first point (issue 16)
+    "bench.bench_reflex",  # the memory as its reflex, beside the planner alone (issue 20)
     "bench.bench_memory",
     "bench.bench_footwork",
     "bench.bench_loop",

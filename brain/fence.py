@@ -596,6 +596,10 @@ def command(args: argparse.Namespace) -> int:
                # on stderr, for a person or a program playing the opponent: start the clock now
                "on_watch": lambda n: print(f"brain fence: bout {n}: on guard, watching",
                                            file=sys.stderr, flush=True)}
+    if args.reflex_k < 1:
+        raise ValueError(f"--reflex-k: must be at least 1, got {args.reflex_k}")
+    if not args.reflex_s > 0:
+        raise ValueError(f"--reflex-s: must be positive, got {args.reflex_s}")
     reflex = None
     if args.memory is not None:
         # before the arm moves: a memory without live situations is refused here

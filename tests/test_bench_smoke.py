@@ -122,6 +122,25 @@ def test_bench_memory_prints_the_index_and_the_storage(capsys: pytest.CaptureFix
     assert "memory n = 50: written" in out and "(50 rows;" in out
 
 
+@pytest.mark.slow
+def test_bench_reflex_prints_both_with_a_memory_it_learns(
+        capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    """Two live situations at r = K = 8 and three bouts (~40 s): the lines are there."""
+    from bench import bench_reflex
+
+    monkeypatch.setenv("BENCH_REFLEX_LEARN", "2")
+    monkeypatch.setenv("BENCH_REFLEX_R", "8")
+    monkeypatch.setenv("BENCH_FENCE_N", "1")
+    monkeypatch.delenv("BENCH_REFLEX_DB", raising=False)
+    bench_reflex.main()
+    out = capsys.readouterr().out
+    assert "memory: 2 live situations of arcs-and-thrusts.yaml at r = K = 8" in out
+    assert "reflex: 2 live situations, their chains read in" in out
+    assert out.count("; planner parry ") == 3, out
+    assert "reflex: a whole chain recalled in" in out and "of 3 bouts" in out
+    assert "baseline, the anytime planner alone: parry ready" in out
+
+
 def test_bench_smoothing_prints_both_motions_within_the_limits(
         capsys: pytest.CaptureFixture[str]) -> None:
     from bench import bench_smoothing

@@ -229,3 +229,37 @@ def test_a_live_bout_streams_the_recalled_chain_and_it_happens_in_pybullet(
     assert rep.planned_parry_s is not None and rep.planned_hit_s is not None
     assert abs(rep.parry_s - rep.planned_parry_s) < 0.05
     assert rep.parry_s < rep.hit_s
+
+
+def test_learning_live_and_fencing_from_memory_on_the_command_line(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``learn-family --live`` stores live situations (named for their budget); ``fence
+    --memory`` refuses, before it connects, a memory without any, and bad numbers."""
+    from brain.cli import main
+
+    family = (CONFIG / "families" / "arcs-and-thrusts.yaml").read_text().replace(
+        "base: ../scenarios/parry-riposte.yaml",
+        f"base: {CONFIG / 'scenarios' / 'parry-riposte.yaml'}\nlattice: {{r: 8, k: 8}}")
+    path = tmp_path / "family.yaml"
+    path.write_text(family)
+    db = tmp_path / "live.db"
+    assert main(["memory", "learn-family", str(path), "--n", "2", "--live", "--workers", "1",
+                 "--db", str(db)]) == 0
+    with SemanticMemory(db, readonly=True) as mem:
+        names = [s["name"] for s in mem.situations()]
+    assert names == [live_name(f"arcs-and-thrusts/0000{i}", BUDGET_S) for i in range(2)]
+    capsys.readouterr()
+    assert main(["memory", "learn-family", str(path), "--n", "2", "--live", "--budget-s", "0",
+                 "--db", str(tmp_path / "x.db")]) == 2
+    assert "--budget-s" in capsys.readouterr().err
+    offline = tmp_path / "offline.db"
+    with SemanticMemory(offline):
+        pass
+    for argv, field in ((["--memory", str(offline)], "--live"),
+                        (["--memory", str(db), "--budget-s", "0.3"], "0.3 s budget"),
+                        (["--memory", str(db), "--attributes", "Q"], "attributes"),
+                        (["--memory", str(db), "--reflex-k", "0"], "--reflex-k"),
+                        (["--memory", str(db), "--reflex-s", "0"], "--reflex-s")):
+        assert main(["fence", "--avatar", "http://127.0.0.1:9", *argv]) == 2, argv
+        err = capsys.readouterr().err
+        assert field in err and "Traceback" not in err and "127.0.0.1:9" not in err, err
