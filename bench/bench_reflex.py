@@ -13,7 +13,7 @@ detection frame's arrival, in the same run and on the same predicted scenario:
 
 * **the reflex** (:class:`brain.reflex.Reflex`, what ``brain fence --memory`` does first):
   the fit, the predicted scenario, the recall (nearest live situations' chains checked in
-  continuous time, within its 0.1 s), the lead-in: **detection → first point ready** when it
+  continuous time, within its 0.05 s), the lead-in: **detection → first point ready** when it
   passes; when it does not, its time is what the planner starts late by;
 * **the baseline, the anytime planner alone** (:class:`brain.planning.anytime.AnytimePlanner`
   at r = K = 32, as ``brain fence`` without ``--memory``): detection → its parry ready, then

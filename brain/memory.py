@@ -521,6 +521,14 @@ class SemanticMemory:
         return [dict(id=r[0], name=r[1], hash=r[2], learned_at=r[3], motifs=r[4], chains=r[5])
                 for r in rows]
 
+    def with_chain(self, attributes: str) -> set[str]:
+        """The names of the situations that hold a chain for ``attributes``."""
+        wanted = canonical_attributes(attributes)
+        rows = self._db.execute(
+            "SELECT s.name FROM situations s JOIN chains c ON c.situation_id = s.id "
+            "WHERE c.attributes = ?", (wanted,)).fetchall()
+        return {str(r[0]) for r in rows}
+
     def scenario_of(self, name: str) -> dict[str, Any]:
         """The scenario a situation was learned from, as JSON data.
 

@@ -23,13 +23,15 @@ from its own prediction in the same way, so both ends describe the same kind of 
 (:func:`brain.families.learn_family`'s ``live_budget_s``).
 
 The **reflex** (:class:`Reflex`, ``brain fence --memory DB``): at the detection, before the
-anytime planner, the nearest live situations' chains (``k``) are checked in continuous time
-on the bout's own predicted scenario (:func:`brain.families.check_chain`: the parry first,
-then the hit, every joint within its limits) at delays 0, 20, 40 ms after the deadline, in
-order of distance, until one passes or ``budget_s`` of wall time is spent. A chain that
-passes is streamed whole — parry and riposte known before the arm moves; otherwise the bout
-goes on with the planner, ``budget_s`` later. The figures (pass rate, latency with and
-without the memory, on unseen opponents) are ``bench/bench_reflex.py``'s (docs/memory.md).
+anytime planner, the chains of the nearest live situations that have one for the query
+(``k``) are checked in continuous time on the bout's own predicted scenario
+(:func:`brain.families.check_chain`: the parry first, then the hit, every joint within its
+limits) at delays 0, 20, 40 ms after the deadline, in order of distance, until one passes or
+``reflex_s`` of wall time is spent (checked before each check). A chain that passes is
+streamed whole — parry and riposte known before the arm moves; otherwise the bout goes on
+with the planner that much later, in the same decision budget. The figures (pass rate,
+latency with and without the memory, on unseen opponents) are ``bench/bench_reflex.py``'s
+(docs/memory.md).
 """
 
 from __future__ import annotations
@@ -64,7 +66,7 @@ DEFAULT_BUDGET_S = 0.25
 """The live bout's decision budget (``brain fence --budget-s``' default), s."""
 REFLEX_DELAYS_S = (0.0, 0.02, 0.04)
 """Delays after the deadline at which a recalled chain is checked, s, in this order."""
-DEFAULT_REFLEX_S = 0.1
+DEFAULT_REFLEX_S = 0.05
 """Wall time the reflex may spend before the planner takes over, s."""
 DEFAULT_REFLEX_K = 4
 """Nearest live situations tried."""
@@ -166,11 +168,18 @@ class Reflex:
         self.attributes = canonical_attributes(attributes)
         self.db, self.k, self.reflex_s = db, k, reflex_s
         with SemanticMemory(db, readonly=True) as mem:
-            rows = [(name, d) for _, name, d in mem.descriptors()
+            live = [(name, d) for _, name, d in mem.descriptors()
                     if (b := live_budget(name)) is not None and abs(b - budget_s) < 5e-4]
-        if not rows:
+            have = mem.with_chain(self.attributes)
+        if not live:
             raise ValueError(f"db: {db} holds no live situation for a {budget_s:g} s budget "
                              "(learn some with brain memory learn-family FAMILY --live)")
+        # only the situations with a chain for the query are candidates (of 80 learned at
+        # r = K = 16, 24 had one for I: the nearest four were most often chainless)
+        rows = [(name, d) for name, d in live if name in have]
+        if not rows:
+            raise ValueError(f"db: none of its {len(live)} live situations for a "
+                             f"{budget_s:g} s budget has a chain for {self.attributes}")
         self.names = [name for name, _ in rows]
         self.descriptors: NDArray[np.float64] = np.array([d for _, d in rows], float)
         if self.descriptors.shape[1] != len(DESCRIPTOR_NAMES):

@@ -124,6 +124,17 @@ COVERED: dict[str, tuple[str, ...]] = {
     ".venv/bin/brain memory recall --situation config/scenarios/parry-riposte.yaml "
     "--attributes I --db out/family.db": (
         "tests/brain/test_families.py::test_recall_by_similarity_retimes_the_chain_to_a_later_attack",),
+    # docs/memory.md: the memory as brain fence's reflex (learning 80 live situations: ~30 min)
+    ".venv/bin/brain memory learn-family config/families/arcs-and-thrusts.yaml --n 80 --live "
+    "--db out/live.db": ("tests/brain/test_reflex.py::"
+                         "test_learning_live_and_fencing_from_memory_on_the_command_line",),
+    ".venv/bin/brain fence --avatar http://127.0.0.1:8000 --memory out/live.db --bouts 20": (
+        "tests/brain/test_reflex.py::"
+        "test_a_live_bout_streams_the_recalled_chain_and_it_happens_in_pybullet",
+        "tests/brain/test_reflex.py::"
+        "test_learning_live_and_fencing_from_memory_on_the_command_line"),
+    "BENCH_REFLEX_DB=out/live.db .venv/bin/python -m bench.bench_reflex": (
+        "tests/test_bench_smoke.py::test_bench_reflex_prints_both_with_a_memory_it_learns",),
     # the held-out part of bench_memory (minutes): evaluate_recall, tested on a small family
     "BENCH_RECALL_N=24 BENCH_RECALL_M=8 BENCH_RECALL_R=12 .venv/bin/python -m bench.bench_memory": (
         "tests/brain/test_families.py::test_held_out_recall_counts_only_chains_that_execute",),

@@ -196,7 +196,7 @@ class NoPlanner:
 def test_a_live_bout_streams_the_recalled_chain_and_it_happens_in_pybullet(
         live_db: Path, virtual_settings: Settings) -> None:
     """Over a real socket, the opponent's script withheld: the reflex recalls the shipped
-    attack's live chain within its 0.1 s, streams it whole at once (parry and riposte known
+    attack's live chain within its 0.05 s, streams it whole at once (parry and riposte known
     before the arm moves), the planner is never asked, and the Avatar's contact events show
     the planned parry, then the hit."""
     out: list[BoutReport] = []
