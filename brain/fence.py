@@ -52,7 +52,7 @@ from typing import Any
 import numpy as np
 
 from brain.client import AvatarClient, AvatarError, TelemetryRecorder, TrajectoryStream
-from brain.planning.anytime import AnytimePlanner, lead_in, warm_lattice
+from brain.planning.anytime import AnytimePlanner, lead_in, live_planner, warm_lattice
 from brain.planning.context import check_lattice_size
 from brain.planning.result import ChainTrajectory
 from brain.predict import Observation, Prediction, Predictor, predicted_scenario
@@ -180,8 +180,9 @@ class Bout:
     ``planner``: the anytime planner (:class:`brain.planning.anytime.AnytimePlanner`, built
     and warmed from the Avatar's robot when None) or any object with its two methods
     ``parry(scenario)`` (an object with ``trajectory()``: the first part of the chain to
-    stream, or None) and ``riposte(choice)`` (an object with ``trajectory``: the whole chain,
-    or None) — tests pass doubles."""
+    stream, or None) and ``riposte(choice, give_up_at=)`` (an object with ``trajectory``: the
+    whole chain, or None; ``give_up_at``: the ``time.monotonic()`` instant past which a
+    riposte could no longer be streamed) — tests pass doubles."""
 
     def __init__(self, client: AvatarClient, index: int, *, budget_s: float = DEFAULT_BUDGET_S,
                  speeds: tuple[float, float] = (0.3, 2.0), lattice: tuple[int, int] = (32, 32),
@@ -326,7 +327,10 @@ class Bout:
         rep.streamed = stream.first_sent is not None
         # stage 2, while the arm moves: the riposte from the chosen parry
         t1 = time.monotonic()
-        plan = self.planner.riposte(choice)
+        # past this instant a riposte could not be streamed ahead of the stream's clock
+        # (STALE_MARGIN_S before the parry's last point): the search stops there
+        give_up_at = stream.t_start + float(first.t_s[-1]) - origin - STALE_MARGIN_S
+        plan = self.planner.riposte(choice, give_up_at=give_up_at)
         rep.riposte_s = time.monotonic() - t1
         chain = plan.trajectory
         if chain is None:
@@ -396,9 +400,8 @@ def make_planner(robot: RobotInfo, speeds: tuple[float, float], lattice: tuple[i
     parry-riposte situation, so that the first bout pays none of it (~2–10 s, before the
     bout)."""
     own = own_scenario_of(robot, 4.0, speeds, lattice, GUARD_JOINTS)
-    planner = AnytimePlanner(warm_lattice(own.limb_model(), *lattice),
-                             joint_speed_limits=[j.max_speed_rad_s for j in
-                                                 sorted(robot.joints, key=lambda j: j.index)])
+    planner = live_planner(warm_lattice(own.limb_model(), *lattice),
+                           [j.max_speed_rad_s for j in sorted(robot.joints, key=lambda j: j.index)])
     shipped = load_scenario(config_dir() / "scenarios" / "parry-riposte.yaml")
     data = shipped.model_dump()
     data.update(limb=own.model_dump()["limb"], start=own.model_dump()["start"],

@@ -44,6 +44,8 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import partial
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -63,15 +65,16 @@ from brain.handspace.occupancy import cell_geometry
 from brain.lattice import DEFENCE, Lattice
 from brain.planning.chooser import (
     DEFAULT_MAX_TRIES,
+    AttackLeg,
     _choose_level,
     extend_with,
     root,
 )
 from brain.planning.context import Cell, PlanningContext, check_lattice_size
-from brain.planning.legs import FOLLOW_THROUGH_S, Leg, Rejection, parry_leg
+from brain.planning.legs import FOLLOW_THROUGH_S, Leg, Rejection, attack_leg, parry_leg
 from brain.planning.result import ChainTrajectory, Plan, join
 from protocol.kinematics import JOINT_NAMES, Limb, forward
-from protocol.scenario import Scenario, scene_series
+from protocol.scenario import Keyframes, Scenario, scene_series
 
 SCREEN_STEP_S = 0.01
 """Sampling of the held-contact screen, s."""
@@ -93,6 +96,16 @@ leaves, s (the offline legs: :data:`brain.planning.legs.AFTER_CONTACT_S`, 10 ms)
 live Avatar the arm runs 20–40 ms behind the plan (measured, docs/anytime.md): with 10 ms the
 riposte pulled the foil away before it reached the blade, and PyBullet never saw the parry."""
 
+LIVE_RIPOSTE_MARGIN_M = 0.03
+"""How much further back than predicted the live riposte must still hit the opponent's body
+after the parry, m (:func:`retreated`). The prediction cannot see the reaction to a parry,
+and its prior is that the body stops there (:func:`brain.predict.predicted_scenario`); a
+parried opponent steps back (the paper's situation, ``parry-riposte.yaml``: 3 cm in 1 s, the
+riposte horizon :data:`RIPOSTE_HORIZON_S`), and a step the predictor extrapolates for up to
+0.5 s may end sooner. Measured on the 20 opponents of ``tests/e2e/test_live_bouts.py``:
+3 of the 5 ripostes planned without a margin missed the true body by 0.9–1.5 cm (its step
+back after the parry) and one by 2.7 cm (a step in that ended before the predictor's
+extrapolation); docs/anytime.md."""
 # the pieces of :func:`brain.contact.pieces`: the arm's, then the foil's
 _ARM = slice(UPPER_ARM, FOIL_FIRST)
 _FOIL = slice(FOIL_FIRST, None)
@@ -292,6 +305,44 @@ def screen_d1(ctx: PlanningContext, m1: MapResult) -> Screen:
     return Screen(d1, arrival, held, est, order)
 
 
+def retreated(scenario: Scenario, margin_m: float, over_s: float = RIPOSTE_HORIZON_S
+              ) -> Scenario:
+    """``scenario`` with the opponent's body further back: it comes no nearer (along −x1)
+    than where it stands at t = 0 (a step in the prediction extrapolates may end sooner),
+    and from the first parry on it steps back ``margin_m`` in ``over_s`` at a constant speed,
+    then holds, on top of its own reaction (``after_parry.body_motion``): the scene the live
+    riposte must also hit (:data:`LIVE_RIPOSTE_MARGIN_M`). The blade unchanged.
+
+    Raises:
+        ValueError: naming ``margin_m`` or ``over_s`` when out of range.
+    """
+    if not (np.isfinite(margin_m) and margin_m >= 0):
+        raise ValueError(f"margin_m: {margin_m} must be a finite distance >= 0, m")
+    if not (np.isfinite(over_s) and over_s > 0):
+        raise ValueError(f"over_s: {over_s} must be a positive duration, s")
+    after = scenario.after_parry
+    own = after.body_motion
+    # the sum of two piecewise-linear motions is piecewise linear on the union of their knots
+    knots = np.unique(np.concatenate([[0.0, over_s],
+                                      [] if own is None else [f.t_s for f in own.frames]]))
+    dx, dy, angle = ((np.zeros_like(knots),) * 3 if own is None else own.poses(knots))
+    back = margin_m * np.clip(knots / over_s, 0.0, 1.0)
+    motion: dict[str, Any] = {
+        "kind": "keyframes",
+        "pivot_m": [0.0, 0.0] if own is None else [own.pivot_m[0], own.pivot_m[1]],
+        "frames": [{"t_s": float(t), "offset_m": [float(x + d), float(y)], "angle_rad": float(a)}
+                   for t, x, y, a, d in zip(knots, dx, dy, angle, back, strict=True)]}
+    data = scenario.model_dump()
+    data["after_parry"] = {**after.model_dump(), "body_motion": motion}
+    body = scenario.objects.body
+    if body is not None and isinstance(body.motion, Keyframes):
+        frames = [{**f.model_dump(), "offset_m": [max(f.offset_m[0], body.motion.frames[0]
+                                                      .offset_m[0]), f.offset_m[1]]}
+                  for f in body.motion.frames]
+        data["objects"]["body"]["motion"] = {**body.motion.model_dump(), "frames": frames}
+    return Scenario.model_validate(data)
+
+
 @dataclass
 class ParryChoice:
     """Stage 1: the chosen parry, or none.
@@ -341,6 +392,12 @@ class AnytimePlanner:
         motivation: eq 25's weights for the riposte's order (and the fitness it reports).
         joint_speed_limits: (shoulder, elbow, wrist) rad/s every leg must keep.
         max_tries: parries verified at most, and ripostes per parry.
+        count_speed_refusals: whether a riposte refused for a joint's speed counts among
+            the ``max_tries`` (:attr:`PlanningContext.count_speed_refusals`; the live bout:
+            False, :data:`LIVE_OPTIONS`).
+        riposte_margin_m: the riposte must also hit the body this much further back after
+            the parry (:func:`retreated`; 0: no second check, as offline; the live bout:
+            :data:`LIVE_RIPOSTE_MARGIN_M`).
     """
 
     lattice: Lattice
@@ -351,13 +408,16 @@ class AnytimePlanner:
     parry_horizon_s: float | None = PARRY_HORIZON_S
     riposte_horizon_s: float | None = RIPOSTE_HORIZON_S
     parry_hold_s: float = LIVE_PARRY_HOLD_S
+    count_speed_refusals: bool = True
+    riposte_margin_m: float = 0.0
 
     def context(self, scenario: Scenario) -> PlanningContext:
         if scenario.limb_model() != self.lattice.limb:
             raise ValueError("scenario: its limb is not the warm lattice's")
         return PlanningContext.compile(scenario, self.lattice,
                                        joint_speed_limits=self.joint_speed_limits,
-                                       labels="lazy")
+                                       labels="lazy",
+                                       count_speed_refusals=self.count_speed_refusals)
 
     def first_map(self, ctx: PlanningContext) -> MapResult:
         """M1, looking :attr:`parry_horizon_s` ahead (None: the context's whole span). The
@@ -396,13 +456,23 @@ class AnytimePlanner:
         timings["total_s"] = time.perf_counter() - t_all
         return ParryChoice(ctx, m1, screen, index, leg, tried, rejected, timings)
 
-    def riposte(self, choice: ParryChoice) -> Plan:
+    def riposte(self, choice: ParryChoice, give_up_at: float | None = None) -> Plan:
         """Stage 2: the chain through the chosen parry (:class:`Plan`, ``best`` −1 when no
         riposte executes or there was no parry). Its ``features`` and ``compound`` are over
         this one parry: eq 25's imminence and versatility are relative to the other cells of
         D1, which the anytime planner does not evaluate, so compare chains by the exhaustive
-        evaluation's fitness at the chosen cell (docs/anytime.md)."""
+        evaluation's fitness at the chosen cell (docs/anytime.md).
+
+        ``give_up_at``: a ``time.monotonic()`` instant after which no more ripostes are tried
+        (a rejection "deadline" says so): the live bout's, when the riposte could no longer
+        be streamed before the parry's points run out. With :attr:`riposte_margin_m`, each
+        riposte must also hit :func:`retreated`'s body (check "margin")."""
         t = time.perf_counter()
+        attack: AttackLeg = attack_leg
+        if self.riposte_margin_m > 0:
+            attack = partial(attack_leg,
+                             also_on=retreated(choice.context.scenario, self.riposte_margin_m))
+        stop = None if give_up_at is None else (lambda: time.monotonic() > give_up_at)
         ctx, m1 = choice.context, choice.m1
         timings = {f"parry_{k}": v for k, v in choice.timings.items()}
         rejected = list(choice.rejected)
@@ -412,7 +482,7 @@ class AnytimePlanner:
                                  self.riposte_horizon_s)]
         timings["second_map_s"] = time.perf_counter() - t
         plan = _choose_level(ctx, self.motivation, 2, m1, None, level, False, self.threshold,
-                             self.max_tries, rejected, timings)
+                             self.max_tries, rejected, timings, attack=attack, stop=stop)
         plan.timings["riposte_s"] = time.perf_counter() - t
         return plan
 
@@ -421,6 +491,17 @@ class AnytimePlanner:
         choice = self.parry(scenario)
         return choice, self.riposte(choice)
 
+
+
+def live_planner(lattice: Lattice, joint_speed_limits: Sequence[float] | None = None
+                 ) -> AnytimePlanner:
+    """The planner of the live bout (``brain fence``, ``bench_fence``) on a warm lattice: the
+    defaults of :class:`AnytimePlanner` are the offline pipeline's (the tests compare the
+    two); live, ripostes refused for a joint's speed (cheap: a check on the extracted leg)
+    do not use up the tries, and each riposte keeps its margin
+    (:data:`LIVE_RIPOSTE_MARGIN_M`)."""
+    return AnytimePlanner(lattice, joint_speed_limits=joint_speed_limits,
+                          count_speed_refusals=False, riposte_margin_m=LIVE_RIPOSTE_MARGIN_M)
 
 
 def lead_in(trajectory: ChainTrajectory, limb: Limb, joints: Sequence[float], t_from: float,

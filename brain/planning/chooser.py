@@ -136,14 +136,25 @@ def riposte_order(m2: MapResult, lethality: NDArray[np.float64], motivation: Mot
     return out
 
 
+AttackLeg = Callable[[PlanningContext, MapResult, Cell, SceneLabels, tuple[float, ...], str],
+                     Leg | Rejection]
+"""How a candidate attack is made a leg (:func:`brain.planning.legs.attack_leg`'s
+signature)."""
+
+
 def first_executable(ctx: PlanningContext, order: Sequence[int],
                      prefix_of: Callable[[int], Prefix | Rejection], motivation: Motivation,
-                     max_tries: int) -> Found:
+                     max_tries: int, *, attack: AttackLeg = attack_leg,
+                     stop: Callable[[], bool] | None = None) -> Found:
     """The one chooser: the first candidate of ``order`` (at most ``max_tries``) whose prefix
     executes (``prefix_of``) with an attack of its map, among the first ``max_tries`` by
     :func:`riposte_order`, whose leg passes the checks (with
     ``ctx.count_speed_refusals`` False, the ripostes refused for a joint's speed do not count
-    among the ``max_tries``)."""
+    among the ``max_tries``).
+
+    ``attack``: how an attack becomes a leg (default :func:`attack_leg`; the live riposte adds
+    a margin). ``stop``: asked before each attack is tried; True ends the search with what
+    was refused so far (the live riposte's deadline; default: never)."""
     rejected: list[Rejection] = []
     for i in list(order)[:max_tries]:
         p = prefix_of(i)
@@ -155,7 +166,12 @@ def first_executable(ctx: PlanningContext, order: Sequence[int],
         for cell, g, leth in riposte_order(p.m, p.attack_lethality, motivation):
             if tried >= max_tries:
                 break
-            leg = attack_leg(ctx, p.m, cell, p.occ, p.parries, stage)
+            if stop is not None and stop():
+                rejected.append(Rejection("chain", p.cells[-1] if p.cells else ctx.start,
+                                          "deadline", f"{p.cells}: the search ran out of time"
+                                          f" after {tried} refused"))
+                return -1, None, None, None, rejected
+            leg = attack(ctx, p.m, cell, p.occ, p.parries, stage)
             if isinstance(leg, Rejection):
                 rejected.append(leg)
                 if ctx.count_speed_refusals or leg.check != "speed":
@@ -245,7 +261,9 @@ def direct_attack(ctx: PlanningContext, motivation: Motivation, m1: MapResult | 
 def _choose_level(ctx: PlanningContext, motivation: Motivation, steps: int, m1: MapResult,
                   evaluation: D1Evaluation | None, level: list[Prefix], whole_chain: bool,
                   threshold: float, max_tries: int, rejected: list[Rejection],
-                  timings: dict[str, float], beam: int = 0, maps: int = 0) -> Plan:
+                  timings: dict[str, float], beam: int = 0, maps: int = 0, *,
+                  attack: AttackLeg = attack_leg, stop: Callable[[], bool] | None = None
+                  ) -> Plan:
     feats = level_features(level, whole_chain)
     compound = feats.compound(motivation)
     order = [int(i) for i in np.argsort(-compound, kind="stable") if feats.n_attacks[i] > 0]
@@ -256,7 +274,8 @@ def _choose_level(ctx: PlanningContext, motivation: Motivation, steps: int, m1: 
         rejected.append(Rejection("chain", ctx.start, "nothing-to-parry" if not level
                                   else "no-riposte", why))
     t = time.perf_counter()
-    found = first_executable(ctx, order, lambda i: level[i], motivation, max_tries)
+    found = first_executable(ctx, order, lambda i: level[i], motivation, max_tries,
+                             attack=attack, stop=stop)
     timings = {**timings, "choice_s": time.perf_counter() - t}
     return _plan(ctx, motivation, steps, m1, evaluation, [p.cells for p in level],
                  [p.planned for p in level], feats, compound, feats.attributes(threshold),

@@ -39,6 +39,9 @@ CHECKS = {
     "after": "the parry touches something after its contact",
     "hold": "the parry does not hold at its cell",
     "map": "not a defence cell of its map",
+    "margin": "the attack misses the body standing further back (the live riposte's margin)",
+    "deadline": "the search ran out of time (the live riposte must be streamed before the "
+                "parry's points run out)",
     "no-riposte": "no riposte (attack) of its map passes the checks",
     "nothing-to-parry": "nothing to parry after it",
 }
@@ -128,12 +131,19 @@ def joint_speeds(traj: Trajectory) -> NDArray[np.float64]:
 
 
 def make_leg(ctx: PlanningContext, m: MapResult, cell: Cell, occ: SceneLabels, intended: int,
-             parries: tuple[float, ...], stage: str, after_contact_s: float | None = None
-             ) -> Leg | Rejection:
+             parries: tuple[float, ...], stage: str, after_contact_s: float | None = None,
+             also_on: Scenario | None = None) -> Leg | Rejection:
     """Extract, extend by the follow-through, verify in continuous time with the bodies'
     thickness, and cut ``after_contact_s`` after the contact (default
     :data:`AFTER_CONTACT_S`, at most the follow-through's end); a :class:`Rejection` says why
-    not."""
+    not.
+
+    ``also_on`` (an attack only; None: no second check): a second scene the same leg must
+    also make its hit on, with nothing unintended before (check "margin") — the live
+    riposte's body standing further back than predicted
+    (:func:`brain.planning.anytime.retreated`). The leg is then cut after the later of the
+    two contacts, so that the motion streamed reaches either body; its planned hit is the
+    first scene's."""
     scenario, lattice, limb = ctx.scenario, ctx.lattice, ctx.limb
     parry_time = parries or None
     try:
@@ -151,9 +161,15 @@ def make_leg(ctx: PlanningContext, m: MapResult, cell: Cell, occ: SceneLabels, i
         check = verify(traj, scenario, limb, parry_time=parry_time, intended=intended)
     if not check.intended_made or check.first_contact_s is None:
         return Rejection(stage, cell, "contact", CHECKS["contact"])
+    last_contact = check.first_contact_s
+    if also_on is not None and intended == ATTACK:
+        other = verify(traj, also_on, limb, parry_time=parry_time, intended=intended)
+        if not (other.ok and other.intended_made) or other.first_contact_s is None:
+            return Rejection(stage, cell, "margin", CHECKS["margin"])
+        last_contact = max(last_contact, other.first_contact_s)
     # never before the cell is reached: the next leg starts there
     after = AFTER_CONTACT_S[intended] if after_contact_s is None else after_contact_s
-    traj = truncated(traj, max(traj.arrival_s, check.first_contact_s + after))
+    traj = truncated(traj, max(traj.arrival_s, last_contact + after))
     if ctx.limits is not None:
         speeds = joint_speeds(traj)
         fast = speeds > ctx.limits
@@ -206,6 +222,8 @@ def parry_leg(ctx: PlanningContext, m: MapResult, cell: Cell, occ: SceneLabels,
 
 
 def attack_leg(ctx: PlanningContext, m: MapResult, cell: Cell, occ: SceneLabels,
-               parries: tuple[float, ...], stage: str = "attack") -> Leg | Rejection:
-    """An attack (a riposte after ``parries``) at ``cell`` of map ``m`` (:func:`make_leg`)."""
-    return make_leg(ctx, m, cell, occ, ATTACK, parries, stage)
+               parries: tuple[float, ...], stage: str = "attack",
+               also_on: Scenario | None = None) -> Leg | Rejection:
+    """An attack (a riposte after ``parries``) at ``cell`` of map ``m`` (:func:`make_leg`;
+    ``also_on``: the second scene it must hit too)."""
+    return make_leg(ctx, m, cell, occ, ATTACK, parries, stage, also_on=also_on)

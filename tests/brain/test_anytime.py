@@ -10,6 +10,7 @@ cores."""
 
 from __future__ import annotations
 
+import time
 from dataclasses import replace
 from functools import cache
 
@@ -22,17 +23,20 @@ from brain.lattice import ATTACK, DEFENCE
 from brain.opponents import generate
 from brain.planning import plan_two_step
 from brain.planning.anytime import (
+    LIVE_RIPOSTE_MARGIN_M,
     AnytimePlanner,
     held_contact,
     held_contact_reference,
     lead_in,
+    live_planner,
+    retreated,
     warm_lattice,
 )
 from brain.planning.legs import joint_speeds
 from brain.predict import detect, predicted_scenario
 from brain.trajectory import verify
 from protocol.kinematics import check_joint_limits
-from protocol.scenario import Scenario, load_scenario
+from protocol.scenario import Scenario, load_scenario, scene_series
 from tests.conftest import CONFIG
 
 LIMITS = (6.0, 6.0, 8.0)  # config/virtual.toml
@@ -251,3 +255,80 @@ def test_the_shorter_first_map_is_the_full_one_where_it_reaches(name: str) -> No
     np.testing.assert_array_equal(short.arrival[reached], full.arrival[reached])
     np.testing.assert_array_equal(short.label[reached], full.label[reached])
     assert reached.sum() < np.isfinite(full.arrival).sum()  # the horizon did cut the map
+
+
+def test_the_retreated_scene_moves_the_body_back_after_the_parry_only() -> None:
+    """``retreated``: the body comes no nearer than at t = 0, and from the parry on it steps
+    back the margin over ``over_s`` on top of its own reaction; the blade is untouched; a bad
+    margin is refused naming it."""
+    base = _base()  # the body steps in 6 cm over 1 s; after a parry, back 3 cm over 1 s
+    far = retreated(base, 0.02, over_s=0.5)
+    t = np.array([0.0, 0.5, 1.0, 1.2, 1.5, 2.0, 3.0])
+    tp = 1.0
+    near = scene_series(base, t, (tp,))
+    got = scene_series(far, t, (tp,))
+    x0 = base.objects.body.x_m[0] if base.objects.body is not None else np.nan
+    # before the parry: held at t = 0 (the step in is dropped); after: the base's reaction
+    # from there, plus the margin's ramp (0.04 m/s for 0.5 s, then 2 cm)
+    own_after = near.body[:, 0] - near.body[t <= tp][-1, 0]
+    ramp = 0.02 * np.clip((t - tp) / 0.5, 0.0, 1.0)
+    want = np.where(t <= tp, x0, x0 + own_after + ramp)
+    np.testing.assert_allclose(got.body[:, 0], want, atol=1e-12)
+    assert (got.body[:, 0] >= near.body[:, 0] - 1e-12).all()
+    np.testing.assert_array_equal(got.blade, near.blade)
+    np.testing.assert_array_equal(scene_series(far, t, None).present,
+                                  scene_series(base, t, None).present)
+    for bad in (-0.01, float("nan")):
+        with pytest.raises(ValueError, match="margin_m"):
+            retreated(base, bad)
+
+
+def test_the_live_riposte_gives_up_at_its_deadline() -> None:
+    """A riposte search asked to stop before it starts tries nothing and says why (the bout
+    passes the instant past which the riposte could no longer be streamed)."""
+    choice = _anytime("parry-riposte")[0]
+    plan = _planner().riposte(choice, give_up_at=time.monotonic() - 1.0)
+    assert plan.best == -1 and plan.trajectory is None
+    assert any(r.check == "deadline" for r in plan.rejected), plan.rejected
+    assert any("ran out of time" in line for line in plan.why_none())
+
+
+def test_the_live_planner_does_not_count_speed_refusals() -> None:
+    live = live_planner(_planner().lattice, LIMITS)
+    assert live.riposte_margin_m == LIVE_RIPOSTE_MARGIN_M > 0
+    ctx = live.context(_situation("parry-riposte")[0])
+    assert ctx.count_speed_refusals is False
+    assert _planner().context(_situation("parry-riposte")[0]).count_speed_refusals is True
+
+
+@pytest.mark.slow
+def test_the_live_riposte_hits_the_true_opponent_where_the_offline_one_missed() -> None:
+    """``arc-above`` seed 641660357, one of the 20 opponents of tests/e2e/test_live_bouts.py,
+    at r = K = 32: the prediction's body stops at the parry, the true one (its script, never
+    seen) had come 1 cm less far in and steps back after it. The offline legs' riposte,
+    planned on the prediction, misses the true body (replayed on its script, the foil's tip
+    never touches it: the defect); the live planner's, which must also hit the body further
+    back (``retreated``), hits it (~20 s)."""
+    truth = generate("arc-above", 641660357, _base()).scenario
+    got = detect(truth)
+    assert got is not None
+    t0 = got[1] + BUDGET_S
+    scenario = predicted_scenario(got[0], truth, t0)
+    lattice = warm_lattice(truth.limb_model(), 32, 32)
+    limb = truth.limb_model()
+    hits = {}
+    for name, planner in (("offline", AnytimePlanner(lattice, joint_speed_limits=LIMITS)),
+                          ("live", live_planner(lattice, LIMITS))):
+        _, plan = planner.plan(scenario)
+        assert plan.best >= 0 and plan.trajectory is not None, (name, plan.why_none())
+        parry, riposte = plan.legs
+        tp = parry.contact_time
+        assert tp is not None
+        on_truth = verify(replace(riposte.trajectory, t0=riposte.trajectory.t0 + t0), truth,
+                          limb, parry_time=(tp + t0,), intended=ATTACK)
+        assert on_truth.ok, (name, on_truth)
+        hits[name] = on_truth.intended_made
+        # planned on the prediction, both hit there
+        assert verify(riposte.trajectory, scenario, limb, parry_time=(tp,),
+                      intended=ATTACK).intended_made
+    assert hits == {"offline": False, "live": True}

@@ -41,8 +41,8 @@ class Spy:
         self.seen.append(scenario)
         return self.inner.parry(scenario)
 
-    def riposte(self, choice: Any) -> Any:
-        return self.inner.riposte(choice)
+    def riposte(self, choice: Any, give_up_at: float | None = None) -> Any:
+        return self.inner.riposte(choice, give_up_at=give_up_at)
 
 
 def bout_against(avatar: Avatar, **options: Any) -> tuple[BoutReport, list[Scenario]]:
@@ -85,7 +85,7 @@ class Still:
                 return traj
         return Choice()
 
-    def riposte(self, choice: Any) -> Any:
+    def riposte(self, choice: Any, give_up_at: float | None = None) -> Any:
         class NoChain:
             trajectory = None
         return NoChain()
