@@ -35,7 +35,7 @@ import numpy as np
 from brain.fitness import PRESETS
 from brain.opponents import opponents
 from brain.planning import plan_two_step
-from brain.planning.anytime import AnytimePlanner, lead_in, warm_lattice
+from brain.planning.anytime import lead_in, live_planner, warm_lattice
 from brain.predict import Observation, Predictor, predicted_scenario
 from protocol.scenario import Scenario, load_scenario, scene_at
 
@@ -78,7 +78,7 @@ def main() -> None:
     t = time.perf_counter()
     lattice = warm_lattice(limb, 32, 32)
     horizon_env = os.environ.get("BENCH_FENCE_PARRY_HORIZON")
-    planner = AnytimePlanner(lattice, joint_speed_limits=LIMITS)
+    planner = live_planner(lattice, LIMITS)  # as brain fence builds it
     if horizon_env:  # "none": the bout's whole horizon, as the offline first map
         planner.parry_horizon_s = None if horizon_env == "none" else float(horizon_env)
     print(f"first map's horizon: {planner.parry_horizon_s or 'the bout'}")

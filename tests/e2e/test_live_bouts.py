@@ -85,8 +85,10 @@ def bouts() -> list[tuple[Any, dict[str, Any]]]:
             for f in (brain.stdout, brain.stderr):
                 if f is not None:
                     f.close()
-    rows = [f"{op.family:10s} seed {op.seed:>10d}: latency "
-            f"{rep['decision_latency_s'] or float('nan'):.3f} s, planned parry "
+    rows = [f"{op.family:10s} seed {op.seed:>10d}: {_outcome(op, rep)}; latency "
+            f"{rep['decision_latency_s'] or float('nan'):.3f} s (parry stage "
+            f"{rep['planning_s'] or float('nan'):.3f} s, riposte stage "
+            f"{rep['riposte_s'] or float('nan'):.3f} s), planned parry "
             f"{rep['planned_parry_s']} hit {rep['planned_hit_s']}; happened parry "
             f"{rep['parry_s']} hit {rep['hit_s']}; ok {rep['ok']}; {rep['problems']}"
             for op, rep in zip(drawn, reports, strict=True)]
@@ -95,8 +97,30 @@ def bouts() -> list[tuple[Any, dict[str, Any]]]:
     return list(zip(drawn, reports, strict=True))
 
 
+def _outcome(op: Any, rep: dict[str, Any]) -> str:
+    """What became of a bout, in the classes of docs/anytime.md's table."""
+    if not op.parryable:
+        return "unparryable"
+    if rep["late"]:
+        return "late"
+    if rep["planned_parry_s"] is None:
+        return "no parry found"
+    if rep["parry_s"] is None:
+        return "parry streamed, missed"
+    if rep["planned_hit_s"] is None:
+        late = any("too late to stream" in p for p in rep["problems"])
+        return "parried, riposte too late" if late else "parried, no riposte found"
+    if rep["hit_s"] is None:
+        return "parried, riposte missed"
+    return "parry then hit" if rep["ok"] else "parried, hit, not as planned"
+
+
 def _summary(bouts: list[tuple[Any, dict[str, Any]]]) -> str:
     parryable = [rep for op, rep in bouts if op.parryable]
+    kinds: dict[str, int] = {}
+    for op, rep in bouts:
+        if op.parryable:
+            kinds[_outcome(op, rep)] = kinds.get(_outcome(op, rep), 0) + 1
     both = sum(1 for rep in parryable if rep["ok"])
     lat = np.array([rep["decision_latency_s"] for _, rep in bouts
                     if rep["streamed"] and rep["decision_latency_s"] is not None])
@@ -105,7 +129,8 @@ def _summary(bouts: list[tuple[Any, dict[str, Any]]]) -> str:
             f"{sum(rep['late'] for rep in parryable)} late (nothing sent); decision "
             f"latency over {lat.size} streamed bouts: p50 "
             f"{np.median(lat) if lat.size else float('nan'):.3f} s, max "
-            f"{lat.max() if lat.size else float('nan'):.3f} s")
+            f"{lat.max() if lat.size else float('nan'):.3f} s; outcomes: "
+            + ", ".join(f"{k} {v}" for k, v in sorted(kinds.items())))
 
 
 @pytest.mark.slow
