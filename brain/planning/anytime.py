@@ -468,7 +468,7 @@ class AnytimePlanner:
         be streamed before the parry's points run out. With :attr:`riposte_margin_m`, each
         riposte must also hit :func:`retreated`'s body (check "margin")."""
         t = time.perf_counter()
-        attack: AttackLeg = attack_leg
+        attack: AttackLeg | None = None  # the chooser's attack_leg
         if self.riposte_margin_m > 0:
             attack = partial(attack_leg,
                              also_on=retreated(choice.context.scenario, self.riposte_margin_m))

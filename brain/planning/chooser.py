@@ -144,7 +144,7 @@ signature)."""
 
 def first_executable(ctx: PlanningContext, order: Sequence[int],
                      prefix_of: Callable[[int], Prefix | Rejection], motivation: Motivation,
-                     max_tries: int, *, attack: AttackLeg = attack_leg,
+                     max_tries: int, *, attack: AttackLeg | None = None,
                      stop: Callable[[], bool] | None = None) -> Found:
     """The one chooser: the first candidate of ``order`` (at most ``max_tries``) whose prefix
     executes (``prefix_of``) with an attack of its map, among the first ``max_tries`` by
@@ -152,9 +152,10 @@ def first_executable(ctx: PlanningContext, order: Sequence[int],
     ``ctx.count_speed_refusals`` False, the ripostes refused for a joint's speed do not count
     among the ``max_tries``).
 
-    ``attack``: how an attack becomes a leg (default :func:`attack_leg`; the live riposte adds
-    a margin). ``stop``: asked before each attack is tried; True ends the search with what
-    was refused so far (the live riposte's deadline; default: never)."""
+    ``attack``: how an attack becomes a leg (None: :func:`attack_leg`, looked up at the call;
+    the live riposte adds a margin). ``stop``: asked before each attack is tried; True ends
+    the search with what was refused so far (the live riposte's deadline; default: never)."""
+    leg_of = attack_leg if attack is None else attack
     rejected: list[Rejection] = []
     for i in list(order)[:max_tries]:
         p = prefix_of(i)
@@ -171,7 +172,7 @@ def first_executable(ctx: PlanningContext, order: Sequence[int],
                                           "deadline", f"{p.cells}: the search ran out of time"
                                           f" after {tried} refused"))
                 return -1, None, None, None, rejected
-            leg = attack(ctx, p.m, cell, p.occ, p.parries, stage)
+            leg = leg_of(ctx, p.m, cell, p.occ, p.parries, stage)
             if isinstance(leg, Rejection):
                 rejected.append(leg)
                 if ctx.count_speed_refusals or leg.check != "speed":
@@ -262,7 +263,7 @@ def _choose_level(ctx: PlanningContext, motivation: Motivation, steps: int, m1: 
                   evaluation: D1Evaluation | None, level: list[Prefix], whole_chain: bool,
                   threshold: float, max_tries: int, rejected: list[Rejection],
                   timings: dict[str, float], beam: int = 0, maps: int = 0, *,
-                  attack: AttackLeg = attack_leg, stop: Callable[[], bool] | None = None
+                  attack: AttackLeg | None = None, stop: Callable[[], bool] | None = None
                   ) -> Plan:
     feats = level_features(level, whole_chain)
     compound = feats.compound(motivation)
