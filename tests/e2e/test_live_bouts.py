@@ -11,9 +11,10 @@ The bouts run once (a module fixture); two tests read them:
   is sent and the bout says why (no stale plan); a bout whose opponent cannot be parried in
   time (the `flash` family) streams nothing and says why; a hit comes after its parry.
 * the rate the issue names, parry then hit in PyBullet in at least 80 % of the parryable bouts:
-  **not met** (measured 16 Dec 2026: 1 of 15; most chosen parries have no riposte that
-  executes, and some streamed parries are missed: docs/anytime.md). It is an ``xfail``
-  (not strict) with the figures printed, until the planner gets there.
+  **not met** (measured 16 Dec 2026: 0 of 15, at load 2.5 7 of them late, at load 5–8 14;
+  on the true scripts in-process, ``bench.fence_outcomes``, 3 of 15: six bodies stand beyond
+  the foil's reach, and five have every riposte refused at its edge: docs/anytime.md). It is
+  an ``xfail`` (not strict) with the figures printed, until the brain gets there.
 """
 
 from __future__ import annotations
@@ -85,8 +86,10 @@ def bouts() -> list[tuple[Any, dict[str, Any]]]:
             for f in (brain.stdout, brain.stderr):
                 if f is not None:
                     f.close()
-    rows = [f"{op.family:10s} seed {op.seed:>10d}: latency "
-            f"{rep['decision_latency_s'] or float('nan'):.3f} s, planned parry "
+    rows = [f"{op.family:10s} seed {op.seed:>10d}: {_outcome(op, rep)}; latency "
+            f"{rep['decision_latency_s'] or float('nan'):.3f} s (parry stage "
+            f"{rep['planning_s'] or float('nan'):.3f} s, riposte stage "
+            f"{rep['riposte_s'] or float('nan'):.3f} s), planned parry "
             f"{rep['planned_parry_s']} hit {rep['planned_hit_s']}; happened parry "
             f"{rep['parry_s']} hit {rep['hit_s']}; ok {rep['ok']}; {rep['problems']}"
             for op, rep in zip(drawn, reports, strict=True)]
@@ -95,8 +98,30 @@ def bouts() -> list[tuple[Any, dict[str, Any]]]:
     return list(zip(drawn, reports, strict=True))
 
 
+def _outcome(op: Any, rep: dict[str, Any]) -> str:
+    """What became of a bout, in the classes of docs/anytime.md's table."""
+    if not op.parryable:
+        return "unparryable"
+    if rep["late"]:
+        return "late"
+    if rep["planned_parry_s"] is None:
+        return "no parry found"
+    if rep["parry_s"] is None:
+        return "parry streamed, missed"
+    if rep["planned_hit_s"] is None:
+        late = any("too late to stream" in p for p in rep["problems"])
+        return "parried, riposte too late" if late else "parried, no riposte found"
+    if rep["hit_s"] is None:
+        return "parried, riposte missed"
+    return "parry then hit" if rep["ok"] else "parried, hit, not as planned"
+
+
 def _summary(bouts: list[tuple[Any, dict[str, Any]]]) -> str:
     parryable = [rep for op, rep in bouts if op.parryable]
+    kinds: dict[str, int] = {}
+    for op, rep in bouts:
+        if op.parryable:
+            kinds[_outcome(op, rep)] = kinds.get(_outcome(op, rep), 0) + 1
     both = sum(1 for rep in parryable if rep["ok"])
     lat = np.array([rep["decision_latency_s"] for _, rep in bouts
                     if rep["streamed"] and rep["decision_latency_s"] is not None])
@@ -105,7 +130,8 @@ def _summary(bouts: list[tuple[Any, dict[str, Any]]]) -> str:
             f"{sum(rep['late'] for rep in parryable)} late (nothing sent); decision "
             f"latency over {lat.size} streamed bouts: p50 "
             f"{np.median(lat) if lat.size else float('nan'):.3f} s, max "
-            f"{lat.max() if lat.size else float('nan'):.3f} s")
+            f"{lat.max() if lat.size else float('nan'):.3f} s; outcomes: "
+            + ", ".join(f"{k} {v}" for k, v in sorted(kinds.items())))
 
 
 @pytest.mark.slow
@@ -129,8 +155,11 @@ def test_twenty_unseen_opponents_are_fenced_safely(
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="issue 16 part 5 not met: parry then hit in 1 of 15 "
-                   "parryable bouts on 16 Dec 2026 (docs/anytime.md)")
+@pytest.mark.xfail(strict=False, reason="issue 16 part 5 not met: parry then hit in 0 of 15 "
+                   "parryable bouts on 16 Dec 2026 (load 2.5: 7 late, nothing sent; load 5-8: "
+                   "14 late); on the true scripts in-process (bench.fence_outcomes) 3 of 15: "
+                   "6 bodies out of the foil's reach, 5 with every riposte refused at its "
+                   "edge (docs/anytime.md)")
 def test_most_parryable_opponents_are_parried_then_hit(
         bouts: list[tuple[Any, dict[str, Any]]]) -> None:
     parryable = [rep for op, rep in bouts if op.parryable]
