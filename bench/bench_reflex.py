@@ -15,9 +15,9 @@ detection frame's arrival, in the same run and on the same predicted scenario:
   the fit, the predicted scenario, the recall (nearest live situations' chains checked in
   continuous time, within its 0.05 s), the lead-in: **detection → first point ready** when it
   passes; when it does not, its time is what the planner starts late by;
-* **the baseline, the anytime planner alone** (:class:`brain.planning.anytime.AnytimePlanner`
+* **the baseline, the anytime planner alone** (:func:`brain.planning.anytime.live_planner`
   at r = K = 32, as ``brain fence`` without ``--memory``): detection → its parry ready, then
-  its riposte stage.
+  its riposte stage (with no deadline: the whole search).
 
 Each chain is then checked on the *true* scene (the opponent's script, which neither saw):
 does it parry, then hit (:func:`brain.families.check_chain`, the chain held until the
@@ -36,7 +36,7 @@ import numpy as np
 
 from bench.bench_fence import BUDGET_S, LIMITS, _observe, _situations
 from brain.families import check_chain, learn_family, load_family
-from brain.planning.anytime import AnytimePlanner, lead_in, warm_lattice
+from brain.planning.anytime import lead_in, live_planner, warm_lattice
 from brain.predict import Predictor, predicted_scenario
 from brain.reflex import Reflex
 from protocol.scenario import Scenario
@@ -86,7 +86,7 @@ def main() -> None:
             print(f"memory: {db}")
         situations = _situations(n)
         limb = situations[0][1].limb_model()
-        planner = AnytimePlanner(warm_lattice(limb, 32, 32), joint_speed_limits=LIMITS)
+        planner = live_planner(warm_lattice(limb, 32, 32), LIMITS)  # as brain fence's
         planner.plan(situations[0][1])  # warm, as brain fence is before its first bout
         rows = []
         t = time.perf_counter()
