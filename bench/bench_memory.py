@@ -13,6 +13,14 @@
    similarity against a full plan of the same scenario, one thread each: the rate of
    chains that execute, their fitness ratio, and the time of each.
 
+4. Scaling out (``BENCH_SCALE_N`` situations, default 8, of the shipped family at r = K =
+   ``BENCH_SCALE_R``, default 12; 0 skips): the same situations learned one after the other in
+   this process (one core, no engine: the baseline), by ``learn_family`` on 1 and on 2
+   processes (its engine, a spawned process pool, writing the memory as it goes), and by a
+   plain ``multiprocessing.Pool(2)`` (spawned) mapping the same worker function, results
+   unwritten: the speed-up from 1 to 2 cores and the engine's overhead against plain processes.
+   On a machine shared with other work the speed-up reads low: the load is printed.
+
 Figures are wall-clock medians of repeated runs on this machine.
 """
 
@@ -99,11 +107,7 @@ def _fmt(v: float | None, spec: str) -> str:
 
 def _recall(n: int, m: int, r: int, attributes: str = "I") -> None:
     with tempfile.TemporaryDirectory() as tmp:
-        fam_file = Path(tmp) / "family.yaml"
-        text = FAMILY.read_text().replace("base: ../scenarios/",
-                                          f"base: {FAMILY.parents[1] / 'scenarios'}/")
-        fam_file.write_text(text + f"lattice: {{r: {r}, k: {r}}}\n")
-        family = load_family(fam_file)
+        family = load_family(_family_at(r, Path(tmp)))
         db = Path(tmp) / "family.db"
         learned = learn_family(family, n, db, workers=2, joint_speed_limits=LIMITS)
         print(f"recall: family {family.name} at r = K = {r}: {len(learned.learned)} situations "
@@ -137,6 +141,47 @@ def _recall(n: int, m: int, r: int, attributes: str = "I") -> None:
               f"{_fmt(s['recall_s_median_failed'], '.2f')} s (medians)")
 
 
+def _family_at(r: int, tmp: Path) -> Path:
+    fam_file = tmp / "family.yaml"
+    text = FAMILY.read_text().replace("base: ../scenarios/",
+                                      f"base: {FAMILY.parents[1] / 'scenarios'}/")
+    fam_file.write_text(text + f"lattice: {{r: {r}, k: {r}}}\n")
+    return fam_file
+
+
+def _scaling(n: int, r: int) -> None:
+    import multiprocessing
+
+    from brain.families import _learn_one, situation
+
+    with tempfile.TemporaryDirectory() as tmp:
+        family = load_family(_family_at(r, Path(tmp)))
+        jobs = [situation(family, i).model_dump(mode="json") for i in range(n)]
+        _learn_one(jobs[0], None, LIMITS)  # the kernels compiled or loaded, in this process
+        print(f"scaling: {n} situations of {family.name} at r = K = {r}, load average "
+              f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
+        t = time.perf_counter()
+        for job in jobs:
+            _learn_one(job, None, LIMITS)
+        serial = time.perf_counter() - t
+        walls = {}
+        for workers in (1, 2):
+            got = learn_family(family, n, Path(tmp) / f"w{workers}.db", workers=workers,
+                               joint_speed_limits=LIMITS)
+            walls[workers] = got.wall_s
+        t = time.perf_counter()
+        with multiprocessing.get_context("spawn").Pool(2) as pool:
+            pool.starmap(_learn_one, [(job, None, LIMITS) for job in jobs])
+        plain = time.perf_counter() - t
+        print(f"scaling: one after the other in this process {serial:.1f} s "
+              f"({serial / n:.2f} s a situation); learn_family on 1 process {walls[1]:.1f} s, "
+              f"on 2 {walls[2]:.1f} s: speed-up 1 → 2 cores x{serial / walls[2]:.2f} "
+              f"(x{walls[1] / walls[2]:.2f} against its own 1 process); plain "
+              f"multiprocessing.Pool(2) {plain:.1f} s: the engine's overhead "
+              f"{(walls[2] / plain - 1) * 100:+.0f} %; load average at end "
+              f"{os.getloadavg()[0]:.2f}")
+
+
 def main() -> None:
     n_max = int(os.environ.get("BENCH_MEMORY_N", "100000"))
     _index(n_max)
@@ -145,6 +190,9 @@ def main() -> None:
     if n > 0:
         _recall(n, int(os.environ.get("BENCH_RECALL_M", "8")),
                 int(os.environ.get("BENCH_RECALL_R", "12")))
+    n = int(os.environ.get("BENCH_SCALE_N", "8"))
+    if n > 0:
+        _scaling(n, int(os.environ.get("BENCH_SCALE_R", "12")))
 
 
 if __name__ == "__main__":

@@ -90,7 +90,12 @@ def main() -> None:
         planner.plan(situations[0][1])  # warm, as brain fence is before its first bout
         rows = []
         t = time.perf_counter()
-        with Reflex(db, "I", BUDGET_S) as reflex:
+        try:
+            reflex = Reflex(db, "I", BUDGET_S)
+        except ValueError as err:  # e.g. a small memory with no chain for I
+            print(f"reflex: {err}: nothing to measure")
+            return
+        with reflex:
             print(f"reflex: {len(reflex.names)} live situations, their chains read in "
                   f"{time.perf_counter() - t:.2f} s (before the bouts)")
             for name, truth in situations:

@@ -116,27 +116,42 @@ def test_bench_memory_prints_the_index_and_the_storage(capsys: pytest.CaptureFix
     monkeypatch.setenv("BENCH_MEMORY_N", "2000")
     monkeypatch.setenv("BENCH_MEMORY_DB_N", "50")
     monkeypatch.setenv("BENCH_RECALL_N", "0")  # the held-out part plans for minutes
+    monkeypatch.setenv("BENCH_SCALE_N", "2")
+    monkeypatch.setenv("BENCH_SCALE_R", "6")
     bench_memory.main()
     out = capsys.readouterr().out
+    assert "scaling: 2 situations of arcs-and-thrusts at r = K = 6" in out
+    assert "speed-up 1 → 2 cores x" in out and "the engine's overhead" in out
     assert "index n =   2,000: nearest 8 in" in out and "plain Python sort" in out
     assert "memory n = 50: written" in out and "(50 rows;" in out
 
 
 @pytest.mark.slow
-def test_bench_reflex_prints_both_with_a_memory_it_learns(
-        capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
-    """Two live situations at r = K = 8 and three bouts (~40 s): the lines are there."""
+def test_bench_reflex_prints_both_beside_each_other(
+        capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch,
+        tmp_path: Path) -> None:
+    """A memory of one live situation (the shipped attack at r = K = 16) and three bouts
+    (~60 s): the lines are there, and the shipped attack is recalled from itself."""
     from bench import bench_reflex
+    from brain.memory import SemanticMemory
+    from brain.reflex import learn_live_situation
+    from protocol.scenario import Scenario, load_scenario
 
-    monkeypatch.setenv("BENCH_REFLEX_LEARN", "2")
-    monkeypatch.setenv("BENCH_REFLEX_R", "8")
+    data = load_scenario("config/scenarios/parry-riposte.yaml").model_dump(mode="json")
+    data["lattice"] = {"r": 16, "k": 16}
+    record = learn_live_situation(Scenario.model_validate(data),
+                                  joint_speed_limits=bench_reflex.LIMITS)
+    assert record is not None
+    db = tmp_path / "live.db"
+    with SemanticMemory(db) as mem:
+        mem.learn(record)
+    monkeypatch.setenv("BENCH_REFLEX_DB", str(db))
     monkeypatch.setenv("BENCH_FENCE_N", "1")
-    monkeypatch.delenv("BENCH_REFLEX_DB", raising=False)
     bench_reflex.main()
     out = capsys.readouterr().out
-    assert "memory: 2 live situations of arcs-and-thrusts.yaml at r = K = 8" in out
-    assert "reflex: 2 live situations, their chains read in" in out
+    assert "reflex: 1 live situations, their chains read in" in out
     assert out.count("; planner parry ") == 3, out
+    assert "parry-riposte: reflex" in out and "recalled parry-riposte @live0.250" in out, out
     assert "reflex: a whole chain recalled in" in out and "of 3 bouts" in out
     assert "baseline, the anytime planner alone: parry ready" in out
 

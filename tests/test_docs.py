@@ -134,7 +134,7 @@ COVERED: dict[str, tuple[str, ...]] = {
         "tests/brain/test_reflex.py::"
         "test_learning_live_and_fencing_from_memory_on_the_command_line"),
     "BENCH_REFLEX_DB=out/live.db .venv/bin/python -m bench.bench_reflex": (
-        "tests/test_bench_smoke.py::test_bench_reflex_prints_both_with_a_memory_it_learns",),
+        "tests/test_bench_smoke.py::test_bench_reflex_prints_both_beside_each_other",),
     # the held-out part of bench_memory (minutes): evaluate_recall, tested on a small family
     "BENCH_RECALL_N=24 BENCH_RECALL_M=8 BENCH_RECALL_R=12 .venv/bin/python -m bench.bench_memory": (
         "tests/brain/test_families.py::test_held_out_recall_counts_only_chains_that_execute",),
