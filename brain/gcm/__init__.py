@@ -347,7 +347,8 @@ cells frozen last keep the hull's label (conservative)."""
 
 def refined_march(lattice: Lattice, scene: LazyScene, h_hand: float, h_alpha: float,
                   start: tuple[int, int, int], *, t0: float, t_max: float, order: int = 1,
-                  window: float | None = 0.0, depth: int = 1, ball: float | None = None
+                  window: float | None = 0.0, depth: int = 1, ball: float | None = None,
+                  cache: bool = True
                   ) -> tuple[NDArray[np.float64], NDArray[np.uint8], int, int, int]:
     """The fast march on a lazy scene with the attack and defence cells it freezes refined
     over their own windows (issue 14 B, lazily: only where the front stops).
@@ -374,6 +375,96 @@ def refined_march(lattice: Lattice, scene: LazyScene, h_hand: float, h_alpha: fl
     from brain.handspace.occupancy import refine_windows
 
     w = fast.crossing_half_time(h_hand, h_alpha) if window is None else float(window)
+    if not cache:
+        return _refined_march_uncached(lattice, scene, h_hand, h_alpha, start, t0=t0,
+                                       t_max=t_max, order=order, w=w, depth=depth, ball=ball)
+    stats = {"computed": 0}
+    rounds = 0
+    h_max = max(h_hand, h_alpha)
+    csr = scene.refined_csr(depth) if scene.refined.get(depth) else None
+    while True:
+        g, lab, accepted = fast.march(lattice.feasible, h_hand, h_alpha, start, t0=t0,
+                                      t_max=t_max, scene=scene, order=order, window=w,
+                                      ball=ball, refined=csr)
+        rounds += 1
+        gf, lf = g.ravel(), lab.ravel()
+        frozen = np.flatnonzero(((lf == ATTACK) | (lf == DEFENCE)) & np.isfinite(gf))
+        if not len(frozen):
+            break
+        t_lo, t_hi = t0 + gf[frozen] - w, t0 + gf[frozen] + w
+        before = stats["computed"]
+        new = refine_windows(scene, lattice.limb, frozen, t_lo, t_hi, depth, stats=stats)
+        if EARLIER_STEPS:
+            # G only drops from round to round (a refuted cell lets the front through): keep
+            # the labels of the frozen cells some steps earlier too, for their next windows
+            refine_windows(scene, lattice.limb, frozen, t_lo - EARLIER_STEPS * h_max, t_hi,
+                           depth)
+        if stats["computed"] == before or (new == lf[frozen]).all():
+            # every frozen cell carries its refined label (or the refinement confirms the
+            # hull's everywhere): the march on the refined labels
+            break
+        if rounds >= MAX_REFINE_ROUNDS:
+            # at the cap, the cells found last keep the hull's label: conservative
+            break
+        opened = frozen[new != lf[frozen]]
+        pre, p_lo, p_hi = _prefetch(lattice, gf, opened, t0, w, h_max)
+        if len(pre):
+            refine_windows(scene, lattice.limb, pre, p_lo, p_hi, depth)
+        csr = scene.refined_csr(depth)
+    return g, lab, accepted, rounds, stats["computed"]
+
+
+EARLIER_STEPS = 2.0
+"""Steps (of the larger spacing) before a frozen cell's window over which :func:`refined_march`
+refines it too: its arrival only drops from round to round."""
+PREFETCH_SHELLS = 2
+"""Shells of unreached cells beyond the cells a round of :func:`refined_march` refutes that it
+refines ahead (:func:`_prefetch`), so that the next march passes them without another round."""
+
+
+def _prefetch(lattice: Lattice, g: NDArray[np.float64], opened: NDArray[np.int64], t0: float,
+              w: float, h: float) -> tuple[NDArray[np.int64], NDArray[np.float64],
+                                            NDArray[np.float64]]:
+    """The feasible unreached cells within :data:`PREFETCH_SHELLS` (26-neighbour) shells of
+    the flat cells ``opened`` (refuted: the front will pass them), and scene-time windows
+    their arrivals will likely fall in: [t0 + G − w − h, t0 + G + w + (d + 1)·h], G the
+    earliest arrival of an opened cell within d shells, h the larger step, s. A guess that
+    only saves rounds: a window it misses is refined when the front gets there."""
+    shape = lattice.shape
+    src = np.full(shape, np.inf)
+    src.ravel()[opened] = g[opened]
+    unreached = lattice.feasible & ~np.isfinite(g.reshape(shape))
+    cells, lo, hi = [np.zeros(0, np.int64)], [np.zeros(0)], [np.zeros(0)]
+    done = np.zeros(shape, dtype=bool)
+    cur = src
+    for d in range(1, PREFETCH_SHELLS + 1):
+        pad = np.pad(cur, 1, constant_values=np.inf)
+        nxt = cur.copy()
+        for da in (-1, 0, 1):
+            for db in (-1, 0, 1):
+                for dk in (-1, 0, 1):
+                    np.minimum(nxt, pad[1 + da:1 + da + shape[0], 1 + db:1 + db + shape[1],
+                                        1 + dk:1 + dk + shape[2]], out=nxt)
+        cur = nxt
+        pick = unreached & np.isfinite(cur) & ~done
+        done |= pick
+        flat = np.flatnonzero(pick)
+        cells.append(flat)
+        lo.append(t0 + cur.ravel()[flat] - w - h)
+        hi.append(t0 + cur.ravel()[flat] + w + (d + 1) * h)
+    return np.concatenate(cells), np.concatenate(lo), np.concatenate(hi)
+
+
+def _refined_march_uncached(lattice: Lattice, scene: LazyScene, h_hand: float, h_alpha: float,
+                            start: tuple[int, int, int], *, t0: float, t_max: float,
+                            order: int, w: float, depth: int, ball: float | None
+                            ) -> tuple[NDArray[np.float64], NDArray[np.uint8], int, int, int]:
+    """:func:`refined_march` as first written (the reference of the cached one): each round
+    refines the frozen cells not refined yet over their own windows, afresh
+    (``refine_windows(cache=False)``), one shell a round; a cell so refuted takes its label
+    refined over that window when its next window lies within it."""
+    from brain.handspace.occupancy import refine_windows
+
     size = lattice.size
     ov_lo = np.full(size, np.inf)
     ov_hi = np.full(size, -np.inf)
@@ -393,7 +484,8 @@ def refined_march(lattice: Lattice, scene: LazyScene, h_hand: float, h_alpha: fl
         if not len(todo) or rounds >= MAX_REFINE_ROUNDS:
             # at the cap, the cells found last keep the hull's label: conservative
             break
-        new = refine_windows(scene, lattice.limb, todo, t_lo[todo], t_hi[todo], depth)
+        new = refine_windows(scene, lattice.limb, todo, t_lo[todo], t_hi[todo], depth,
+                             cache=False)
         refined += len(todo)
         ov_lo[todo], ov_hi[todo], ov_lab[todo] = t_lo[todo], t_hi[todo], new
         if (new == lf[todo]).all():

@@ -41,7 +41,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from brain._numba import NJIT
-from brain.handspace._kernels import lazy_window_label
+from brain.handspace._kernels import _LABEL_RANK, _sample_span, lazy_window_label
 
 if TYPE_CHECKING:
     from brain.handspace.occupancy import LazyScene
@@ -336,7 +336,10 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
                   nxt: NDArray[np.int32], ncell: NDArray[np.int32],
                   g_out: NDArray[np.float64], label_out: NDArray[np.uint8],
                   lazy: bool, lz: tuple, order: int, ov_lo: NDArray[np.float64],
-                  ov_hi: NDArray[np.float64], ov_label: NDArray[np.uint8]) -> int:
+                  ov_hi: NDArray[np.float64], ov_label: NDArray[np.uint8],
+                  rf_first: NDArray[np.int64],
+                  rf_off: NDArray[np.int64], rf_count: NDArray[np.int64],
+                  rf_label: NDArray[np.uint8]) -> int:
     """Group marching from padded flat cell ``start`` (a cell of the medium) over the padded
     lattice.
 
@@ -351,8 +354,14 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
     arrays are not read: the same labels as the eager occupancy's, for the cells reached only.
     ``order`` selects the upwind update: 2 :func:`_update2`, else :func:`_update`.
     ``ov_lo``, ``ov_hi``, ``ov_label`` (unpadded flat, or empty): a cell whose window lies
-    within [ov_lo, ov_hi] takes ``ov_label`` instead of its occupancy's label (the refined
-    label over that window, :func:`brain.gcm.refined_march`).
+    within [ov_lo, ov_hi] takes ``ov_label`` instead of its occupancy's label (the label
+    refined over that window: the uncached reference of :func:`brain.gcm.refined_march`).
+    ``rf_first``, ``rf_off``, ``rf_count`` (unpadded flat, or empty) and ``rf_label``: the
+    refined labels of a cell at its samples ``rf_first .. rf_first + rf_count − 1`` of the
+    lazy scene (``rf_first`` −1: none), at ``rf_label[rf_off ..]``; a cell whose window's
+    samples (those :func:`brain.handspace.occupancy.refine_windows` takes) lie there takes the
+    label first in LABEL_PRIORITY over them instead of the scene's
+    (:func:`brain.gcm.refined_march`).
 
     Trial cells sit in buckets of width δ = BUCKET_FRACTION/sqrt(Σ_axes 1/h²), a fraction of the
     smallest increment of an upwind update (after Kim's group marching): a bucket is accepted in
@@ -456,12 +465,32 @@ def _march_kernel(medium: NDArray[np.bool_], state: NDArray[np.uint8],
             t_lo = t0 + key - window
             t_hi = t0 + key + window
             rank = 0
+            refined = False
             if ov_lo.shape[0] > 0 and ov_lo[ci] <= t_lo and t_hi <= ov_hi[ci]:
-                # the label refined over a window that holds this one (no CSR read below:
-                # the eager arrays are empty on the lazy path, and skipped here)
+                # the label refined over a window that holds this one
                 lab = ov_label[ci]
                 rank = 5
-            elif lazy:
+                refined = True
+            elif rf_first.shape[0] > 0 and rf_first[ci] >= 0:
+                # the window's samples as refine_windows takes them (both samples when the
+                # window falls between two; clipped to the scene's)
+                s_lo, s_hi = _sample_span(lz, t_lo, t_hi)
+                last = lz[12].shape[0] - 1
+                lo_s = min(max(min(s_lo, s_hi), 0), last)
+                hi_s = min(max(max(s_lo, s_hi), 0), last)
+                f = rf_first[ci]
+                if f <= lo_s and hi_s < f + rf_count[ci]:
+                    # the label refined at every sample of the window (no CSR read below:
+                    # the eager arrays are empty on the lazy path, and skipped here)
+                    refined = True
+                    best = 0
+                    for s in range(rf_off[ci] + lo_s - f, rf_off[ci] + hi_s - f + 1):
+                        lm = rf_label[s]
+                        if _LABEL_RANK[lm] > _LABEL_RANK[best]:
+                            best = lm
+                    lab = best
+                    rank = 5
+            if lazy and not refined:
                 lab = lazy_window_label(lz, ci, t_lo, t_hi)
             for m in range(offsets[ci], offsets[ci + 1] if rank < 5 else offsets[ci]):
                 if t_start[m] > t_hi:
@@ -541,6 +570,8 @@ def march(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
                            NDArray[np.uint8]] | None = None,
           ball: float | None = None, window: float | None = 0.0,
           scene: LazyScene | None = None, order: int = 1,
+          refined: tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64],
+                         NDArray[np.uint8]] | None = None,
           refuted: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.uint8]]
           | None = None) -> tuple[NDArray[np.float64], NDArray[np.uint8], int]:
     """Arrival times of the subject's metric on a lattice with moving effective objects.
@@ -578,11 +609,18 @@ def march(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
             per march. First order stays the default until the references that agree with
             it only because they err the same way are fixed (docs/solvers.md).
 
+        refined: with ``scene`` only, ``(first, offset, count, labels)``: per flat cell
+            (C order, ``(n·n·K,)`` each) its refined labels at the scene's samples
+            ``first .. first + count − 1`` (``first`` −1 where none), stored at
+            ``labels[offset ..]`` (:meth:`brain.handspace.occupancy.LazyScene.refined_csr`): a
+            cell accepted with the samples of its window
+            [t0 + G − window, t0 + G + window] among them takes the label first in
+            LABEL_PRIORITY over them instead of the scene's (:func:`brain.gcm.refined_march`).
+            The source ball's straight moves keep the scene's labels (conservative).
         refuted: ``(lo, hi, label)``, each ``(n·n·K,)`` (flat, C order; ``lo`` +inf where
-            none): a cell accepted with its window [t0 + G − window, t0 + G + window] inside
-            [lo, hi] takes ``label``, its label refined over [lo, hi], instead of the
-            occupancy's (:func:`brain.gcm.refined_march`). The source ball's straight moves
-            keep the occupancy's labels (conservative).
+            none): a cell accepted with its window inside [lo, hi] takes ``label``, its label
+            refined over [lo, hi] (the uncached reference of :func:`brain.gcm.refined_march`,
+            ``cache=False``).
 
     Returns:
         ``(g, label, accepted)``: ``g`` ``(n, n, K)`` s since t0, ``inf`` where unreached;
@@ -621,12 +659,21 @@ def march(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
     if order not in (1, 2):
         raise ValueError(f"order: {order!r} must be 1 (first-order upwind) or 2 (second-order)")
     if refuted is None:
-        ov = (_NO_OV, _NO_OV, np.zeros(0, np.uint8))
+        old = (_NO_T, _NO_T, np.zeros(0, np.uint8))
     else:
-        ov = tuple(np.ascontiguousarray(v, dt) for v, dt in
-                   zip(refuted, (np.float64, np.float64, np.uint8), strict=True))
-        if any(len(v) != med.size for v in ov):
+        old = tuple(np.ascontiguousarray(v, dt) for v, dt in
+                    zip(refuted, (np.float64, np.float64, np.uint8), strict=True))
+        if any(len(v) != med.size for v in old):
             raise ValueError(f"refuted: expected three arrays of {med.size} cells")
+    if refined is None:
+        ov = (_NO_OV, _NO_OV, _NO_OV, np.zeros(0, np.uint8))
+    else:
+        if scene is None:
+            raise ValueError("refined: refined labels are a lazy scene's samples (scene=)")
+        ov = tuple(np.ascontiguousarray(v, dt) for v, dt in
+                   zip(refined, (np.int64, np.int64, np.int64, np.uint8), strict=True))
+        if any(len(v) != med.size for v in ov[:3]):
+            raise ValueError(f"refined: expected three arrays of {med.size} cells and labels")
     if not med[a, b, k]:
         out = np.zeros(med.shape, np.uint8)
         out[~med] = 255
@@ -644,12 +691,13 @@ def march(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
                              np.ascontiguousarray(te, np.float64),
                              np.ascontiguousarray(lab, np.uint8), w.g, w.gf, w.bucket_of, w.nxt,
                              w.ncell, g.ravel(), out.ravel(), scene is not None, lz,
-                             int(order), *ov)
+                             int(order), *old, *ov)
     return g, out, int(accepted)
 
 
 _EAGER: list[tuple] = []
-_NO_OV = np.zeros(0)
+_NO_OV = np.zeros(0, np.int64)
+_NO_T = np.zeros(0)
 
 
 def _eager_scene() -> tuple:

@@ -430,6 +430,10 @@ def fill_runs(labels: np.ndarray, first: np.ndarray, times: np.ndarray, half: fl
             s += 1
 
 
+SWEEP_BLOCK = 256
+"""Configurations per scratch array in :func:`sweep_bounds` (per thread of the prange)."""
+
+
 @driver
 def sweep_bounds(q: np.ndarray, sub: np.ndarray, upper: float, fore: float, foil: float,
                  ends0: np.ndarray, along: np.ndarray, normal: np.ndarray, bounds: np.ndarray
@@ -440,40 +444,46 @@ def sweep_bounds(q: np.ndarray, sub: np.ndarray, upper: float, fore: float, foil
     (n, N_PIECES, 2)``. Forward kinematics and piece ends as protocol.kinematics.forward and
     brain.contact.piece_ends."""
     n_ends = N_PIECES + 1
-    for i in prange(sub.shape[0]):
-        c = sub[i]
-        phi, theta, alpha = q[i, 0], q[i, 1], q[i, 2]
-        fdir = phi + np.pi - theta
-        tdir = fdir - alpha
-        ex, ey = upper * np.cos(phi), upper * np.sin(phi)
-        hx, hy = ex + fore * np.cos(fdir), ey + fore * np.sin(fdir)
-        tx, ty = hx + foil * np.cos(tdir), hy + foil * np.sin(tdir)
-        zx, zy = tx - TIP_FRACTION * (tx - hx), ty - TIP_FRACTION * (ty - hy)
+    # one scratch per block of configurations, not per configuration: an allocation in the
+    # loop cost ~10x the arithmetic (measured 0.41 s against 0.045 s for 128k configurations,
+    # serial); the numbers are the same
+    n = sub.shape[0]
+    n_blocks = (n + SWEEP_BLOCK - 1) // SWEEP_BLOCK
+    for blk in prange(n_blocks):
         ends = np.empty((n_ends, 2))
-        k = 0
-        for seg in range(3):
-            if seg == 0:
-                ax, ay, bx, by, parts = 0.0, 0.0, ex, ey, ARM_PIECES
-            elif seg == 1:
-                ax, ay, bx, by, parts = ex, ey, hx, hy, ARM_PIECES
-            else:
-                ax, ay, bx, by, parts = hx, hy, zx, zy, FOIL_PIECES
-            for j in range(parts):
-                s = j / parts
-                ends[k, 0], ends[k, 1] = ax + s * (bx - ax), ay + s * (by - ay)
-                k += 1
-        ends[k, 0], ends[k, 1] = zx, zy
-        ends[k + 1, 0], ends[k + 1, 1] = tx, ty
-        for p in range(N_PIECES):
-            for e in range(2):
-                mx = ends[p + e, 0] - ends0[c, p + e, 0]
-                my = ends[p + e, 1] - ends0[c, p + e, 1]
-                u = mx * along[c, p, 0] + my * along[c, p, 1]
-                v = mx * normal[c, p, 0] + my * normal[c, p, 1]
-                bounds[c, p, e, 0] = max(bounds[c, p, e, 0], u)
-                bounds[c, p, e, 1] = max(bounds[c, p, e, 1], -u)
-                bounds[c, p, e, 2] = max(bounds[c, p, e, 2], v)
-                bounds[c, p, e, 3] = max(bounds[c, p, e, 3], -v)
+        for i in range(blk * SWEEP_BLOCK, min(n, (blk + 1) * SWEEP_BLOCK)):
+            c = sub[i]
+            phi, theta, alpha = q[i, 0], q[i, 1], q[i, 2]
+            fdir = phi + np.pi - theta
+            tdir = fdir - alpha
+            ex, ey = upper * np.cos(phi), upper * np.sin(phi)
+            hx, hy = ex + fore * np.cos(fdir), ey + fore * np.sin(fdir)
+            tx, ty = hx + foil * np.cos(tdir), hy + foil * np.sin(tdir)
+            zx, zy = tx - TIP_FRACTION * (tx - hx), ty - TIP_FRACTION * (ty - hy)
+            k = 0
+            for seg in range(3):
+                if seg == 0:
+                    ax, ay, bx, by, parts = 0.0, 0.0, ex, ey, ARM_PIECES
+                elif seg == 1:
+                    ax, ay, bx, by, parts = ex, ey, hx, hy, ARM_PIECES
+                else:
+                    ax, ay, bx, by, parts = hx, hy, zx, zy, FOIL_PIECES
+                for j in range(parts):
+                    s = j / parts
+                    ends[k, 0], ends[k, 1] = ax + s * (bx - ax), ay + s * (by - ay)
+                    k += 1
+            ends[k, 0], ends[k, 1] = zx, zy
+            ends[k + 1, 0], ends[k + 1, 1] = tx, ty
+            for p in range(N_PIECES):
+                for e in range(2):
+                    mx = ends[p + e, 0] - ends0[c, p + e, 0]
+                    my = ends[p + e, 1] - ends0[c, p + e, 1]
+                    u = mx * along[c, p, 0] + my * along[c, p, 1]
+                    v = mx * normal[c, p, 0] + my * normal[c, p, 1]
+                    bounds[c, p, e, 0] = max(bounds[c, p, e, 0], u)
+                    bounds[c, p, e, 1] = max(bounds[c, p, e, 1], -u)
+                    bounds[c, p, e, 2] = max(bounds[c, p, e, 2], v)
+                    bounds[c, p, e, 3] = max(bounds[c, p, e, 3], -v)
 
 
 # ----------------------------------------------------------------------------- lazy labels

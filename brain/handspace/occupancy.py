@@ -39,6 +39,8 @@ cell may share an end point.
 from __future__ import annotations
 
 import math
+import threading
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from functools import cached_property, lru_cache
@@ -283,7 +285,8 @@ def _spans(mask: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.int64
 
 
 def refine(labels: NDArray[np.uint8], geo: CellGeometry, limb: Limb, run: Classifier,
-           depth: int = REFINE_DEPTH) -> NDArray[np.uint8]:
+           depth: int = REFINE_DEPTH, *,
+           store: tuple[ChildGeometry, NDArray[np.int64]] | None = None) -> NDArray[np.uint8]:
     """Bound the sweep per box: the labels ``(n, S)`` of the boxes of ``geo`` at S samples,
     with the attacks and defences (:data:`REFINED_LABELS`) that the hull alone cannot decide
     replaced by what the box's children find.
@@ -296,22 +299,32 @@ def refine(labels: NDArray[np.uint8], geo: CellGeometry, limb: Limb, run: Classi
     bound their box's sweep, so a box with a configuration that touches keeps the label; one
     labelled attack or defence has, within the last level's hull extent, a configuration that
     touches (docs/occupancy.md). ``run(geo, lo, hi)`` labels box c only at the samples
-    ``lo[c] .. hi[c] − 1`` (free elsewhere): each level is tested only where it matters."""
+    ``lo[c] .. hi[c] − 1`` (free elsewhere): each level is tested only where it matters.
+    ``store``: ``(ChildGeometry of the lattice's geometry, the geometry row of each box of
+    geo)``: the first level's centre and children geometry come from it (the same arrays,
+    computed once per box and kept: :class:`ChildGeometry`)."""
     candidate = np.isin(labels, REFINED_LABELS)
     rows = np.flatnonzero(candidate.any(axis=1))
     if depth <= 0 or not len(rows):
         return labels
     sub = labels[rows]
-    centre = run(box_geometry(limb, geo.hand[rows], geo.alpha[rows], geo.cell_m,
-                              geo.alpha_step, sweep=False), *_spans(candidate[rows]))
+    if store is None:
+        centre_geo = box_geometry(limb, geo.hand[rows], geo.alpha[rows], geo.cell_m,
+                                  geo.alpha_step, sweep=False)
+    else:
+        centre_geo = store[0].centres(limb, store[1][rows])
+    centre = run(centre_geo, *_spans(candidate[rows]))
     undecided = candidate[rows] & (sub != centre)
     todo = np.flatnonzero(undecided.any(axis=1))
     if not len(todo):
         return labels
-    hand, alpha, keep = children(limb, geo.hand[rows[todo]], geo.alpha[rows[todo]],
-                                 geo.cell_m, geo.alpha_step)
-    kids = box_geometry(limb, hand[keep], alpha[keep], geo.cell_m / SPLIT,
-                        geo.alpha_step / SPLIT)
+    if store is None:
+        hand, alpha, keep = children(limb, geo.hand[rows[todo]], geo.alpha[rows[todo]],
+                                     geo.cell_m, geo.alpha_step)
+        kids = box_geometry(limb, hand[keep], alpha[keep], geo.cell_m / SPLIT,
+                            geo.alpha_step / SPLIT)
+    else:
+        kids, keep = store[0].children(limb, store[1][rows[todo]])
     lo, hi = _spans(undecided[todo])
     per_kid = np.broadcast_to(np.arange(len(todo))[:, None], keep.shape)[keep]
     kid_labels = refine(run(kids, lo[per_kid], hi[per_kid]), kids, limb, run, depth - 1)
@@ -322,6 +335,135 @@ def refine(labels: NDArray[np.uint8], geo: CellGeometry, limb: Limb, run: Classi
     und = undecided[todo]
     out[rows[todo]] = np.where(und, best, sub[todo])
     return out
+
+
+_GEOMETRY_ARRAYS = ("points", "corners", "offsets", "axes", "aabb", "hand", "alpha")
+
+
+class _RowStore:
+    """Arrays kept per geometry row, ``per_row`` boxes each (1: the centre; SPLIT³: the
+    children, ``keep`` saying which exist), in slots allocated as rows come (doubling)."""
+
+    def __init__(self, n_rows: int, per_row: int) -> None:
+        self.slot = np.full(n_rows, -1, dtype=np.int64)
+        self.per_row = per_row
+        self.count = 0
+        self.arrays: dict[str, NDArray] = {}
+        self.keep = np.zeros((0, per_row), dtype=bool)
+
+    def missing(self, rows: NDArray[np.int64]) -> NDArray[np.int64]:
+        return np.unique(rows[self.slot[rows] < 0])
+
+    def put(self, rows: NDArray[np.int64], geo: CellGeometry, keep: NDArray[np.bool_]) -> None:
+        """Keep ``geo``'s boxes (row-major over ``keep (len(rows), per_row)``'s True) for
+        ``rows`` (unique, none kept yet)."""
+        need = self.count + len(rows)
+        cap = len(self.keep)
+        if need > cap:
+            cap = max(need, 2 * cap, 64)
+            grown = {}
+            for name in _GEOMETRY_ARRAYS:
+                src = getattr(geo, name)
+                arr = np.zeros((cap, self.per_row) + src.shape[1:], dtype=src.dtype)
+                if name in self.arrays:
+                    arr[:self.count] = self.arrays[name][:self.count]
+                grown[name] = arr
+            keep_all = np.zeros((cap, self.per_row), dtype=bool)
+            keep_all[:self.count] = self.keep[:self.count]
+            self.arrays, self.keep = grown, keep_all
+        slots = np.arange(self.count, need)
+        for name in _GEOMETRY_ARRAYS:
+            part = self.arrays[name][slots]
+            part[keep] = getattr(geo, name)
+            self.arrays[name][slots] = part
+        self.keep[slots] = keep
+        self.count = need
+        self.slot[rows] = slots  # last: a reader sees a row only once its arrays are there
+
+    def get(self, rows: NDArray[np.int64], cell_m: float, alpha_step: float
+            ) -> tuple[CellGeometry, NDArray[np.bool_]]:
+        s = self.slot[rows]
+        keep = self.keep[s]
+        parts = [np.ascontiguousarray(self.arrays[name][s][keep]) for name in _GEOMETRY_ARRAYS]
+        n = len(parts[0])
+        return CellGeometry(np.arange(n, dtype=np.int64), *parts, cell_m, alpha_step), keep
+
+
+class ChildGeometry:
+    """The first level of :func:`refine` for the boxes of one lattice's
+    :class:`CellGeometry`, computed once per box and kept: the centre configuration's
+    geometry (``box_geometry(sweep=False)``) and the SPLIT³ children's (:func:`children`,
+    :func:`box_geometry` at a third of the side). Both depend on the lattice only, not on the
+    scene: every map of every scene on that lattice reuses them (they were ~2–4 ms a refined
+    cell, most of the lazy refinement's cost, docs/occupancy.md). The arrays are those
+    ``refine`` computes without the store (each box's geometry is computed from that box
+    alone). Memory: ~38 KB a refined cell (its 27 children). Thread-safe."""
+
+    def __init__(self, geo: CellGeometry) -> None:
+        self.geo = geo
+        self.lock = threading.Lock()
+        self._centre = _RowStore(len(geo.cells), 1)
+        self._kids = _RowStore(len(geo.cells), SPLIT ** 3)
+
+    @property
+    def cells(self) -> int:
+        """Rows whose children are kept."""
+        return self._kids.count
+
+    def centres(self, limb: Limb, rows: NDArray[np.int64]) -> CellGeometry:
+        """The centre configurations (no sweep) of geometry ``rows``, one box each."""
+        rows = np.asarray(rows, dtype=np.int64)
+        g = self.geo
+        with self.lock:
+            missing = self._centre.missing(rows)
+        if len(missing):
+            c = box_geometry(limb, g.hand[missing], g.alpha[missing], g.cell_m, g.alpha_step,
+                             sweep=False)
+            with self.lock:
+                new = self._centre.slot[missing] < 0
+                if new.any():
+                    self._centre.put(missing[new], _subset(c, np.flatnonzero(new)),
+                                     np.ones((int(new.sum()), 1), dtype=bool))
+        with self.lock:
+            return self._centre.get(rows, g.cell_m, g.alpha_step)[0]
+
+    def children(self, limb: Limb, rows: NDArray[np.int64]
+                 ) -> tuple[CellGeometry, NDArray[np.bool_]]:
+        """``(the kept children of geometry rows, row-major; keep (len(rows), SPLIT³))``."""
+        rows = np.asarray(rows, dtype=np.int64)
+        g = self.geo
+        with self.lock:
+            missing = self._kids.missing(rows)
+        if len(missing):
+            hand, alpha, keep = children(limb, g.hand[missing], g.alpha[missing], g.cell_m,
+                                         g.alpha_step)
+            kids = box_geometry(limb, hand[keep], alpha[keep], g.cell_m / SPLIT,
+                                g.alpha_step / SPLIT)
+            with self.lock:
+                new = self._kids.slot[missing] < 0
+                if new.any():
+                    # the kids of the rows still missing (another thread may have put some)
+                    first = np.concatenate([[0], np.cumsum(keep.sum(axis=1))])
+                    pick = np.concatenate([np.arange(first[i], first[i + 1])
+                                           for i in np.flatnonzero(new)])
+                    self._kids.put(missing[new], _subset(kids, pick.astype(np.int64)),
+                                   keep[new])
+        with self.lock:
+            return self._kids.get(rows, g.cell_m / SPLIT, g.alpha_step / SPLIT)
+
+
+_CHILDREN: weakref.WeakKeyDictionary[CellGeometry, ChildGeometry] = weakref.WeakKeyDictionary()
+_CHILDREN_LOCK = threading.Lock()
+
+
+def child_geometry(geo: CellGeometry) -> ChildGeometry:
+    """The :class:`ChildGeometry` store of a lattice's geometry (one per geometry object,
+    kept as long as it is: :func:`cell_geometry` caches it per lattice)."""
+    with _CHILDREN_LOCK:
+        store = _CHILDREN.get(geo)
+        if store is None:
+            store = _CHILDREN[geo] = ChildGeometry(geo)
+        return store
 
 
 def cell_geometry(lattice: Lattice) -> CellGeometry:
@@ -664,6 +806,10 @@ class LazyScene:
         half: half the time step, s; t_from, end: the eager occupancy's first and last time.
         extra: the hulls' growth for the motion within a window, m.
         shift: s added to every time; body: the scenario's body (its lethality profile).
+        free: per geometry row, samples known free (the lazy time coherence).
+        refined: ``{depth: {geometry row: (first sample, labels)}}``, the refined labels
+            (:func:`refine_windows`) of the rows refined so far over one contiguous range of
+            samples each; like ``free``, shared by every map, thread and shifted copy.
     """
 
     geometry: CellGeometry
@@ -679,6 +825,7 @@ class LazyScene:
     motion_steps: tuple[float, float, float] = (0.0, 0.0, 0.0)
     jumps: bool = True
     free: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    refined: dict[int, dict[int, tuple[int, NDArray[np.uint8]]]] = field(default_factory=dict)
 
     @cached_property
     def runs(self) -> NDArray[np.int64]:
@@ -726,6 +873,26 @@ class LazyScene:
                 sc.n_blade, sc.body, sc.has_body, sc.obs_kind, sc.obs, self.times, par,
                 np.zeros((N_PIECES, 8, 2)), np.zeros((N_PIECES, 4)),
                 np.full(1, -1, dtype=np.int64), self.yseg, self.runs, self.free)
+
+    def refined_csr(self, depth: int) -> tuple[NDArray[np.int64], NDArray[np.int64],
+                                               NDArray[np.int64], NDArray[np.uint8]]:
+        """The refined labels kept (``refined[depth]``) as ``refined=`` of
+        :func:`brain.gcm.fast.march`: ``(first, offset, count, labels)``, per flat cell
+        (−1, 0, 0 where none)."""
+        size = len(self.row_of)
+        first = np.full(size, -1, dtype=np.int64)
+        off = np.zeros(size, dtype=np.int64)
+        count = np.zeros(size, dtype=np.int64)
+        known = dict(self.refined.get(depth, {}))  # a snapshot: other threads may add
+        if not known:
+            return first, off, count, np.zeros(0, np.uint8)
+        rows = np.fromiter(known.keys(), dtype=np.int64, count=len(known))
+        cells = self.geometry.cells[rows]
+        parts = list(known.values())
+        first[cells] = np.fromiter((p[0] for p in parts), np.int64, count=len(parts))
+        count[cells] = np.fromiter((len(p[1]) for p in parts), np.int64, count=len(parts))
+        off[cells] = np.concatenate([[0], np.cumsum(count[cells])[:-1]])
+        return first, off, count, np.concatenate([p[1] for p in parts])
 
     def label_at(self, cell: int, t: float) -> int:
         """The label of flat cell ``cell`` at scene time t (:meth:`Occupancy.label_at`)."""
@@ -791,22 +958,9 @@ def _subset(geo: CellGeometry, rows: NDArray[np.int64]) -> CellGeometry:
                         geo.hand[rows], geo.alpha[rows], geo.cell_m, geo.alpha_step)
 
 
-def refine_windows(scene: LazyScene, limb: Limb, cells: NDArray[np.int64],
-                   t_lo: NDArray[np.float64], t_hi: NDArray[np.float64],
-                   depth: int = 1) -> NDArray[np.uint8]:
-    """The label of each flat cell ``cells[i]`` over the scene-time window
-    [t_lo[i], t_hi[i]] with its attacks and defences refined ``depth`` levels
-    (:func:`refine`): the label first in LABEL_PRIORITY over the samples whose windows meet
-    it — what the eager ``occupancy(..., refine_depth=depth)`` gives there (docs/occupancy.md,
-    "Refinement where the maps freeze").
-
-    Only those samples of those cells are labelled: the lazy counterpart of the eager
-    subdivision, for the few cells a map freezes (:func:`brain.gcm.refined_march`)."""
-    cells = np.asarray(cells, dtype=np.int64)
-    out = np.zeros(len(cells), dtype=np.uint8)
-    if not len(cells):
-        return out
-    sc = scene.scene
+def _window_samples(scene: LazyScene, t_lo: NDArray[np.float64], t_hi: NDArray[np.float64]
+                    ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The first and last sample whose windows meet each [t_lo[i], t_hi[i]] (scene time)."""
     # the samples' windows (fill_runs' floats, then the shift): s meets [lo, hi] iff its
     # window starts at or before hi and ends at or after lo
     start = np.maximum(scene.times - scene.half, scene.t_from) + scene.shift
@@ -817,13 +971,20 @@ def refine_windows(scene: LazyScene, limb: Limb, cells: NDArray[np.int64],
     s_lo, s_hi = np.minimum(s_lo, s_hi), np.maximum(s_lo, s_hi)
     s_lo = np.clip(s_lo, 0, len(start) - 1)
     s_hi = np.clip(s_hi, 0, len(start) - 1)
-    rows_all = scene.row_of[cells]
-    if (rows_all < 0).any():
-        raise ValueError("cells: refine_windows needs feasible cells")
-    order = np.argsort(s_lo, kind="stable")
+    return s_lo.astype(np.int64), s_hi.astype(np.int64)
+
+
+def _refined_samples(scene: LazyScene, limb: Limb, rows: NDArray[np.int64],
+                     lo: NDArray[np.int64], hi: NDArray[np.int64], depth: int,
+                     store: ChildGeometry | None) -> list[NDArray[np.uint8]]:
+    """The refined labels of geometry ``rows[i]`` at its samples ``lo[i] .. hi[i] − 1``
+    (:func:`refine` ``depth`` levels over the lazy scene's own samples and hull growth)."""
+    sc = scene.scene
+    out: list[NDArray[np.uint8]] = [np.zeros(0, np.uint8)] * len(rows)
+    order = np.argsort(lo, kind="stable")
     for c0 in range(0, len(order), REFINE_CHUNK):
         idx = order[c0:c0 + REFINE_CHUNK]
-        a, b = int(s_lo[idx].min()), int(s_hi[idx].max()) + 1
+        a, b = int(lo[idx].min()), int(hi[idx].max())
         part = SceneArrays(sc.times[a:b], sc.blade[a:b], sc.n_blade[a:b], sc.body[a:b],
                            sc.has_body[a:b], sc.obs_kind, sc.obs[a:b])
 
@@ -836,9 +997,104 @@ def refine_windows(scene: LazyScene, limb: Limb, cells: NDArray[np.int64],
                                               np.ascontiguousarray(lo, np.int64),
                                               np.ascontiguousarray(hi, np.int64))
 
-        geo = _subset(scene.geometry, rows_all[idx])
-        lo = (s_lo[idx] - a).astype(np.int64)
-        hi = (s_hi[idx] - a + 1).astype(np.int64)
-        labels = refine(run(geo, lo, hi), geo, limb, run, depth)
-        out[idx] = _OF_RANK[_RANK[labels].max(axis=1)]
+        geo = _subset(scene.geometry, rows[idx])
+        labels = refine(run(geo, lo[idx] - a, hi[idx] - a), geo, limb, run, depth,
+                        store=None if store is None else (store, rows[idx]))
+        for j, i in enumerate(idx):
+            out[i] = labels[j, lo[i] - a:hi[i] - a]
     return out
+
+
+def refine_windows(scene: LazyScene, limb: Limb, cells: NDArray[np.int64],
+                   t_lo: NDArray[np.float64], t_hi: NDArray[np.float64],
+                   depth: int = 1, *, cache: bool = True,
+                   stats: dict[str, int] | None = None) -> NDArray[np.uint8]:
+    """The label of each flat cell ``cells[i]`` over the scene-time window
+    [t_lo[i], t_hi[i]] with its attacks and defences refined ``depth`` levels
+    (:func:`refine`): the label first in LABEL_PRIORITY over the samples whose windows meet
+    it — what the eager ``occupancy(..., refine_depth=depth)`` gives there (docs/occupancy.md,
+    "Refinement where the maps freeze").
+
+    Only those samples of those cells are labelled: the lazy counterpart of the eager
+    subdivision, for the few cells a map freezes (:func:`brain.gcm.refined_march`).
+
+    ``cache`` (default): each cell's refined label per sample is kept in the scene
+    (``LazyScene.refined``, shared by its shifted copies, every map and thread on it: the
+    label at a sample depends on the cell and the sample only), one contiguous range of
+    samples per cell, extended as windows ask for more; and the first level's geometry comes
+    from the lattice's :class:`ChildGeometry` (shared by every scene). The labels are those
+    of ``cache=False``, which computes everything afresh (the reference). ``stats``: its
+    ``"computed"`` grows by the cells whose samples were not all kept yet."""
+    cells = np.asarray(cells, dtype=np.int64)
+    out = np.zeros(len(cells), dtype=np.uint8)
+    if not len(cells):
+        return out
+    s_lo, s_hi = _window_samples(scene, t_lo, t_hi)
+    rows_all = scene.row_of[cells]
+    if (rows_all < 0).any():
+        raise ValueError("cells: refine_windows needs feasible cells")
+    if not cache:
+        got = _refined_samples(scene, limb, rows_all, s_lo, s_hi + 1, depth, None)
+        for i, lab in enumerate(got):
+            out[i] = _OF_RANK[_RANK[lab].max()]
+        return out
+    known = scene.refined.setdefault(depth, {})
+    # per row, the samples its windows ask for (the hull of them, if it is asked twice)
+    uniq, inv = np.unique(rows_all, return_inverse=True)
+    need_lo = np.full(len(uniq), np.iinfo(np.int64).max)
+    need_hi = np.zeros(len(uniq), dtype=np.int64)
+    np.minimum.at(need_lo, inv, s_lo)
+    np.maximum.at(need_hi, inv, s_hi + 1)
+    p_row, p_lo, p_hi, p_at = [], [], [], []  # the pieces to compute, and where they go
+    entries: dict[int, tuple[int, NDArray[np.uint8]]] = {}
+    for u, row in enumerate(uniq.tolist()):
+        lo, hi = int(need_lo[u]), int(need_hi[u])
+        e = known.get(row)
+        if e is None or hi < e[0] or lo > e[0] + len(e[1]):
+            # nothing kept, or a range apart from this one: start afresh
+            e = (lo, np.zeros(0, np.uint8))
+            pieces = [(lo, hi, 0)]
+        else:
+            a, b = e[0], e[0] + len(e[1])
+            pieces = [(lo, a, -1)] if lo < a else []
+            if hi > b:
+                pieces.append((b, hi, 1))
+        entries[row] = e
+        for plo, phi, side in pieces:
+            p_row.append(row)
+            p_lo.append(plo)
+            p_hi.append(phi)
+            p_at.append(side)
+    if p_row:
+        got = _refined_samples(scene, limb, np.array(p_row, np.int64), np.array(p_lo, np.int64),
+                               np.array(p_hi, np.int64), depth, child_geometry(scene.geometry))
+        for row, plo, side, lab in zip(p_row, p_lo, p_at, got, strict=True):
+            a, labs = entries[row]
+            if side == 0:
+                entries[row] = (plo, lab)
+            elif side < 0:
+                entries[row] = (plo, np.concatenate([lab, labs]))
+            else:
+                entries[row] = (a, np.concatenate([labs, lab]))
+        for row in set(p_row):
+            known[row] = entries[row]  # one assignment: a reader sees the old or the new
+        if stats is not None:
+            stats["computed"] = stats.get("computed", 0) + len(set(p_row))
+    parts = [entries[row] for row in uniq.tolist()]
+    first = np.array([p[0] for p in parts], dtype=np.int64)
+    size = np.array([len(p[1]) for p in parts], dtype=np.int64)
+    base = np.concatenate([[0], np.cumsum(size)[:-1]]).astype(np.int64)
+    ranks = _RANK[np.concatenate([p[1] for p in parts])]
+    begin = base[inv] + s_lo - first[inv]
+    return _OF_RANK[_segment_max(ranks, begin, base[inv] + s_hi + 1 - first[inv])]
+
+
+def _segment_max(values: NDArray[np.uint8], begin: NDArray[np.int64], end: NDArray[np.int64]
+                 ) -> NDArray[np.uint8]:
+    """``values[begin[i]:end[i]].max()`` for each i (every segment non-empty)."""
+    # reduceat over (begin, end) pairs: the odd segments (end_i .. begin_i+1) are dropped; a
+    # sentinel keeps every index inside the array
+    padded = np.concatenate([values, np.zeros(1, values.dtype)])
+    idx = np.empty(2 * len(begin), dtype=np.int64)
+    idx[0::2], idx[1::2] = begin, end
+    return np.maximum.reduceat(padded, idx)[0::2]

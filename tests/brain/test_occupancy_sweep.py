@@ -12,7 +12,7 @@ import pytest
 from brain import gcm
 from brain.gcm import fast
 from brain.handspace import labels_at, occupancy
-from brain.handspace.occupancy import lazy_scene
+from brain.handspace.occupancy import lazy_scene, refine_windows
 from brain.lattice import ATTACK, BLOCK, DEFENCE, FREE, HIT, Lattice
 from brain.planning import plan_chain
 from brain.planning.context import PlanningContext
@@ -225,7 +225,9 @@ def test_lazy_refinement_of_the_frozen_cells_is_the_eager_refined_map(
         _, l0, _ = fast.march(lat.feasible, hh, ha, start, t_max=s.horizon_s, scene=lz,
                               window=window, ball=0.0)
         assert (l0 != le).sum() >= 5  # the hull's map is another one
-        m = gcm.compute_map(lat, lz, s.speeds, start, window=window, refine_depth=1)
+        # a fresh scene: lz keeps the refined labels of the march above (its cache)
+        m = gcm.compute_map(lat, lazy_scene(s, lat), s.speeds, start, window=window,
+                            refine_depth=1)
         assert m.info["refine_rounds"] >= 2
     with pytest.raises(ValueError, match="refine_depth: .*lazy scene"):
         gcm.compute_map(lat, eo, s.speeds, start, refine_depth=1)
@@ -320,3 +322,84 @@ def test_speed_refusals_can_be_left_out_of_the_riposte_budget(
     assert plan.best == 0 and plan.attack is not None
     assert plan.attack[0] == plain.attack[0] and len(calls) == rank + 1
     assert [r.cell for r in plan.rejected] == [r.cell for r in plain.rejected]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("r", "window"), [(12, None), (8, 0.0)])
+def test_the_cached_refinement_is_the_uncached_one(r: int, window: float | None) -> None:
+    """``refined_march`` with the caches (the scene's refined labels per sample, the lattice's
+    children geometry, several shells a round) ends on the very map of the uncached one (each
+    round refines the new frozen cells afresh, one shell a round), on four scenes: the same
+    arrivals and labels (``array_equal``: every cell, both ways), in fewer rounds; a second map
+    on the same scene, and on a shifted copy of it, refines nothing more. ``refine_windows``
+    answers random windows of random cells the same cached or not."""
+    rng = np.random.default_rng(3)
+    rounds = {}
+    for path in (CONFIG / "scenarios" / "renewed-attack.yaml", SCENES / "fast-sweep.yaml",
+                 SCENES / "edge-of-reach.yaml", CONFIG / "scenarios" / "static-target.yaml"):
+        s = load_scenario(path)
+        lat = Lattice(s.limb_model(), r, r)
+        start = gcm.start_cell_of(lat, *gcm.scenario_start(s, lat.limb))
+        hh, ha = gcm.spacing(lat, s.speeds)
+        kw = {"t0": 0.0, "t_max": s.horizon_s, "window": window}
+        lz = lazy_scene(s, lat)
+        g0, l0, a0, r0, _ = gcm.refined_march(lat, lz, hh, ha, start, cache=False, **kw)
+        assert not lz.refined  # the reference keeps nothing
+        g1, l1, a1, r1, n1 = gcm.refined_march(lat, lz, hh, ha, start, **kw)
+        np.testing.assert_array_equal(g1, g0)
+        np.testing.assert_array_equal(l1, l0)
+        assert a1 == a0 and r1 <= r0 and n1 > 0
+        rounds[path.stem] = (r0, r1)
+        for scene in (lz, lz.shifted(0.0)):  # the same scene again, and a copy sharing it
+            g2, l2, _, r2, n2 = gcm.refined_march(lat, scene, hh, ha, start, **kw)
+            np.testing.assert_array_equal(g2, g0)
+            np.testing.assert_array_equal(l2, l0)
+            assert r2 == 1 and n2 == 0
+        # random cells and windows, half of them beyond what the maps asked for
+        cells = rng.choice(lat.size, 300)
+        cells = cells[lat.feasible.ravel()[cells]]
+        t_lo = rng.uniform(0.0, s.horizon_s, len(cells))
+        t_hi = t_lo + rng.uniform(0.0, 0.1, len(cells))
+        fresh = lazy_scene(s, lat)
+        ref = refine_windows(fresh, lat.limb, cells, t_lo, t_hi, cache=False)
+        for scene in (lz, fresh, fresh):  # warm (the maps'), cold, then warm again
+            np.testing.assert_array_equal(
+                refine_windows(scene, lat.limb, cells, t_lo, t_hi), ref)
+        assert (ref != 0).any()
+    # the shells a round: fewer rounds somewhere (measured 13 -> 2 on edge-of-reach, r = 12)
+    assert any(c < u for u, c in rounds.values()), rounds
+
+
+def test_the_children_geometry_kept_is_the_one_computed() -> None:
+    """``ChildGeometry`` (the first level of ``refine`` kept per box) gives, for any rows in
+    any order and with repeats, the arrays ``box_geometry`` computes for those boxes directly
+    (bitwise): each box's geometry depends on that box alone."""
+    from brain.handspace.occupancy import (
+        SPLIT,
+        ChildGeometry,
+        box_geometry,
+        cell_geometry,
+        children,
+    )
+
+    s = load_scenario(SCENES / "edge-of-reach.yaml")
+    lat = Lattice(s.limb_model(), 12, 12)
+    geo = cell_geometry(lat)
+    store = ChildGeometry(geo)
+    rng = np.random.default_rng(5)
+    fields = ("points", "corners", "offsets", "axes", "aabb", "hand", "alpha")
+    for _ in range(3):
+        rows = rng.choice(len(geo.cells), 50)  # repeats, and rows kept by earlier calls
+        kids, keep = store.children(lat.limb, rows)
+        hand, alpha, keep0 = children(lat.limb, geo.hand[rows], geo.alpha[rows], geo.cell_m,
+                                      geo.alpha_step)
+        ref = box_geometry(lat.limb, hand[keep0], alpha[keep0], geo.cell_m / SPLIT,
+                           geo.alpha_step / SPLIT)
+        np.testing.assert_array_equal(keep, keep0)
+        centre = store.centres(lat.limb, rows)
+        c0 = box_geometry(lat.limb, geo.hand[rows], geo.alpha[rows], geo.cell_m,
+                          geo.alpha_step, sweep=False)
+        for f in fields:
+            np.testing.assert_array_equal(getattr(kids, f), getattr(ref, f))
+            np.testing.assert_array_equal(getattr(centre, f), getattr(c0, f))
+    assert store.cells <= len(geo.cells)
