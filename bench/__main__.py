@@ -19,6 +19,7 @@ MODULES = [
     "bench.bench_robot_mode",
     "bench.bench_gcm",
     "bench.bench_strategy",
+    "bench.bench_refine",  # the lazy refinement of the frozen cells, uncached vs cached
     "bench.bench_fence",  # the live bout's decision: detection → first point (issue 16)
     "bench.bench_memory",
     "bench.bench_footwork",

@@ -339,10 +339,10 @@ def compute_map(lattice: Lattice, occupancy: Occupancy | LazyScene, speeds: Spee
 
 
 MAX_REFINE_ROUNDS = 16
-"""Marches of :func:`refined_march` at most. Each round refutes the shell of cells where the
-front stops, and the front then stops one shell further: measured 3–14 rounds at
-r = K = 12, the cap at r = K = 32 on renewed-attack (3,755 cells refined); at the cap the
-cells frozen last keep the hull's label (conservative)."""
+"""Marches of :func:`refined_march` at most; at the cap the cells frozen last keep the hull's
+label (conservative). Uncached (one shell a round) the cap was reached at r = K = 32 on
+renewed-attack's M1; with the caches and the shells ahead, measured 2 rounds there and 3–10
+on its reaction maps (docs/occupancy.md)."""
 
 
 def refined_march(lattice: Lattice, scene: LazyScene, h_hand: float, h_alpha: float,
@@ -356,21 +356,27 @@ def refined_march(lattice: Lattice, scene: LazyScene, h_hand: float, h_alpha: fl
     A cell the hull labels attack or defence may hold no configuration that touches (the
     hull over-inflates a box, most at the foil's tip and near the straight arm). Each round
     marches, then refines (:func:`brain.handspace.occupancy.refine_windows`, ``depth``
-    levels) every frozen attack or defence cell over the window it was tested on; a cell so
-    refuted takes its refined label over that window (``refuted`` of
-    :func:`brain.gcm.fast.march`) and the march runs again, until no frozen cell changes. At
-    that fixed point every frozen cell carries the label the eager refined occupancy gives
-    it over its window, so the map is the march on ``occupancy(..., refine_depth=depth)``
-    (the source ball's straight moves excepted: they keep the hull's labels, conservative).
+    levels) every frozen attack or defence cell over the window it was tested on, keeping
+    the label of each sample in the scene (``LazyScene.refined``); a cell whose window's
+    samples are all refined takes the label first in priority over them (``refined`` of
+    :func:`brain.gcm.fast.march`) and the march runs again, until no frozen cell needs a
+    sample not refined yet. At that fixed point every frozen cell carries the label the eager
+    refined occupancy gives it over its window, so the map is the march on
+    ``occupancy(..., refine_depth=depth)`` (the source ball's straight moves excepted: they
+    keep the hull's labels, conservative). To need few rounds, each round also refines the
+    frozen cells :data:`EARLIER_STEPS` before their windows (G only drops round to round)
+    and :func:`_prefetch` the shells beyond the refuted cells; that changes the cost, not
+    the map. ``cache=False``: the first, uncached version (the tests' reference), one shell
+    a round, refining afresh (the same map unless capped).
 
-    Cost (two cores shared with other sessions, load 3–5): the children's geometry
-    (:func:`brain.handspace.occupancy.box_geometry`) dominates, ~2–4 ms a refined cell;
-    renewed-attack's M1 at r = K = 12 1.2 s (7 rounds, 293 cells), at r = K = 32 ~9 s
-    (16 rounds, 3,755 cells) against 0.16 s unrefined: an option, not the planner's default
-    (docs/occupancy.md).
+    Cost (two cores shared with other sessions, load ~4): renewed-attack's M1 at
+    r = K = 32 ~7–8 s in a fresh process (2 rounds; most of it the children's geometry,
+    kept per lattice after that), 0.2 s again on the same scene, a reaction map on a new
+    scene 1–16 s (docs/occupancy.md); 0.16 s unrefined: an option, not the planner's
+    default.
 
     Returns ``(g, label, accepted, rounds, refined)``: :func:`brain.gcm.fast.march`'s, the
-    marches made and the cells refined.
+    marches made and the cells whose samples were refined (not all kept yet).
     """
     from brain.handspace.occupancy import refine_windows
 
