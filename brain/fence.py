@@ -12,7 +12,10 @@ a first version).
    robot's description and the scene's clock and horizon);
 3. **detect**: the attack is detected at the frame from which the predictor has a fit of the
    blade (:data:`brain.predict.MIN_BLADE_FRAMES` frames of it);
-4. **decide, anytime** (issue 16 part 3): the prediction becomes a scenario whose t = 0 is
+4. **recall, with ``--memory``** (issue 20, :mod:`brain.reflex`): the chains of the nearest
+   live situations of the memory are checked in continuous time on the prediction (below)
+   for up to ``--reflex-s``; one that passes is streamed whole and the planner is not asked;
+   **decide, anytime** (issue 16 part 3): the prediction becomes a scenario whose t = 0 is
    the *deadline* — the detection instant plus the decision budget (``--budget-s``, default
    0.25 s) — with the arm where it stands now. The anytime planner
    (:class:`brain.planning.anytime.AnytimePlanner`, built and warmed once before the first

@@ -79,6 +79,7 @@ START_TOLERANCE_RAD = 0.02
 the arm stands) must be within these of it, hand (m) and wrist (rad). The chain's first point
 is the centre of that start's cell, like the planner's (``brain fence`` leads in to it)."""
 
+
 @dataclass(frozen=True)
 class LiveSituation:
     """What the live brain plans on for ``truth`` (the module's docstring).
@@ -156,7 +157,9 @@ class Reflex:
     (25-180 ms measured, with the load).
 
     Raises:
-        ValueError: naming ``db`` when it holds no live situation for ``budget_s``.
+        ValueError: naming ``db`` when it holds no live situation for ``budget_s``, or none
+            with a chain for ``attributes``; naming ``k``, ``reflex_s`` or ``attributes``
+            when out of range.
     """
 
     def __init__(self, db: str, attributes: str, budget_s: float = DEFAULT_BUDGET_S, *,
