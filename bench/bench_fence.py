@@ -68,6 +68,22 @@ def _observe(truth: Scenario) -> list[Observation] | None:
     return None
 
 
+def predicted_at_detection(seen: list[Observation], truth: Scenario
+                           ) -> tuple[float, Scenario]:
+    """The bout's view at the detection frame: a predictor fed every frame of ``seen`` but
+    the last, then (timed from here: the detection frame has arrived) the last frame's fit
+    and the predicted scenario whose t = 0 is the deadline (detection + ``BUDGET_S``).
+    Returns the ``time.perf_counter()`` at the arrival and that scenario."""
+    predictor = Predictor()
+    for o in seen[:-1]:
+        predictor.add(o)
+    obs = seen[-1]
+    start = time.perf_counter()
+    pred = predictor.add(obs).prediction
+    assert pred is not None and pred.blade is not None
+    return start, predicted_scenario(pred, truth, obs.t + BUDGET_S)
+
+
 def main() -> None:
     n = int(os.environ.get("BENCH_FENCE_N", "20"))
     repeats = int(os.environ.get("BENCH_FENCE_REPEATS", "3"))
@@ -97,16 +113,9 @@ def main() -> None:
         if seen is None:
             print(f"  {name}: no attack seen")
             continue
+        obs = seen[-1]
         for rep in range(repeats):
-            predictor = Predictor()
-            for o in seen[:-1]:
-                predictor.add(o)
-            obs = seen[-1]
-            start = time.perf_counter()  # the detection frame has arrived
-            pred = predictor.add(obs).prediction
-            assert pred is not None and pred.blade is not None
-            deadline = obs.t + BUDGET_S
-            scenario = predicted_scenario(pred, truth, deadline)
+            start, scenario = predicted_at_detection(seen, truth)
             choice = planner.parry(scenario)
             first = choice.trajectory()
             if first is not None:

@@ -34,10 +34,9 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.bench_fence import BUDGET_S, LIMITS, _observe, _situations
+from bench.bench_fence import BUDGET_S, LIMITS, _observe, _situations, predicted_at_detection
 from brain.families import check_chain, learn_family, load_family
 from brain.planning.anytime import lead_in, live_planner, warm_lattice
-from brain.predict import Predictor, predicted_scenario
 from brain.reflex import Reflex
 from protocol.scenario import Scenario
 
@@ -102,25 +101,12 @@ def main() -> None:
                 seen = _observe(truth)
                 if seen is None:
                     continue
-                predictor = Predictor()
-                for o in seen[:-1]:
-                    predictor.add(o)
-                obs = seen[-1]
-                start = time.perf_counter()  # the detection frame has arrived
-                pred = predictor.add(obs).prediction
-                assert pred is not None and pred.blade is not None
-                deadline = obs.t + BUDGET_S
-                scenario = predicted_scenario(pred, truth, deadline)
+                deadline = seen[-1].t + BUDGET_S
+                start, scenario = predicted_at_detection(seen, truth)
                 got = reflex.recall(scenario)
                 reflex_s = time.perf_counter() - start
                 # the planner alone, from the same detection frame's fit
-                start = time.perf_counter()
-                pred2 = Predictor()
-                for o in seen[:-1]:
-                    pred2.add(o)
-                p2 = pred2.add(obs).prediction
-                assert p2 is not None
-                scenario2 = predicted_scenario(p2, truth, deadline)
+                start, scenario2 = predicted_at_detection(seen, truth)
                 choice = planner.parry(scenario2)
                 first = choice.trajectory()
                 if first is not None:

@@ -348,15 +348,19 @@ class LearnSummary:
 
 
 def _learn_one(scenario_json: dict[str, Any], sample: int | None,
-               limits: tuple[float, ...] | None,
-               parry_hold_s: float | None = None) -> SituationRecord:
+               limits: tuple[float, ...] | None, live: bool = False) -> SituationRecord:
     """One situation, in a worker: the full offline evaluation, one thread (the workers are
-    the parallelism)."""
-    from brain.learning import learn_situation  # in the worker process
-
+    the parallelism); ``live``: of a live situation's predicted scenario, with the live
+    planner's limits (:func:`brain.reflex.learn_predicted`)."""
     scenario = Scenario.model_validate(scenario_json)
+    if live:
+        from brain.reflex import learn_predicted  # in the worker process
+
+        return learn_predicted(scenario, sample=sample, joint_speed_limits=limits, workers=1)
+    from brain.learning import learn_situation
+
     return learn_situation(scenario, sample=sample, joint_speed_limits=limits, workers=1,
-                           descriptor=describe(scenario).tolist(), parry_hold_s=parry_hold_s)
+                           descriptor=describe(scenario).tolist())
 
 
 class _Engine:
@@ -407,7 +411,8 @@ def learn_family(family: SituationFamily, n: int, db: str | Path, *,
 
     With ``live_budget_s`` each is learned as the live bout sees it, for the reflex of
     ``brain fence`` (:mod:`brain.reflex`): on the prediction at its detection, t = 0 at the
-    detection + ``live_budget_s``, its parries holding as the live parry does, named
+    detection + ``live_budget_s``, with the live planner's limits
+    (:func:`brain.reflex.learn_predicted`), named
     :func:`brain.reflex.live_name`; a situation whose attack is never detected is reported
     failed.
 
@@ -425,15 +430,13 @@ def learn_family(family: SituationFamily, n: int, db: str | Path, *,
     t_start = time.perf_counter()
     if live_budget_s is not None and not live_budget_s > 0:
         raise ValueError(f"live_budget_s: must be positive, got {live_budget_s}")
-    hold = None
 
     def name_of(i: int) -> str:
         name = situation_name(family, i)
         return name if live_budget_s is None else live_name(name, live_budget_s)
 
     if live_budget_s is not None:
-        from brain.reflex import LIVE_PARRY_HOLD_S, live_situation
-        hold = LIVE_PARRY_HOLD_S
+        from brain.reflex import live_situation
     with SemanticMemory(db) as mem:
         known = {s["name"] for s in mem.situations()}
         todo = [i for i in range(n) if name_of(i) not in known]
@@ -458,7 +461,7 @@ def learn_family(family: SituationFamily, n: int, db: str | Path, *,
                             continue
                         sc = live.scenario
                     pending[engine.submit(sc.model_dump(mode="json"), sample, limits,
-                                          hold)] = sc.name
+                                          live_budget_s is not None)] = sc.name
                     if len(pending) >= 2 * workers:
                         return
 

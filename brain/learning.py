@@ -19,6 +19,7 @@ from brain.fitness import Motivation
 from brain.lattice import Lattice
 from brain.memory import ChainRecord, MapRecord, MotifRecord, SituationRecord
 from brain.planning import D1Evaluation, PlanningContext, choose_two_step, evaluate_d1
+from brain.planning.chooser import AttackLeg
 from brain.planning.result import ChainTrajectory
 from protocol.messages import ChainTrajectoryMsg
 from protocol.scenario import Scenario
@@ -34,16 +35,23 @@ def learn_situation(scenario: Scenario, lattice: Lattice | None = None, *,
                     joint_speed_limits: Sequence[float] | None = None,
                     workers: int | None = None, descriptor: Sequence[float] | None = None,
                     progress: Callable[[int, int], None] | None = None,
-                    parry_hold_s: float | None = None) -> SituationRecord:
+                    parry_hold_s: float | None = None,
+                    parry_horizon_s: float | None = None,
+                    attack: AttackLeg | None = None) -> SituationRecord:
     """What the memory keeps of ``scenario`` (the module's docstring); ``workers`` threads
     for the second-order maps (default: all cores), ``descriptor`` the situation's place
     among situations (:func:`brain.families.describe`), stored with it; ``parry_hold_s``
     how long each parry holds after its contact (None: the offline planner's; the live
-    reflex's chains hold as the live parry does, :mod:`brain.reflex`)."""
+    reflex's chains hold as the live parry does, :mod:`brain.reflex`); ``parry_horizon_s``
+    how far ahead of the scene's start M1 looks, s, so that D1 holds only the parries within
+    it (None: the whole horizon; the live situations look as far as the live planner,
+    :data:`brain.planning.anytime.PARRY_HORIZON_S`); ``attack`` how a riposte becomes a leg
+    (:func:`brain.planning.chooser.first_executable`'s; None: the offline planner's)."""
     ctx = PlanningContext.compile(scenario, lattice, solver=solver,
                                   joint_speed_limits=joint_speed_limits,
                                   parry_hold_s=parry_hold_s)
-    ev = evaluate_d1(ctx, sample=sample, workers=workers, progress=progress)
+    m1 = ctx.map_from(ctx.start, ctx.occ1, ctx.t0, parry_horizon_s)
+    ev = evaluate_d1(ctx, m1, sample=sample, workers=workers, progress=progress)
     maps = [MapRecord("M1", ev.m1.start, 0.0, ev.m1.summary())]
     motifs = [MotifRecord("defence", ev.cell(i), float(ev.parry_times[i]),
                           float(ev.features.imminence[i]), float(ev.features.lethality[i]),
@@ -51,7 +59,7 @@ def learn_situation(scenario: Scenario, lattice: Lattice | None = None, *,
                           int(ev.features.n_attacks[i])) for i in range(len(ev.d1))]
     chains = []
     for combo in COMBINATIONS:
-        chain = chain_for(ev, combo)
+        chain = chain_for(ev, combo, attack)
         if chain is None:
             log.info("%s: no chain for %s", scenario.name, combo)
             continue
@@ -61,13 +69,15 @@ def learn_situation(scenario: Scenario, lattice: Lattice | None = None, *,
                            descriptor=None if descriptor is None else list(descriptor))
 
 
-def chain_for(ev: D1Evaluation, combo: str) -> ChainRecord | None:
+def chain_for(ev: D1Evaluation, combo: str, attack: AttackLeg | None = None
+              ) -> ChainRecord | None:
     """The chain a query for the attributes ``combo`` wants from the evaluation ``ev``: its
-    attributes weighted 1 in eq 25, the others 0, among the parries that have all of them;
-    None when no such chain executes. What :func:`learn_situation` stores per combination,
-    and what a full plan for one query is (:func:`brain.families.evaluate_recall`)."""
+    attributes weighted 1 in eq 25, the others 0, among the parries that have all of them
+    (ripostes made legs by ``attack``, :func:`brain.planning.choose_two_step`'s); None when
+    no such chain executes. What :func:`learn_situation` stores per combination, and what a
+    full plan for one query is (:func:`brain.families.evaluate_recall`)."""
     w = Motivation(*(1.0 if c in combo else 0.0 for c in "ILV"))
-    plan = choose_two_step(ev, w, require=combo)
+    plan = choose_two_step(ev, w, require=combo, attack=attack)
     if plan.trajectory is None:
         return None
     chosen = plan.chosen()

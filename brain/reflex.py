@@ -14,8 +14,12 @@ true scene observed at the telemetry's 50 Hz until the predictor's first fit of 
 (:func:`brain.predict.detect`), and the predicted scenario whose t = 0 is detection +
 ``budget_s`` (:func:`brain.predict.predicted_scenario`, the limb at the situation's start, en
 garde). The memory stores its full offline evaluation (``learn_situation``: every cell of
-D1, chains per attribute combination), its parries holding after their contact as the live
-parry does (:data:`brain.planning.anytime.LIVE_PARRY_HOLD_S`), under the name
+D1, chains per attribute combination), with the live planner's two limits: D1 only as far
+ahead as its first map looks (:data:`brain.planning.anytime.PARRY_HORIZON_S`, 1.2 s after the
+deadline: past it the blade is an extrapolation of the predictor, which cannot know when a
+pass ends), its ripostes hitting the body also when it steps back further than predicted
+(:data:`brain.planning.anytime.LIVE_RIPOSTE_MARGIN_M`), and its parries holding after their
+contact as the live parry does (:data:`brain.planning.anytime.LIVE_PARRY_HOLD_S`), under the name
 ``NAME @live0.250`` (:func:`brain.families.live_name`) and the descriptor
 :func:`brain.families.describe` of the predicted scenario — which the live bout computes
 from its own prediction in the same way, so both ends describe the same kind of scene.
@@ -39,6 +43,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -57,7 +62,13 @@ from brain.gcm import scenario_start
 from brain.lattice import Lattice
 from brain.learning import learn_situation, recalled_trajectory
 from brain.memory import SemanticMemory, SituationRecord, canonical_attributes
-from brain.planning.anytime import LIVE_PARRY_HOLD_S
+from brain.planning.anytime import (
+    LIVE_PARRY_HOLD_S,
+    LIVE_RIPOSTE_MARGIN_M,
+    PARRY_HORIZON_S,
+    retreated,
+)
+from brain.planning.legs import attack_leg
 from brain.predict import Prediction, detect, predicted_scenario
 from protocol.messages import ChainTrajectoryMsg
 from protocol.scenario import Scenario
@@ -118,17 +129,31 @@ def learn_live_situation(truth: Scenario, budget_s: float = DEFAULT_BUDGET_S, *,
                          lattice: Lattice | None = None, sample: int | None = None,
                          joint_speed_limits: Sequence[float] | None = None,
                          workers: int | None = None) -> SituationRecord | None:
-    """What the memory keeps of ``truth``'s live situation (the module's docstring: the
-    full offline evaluation of :func:`live_situation`'s scenario, its parries holding
-    :data:`~brain.planning.anytime.LIVE_PARRY_HOLD_S`); None when no attack is detected.
-    Store it with :meth:`brain.memory.SemanticMemory.learn`."""
+    """What the memory keeps of ``truth``'s live situation (:func:`learn_predicted` of
+    :func:`live_situation`'s scenario); None when no attack is detected. Store it with
+    :meth:`brain.memory.SemanticMemory.learn`."""
     live = live_situation(truth, budget_s)
     if live is None:
         return None
-    return learn_situation(live.scenario, lattice, sample=sample, workers=workers,
+    return learn_predicted(live.scenario, lattice=lattice, sample=sample, workers=workers,
+                           joint_speed_limits=joint_speed_limits)
+
+
+def learn_predicted(scenario: Scenario, *, lattice: Lattice | None = None,
+                    sample: int | None = None,
+                    joint_speed_limits: Sequence[float] | None = None,
+                    workers: int | None = None) -> SituationRecord:
+    """The full offline evaluation of a live situation's predicted ``scenario`` (t = 0 at
+    the deadline) with the live planner's limits (the module's docstring): D1 within
+    :data:`~brain.planning.anytime.PARRY_HORIZON_S`, ripostes that also hit the body stepped
+    back :data:`~brain.planning.anytime.LIVE_RIPOSTE_MARGIN_M`, parries holding
+    :data:`~brain.planning.anytime.LIVE_PARRY_HOLD_S`; its descriptor the scenario's."""
+    also_on = retreated(scenario, LIVE_RIPOSTE_MARGIN_M)
+    return learn_situation(scenario, lattice, sample=sample, workers=workers,
                            joint_speed_limits=joint_speed_limits,
-                           descriptor=describe(live.scenario).tolist(),
-                           parry_hold_s=LIVE_PARRY_HOLD_S)
+                           descriptor=describe(scenario).tolist(),
+                           parry_hold_s=LIVE_PARRY_HOLD_S, parry_horizon_s=PARRY_HORIZON_S,
+                           attack=partial(attack_leg, also_on=also_on))
 
 
 @dataclass

@@ -209,13 +209,17 @@ def _plan(ctx: PlanningContext, motivation: Motivation, steps: int, m1: MapResul
 
 
 def choose_two_step(evaluation: D1Evaluation, motivation: Motivation, *, require: str = "",
-                    max_tries: int = DEFAULT_MAX_TRIES) -> Plan:
+                    max_tries: int = DEFAULT_MAX_TRIES, attack: AttackLeg | None = None
+                    ) -> Plan:
     """The two-step chain d1 → a2 for ``motivation`` among the cells of D1 whose attributes
     include every letter of ``require``: parries by compound fitness (eq 25), each executed
-    and re-planned on the exact reaction, then ripostes by :func:`riposte_order`.
+    and re-planned on the exact reaction, then ripostes by :func:`riposte_order`
+    (``attack``: how a riposte becomes a leg, :func:`first_executable`'s).
 
     The evaluation's cache serves a later call that would try the same parries in the same
-    order with the same riposte weights."""
+    order with the same riposte weights and ``attack``; and every call reuses the parries
+    and ripostes an earlier one executed or refused (a leg depends on its cells, not on the
+    query: learning seven queries verified the same pairs up to seven times)."""
     ctx = evaluation.context
     t = time.perf_counter()
     compound = evaluation.compound(motivation)
@@ -224,13 +228,36 @@ def choose_two_step(evaluation: D1Evaluation, motivation: Motivation, *, require
     order = [int(i) for i in np.argsort(-compound, kind="stable")
              if feats.n_attacks[i] > 0 and (allowed is None or allowed[i])]
     # the riposte order depends on the imminence and lethality weights only
-    key = (tuple(order[:max_tries]), motivation.imminence, motivation.lethality)
+    key = (tuple(order[:max_tries]), motivation.imminence, motivation.lethality, attack)
     found = evaluation.choices.get(key)
     if found is None:
         start = root(ctx, evaluation.m1)
-        found = first_executable(ctx, order,
-                                 lambda i: extend(ctx, start, evaluation.cell(i)),
-                                 motivation, max_tries)
+        memo = evaluation.legs
+        made = memo.get("made in")
+        if made is None or made[0] is not ctx or made[1] is not evaluation.m1:
+            # legs depend on the context and M1 only: not an evaluation's copy with others
+            # (dataclasses.replace shares the dict)
+            memo.clear()
+            memo["made in"] = (ctx, evaluation.m1)
+        leg_of = attack_leg if attack is None else attack
+
+        def prefix(i: int) -> Prefix | Rejection:
+            cell = evaluation.cell(i)
+            if ("parry", cell) not in memo:
+                memo["parry", cell] = extend(ctx, start, cell)
+            got: Prefix | Rejection = memo["parry", cell]
+            return got
+
+        def riposte(ctx: PlanningContext, m: MapResult, cell: Cell, occ: SceneLabels,
+                    parries: tuple[float, ...], stage: str) -> Leg | Rejection:
+            # m is a memoized prefix's own map: its identity names the prefix
+            key = ("riposte", attack, id(m), cell)
+            if key not in memo:
+                memo[key] = leg_of(ctx, m, cell, occ, parries, stage)
+            got: Leg | Rejection = memo[key]
+            return got
+
+        found = first_executable(ctx, order, prefix, motivation, max_tries, attack=riposte)
         evaluation.choices[key] = found
     timings = dict(evaluation.timings)
     timings["choice_s"] = time.perf_counter() - t

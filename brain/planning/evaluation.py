@@ -115,6 +115,7 @@ class D1Evaluation:
             a first parry; after earlier parries, one per distinct instant).
         timings: seconds per stage.
         choices: the chooser's cache (see :func:`brain.planning.chooser.choose_two_step`).
+        legs: its cache of executed parries and ripostes, shared by every query.
     """
 
     context: PlanningContext
@@ -129,6 +130,7 @@ class D1Evaluation:
     reaction_occupancies: int
     timings: dict[str, float] = field(default_factory=dict)
     choices: dict[Any, Any] = field(default_factory=dict, repr=False)
+    legs: dict[Any, Any] = field(default_factory=dict, repr=False)
 
     def compound(self, motivation: Motivation) -> NDArray[np.float64]:
         """Eq 25 per λ1 for ``motivation``."""

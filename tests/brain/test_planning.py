@@ -12,7 +12,7 @@ from pydantic import ValidationError
 
 import protocol.scenario as scenario_module
 from brain.cli import main
-from brain.fitness import PRESETS
+from brain.fitness import PRESETS, Motivation
 from brain.lattice import Lattice
 from brain.planning import (
     ChainTrajectory,
@@ -199,6 +199,36 @@ def test_a_query_chooses_among_the_motifs_with_its_attributes(frozen_arm: Plan) 
     none = dataclasses.replace(able, attributes=["LV"] * len(able.attributes), choices={})
     plan = choose_two_step(none, PRESETS["opening"], require="I")
     assert plan.trajectory is None and plan.why_none()[1] == "0 of them with the attributes I"
+
+
+def test_queries_sharing_their_legs_choose_what_each_alone_would() -> None:
+    """The legs executed or refused for one query serve the next (learning asks seven):
+    every query's chain, fitness and refusals are those of a fresh evaluation that shares
+    nothing; asked again in another order, the same."""
+    from brain.learning import COMBINATIONS
+    from brain.planning import PlanningContext, evaluate_d1
+
+    scenario = load_scenario(SCENARIO)
+    ctx = PlanningContext.compile(scenario, Lattice(scenario.limb_model(), 12, 12),
+                                  joint_speed_limits=LIMITS)
+    ev = evaluate_d1(ctx, sample=24)
+
+    def seen(plan: Plan) -> tuple[object, ...]:
+        chosen = plan.chosen() if plan.best >= 0 else None
+        return (plan.best, None if chosen is None else chosen["motifs"],
+                [(r.stage, r.cell, r.check) for r in plan.rejected])
+
+    def query(combo: str) -> Motivation:
+        return Motivation(*(float(c in combo) for c in "ILV"))
+
+    alone = {c: seen(choose_two_step(dataclasses.replace(ev, choices={}, legs={}), query(c),
+                                     require=c)) for c in COMBINATIONS}
+    assert any(v[0] >= 0 for v in alone.values()) and any(v[2] for v in alone.values())
+    for combos in (COMBINATIONS, COMBINATIONS[::-1]):
+        shared = dataclasses.replace(ev, choices={}, legs={})
+        for combo in combos:
+            assert seen(choose_two_step(shared, query(combo), require=combo)) == alone[combo]
+        assert len(shared.legs) > 1  # it did share
 
 
 def test_the_solver_reaches_every_map() -> None:

@@ -18,10 +18,19 @@ import numpy as np
 import pytest
 
 from brain.client import AvatarClient
-from brain.families import check_chain, live_budget, live_name, recall_similar
+from brain.families import (
+    check_chain,
+    live_budget,
+    live_name,
+    load_family,
+    recall_similar,
+    situation,
+)
 from brain.fence import Bout, BoutReport
+from brain.learning import COMBINATIONS, recalled_trajectory
 from brain.memory import SemanticMemory
-from brain.planning.anytime import LIVE_PARRY_HOLD_S
+from brain.planning.anytime import LIVE_PARRY_HOLD_S, PARRY_HORIZON_S, live_planner
+from brain.planning.context import make_lattice
 from brain.predict import detect, predicted_scenario
 from brain.reflex import Reflex, learn_live_situation, live_situation
 from protocol.scenario import Scenario, load_scenario
@@ -119,6 +128,34 @@ def test_live_chains_hold_the_parry_as_the_live_parry_does(live_db: Path) -> Non
             (cell, c0, e0, c1, e1)
 
 
+@pytest.mark.slow
+def test_live_situations_parry_within_the_live_planners_horizon() -> None:
+    """A live situation is learned as the live planner plans: D1 only as far ahead as its
+    first map looks (PARRY_HORIZON_S after the deadline) and the ripostes on the body that
+    steps back further than predicted too. Before: learned for a 0.6 s budget, D1 reached
+    1.58 s past the deadline and the I chain parried at 1.37 s, on a predicted blade the true
+    one had left by then (on the truth the attack struck at 3.18 s, never parried; in
+    PyBullet too, docs/memory.md). Now that chain is the live planner's on the same
+    prediction, and its parry happens on the truth (its riposte misses the true body there,
+    as the live planner's does: the predictor's limit, not the memory's)."""
+    truth = _shipped()
+    budget = 0.6
+    live = live_situation(truth, budget)
+    assert live is not None
+    record = learn_live_situation(truth, budget, joint_speed_limits=LIMITS)
+    assert record is not None and record.motifs
+    times = [m.time_s for m in record.motifs]
+    assert max(times) <= PARRY_HORIZON_S + 1e-9, max(times)
+    chains = {c.attributes: c for c in record.chains}
+    planner = live_planner(make_lattice(live.scenario), LIMITS)
+    choice, plan = planner.plan(live.scenario)
+    assert plan.trajectory is not None
+    want = [tuple(m["cell"]) for m in plan.chosen()["motifs"]]
+    assert [tuple(m["cell"]) for m in chains["I"].motifs] == want
+    got = check_chain(recalled_trajectory(chains["I"].trajectory), truth, live.deadline_s)
+    assert got.parry_s is not None, got.reason
+
+
 def test_the_reflex_recalls_a_learned_situation_and_it_executes_on_the_truth(
         live_db: Path) -> None:
     truth = _shipped()
@@ -201,9 +238,7 @@ def test_a_live_bout_streams_the_recalled_chain_and_it_happens_in_pybullet(
     moves), the planner is never asked, and the Avatar's contact events show the planned
     parry, then the hit. With a 0.4 s budget, learned for it (this test is about the path, as
     the anytime planner's is; at 0.25 s a fresh-clone CI run saw the bout late: the recall
-    took 36 ms, but the brain read the detection frame 0.36 s late under the suite's load. At
-    0.6 s the learned chain parried at 2.66 s, on a predicted blade that had gone by then:
-    docs/memory.md)."""
+    took 36 ms, but the brain read the detection frame 0.36 s late under the suite's load)."""
     budget = BOUT_BUDGET_S
     db = tmp_path / "live.db"
     record = learn_live_situation(_shipped(), budget, joint_speed_limits=LIMITS)
@@ -259,6 +294,20 @@ def test_learning_live_and_fencing_from_memory_on_the_command_line(
     with SemanticMemory(db, readonly=True) as mem:
         names = [s["name"] for s in mem.situations()]
     assert names == [live_name(f"arcs-and-thrusts/0000{i}", BUDGET_S) for i in range(2)]
+    # one way to learn a live situation: the family's workers learn what learn_live_situation
+    # does (before, they kept neither the parry horizon nor the riposte margin)
+    fam = load_family(path)
+    with SemanticMemory(db, readonly=True) as mem:
+        for i, name in enumerate(names):
+            want = learn_live_situation(situation(fam, i), BUDGET_S)
+            assert want is not None
+            assert mem.motifs(name) == want.motifs, name
+            stored = {c for c in COMBINATIONS if name in mem.with_chain(c)}
+            assert stored == {c.attributes for c in want.chains}, name
+            for chain in want.chains:
+                rec = mem.recall(name, chain.attributes)
+                assert rec.fitness == pytest.approx(chain.fitness, abs=1e-12)
+                assert rec.motifs == chain.motifs, (name, chain.attributes)
     capsys.readouterr()
     assert main(["memory", "learn-family", str(path), "--n", "2", "--live", "--budget-s", "0",
                  "--db", str(tmp_path / "x.db")]) == 2
