@@ -321,9 +321,17 @@ def build_parser() -> argparse.ArgumentParser:
                    "0.25 s)")
     r.add_argument("situation", nargs="?", help="a learned situation's name, or its scenario "
                    "file (an exact recall)")
-    r.add_argument("--situation", dest="similar", metavar="SCENARIO", help="a new "
-                   "situation's scenario file: recall by similarity from the nearest learned "
-                   "ones, re-timed and verified on it")
+    r.add_argument("--situation", dest="similar", metavar="SCENARIO|RECORDING", help="a new "
+                   "situation: its scenario file, or a recorded motion of the opponent (.jsonl,"
+                   " one observation per line as a tracker posts them to /v1/opponent: what brain "
+                   "fence --memory would recall at its detection, from live situations): "
+                   "recall by similarity from the nearest learned ones, verified on it")
+    r.add_argument("--own", metavar="SCENARIO", help="with a recording: the brain's own "
+                   "scenario (limb, speeds, lattice, start, prior reaction to a parry; default "
+                   "the packaged parry-riposte.yaml)")
+    r.add_argument("--budget-s", type=float, default=0.25, help="with a recording: the "
+                   "decision budget, as brain fence --budget-s; the live situations learned "
+                   "for it are recalled (default 0.25 s)")
     r.add_argument("--nearest", type=int, default=8, help="with --situation: how many of the "
                    "nearest learned situations to try (default 8)")
     r.add_argument("--attributes", required=True, help="letters among I, L, V, e.g. IV")

@@ -199,6 +199,8 @@ def cmd_memory(args: argparse.Namespace) -> int:
                   file=sys.stderr)
             return 2
         return _recall_similar(args, db, wanted)
+    if args.own is not None:
+        raise ValueError("--own: only with --situation RECORDING (.jsonl)")
     if args.situation is None:
         print("brain: recall: name a learned situation (or its scenario file), or give "
               "--situation SCENARIO to recall by similarity", file=sys.stderr)
@@ -283,9 +285,14 @@ def _recall_similar(args: argparse.Namespace, db: str, wanted: str) -> int:
     from brain.memory import SemanticMemory
     from protocol.scenario import load_scenario
 
-    scenario = load_scenario(args.similar)
     if args.nearest < 1:
         raise ValueError(f"--nearest: {args.nearest} must be at least 1")
+    if args.similar.endswith(".jsonl"):  # a recorded motion: what a sensor saw
+        return _recall_recording(args, db, wanted)
+    if args.own is not None:
+        raise ValueError("--own: only with a recording (.jsonl); a scenario file has its "
+                         "own limb and start")
+    scenario = load_scenario(args.similar)
     with SemanticMemory(db, readonly=True) as mem:
         got = recall_similar(mem, scenario, wanted, k=args.nearest)
     out: dict[str, Any] = {"situation": scenario.name, "attributes": wanted,
@@ -318,4 +325,61 @@ def _recall_similar(args: argparse.Namespace, db: str, wanted: str) -> int:
           f"hit at {got.check.hit_s:.3f} s on the new situation (continuous-time check)")
     if args.out:
         print(f"wrote      {args.out} (the re-timed joint trajectory, ROS JointTrajectory-shaped)")
+    return 0
+
+
+def _recall_recording(args: argparse.Namespace, db: str, wanted: str) -> int:
+    """``memory recall --situation RECORDING``: what ``brain fence --memory`` would recall
+    at the detection of a recorded attack (:func:`brain.reflex.recall_recording`)."""
+    from pathlib import Path
+
+    from brain.predict import read_recording
+    from brain.reflex import recall_recording
+    from protocol.scenario import load_scenario
+    from protocol.settings import config_dir
+
+    if not args.budget_s > 0:
+        raise ValueError(f"--budget-s: must be positive, got {args.budget_s}")
+    own = load_scenario(args.own or config_dir() / "scenarios" / "parry-riposte.yaml")
+    seen = recall_recording(db, read_recording(args.similar), own, wanted, args.budget_s,
+                            k=args.nearest)
+    if seen is None:
+        print(f"brain: no attack is detected in {args.similar} (the blade is never seen in "
+              "the plane for 3 observations in a row)", file=sys.stderr)
+        return 1
+    got = seen.recall
+    out: dict[str, Any] = {"recording": args.similar, "attributes": wanted,
+                           "attack_t_s": seen.attack_t, "detected_s": seen.detected_s,
+                           "deadline_s": seen.deadline_s, "recalled": got.situation,
+                           "distance": got.distance, "fitness_learned": got.fitness,
+                           "tried": got.tried}
+    if got.check is not None and got.ok:
+        # on the recording's clock: the chain starts at the deadline, held check.delay_s
+        out.update(delay_s=got.check.delay_s, parry_s=seen.deadline_s + got.check.parry_s,
+                   hit_s=seen.deadline_s + got.check.hit_s)
+    if got.trajectory is not None and args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(got.trajectory.model_dump_json())
+        out["wrote"] = str(args.out)
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0 if got.ok else 1
+    print(f"observed   the attack from {seen.attack_t:.3f} s, detected at "
+          f"{seen.detected_s:.3f} s; deadline {seen.deadline_s:.3f} s")
+    if not got.ok:
+        print(f"brain: no live chain for {wanted} passes on the predicted attack "
+              f"({len(got.tried)} nearest tried"
+              + (": " + "; ".join(f"{t['situation']} ({t['distance']:.2f}): "
+                                  f"{t.get('result', '?')}" for t in got.tried[:3])
+                 if got.tried else "") + ")", file=sys.stderr)
+        return 1
+    assert got.check is not None and got.distance is not None and got.fitness is not None
+    print(f"recalled   {got.situation} (distance {got.distance:.2f}, {len(got.tried)} tried): "
+          f"chain for {wanted}, learned fitness {got.fitness:.3f}")
+    print(f"           from the deadline, held {got.check.delay_s:.2f} s: parry at "
+          f"{out['parry_s']:.3f} s, hit at {out['hit_s']:.3f} s on the predicted attack "
+          "(continuous-time check; the recording's clock)")
+    if args.out:
+        print(f"wrote      {args.out} (the joint trajectory from the deadline, ROS "
+              "JointTrajectory-shaped)")
     return 0

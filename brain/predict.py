@@ -54,10 +54,12 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import ValidationError
 
 from protocol.messages import OpponentObservation
 from protocol.scenario import (
@@ -510,6 +512,53 @@ def predicted_scenario(prediction: Prediction, own: Scenario, t0: float,
                 after_parry=AfterParry().model_dump(), footwork=None)
     # validated like a scenario file: what the maps get is a scenario they accept
     return Scenario.model_validate(data)
+
+
+def read_recording(path: str | Path) -> list[Observation]:
+    """A recorded motion of the opponent: one :class:`protocol.messages.OpponentObservation`
+    per line (JSON), as a tracker posts them to ``POST /v1/opponent`` (``t_s`` from the start
+    of its bout, increasing). Blank lines are skipped.
+
+    Raises:
+        ValueError: naming the file, the line and the field, for a line that is not an
+            observation or a time that does not increase; or an empty recording.
+    """
+    out: list[Observation] = []
+    with open(path) as f:
+        for number, line in enumerate(f, 1):
+            if not line.strip():
+                continue
+            try:
+                msg = OpponentObservation.model_validate_json(line)
+            except ValidationError as err:
+                first = err.errors()[0]
+                where = ".".join(str(v) for v in first["loc"])
+                # a check of the whole observation names its field in its message
+                why = str(first["msg"]).removeprefix("Value error, ")
+                raise ValueError(f"{path}:{number}: " + (f"{where}: {why}" if where else why)
+                                 ) from None
+            if out and not msg.t_s > out[-1].t:
+                raise ValueError(f"{path}:{number}: t_s: {msg.t_s} s does not increase (the "
+                                 f"line before: {out[-1].t} s)")
+            out.append(Observation.of(msg))
+    if not out:
+        raise ValueError(f"{path}: no observation in the recording")
+    return out
+
+
+def detect_observed(observations: Sequence[Observation], noise_m: float = 0.0
+                    ) -> tuple[Prediction, float, float] | None:
+    """:func:`detect` on observations rather than a scene: fed in order to a fresh
+    :class:`Predictor` until its first fit of the blade. ``(prediction, detection time,
+    attack_t)`` on the observations' clock (``attack_t``: when that pass entered P), or None
+    when no attack is detected."""
+    p = Predictor(noise_m=noise_m)
+    for obs in observations:
+        update = p.add(obs)
+        if update.prediction is not None and update.prediction.blade is not None:
+            assert p.attack_t is not None
+            return update.prediction, obs.t, p.attack_t
+    return None
 
 
 def detect(scenario: Scenario, frame_s: float = 0.02, noise_m: float = 0.0,

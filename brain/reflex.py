@@ -69,7 +69,7 @@ from brain.planning.anytime import (
     retreated,
 )
 from brain.planning.legs import attack_leg
-from brain.predict import Prediction, detect, predicted_scenario
+from brain.predict import Observation, Prediction, detect, detect_observed, predicted_scenario
 from protocol.messages import ChainTrajectoryMsg
 from protocol.scenario import Scenario
 
@@ -291,3 +291,38 @@ class Reflex:
                     return out
         out.elapsed_s = time.perf_counter() - t0
         return out
+
+
+@dataclass(frozen=True)
+class RecordedRecall:
+    """What :func:`recall_recording` found: when the attack entered and was detected, the
+    deadline (the predicted scenario's t = 0), all on the recording's clock, s; and the
+    reflex's answer there (its check's times from the deadline)."""
+
+    attack_t: float
+    detected_s: float
+    deadline_s: float
+    recall: ReflexRecall
+
+
+def recall_recording(db: str, observations: Sequence[Observation], own: Scenario,
+                     attributes: str, budget_s: float = DEFAULT_BUDGET_S, *,
+                     k: int = DEFAULT_REFLEX_K, noise_m: float = 0.0) -> RecordedRecall | None:
+    """What ``brain fence --memory DB`` would recall for a recorded motion of the opponent
+    (:func:`brain.predict.read_recording`): the observations fed to the predictor until its
+    first fit of the blade (the detection), the predicted scenario at the deadline (detection
+    + ``budget_s``) with ``own``'s limb, start and speeds, and the reflex's recall on it —
+    without its wall-time limit (this is not a bout). None when no attack is detected.
+
+    Raises:
+        ValueError: as :class:`Reflex` (no live situation for ``budget_s`` in ``db``, …).
+    """
+    seen = detect_observed(observations, noise_m)
+    with Reflex(db, attributes, budget_s, k=k, reflex_s=1e9) as reflex:
+        if seen is None:
+            return None
+        prediction, detected_s, attack_t = seen
+        deadline = detected_s + budget_s
+        scenario = predicted_scenario(prediction, own, deadline)
+        return RecordedRecall(attack_t, detected_s, deadline, reflex.recall(scenario))
+

@@ -133,6 +133,8 @@ COVERED: dict[str, tuple[str, ...]] = {
         "test_a_live_bout_streams_the_recalled_chain_and_it_happens_in_pybullet",
         "tests/brain/test_reflex.py::"
         "test_learning_live_and_fencing_from_memory_on_the_command_line"),
+    ".venv/bin/brain memory recall --situation bout.jsonl --attributes I --db out/live.db": (
+        "tests/brain/test_reflex.py::test_recall_from_a_recorded_motion_on_the_command_line",),
     "BENCH_REFLEX_DB=out/live.db .venv/bin/python -m bench.bench_reflex": (
         "tests/test_bench_smoke.py::test_bench_reflex_prints_both_beside_each_other",),
     # the held-out part of bench_memory (minutes): evaluate_recall, tested on a small family

@@ -8,6 +8,7 @@ never asked, PyBullet shows the parry then the hit), and refused where it must b
 
 from __future__ import annotations
 
+import json
 import threading
 import time
 from pathlib import Path
@@ -33,7 +34,8 @@ from brain.planning.anytime import LIVE_PARRY_HOLD_S, PARRY_HORIZON_S, live_plan
 from brain.planning.context import make_lattice
 from brain.predict import detect, predicted_scenario
 from brain.reflex import Reflex, learn_live_situation, live_situation
-from protocol.scenario import Scenario, load_scenario
+from protocol.messages import OpponentObservation
+from protocol.scenario import Scenario, load_scenario, scene_at
 from protocol.settings import Settings
 from tests.conftest import CONFIG
 from tests.server.conftest import run_avatar
@@ -202,6 +204,82 @@ def test_the_reflex_refuses_what_it_must(live_db: Path, tmp_path: Path) -> None:
         pass
     with pytest.raises(ValueError, match="learn-family FAMILY --live"):
         Reflex(str(offline), "I", BUDGET_S)
+
+
+def _record(path: Path, scenario: Scenario, rate_hz: float = 50.0) -> None:
+    """A recorded motion of ``scenario``'s opponent, as a tracker posts it: one JSON
+    observation per line from t = 0."""
+    with path.open("w") as f:
+        for t in np.arange(0.0, scenario.horizon_s, 1.0 / rate_hz):
+            state = scene_at(scenario, round(float(t), 9))
+            f.write(OpponentObservation(
+                t_s=round(float(t), 9), body_m=state.body,
+                blade_m=None if state.blade is None else [tuple(p) for p in state.blade.tolist()],
+            ).model_dump_json() + "\n")
+
+
+def test_recall_from_a_recorded_motion_on_the_command_line(
+        live_db: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``memory recall --situation bout.jsonl``: what ``brain fence --memory`` would recall at
+    the detection of a recorded attack — the shipped attack recalls its own live situation,
+    its chain's parry and hit on the recording's clock; bad recordings are refused by line."""
+    from brain.cli import main
+
+    truth = _shipped()
+    live = live_situation(truth, BUDGET_S)
+    assert live is not None
+    own = tmp_path / "own.json"
+    own.write_text(json.dumps(truth.model_dump(mode="json")))
+    rec = tmp_path / "bout.jsonl"
+    _record(rec, truth)
+    argv = ["memory", "recall", "--situation", str(rec), "--own", str(own), "--attributes",
+            "I", "--db", str(live_db)]
+    assert main([*argv, "--json"]) == 0
+    got = json.loads(capsys.readouterr().out)
+    assert got["recalled"] == live.scenario.name and got["distance"] < 1e-6, got
+    assert got["detected_s"] == pytest.approx(live.detection_s, abs=1e-9)
+    assert got["deadline_s"] == pytest.approx(live.deadline_s, abs=1e-9)
+    # the reflex's own answer on the same prediction, moved to the recording's clock
+    with Reflex(str(live_db), "I", BUDGET_S, reflex_s=5.0) as reflex:
+        want = reflex.recall(live.scenario)
+    assert want.ok and want.check is not None
+    assert got["parry_s"] == pytest.approx(live.deadline_s + want.check.parry_s, abs=1e-9)
+    assert got["deadline_s"] < got["parry_s"] < got["hit_s"]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert text.startswith("observed   the attack from 0.6") and "recalled   " in text
+    # refused, one line each, nothing written: a broken line, a clock going back, no blade,
+    # an offline memory, --own without a recording
+    lines = rec.read_text().splitlines()
+    broken = json.loads(lines[5])
+    broken["body_m"] = [1.0, 0.5, 0.0, 1.0]
+    for name, body, field, code in (
+            ("broken.jsonl", lines[:5] + [json.dumps(broken)] + lines[6:],
+             "broken.jsonl:6: body_m", 2),
+            ("back.jsonl", lines[:5] + [lines[3]] + lines[6:], "back.jsonl:6: t_s", 2),
+            ("empty.jsonl", [], "no observation", 2)):
+        bad = tmp_path / name
+        bad.write_text("\n".join(body) + "\n")
+        assert main(["memory", "recall", "--situation", str(bad), "--attributes", "I", "--db",
+                     str(live_db)]) == code
+        err = capsys.readouterr().err
+        assert field in err and "Traceback" not in err and err.count("\n") == 1, err
+    blind = tmp_path / "blind.jsonl"
+    data = truth.model_dump(mode="json")
+    data["objects"]["blade"] = None
+    _record(blind, Scenario.model_validate(data))
+    assert main(["memory", "recall", "--situation", str(blind), "--own", str(own),
+                 "--attributes", "I", "--db", str(live_db)]) == 1
+    assert "no attack is detected" in capsys.readouterr().err
+    offline = tmp_path / "offline.db"
+    with SemanticMemory(offline):
+        pass
+    assert main(["memory", "recall", "--situation", str(rec), "--attributes", "I", "--db",
+                 str(offline)]) == 2
+    assert "no live situation" in capsys.readouterr().err
+    assert main(["memory", "recall", live.scenario.name, "--own", str(own), "--attributes",
+                 "I", "--db", str(live_db)]) == 2
+    assert "--own" in capsys.readouterr().err
 
 
 def test_the_offline_recall_never_takes_a_live_situation(live_db: Path) -> None:
