@@ -26,6 +26,7 @@ Figures are wall-clock medians of repeated runs on this machine.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import statistics
@@ -93,12 +94,17 @@ def _database(n: int) -> None:
                                           .tolist()))
         write = time.perf_counter() - t
         with SemanticMemory(db, readonly=True) as mem:
-            read = _median_s(mem.descriptors, 3)
-            rows = mem.descriptors()
+            read = _median_s(mem.descriptor_table, 3)
+            names, table = mem.descriptor_table()
+            assert table.shape == (n, len(DESCRIPTOR_NAMES))
+            with_json = _median_s(lambda: [json.loads(r[0]) for r in mem._db.execute(
+                "SELECT descriptor_json FROM situations ORDER BY id").fetchall()], 3)
         size = db.stat().st_size
         print(f"memory n = {n:,}: written {n / write:,.0f} situations/s (one transaction "
               f"each, no plans: the storage alone); descriptors read back in "
-              f"{read * 1e3:.0f} ms ({len(rows):,} rows; file {size / 1e6:.1f} MB)")
+              f"{read * 1e3:.0f} ms as recall reads them (binary column; their JSON parsed "
+              f"{with_json * 1e3:.0f} ms, {with_json / read:.1f}x) ({len(names):,} rows; file "
+              f"{size / 1e6:.1f} MB)")
 
 
 def _fmt(v: float | None, spec: str) -> str:

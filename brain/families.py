@@ -596,11 +596,12 @@ def recall_similar(mem: SemanticMemory, scenario: Scenario, attributes: str,
     from brain.learning import recalled_trajectory
 
     # the live situations (brain.reflex) are on another clock: t = 0 at a live deadline
-    rows = [row for row in mem.descriptors() if live_budget(row[1]) is None]
+    all_names, table = mem.descriptor_table()
+    keep = [i for i, name in enumerate(all_names) if live_budget(name) is None]
     out = SimilarRecall(None, None, None, None, None)
-    if not rows:
+    if not keep:
         return out
-    desc = np.array([r[2] for r in rows], float)
+    names, desc = [all_names[i] for i in keep], table[keep]
     if desc.shape[1] != len(DESCRIPTOR_NAMES):
         raise ValueError(f"the memory's descriptors have {desc.shape[1]} entries, this "
                          f"program's {len(DESCRIPTOR_NAMES)}")
@@ -610,7 +611,7 @@ def recall_similar(mem: SemanticMemory, scenario: Scenario, attributes: str,
                          f"shape {query.shape}")
     dist = distances(query, desc)
     for i in nearest(query, desc, k):
-        name = rows[int(i)][1]
+        name = names[int(i)]
         entry: dict[str, Any] = {"situation": name, "distance": float(dist[i])}
         out.tried.append(entry)
         try:
@@ -754,7 +755,7 @@ def evaluate_recall(mem: SemanticMemory, family: SituationFamily, seeds: Sequenc
     combo = canonical_attributes(attributes)
     limits = None if joint_speed_limits is None else tuple(float(v) for v in joint_speed_limits)
     known = {s["name"] for s in mem.situations()}
-    out = RecallEvaluation(family.name, combo, len(mem.descriptors()))
+    out = RecallEvaluation(family.name, combo, len(mem.descriptor_table()[0]))
     for seed in seeds:
         sc = situation(family, seed)
         t = time.perf_counter()

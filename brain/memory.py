@@ -42,6 +42,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+from numpy.typing import NDArray
+
 _SCHEMA_V1 = """
 CREATE TABLE situations (
     id INTEGER PRIMARY KEY,
@@ -117,9 +120,22 @@ def _to_v2(db: sqlite3.Connection) -> None:
         db.execute(statement)
 
 
+def _to_v3(db: sqlite3.Connection) -> None:
+    # The descriptor again as little-endian 8-byte floats, the copy recall reads: parsing
+    # the JSON of 10^5 descriptors took ~2 s (bench_memory), the blobs are one buffer.
+    # descriptor_json stays the record, readable by any tool; both are written together.
+    db.execute("ALTER TABLE situations ADD COLUMN descriptor_f64 BLOB")
+    rows = db.execute("SELECT id, descriptor_json FROM situations "
+                      "WHERE descriptor_json IS NOT NULL").fetchall()
+    db.executemany("UPDATE situations SET descriptor_f64 = ? WHERE id = ?",
+                   [(_descriptor_blob(json.loads(d)), i) for i, d in rows])
+
+
 MIGRATIONS: Sequence[Migration] = (
     Migration(2, "situation descriptors (situations.descriptor_json, nullable, and an index)",
               _to_v2, read_compatible=True),
+    Migration(3, "descriptors as binary floats too (situations.descriptor_f64)", _to_v3,
+              read_compatible=True),
 )
 # the version this program writes: 1, then one per step
 SCHEMA_VERSION = 1 + len(MIGRATIONS)
@@ -205,6 +221,12 @@ def _descriptor_json(descriptor: Sequence[float] | None) -> str | None:
         raise ValueError("descriptor: must be a non-empty vector of finite numbers, "
                          f"got {list(descriptor)!r}")
     return json.dumps(values)
+
+
+def _descriptor_blob(values: Sequence[float]) -> bytes:
+    """A descriptor as ``situations.descriptor_f64`` holds it: little-endian 8-byte floats,
+    the same numbers as its JSON exactly (JSON round-trips a float's repr)."""
+    return np.asarray(values, dtype="<f8").tobytes()
 
 
 @dataclass
@@ -483,13 +505,14 @@ class SemanticMemory:
         """
         digest = scenario_hash(record.scenario)
         descriptor = _descriptor_json(record.descriptor)
+        blob = None if descriptor is None else _descriptor_blob(json.loads(descriptor))
         with self._transaction() as db:
             db.execute("DELETE FROM situations WHERE scenario_hash = ?", (digest,))
             cur = db.execute(
                 "INSERT INTO situations (name, scenario_hash, scenario_json, learned_at, "
-                "settings_json, descriptor_json) VALUES (?, ?, ?, ?, ?, ?)",
+                "settings_json, descriptor_json, descriptor_f64) VALUES (?, ?, ?, ?, ?, ?, ?)",
                 (record.name, digest, json.dumps(record.scenario, sort_keys=True), time.time(),
-                 json.dumps(record.settings, sort_keys=True), descriptor),
+                 json.dumps(record.settings, sort_keys=True), descriptor, blob),
             )
             sid = int(cur.lastrowid or 0)
             db.executemany(
@@ -543,12 +566,45 @@ class SemanticMemory:
     def descriptors(self) -> list[tuple[int, str, list[float]]]:
         """``(id, name, descriptor)`` of every situation that has a descriptor, by id; none in
         a version-1 database read as it is (it has no descriptor column)."""
+        rows, binary = self._descriptor_rows()
+        return [(int(i), str(n), (np.frombuffer(v, dtype="<f8").tolist() if binary
+                                  else json.loads(v))) for i, n, v in rows]
+
+    def descriptor_table(self) -> tuple[list[str], NDArray[np.float64]]:
+        """The names of the situations that have a descriptor and their descriptors as one
+        ``(n, d)`` array, by id — what recall by similarity scans (``(0, 0)`` when none).
+
+        Raises:
+            MemoryDatabaseError: the descriptors do not all have the same length."""
+        rows, binary = self._descriptor_rows()
+        names = [str(r[1]) for r in rows]
+        if not rows:
+            return names, np.zeros((0, 0))
+        if binary:
+            sizes = {len(r[2]) // 8 for r in rows}
+        else:
+            values = [json.loads(r[2]) for r in rows]
+            sizes = {len(v) for v in values}
+        if len(sizes) > 1:
+            raise MemoryDatabaseError(f"{self.path}: its descriptors differ in length "
+                                      f"({sorted(sizes)} entries): learned by different "
+                                      "programs")
+        table = (np.frombuffer(b"".join(r[2] for r in rows), dtype="<f8")
+                 .astype(np.float64).reshape(len(rows), sizes.pop()) if binary
+                 else np.array(values, dtype=np.float64))
+        return names, table
+
+    def _descriptor_rows(self) -> tuple[list[tuple[int, str, Any]], bool]:
+        """``(id, name, stored descriptor)`` by id, and whether it is the binary copy
+        (version 3 on) or the JSON (a version-2 database read as it is)."""
         if self.schema_version < 2:
-            return []
+            return [], False
+        binary = self.schema_version >= 3
+        column = "descriptor_f64" if binary else "descriptor_json"
         rows = self._db.execute(
-            "SELECT id, name, descriptor_json FROM situations "
+            f"SELECT id, name, {column} FROM situations "
             "WHERE descriptor_json IS NOT NULL ORDER BY id").fetchall()
-        return [(int(r[0]), str(r[1]), json.loads(r[2])) for r in rows]
+        return rows, binary
 
     def _situation_id(self, situation: str | dict[str, Any]) -> tuple[int, str] | None:
         if isinstance(situation, dict):

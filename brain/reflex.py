@@ -196,7 +196,8 @@ class Reflex:
         self.attributes = canonical_attributes(attributes)
         self.db, self.k, self.reflex_s = db, k, reflex_s
         with SemanticMemory(db, readonly=True) as mem:
-            live = [(name, d) for _, name, d in mem.descriptors()
+            names, table = mem.descriptor_table()
+            live = [(name, table[i]) for i, name in enumerate(names)
                     if (b := live_budget(name)) is not None and abs(b - budget_s) < 5e-4]
             have = mem.with_chain(self.attributes)
         if not live:

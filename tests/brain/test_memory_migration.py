@@ -48,6 +48,7 @@ import sys
 import textwrap
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import brain.learning
@@ -126,7 +127,7 @@ def test_the_fixture_is_a_version_1_database() -> None:
     assert raw(FIXTURE, "SELECT id, name FROM situations ORDER BY id") == [
         (1, "parry-riposte"), (3, "feint"), (4, "lunge")]
     assert len(raw(FIXTURE, "SELECT * FROM motifs")) == 12
-    assert SCHEMA_VERSION == 2
+    assert SCHEMA_VERSION == 3
 
 
 def test_a_read_only_open_reads_version_1_as_it_is(tmp_path: Path) -> None:
@@ -147,11 +148,11 @@ def test_the_first_write_backs_up_and_migrates_keeping_every_row(tmp_path: Path)
     rows, chains = v1_rows(path), recalled(path)
     with SemanticMemory(path) as mem:
         assert mem.migrated is not None
-        assert (mem.migrated.from_version, mem.migrated.to_version) == (1, 2)
+        assert (mem.migrated.from_version, mem.migrated.to_version) == (1, SCHEMA_VERSION)
         assert mem.migrated.backup == tmp_path / "m.db.v1.bak"
         assert "\n" not in str(mem.migrated) and str(path) in str(mem.migrated)
-        assert mem.schema_version == 2 and mem.journal_mode == "wal"
-    assert raw(path, "PRAGMA user_version") == [(2,)]
+        assert mem.schema_version == SCHEMA_VERSION and mem.journal_mode == "wal"
+    assert raw(path, "PRAGMA user_version") == [(SCHEMA_VERSION,)]
     assert v1_rows(path) == rows
     assert raw(path, "SELECT COUNT(*) FROM situations WHERE descriptor_json IS NULL") == [(3,)]
     assert recalled(path) == chains
@@ -183,7 +184,7 @@ def test_a_second_open_does_nothing(tmp_path: Path) -> None:
     before, bak = digest(path), digest(tmp_path / "m.db.v1.bak")
     for readonly in (False, True, False):
         with SemanticMemory(path, readonly=readonly) as mem:
-            assert mem.migrated is None and mem.schema_version == 2
+            assert mem.migrated is None and mem.schema_version == SCHEMA_VERSION
     assert digest(path) == before and digest(tmp_path / "m.db.v1.bak") == bak
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.db", "m.db.v1.bak"]
 
@@ -214,17 +215,18 @@ def test_a_failing_step_rolls_everything_back_with_one_message(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     path = v1_copy(tmp_path)
     before, chains = dump(path), recalled(path)
+    new = SCHEMA_VERSION + 1
     monkeypatch.setattr(memory, "MIGRATIONS",
-                        (*memory.MIGRATIONS, Migration(3, "a step that fails", _failing, True)))
-    monkeypatch.setattr(memory, "SCHEMA_VERSION", 3)
+                        (*memory.MIGRATIONS, Migration(new, "a step that fails", _failing, True)))
+    monkeypatch.setattr(memory, "SCHEMA_VERSION", new)
     with pytest.raises(MemoryDatabaseError) as err:
         SemanticMemory(path)
     msg = str(err.value)
-    assert msg.startswith(f"{path}: migrating the schema from version 2 to 3 failed "
-                          "(OperationalError: disk I/O error (simulated)); rolled back, the "
-                          "database is unchanged at version 1"), msg
+    assert msg.startswith(f"{path}: migrating the schema from version {new - 1} to {new} "
+                          "failed (OperationalError: disk I/O error (simulated)); rolled back, "
+                          "the database is unchanged at version 1"), msg
     assert "\n" not in msg and "m.db.v1.bak" in msg
-    assert dump(path) == before  # the v2 step too is undone: one transaction
+    assert dump(path) == before  # the steps before too are undone: one transaction
     assert raw(path, "PRAGMA user_version") == [(1,)]
     assert recalled(path) == chains
     first_bak = digest(tmp_path / "m.db.v1.bak")
@@ -245,8 +247,9 @@ KILLED = textwrap.dedent("""
         db.execute("DELETE FROM chains")
         os._exit(9)  # killed mid-migration, the transaction open
 
-    memory.MIGRATIONS = (*memory.MIGRATIONS, memory.Migration(3, "crash", crash, True))
-    memory.SCHEMA_VERSION = 3
+    new = memory.SCHEMA_VERSION + 1
+    memory.MIGRATIONS = (*memory.MIGRATIONS, memory.Migration(new, "crash", crash, True))
+    memory.SCHEMA_VERSION = new
     memory.SemanticMemory(sys.argv[1])
 """)
 
@@ -260,7 +263,7 @@ def test_a_process_killed_mid_migration_leaves_the_original(tmp_path: Path) -> N
     assert proc.returncode == 9, proc.stderr
     assert dump(path) == before and raw(path, "PRAGMA user_version") == [(1,)]
     with SemanticMemory(path) as mem:  # and the real migration then runs
-        assert mem.migrated is not None and mem.schema_version == 2
+        assert mem.migrated is not None and mem.schema_version == SCHEMA_VERSION
     assert v1_rows(path) == v1_rows(FIXTURE)
 
 
@@ -268,18 +271,19 @@ def test_a_read_only_open_refuses_a_schema_it_cannot_read(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     path = v1_copy(tmp_path)
     before = digest(path)
+    new = SCHEMA_VERSION + 1
     monkeypatch.setattr(memory, "MIGRATIONS", (*memory.MIGRATIONS, Migration(
-        3, "chains re-encoded", lambda db: None, read_compatible=False)))
-    monkeypatch.setattr(memory, "SCHEMA_VERSION", 3)
+        new, "chains re-encoded", lambda db: None, read_compatible=False)))
+    monkeypatch.setattr(memory, "SCHEMA_VERSION", new)
     with pytest.raises(MemoryDatabaseError) as err:
         SemanticMemory(path, readonly=True)
     assert str(err.value) == (
-        f"{path}: schema version 1 needs upgrading to 3 before it can be read (chains "
+        f"{path}: schema version 1 needs upgrading to {new} before it can be read (chains "
         "re-encoded); open it once for writing (e.g. brain memory learn), which upgrades it "
         "and keeps a backup as m.db.v1.bak")
     assert digest(path) == before and not (tmp_path / "m.db.v1.bak").exists()
     with SemanticMemory(path) as mem:
-        assert mem.migrated is not None and mem.schema_version == 3
+        assert mem.migrated is not None and mem.schema_version == new
     with SemanticMemory(path, readonly=True) as mem:
         assert mem.recall("feint", "V").fitness == 0.5
 
@@ -309,7 +313,8 @@ def test_processes_upgrading_one_database_at_once_migrate_it_once(tmp_path: Path
     for p in procs:
         p.join(timeout=60)
     got = sorted(results.get(timeout=5) for _ in range(n))
-    assert got == ["ok 2 False"] * (n - 1) + ["ok 2 True"], got
+    v = SCHEMA_VERSION
+    assert got == [f"ok {v} False"] * (n - 1) + [f"ok {v} True"], got
     assert sorted(p.name for p in tmp_path.iterdir() if ".bak" in p.name) == ["m.db.v1.bak"]
     assert v1_rows(path) == v1_rows(FIXTURE)
 
@@ -324,9 +329,97 @@ def test_the_command_line_reports_a_migration_in_one_line(
     args = ["memory", "learn", str(SCENARIO), "--db", str(path)]
     assert brain_main(args) == 0
     out, err = capsys.readouterr()
-    assert err == (f"brain: {path}: upgraded the memory's schema from version 1 to 2 (backup "
-                   f"of version 1: {tmp_path / 'm.db.v1.bak'})\n")
+    assert err == (f"brain: {path}: upgraded the memory's schema from version 1 to "
+                   f"{SCHEMA_VERSION} (backup of version 1: {tmp_path / 'm.db.v1.bak'})\n")
     assert out.startswith("learned    parry-riposte") and out.count("\n") == 1, out
     assert brain_main(args) == 0  # the second time: nothing to report
     out2, err2 = capsys.readouterr()
     assert err2 == "" and out2.startswith("learned    parry-riposte")
+
+
+# ------------------------------------------------------------------ version 2 -> 3
+
+V2_FIXTURE = Path(__file__).resolve().parent / "data" / "memory-v2.db"
+V2_DESCRIPTORS = [(1, "arc/00000", [0.5, -1.25, 3.0, 1e-300, -0.1]),
+                  (3, "arc/00001 @live0.250", [0.1, 0.2, 0.30000000000000004, 123456.789, -7.0])]
+"""``tests/brain/data/memory-v2.db`` was written by the version-2 code (commit fad4084,
+``brain/memory.py`` at schema version 2) with this script, run from the repository root as
+``PYTHONPATH=. python3 make_v2.py tests/brain/data/memory-v2.db`` (36 KiB)::
+
+    import sys
+    from brain.memory import (SCHEMA_VERSION, ChainRecord, MapRecord, MotifRecord,
+                              SemanticMemory, SituationRecord)
+
+    assert SCHEMA_VERSION == 2
+
+
+    def record(name, descriptor):
+        return SituationRecord(
+            name=name, scenario={"name": name, "horizon_s": 1.0}, settings={"r": 8, "k": 6},
+            maps=[MapRecord("M1", (3, 3, 3), 0.0, {"reached": 10})],
+            motifs=[MotifRecord("defence", (1, 2, 3), 0.3, 0.9, 0.4, 0.5, "IV", 4)],
+            chains=[ChainRecord("I", 1.1, [{"kind": "defence", "cell": [1, 2, 3],
+                                            "time_s": 0.31},
+                                           {"kind": "attack", "cell": [4, 5, 6],
+                                            "time_s": 0.62}],
+                                {"t_s": [0.0, 0.5],
+                                 "joints_rad": [[0.0, 2.0, 0.5], [0.1, 2.1, 0.4]]})],
+            descriptor=descriptor)
+
+
+    with SemanticMemory(sys.argv[1]) as mem:
+        mem.learn(record("arc/00000", [0.5, -1.25, 3.0, 1e-300, -0.1]))
+        mem.learn(record("bare", None))
+        mem.learn(record("arc/00001 @live0.250",
+                         [0.1, 0.2, 0.30000000000000004, 123456.789, -7.0]))
+
+Its descriptors: ``V2_DESCRIPTORS`` (situation 2 has none)."""
+
+
+def test_version_2_is_read_as_it_is_then_upgraded_with_binary_descriptors(
+        tmp_path: Path) -> None:
+    """The descriptors of a version-2 file (JSON) read the same before its upgrade (read-only,
+    from the JSON), after it (from the binary copy the step wrote), and in a new database:
+    exactly, as lists and as recall's table."""
+    path = tmp_path / "m.db"
+    shutil.copyfile(V2_FIXTURE, path)
+    assert raw(path, "PRAGMA user_version") == [(2,)]
+    table = ([n for _, n, _ in V2_DESCRIPTORS], [d for _, _, d in V2_DESCRIPTORS])
+    before = digest(path)
+    with SemanticMemory(path, readonly=True) as mem:
+        assert mem.schema_version == 2 and mem.descriptors() == V2_DESCRIPTORS
+        names, got = mem.descriptor_table()
+        assert (names, got.tolist()) == table
+    assert digest(path) == before
+    with SemanticMemory(path) as mem:
+        assert mem.migrated is not None and (mem.migrated.from_version,
+                                             mem.migrated.to_version) == (2, SCHEMA_VERSION)
+        assert mem.descriptors() == V2_DESCRIPTORS
+        names, got = mem.descriptor_table()
+        assert (names, got.tolist()) == table and got.dtype == np.float64
+        assert mem.recall("arc/00001 @live0.250", "I").fitness == 1.1
+    blobs = raw(path, "SELECT id, descriptor_f64 FROM situations ORDER BY id")
+    assert [i for i, b in blobs if b is None] == [2]
+    assert [np.frombuffer(b, "<f8").tolist() for _, b in blobs if b is not None] == table[1]
+    assert raw(tmp_path / "m.db.v2.bak", "PRAGMA user_version") == [(2,)]
+    new = tmp_path / "new.db"
+    with SemanticMemory(new) as mem:
+        for _, name, d in V2_DESCRIPTORS:
+            record = situation(name)
+            record.descriptor = d
+            mem.learn(record)
+        assert [(n, d) for _, n, d in mem.descriptors()] == [(n, d) for _, n, d in
+                                                             V2_DESCRIPTORS]
+    assert schema(path) == schema(new)
+
+
+def test_descriptors_of_different_lengths_are_refused_as_a_table(tmp_path: Path) -> None:
+    with SemanticMemory(tmp_path / "m.db") as mem:
+        for name, d in (("a", [1.0, 2.0]), ("b", [1.0, 2.0, 3.0])):
+            record = situation(name)
+            record.descriptor = d
+            mem.learn(record)
+        assert [d for _, _, d in mem.descriptors()] == [[1.0, 2.0], [1.0, 2.0, 3.0]]
+        with pytest.raises(MemoryDatabaseError, match=r"differ in length \(\[2, 3\] entries"):
+            mem.descriptor_table()
+
