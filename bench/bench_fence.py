@@ -20,8 +20,9 @@ Baseline, in the same run: the exhaustive planner (:func:`brain.planning.plan_tw
 cell of D1) on the same predicted scenario, for the shipped situations and the first
 ``BENCH_FENCE_EXHAUSTIVE`` (default 2) generated ones with an anytime chain and as many with a
 parry but no riposte (each takes seconds), with the fitness (eq 25, "opening") the anytime choice
-loses against it, both read from the exhaustive evaluation of D1. ``BENCH_FENCE_PARRY_HORIZON``
-sets the anytime first map's horizon (s, or "none"; default
+loses against it, both read from the exhaustive evaluation of D1 (on the live planner's maps,
+:data:`brain.planning.anytime.LIVE_MAPS`, not the offline default: the same first map and D1).
+``BENCH_FENCE_PARRY_HORIZON`` sets the anytime first map's horizon (s, or "none"; default
 :data:`brain.planning.anytime.PARRY_HORIZON_S`).
 """
 
@@ -29,13 +30,14 @@ from __future__ import annotations
 
 import os
 import time
+from dataclasses import asdict
 
 import numpy as np
 
 from brain.fitness import PRESETS
 from brain.opponents import opponents
 from brain.planning import plan_two_step
-from brain.planning.anytime import lead_in, live_planner, warm_lattice
+from brain.planning.anytime import LIVE_MAPS, lead_in, live_planner, warm_lattice
 from brain.predict import Observation, Predictor, predicted_scenario
 from protocol.scenario import Scenario, load_scenario, scene_at
 
@@ -170,7 +172,9 @@ def main() -> None:
     losses = []
     for name, _, scenario, choice, plan, ready, _, _ in chosen:
         t = time.perf_counter()
-        ex = plan_two_step(scenario, lattice=lattice, joint_speed_limits=LIMITS)
+        # on the live maps (LIVE_MAPS), so that both read the same first map and D1
+        ex = plan_two_step(scenario, lattice=lattice, joint_speed_limits=LIMITS,
+                           **asdict(LIVE_MAPS))
         ex_s = time.perf_counter() - t
         ev = ex.evaluation
         assert ev is not None

@@ -38,7 +38,7 @@ def main() -> None:
     SPEEDS.append(s.speeds)
     lat = Lattice(s.limb_model(), 32, 32)
     cell_geometry(lat)
-    ctx = PlanningContext.compile(s, lat, window=None)
+    ctx = PlanningContext.compile(s, lat, window=None, refine_depth=0)
     m = ctx.first_map()  # warm kernels; the unrefined M1
     c = tuple(int(v) for v in np.argwhere(m.defence)[np.argmin(m.arrival[m.defence])])
     tp = ctx.t0 + float(m.arrival[c])

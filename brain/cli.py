@@ -191,6 +191,14 @@ def _add_solver_option(p: argparse.ArgumentParser) -> None:
                    help="fast: group marching (default); wave: the network of eq 15 (slow)")
 
 
+def _add_occupancy_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--occupancy", choices=("swept", "instant"), default=None,
+                   help="how the maps test the scene: swept (the default with the fast "
+                   "solver: each cell over the time the front crosses it, the attack and "
+                   "defence cells refined, brain.planning.OFFLINE_MAPS) or instant (at each "
+                   "cell's arrival, on its hull: faster, may tunnel; the network's only test)")
+
+
 def _add_strategy_options(p: argparse.ArgumentParser) -> None:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--motivation", help="weights of eq 25, e.g. imm=1,let=0,ver=1")
@@ -211,6 +219,7 @@ def _add_strategy_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threshold", type=float, default=0.3,
                    help="attribute threshold of the semantic labels (default 0.3)")
     _add_solver_option(p)
+    _add_occupancy_option(p)
     _add_lattice_options(p)
 
 
@@ -299,6 +308,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("scenarios", nargs="+", help="scenario files")
     m.add_argument("--sample", type=int, help="evaluate only N cells of D1 (default: all)")
     _add_solver_option(m)
+    _add_occupancy_option(m)
     _add_lattice_options(m)
     r = msub.add_parser("recall", parents=common, help="the best chain with given "
                         "attributes, for a learned situation or by similarity for a new one")

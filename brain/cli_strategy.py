@@ -29,6 +29,29 @@ def _progress_bar(total_hint: str) -> Any:
     return update
 
 
+def map_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The keyword arguments of ``--occupancy`` for the planner: none for the default (the
+    offline maps, :data:`brain.planning.OFFLINE_MAPS`, as the solver takes them),
+    :data:`brain.planning.INSTANT_MAPS`' for ``instant``.
+
+    Raises:
+        ValueError: ``--occupancy swept`` with the network, which has no swept test.
+    """
+    from dataclasses import asdict
+
+    from brain.planning import INSTANT_MAPS, OFFLINE_MAPS
+
+    if args.occupancy == "instant":
+        return asdict(INSTANT_MAPS)
+    if args.occupancy == "swept":
+        if args.solver != "fast":
+            raise ValueError(f"--occupancy: swept: the swept test and the refinement are the "
+                             f"fast solver's; --solver {args.solver} tests each cell at its "
+                             "arrival instant (--occupancy instant)")
+        return asdict(OFFLINE_MAPS)
+    return {}
+
+
 def _plan(args: argparse.Namespace, scenario: Any,
           joint_speed_limits: tuple[float, float, float] | None) -> Any:
     """The chain the options ask for (:func:`brain.planning.plan_chain`)."""
@@ -46,7 +69,8 @@ def _plan(args: argparse.Namespace, scenario: Any,
                       motivation=motivation, beam=args.beam, solver=args.solver,
                       sample=args.sample, whole_chain=args.whole_chain,
                       threshold=args.threshold, joint_speed_limits=joint_speed_limits,
-                      require=require, progress=_progress_bar("second-order maps"))
+                      require=require, progress=_progress_bar("second-order maps"),
+                      **map_options(args))
 
 
 def _settings_speeds(path: str | None) -> tuple[float, float, float]:
@@ -169,6 +193,7 @@ def cmd_memory(args: argparse.Namespace) -> int:
 
     db = args.db or load_settings(resolve_settings_path(args.settings)).memory.db_path
     if args.action == "learn":
+        maps = map_options(args)  # a bad combination fails before the database is opened
         limits = _settings_speeds(args.settings)
         learned = []
         with SemanticMemory(db) as mem:
@@ -179,7 +204,7 @@ def cmd_memory(args: argparse.Namespace) -> int:
                 record = learn_situation(scenario, make_lattice(scenario, args.r, args.k),
                                          solver=args.solver, sample=args.sample,
                                          joint_speed_limits=limits,
-                                         progress=_progress_bar("second-order maps"))
+                                         progress=_progress_bar("second-order maps"), **maps)
                 sid = mem.learn(record)
                 combos = [c.attributes for c in record.chains]
                 learned.append({"situation": scenario.name, "id": sid, "db": str(db),

@@ -19,6 +19,7 @@ from brain.fitness import Motivation
 from brain.lattice import Lattice
 from brain.memory import ChainRecord, MapRecord, MotifRecord, SituationRecord
 from brain.planning import D1Evaluation, PlanningContext, choose_two_step, evaluate_d1
+from brain.planning.context import OFFLINE, Preset
 from brain.planning.result import ChainTrajectory
 from protocol.messages import ChainTrajectoryMsg
 from protocol.scenario import Scenario
@@ -34,15 +35,22 @@ def learn_situation(scenario: Scenario, lattice: Lattice | None = None, *,
                     joint_speed_limits: Sequence[float] | None = None,
                     workers: int | None = None, descriptor: Sequence[float] | None = None,
                     progress: Callable[[int, int], None] | None = None,
-                    parry_hold_s: float | None = None) -> SituationRecord:
+                    parry_hold_s: float | None = None,
+                    window: float | None | Preset = OFFLINE,
+                    refine_depth: int | Preset = OFFLINE,
+                    count_speed_refusals: bool | Preset = OFFLINE) -> SituationRecord:
     """What the memory keeps of ``scenario`` (the module's docstring); ``workers`` threads
     for the second-order maps (default: all cores), ``descriptor`` the situation's place
     among situations (:func:`brain.families.describe`), stored with it; ``parry_hold_s``
     how long each parry holds after its contact (None: the offline planner's; the live
-    reflex's chains hold as the live parry does, :mod:`brain.reflex`)."""
+    reflex's chains hold as the live parry does, :mod:`brain.reflex`); ``window``,
+    ``refine_depth``, ``count_speed_refusals``: the maps' options, by default the offline
+    planner's (:data:`brain.planning.OFFLINE_MAPS`)."""
     ctx = PlanningContext.compile(scenario, lattice, solver=solver,
                                   joint_speed_limits=joint_speed_limits,
-                                  parry_hold_s=parry_hold_s)
+                                  parry_hold_s=parry_hold_s, window=window,
+                                  refine_depth=refine_depth,
+                                  count_speed_refusals=count_speed_refusals)
     ev = evaluate_d1(ctx, sample=sample, workers=workers, progress=progress)
     maps = [MapRecord("M1", ev.m1.start, 0.0, ev.m1.summary())]
     motifs = [MotifRecord("defence", ev.cell(i), float(ev.parry_times[i]),

@@ -53,12 +53,18 @@ from brain.planning.chooser import (
     root,
 )
 from brain.planning.context import (
+    INSTANT_MAPS,
+    OFFLINE,
+    OFFLINE_MAPS,
     Cell,
+    MapOptions,
     PlanningContext,
+    Preset,
     ReactionOccupancies,
     check_lattice_size,
     make_lattice,
     reaction_occupancy,
+    resolve_map_options,
     shift_invariant_from,
     shifted,
     start_cell,
@@ -74,13 +80,14 @@ from brain.planning.result import ChainTrajectory, Plan, join
 from protocol.scenario import Scenario
 
 __all__ = [
-    "DEFAULT_BEAM", "DEFAULT_MAX_TRIES", "MAX_STEPS", "Cell", "ChainTrajectory", "D1Evaluation",
+    "DEFAULT_BEAM", "DEFAULT_MAX_TRIES", "INSTANT_MAPS", "MAX_STEPS", "OFFLINE", "OFFLINE_MAPS",
+    "Cell", "MapOptions", "Preset", "ChainTrajectory", "D1Evaluation",
     "Leg", "Plan", "PlanningContext", "Prefix", "ReactionOccupancies", "Rejection",
     "attack_lethality", "beam_search", "check_chain_options", "check_lattice_size",
     "choose_two_step", "direct_attack", "evaluate_d1", "extend", "first_executable", "join",
     "joint_speeds", "make_lattice", "make_leg", "parry_leg", "plan_chain", "plan_two_step",
-    "reaction_occupancy", "riposte_order", "root", "second_map_features", "shift_invariant_from",
-    "shifted", "start_cell",
+    "reaction_occupancy", "resolve_map_options", "riposte_order", "root", "second_map_features",
+    "shift_invariant_from", "shifted", "start_cell",
 ]
 
 
@@ -102,9 +109,9 @@ def plan_two_step(
     require: str = "",
     choose: bool = True,
     labels: str | None = None,
-    window: float | None = 0.0,
-    refine_depth: int = 0,
-    count_speed_refusals: bool = True,
+    window: float | None | Preset = OFFLINE,
+    refine_depth: int | Preset = OFFLINE,
+    count_speed_refusals: bool | Preset = OFFLINE,
 ) -> Plan:
     """The two-step parry–riposte over D1 (section 3.3) from a scenario.
 
@@ -133,15 +140,20 @@ def plan_two_step(
             eager occupancies), "lazy" (every map) or "eager" (every occupancy of the whole
             lattice first; the network's only choice); the same plan every way
             (:data:`brain.planning.context.LABELS`, docs/occupancy.md).
-        window: the fast solver's swept occupancy test in every map
-            (:attr:`brain.planning.context.PlanningContext.window`; 0, the default: the
-            instant test).
+        window: the fast solver's occupancy test in every map
+            (:attr:`brain.planning.context.PlanningContext.window`): None the swept test,
+            0 the instant one.
         refine_depth: subdivision of the cells frozen as attack or defence in M1 and the
-            re-planned maps (:attr:`brain.planning.context.PlanningContext.refine_depth`; 0,
-            the default: the hulls alone).
+            re-planned maps (:attr:`brain.planning.context.PlanningContext.refine_depth`; 0:
+            the hulls alone).
         count_speed_refusals: whether ripostes refused for a joint's speed count against
-            ``max_tries`` (:attr:`brain.planning.context.PlanningContext.count_speed_refusals`;
-            True, the default).
+            ``max_tries`` (:attr:`brain.planning.context.PlanningContext.count_speed_refusals`).
+
+    ``window``, ``refine_depth`` and ``count_speed_refusals`` default to the offline
+    planner's maps, :data:`brain.planning.context.OFFLINE_MAPS` (the swept test, one level of
+    refinement, speed refusals outside the budget; the network takes the instant test,
+    :func:`brain.planning.context.resolve_map_options`); pass
+    :data:`brain.planning.context.INSTANT_MAPS`' values for the instant test on the hulls.
     """
     t = time.perf_counter()
     ctx = PlanningContext.compile(scenario, lattice, solver=solver,
@@ -174,9 +186,9 @@ def plan_chain(
     joint_speed_limits: Sequence[float] | None = None,
     require: str = "",
     labels: str | None = None,
-    window: float | None = 0.0,
-    refine_depth: int = 0,
-    count_speed_refusals: bool = True,
+    window: float | None | Preset = OFFLINE,
+    refine_depth: int | Preset = OFFLINE,
+    count_speed_refusals: bool | Preset = OFFLINE,
 ) -> Plan:
     """The best executable chain of ``steps`` motifs (1 to :data:`MAX_STEPS`): a direct
     attack, the two-step strategy (:func:`plan_two_step`), or the beam over D1.

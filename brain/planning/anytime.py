@@ -33,10 +33,15 @@ The screen (stated, cheap, from M1 only; no second-order map):
   (measured on parry-riposte.yaml: Spearman ρ ≈ 0.96 between −T̂ and eq 25 "opening" over D1,
   docs/anytime.md). Ties: the earlier parry first.
 
+Its maps test the scene as the offline planner did before issue 14 A/B: each cell at its
+arrival instant, on its hull (:data:`LIVE_MAPS`), not the offline default's swept test and
+refinement (:data:`brain.planning.context.OFFLINE_MAPS`), which cost seconds per map against
+the bout's 250 ms (measured: :data:`LIVE_MAPS`).
+
 What the screen loses against the exhaustive choice is measured, not assumed: the benchmark
 ``bench/bench_fence.py`` and ``tests/brain/test_anytime.py`` compare eq 25 of the chosen λ1
 with the exhaustive plan's, both read from the exhaustive evaluation of D1 on the same
-predicted scenario.
+predicted scenario (on the same instant maps).
 """
 
 from __future__ import annotations
@@ -70,11 +75,25 @@ from brain.planning.chooser import (
     extend_with,
     root,
 )
-from brain.planning.context import Cell, PlanningContext, check_lattice_size
+from brain.planning.context import INSTANT_MAPS, Cell, PlanningContext, check_lattice_size
 from brain.planning.legs import FOLLOW_THROUGH_S, Leg, Rejection, attack_leg, parry_leg
 from brain.planning.result import ChainTrajectory, Plan, join
 from protocol.kinematics import JOINT_NAMES, Limb, forward
 from protocol.scenario import Keyframes, Scenario, scene_series
+
+LIVE_MAPS = INSTANT_MAPS
+"""The live planner's maps: each cell tested at its arrival instant, on its hull
+(``window=0``, ``refine_depth=0``), not the offline default
+(:data:`brain.planning.context.OFFLINE_MAPS`: the swept test, the frozen cells refined).
+Measured (docs/occupancy.md, "The offline default"): at r = K = 32 a refined map on a new
+scene costs seconds (renewed-attack's M1 ~4 s in a fresh process, each reaction map after a
+parry 9–12 s) against the lazy instant M1's ~0.1–0.15 s, far beyond the bout's 250 ms; and
+the swept test without the refinement loses whole pieces of D1 whose first cell is
+hull-only (renewed-attack's low line), so it is not taken alone either. The cost is a map
+that may tunnel where an object is faster than the wave (issue 14 A) and over-inflated
+attack and defence boxes at the edge of reach (issue 14 B); every leg is still verified in
+continuous time on the exact limb before it is streamed. (The riposte budget is
+:attr:`AnytimePlanner.count_speed_refusals`, False in :func:`live_planner`.)"""
 
 SCREEN_STEP_S = 0.01
 """Sampling of the held-contact screen, s."""
@@ -414,9 +433,11 @@ class AnytimePlanner:
     def context(self, scenario: Scenario) -> PlanningContext:
         if scenario.limb_model() != self.lattice.limb:
             raise ValueError("scenario: its limb is not the warm lattice's")
+        # the instant test on the hulls (LIVE_MAPS), not the offline default: see LIVE_MAPS
         return PlanningContext.compile(scenario, self.lattice,
                                        joint_speed_limits=self.joint_speed_limits,
-                                       labels="lazy",
+                                       labels="lazy", window=LIVE_MAPS.window,
+                                       refine_depth=LIVE_MAPS.refine_depth,
                                        count_speed_refusals=self.count_speed_refusals)
 
     def first_map(self, ctx: PlanningContext) -> MapResult:
@@ -427,7 +448,8 @@ class AnytimePlanner:
         span = ctx.span_s if self.parry_horizon_s is None else min(ctx.span_s,
                                                                     self.parry_horizon_s)
         return compute_map(ctx.lattice, ctx.occ1, ctx.scenario.speeds, ctx.start, t0=ctx.t0,
-                           horizon=ctx.t0 + span, solver=ctx.solver)
+                           horizon=ctx.t0 + span, solver=ctx.solver, window=ctx.window,
+                           refine_depth=ctx.refine_depth)
 
     def parry(self, scenario: Scenario) -> ParryChoice:
         """Stage 1 (the module's docstring)."""

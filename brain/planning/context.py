@@ -16,10 +16,12 @@ instants are rounded down to bins in which the body moves by at most a quarter o
 
 from __future__ import annotations
 
+import enum
 import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Final
 
 import numpy as np
 from numpy.typing import NDArray
@@ -52,6 +54,87 @@ AUTO_EAGER_MAPS = 8
 an eager occupancy, one that fewer share a lazy scene: at r = K = 32 on two cores an eager
 reaction occupancy costs ~0.7–1 s and labelling lazily adds ~0.1 s to each map that uses it
 (docs/occupancy.md), so the break-even is near 8 maps."""
+
+
+@dataclass(frozen=True)
+class MapOptions:
+    """How the maps of a plan test the scene, and how much the riposte search may refuse:
+    the three options of issue 14 A and B (docs/occupancy.md).
+
+    Attributes:
+        window: the fast solver's occupancy test of a cell (``compute_map(window=)``): None,
+            over the time the front takes to cross it (``fast.crossing_half_time``: an object
+            faster than the wave cannot tunnel through the wall of effective objects); 0, at
+            its arrival instant alone.
+        refine_depth: levels of subdivision of the cells M1 and the re-planned maps freeze as
+            attack or defence (``compute_map(refine_depth=)`` on lazy scenes): boxes whose
+            hull touches an object but whose configurations may not are cut into 3×3×3
+            children; 0: the hulls alone (over-inflated at the edge of reach).
+        count_speed_refusals: whether a riposte refused for a joint's speed counts against
+            ``max_tries``. The riposte search tries the attacks in one fixed order either way,
+            so False never changes a riposte the budget would have found; it only goes on past
+            the budget where the cheap speed refusals (the straight arm at the edge of reach)
+            would have spent it.
+    """
+
+    window: float | None
+    refine_depth: int
+    count_speed_refusals: bool
+
+
+OFFLINE_MAPS = MapOptions(window=None, refine_depth=1, count_speed_refusals=False)
+"""The offline planner's maps (``brain strategy``, ``run``, ``memory learn``, the figures'
+strategy, ``make demo``: :func:`brain.planning.plan_two_step`, :func:`plan_chain`,
+:meth:`PlanningContext.compile` by default), where right maps matter more than seconds: the
+swept test (no tunnelling), the frozen cells refined one level (the attack and defence boxes
+really touch), the speed refusals outside the riposte budget. Where a solver or labelling
+cannot take an option it falls back, stated by :func:`resolve_map_options`. What it costs:
+docs/occupancy.md ("The offline default")."""
+
+INSTANT_MAPS = MapOptions(window=0.0, refine_depth=0, count_speed_refusals=True)
+"""The maps as they were before the offline default: each cell tested at its arrival instant,
+on its hull; every riposte refusal counted. The live anytime planner's maps
+(:mod:`brain.planning.anytime`, 250 ms to decide) test the scene this way; offline it is the
+``--occupancy instant`` of the CLI, faster where the maps may tunnel or over-inflate."""
+
+
+class Preset(enum.Enum):
+    """The type of :data:`OFFLINE` (a default that is not a value of the option)."""
+
+    OFFLINE = "offline"
+
+
+OFFLINE: Final = Preset.OFFLINE
+"""The default of ``window``, ``refine_depth`` and ``count_speed_refusals`` in the planner's
+entry points: :data:`OFFLINE_MAPS`' value, as :func:`resolve_map_options` applies it."""
+
+
+def resolve_map_options(solver: str, labels: str,
+                        window: float | None | Preset = OFFLINE,
+                        refine_depth: int | Preset = OFFLINE,
+                        count_speed_refusals: bool | Preset = OFFLINE) -> MapOptions:
+    """The options a plan's maps run with: each given one as given, each left at
+    :data:`OFFLINE` from :data:`OFFLINE_MAPS`, except where the solver or the labelling
+    cannot take it (then the instant value, never an error for a default): the network
+    (``solver="wave"``) has no swept test merged and no refinement, so its default is
+    window 0, depth 0; the refinement is of lazy scenes, so ``labels="eager"`` defaults to
+    depth 0 (its maps are then the swept hull maps, not the refined ones)."""
+    if window is OFFLINE:
+        window = OFFLINE_MAPS.window if solver == "fast" else 0.0
+    if refine_depth is OFFLINE:
+        refine_depth = (OFFLINE_MAPS.refine_depth if solver == "fast" and labels != "eager"
+                        else 0)
+    if count_speed_refusals is OFFLINE:
+        count_speed_refusals = OFFLINE_MAPS.count_speed_refusals
+    assert not isinstance(window, Preset) and not isinstance(refine_depth, Preset)
+    assert not isinstance(count_speed_refusals, Preset)
+    return MapOptions(window, int(refine_depth), bool(count_speed_refusals))
+
+
+def astuple_options(o: MapOptions) -> tuple[float | None, int, bool]:
+    """``(window, refine_depth, count_speed_refusals)`` of ``o``."""
+    return o.window, o.refine_depth, o.count_speed_refusals
+
 
 SceneLabels = Occupancy | LazyScene
 """What a map is computed on: the eager occupancy or the lazy scene (the same map)."""
@@ -281,19 +364,20 @@ class PlanningContext:
     """"lazy" or "eager": the first map and the re-planned maps (:meth:`reaction`)."""
     timings: dict[str, float] = field(default_factory=dict)
     window: float | None = 0.0
-    """The fast solver's swept occupancy test for every map (``compute_map(window=)``): 0,
-    the default, the instant test; None the crossing time of a cell (no tunnelling; with it
-    the beam finds no chain on renewed-attack, docs/occupancy.md)."""
+    """The fast solver's occupancy test for every map (``compute_map(window=)``): None, the
+    swept test over a cell's crossing time (no tunnelling; :meth:`compile`'s default,
+    :data:`OFFLINE_MAPS`); 0 the instant test (the live planner's, :data:`INSTANT_MAPS`)."""
     refine_depth: int = 0
     """Levels of subdivision of the frozen attack and defence cells in the maps computed one
     at a time on lazy scenes (M1, the re-planned ones: ``compute_map(refine_depth=)``); the
-    evaluation of D1's second-order maps keeps the hulls. 0: off (docs/occupancy.md)."""
+    evaluation of D1's second-order maps keeps the hulls. 0: off; :meth:`compile`'s default
+    1 where the labels are lazy (:data:`OFFLINE_MAPS`, docs/occupancy.md)."""
     count_speed_refusals: bool = True
-    """Whether a riposte refused for a joint's speed counts against ``max_tries`` (the
-    default, as before). False: only the other refusals do, so that the many cells of A at the
-    straight arm, cheap to refuse, do not use up the tries before an executable riposte
-    (renewed-attack on refined swept maps: the first at rank 65, docs/occupancy.md); at most
-    every cell of A is then tried."""
+    """Whether a riposte refused for a joint's speed counts against ``max_tries``
+    (:meth:`compile`'s default False, :data:`OFFLINE_MAPS`). False: only the other refusals
+    do, so that the many cells of A at the straight arm, cheap to refuse, do not use up the
+    tries before an executable riposte (renewed-attack on refined swept maps: the first at
+    rank 65, docs/occupancy.md); at most every cell of A is then tried."""
     parry_hold_s: float | None = None
     """How long every parry leg of the chooser holds after its contact before the next leg,
     s, held still past the follow-through's end if need be (None: the offline
@@ -308,13 +392,16 @@ class PlanningContext:
                 joint_speed_limits: Sequence[float] | None = None,
                 parry_bin_s: float | None = None, t0: float = 0.0,
                 start: Cell | None = None, labels: str | None = None,
-                window: float | None = 0.0, refine_depth: int = 0,
-                count_speed_refusals: bool = True,
+                window: float | None | Preset = OFFLINE,
+                refine_depth: int | Preset = OFFLINE,
+                count_speed_refusals: bool | Preset = OFFLINE,
                 parry_hold_s: float | None = None) -> PlanningContext:
         """The context of ``scenario`` on ``lattice`` (default: the scenario's r and K).
         ``labels``: "auto" (the default with the fast solver), "lazy" or "eager" (the
         network's only choice), see :data:`LABELS`; ``window``, ``refine_depth``,
-        ``count_speed_refusals``, ``parry_hold_s``: the attributes."""
+        ``count_speed_refusals``, ``parry_hold_s``: the attributes, by default the offline
+        planner's (:data:`OFFLINE_MAPS`, as :func:`resolve_map_options` applies them to the
+        solver and labels; :data:`INSTANT_MAPS` the instant test)."""
         import time
 
         if solver not in SOLVERS:
@@ -323,6 +410,8 @@ class PlanningContext:
             labels = "auto" if solver == "fast" else "eager"
         if labels not in LABELS:
             raise ValueError(f"labels: {labels!r} is not one of {', '.join(LABELS)}")
+        window, refine_depth, count_speed_refusals = astuple_options(
+            resolve_map_options(solver, labels, window, refine_depth, count_speed_refusals))
         if solver != "fast" and (window is None or window != 0):
             raise ValueError(f"window: {window!r}: the swept occupancy test is the fast "
                              "solver's (the network's is not merged, docs/occupancy.md)")
@@ -356,6 +445,11 @@ class PlanningContext:
                    refine_depth=int(refine_depth),
                    count_speed_refusals=bool(count_speed_refusals),
                    parry_hold_s=None if parry_hold_s is None else float(parry_hold_s))
+
+    @property
+    def options(self) -> MapOptions:
+        """The context's :class:`MapOptions` (window, refine_depth, count_speed_refusals)."""
+        return MapOptions(self.window, self.refine_depth, self.count_speed_refusals)
 
     def map_from(self, cell: Cell, occ: SceneLabels, t0: float,
                  span_s: float | None = None) -> MapResult:

@@ -17,6 +17,9 @@ def summary(plan: Plan) -> dict[str, Any]:
         "scenario": plan.scenario.name,
         "lattice": {"r": plan.lattice.r, "K": plan.lattice.k},
         "solver": plan.context.solver,
+        "occupancy": {"window": "swept" if plan.context.window is None else
+                      plan.context.window, "refine_depth": plan.context.refine_depth,
+                      "count_speed_refusals": plan.context.count_speed_refusals},
         "steps": plan.steps,
         "chain": plan.chosen(),
         "rejected": [str(r) for r in plan.rejected],
@@ -46,6 +49,13 @@ def summary(plan: Plan) -> dict[str, Any]:
     return out
 
 
+def occupancy_words(o: dict[str, Any]) -> str:
+    """The maps' occupancy test of a summary in words, e.g. "swept occupancy, refined 1"."""
+    test = ("swept occupancy" if o["window"] == "swept" else
+            "instant occupancy" if o["window"] == 0 else f"occupancy ±{o['window']:g} s")
+    return test + (f", refined {o['refine_depth']}" if o["refine_depth"] else "")
+
+
 def lines(s: dict[str, Any]) -> list[str]:
     """The summary of :func:`summary` in words, one line each."""
     out = []
@@ -55,7 +65,8 @@ def lines(s: dict[str, Any]) -> list[str]:
         out.append(f"scenario   {s['scenario']}: |D1| = {s['d1']} parries, "
                    f"{s['d1_with_ripostes']} with a riposte (|A2| up to {s['a2_max']})")
         per = s["per_second_map_s"] or 0.0
-        out.append(f"time       {t['total_s']:.1f} s in all ({s['solver']} solver); "
+        out.append(f"time       {t['total_s']:.1f} s in all ({s['solver']} solver, "
+                   f"{occupancy_words(s['occupancy'])}); "
                    f"{per * 1e3:.1f} ms per second-order map; {s['reaction_occupancies']} "
                    "reaction occupancies")
         out.append("attributes " + ", ".join(f"{k}: {v}"
@@ -64,7 +75,8 @@ def lines(s: dict[str, Any]) -> list[str]:
                                              for k, v in s["maxima"].items()))
     else:
         out.append(f"scenario   {s['scenario']}: a direct attack from the first map; "
-                   f"{t['total_s']:.1f} s in all")
+                   f"{t['total_s']:.1f} s in all ({s['solver']} solver, "
+                   f"{occupancy_words(s['occupancy'])})")
     if "beam" in s:
         b = s["beam"]
         out.append(f"beam       width {b['width']}: {b['prefixes']} chains of {s['steps']} "

@@ -11,7 +11,7 @@ cores."""
 from __future__ import annotations
 
 import time
-from dataclasses import replace
+from dataclasses import asdict, replace
 from functools import cache
 
 import numpy as np
@@ -23,6 +23,7 @@ from brain.lattice import ATTACK, DEFENCE
 from brain.opponents import generate
 from brain.planning import plan_two_step
 from brain.planning.anytime import (
+    LIVE_MAPS,
     LIVE_RIPOSTE_MARGIN_M,
     AnytimePlanner,
     held_contact,
@@ -85,8 +86,10 @@ def _anytime(name: str):  # type: ignore[no-untyped-def]
 
 @cache
 def _exhaustive(name: str):  # type: ignore[no-untyped-def]
+    # on the live planner's maps (LIVE_MAPS, not the offline default): the screen is
+    # compared with the exhaustive choice over the same first map and D1
     return plan_two_step(_situation(name)[0], lattice=_planner().lattice,
-                         joint_speed_limits=LIMITS)
+                         joint_speed_limits=LIMITS, **asdict(LIVE_MAPS))
 
 
 @pytest.mark.parametrize("name", list(CASES))
@@ -174,7 +177,8 @@ def test_at_the_shipped_lattice_the_anytime_parry_is_within_5_percent() -> None:
     planner = AnytimePlanner(warm_lattice(truth.limb_model(), 32, 32), joint_speed_limits=LIMITS)
     choice, plan = planner.plan(scenario)
     assert plan.best == 0 and plan.trajectory is not None
-    exhaustive = plan_two_step(scenario, lattice=planner.lattice, joint_speed_limits=LIMITS)
+    exhaustive = plan_two_step(scenario, lattice=planner.lattice, joint_speed_limits=LIMITS,
+                               **asdict(LIVE_MAPS))  # the same maps (as _exhaustive)
     ev = exhaustive.evaluation
     assert ev is not None and exhaustive.best >= 0
     f = ev.compound(PRESETS["opening"])
@@ -299,6 +303,11 @@ def test_the_live_planner_does_not_count_speed_refusals() -> None:
     ctx = live.context(_situation("parry-riposte")[0])
     assert ctx.count_speed_refusals is False
     assert _planner().context(_situation("parry-riposte")[0]).count_speed_refusals is True
+    # the live maps keep the instant test on the hulls (LIVE_MAPS' docstring: the 250 ms),
+    # whatever the offline default
+    assert (ctx.window, ctx.refine_depth) == (LIVE_MAPS.window, LIVE_MAPS.refine_depth)
+    assert (ctx.window, ctx.refine_depth) == (0.0, 0)
+    assert "refine_rounds" not in live.first_map(ctx).info
 
 
 @pytest.mark.slow

@@ -189,7 +189,8 @@ def test_compute_map_takes_the_swept_window_on_both_label_paths() -> None:
     assert np.isfinite(g_inst).sum() > 1.5 * np.isfinite(g_swept).sum()
     # the planner's maps: M1 of the context and the features of a second-order map
     for window, g in ((None, g_swept), (0.0, g_inst)):
-        ctx = PlanningContext.compile(s, lat, window=window)
+        # the window alone (the offline default would also refine M1's frozen cells)
+        ctx = PlanningContext.compile(s, lat, window=window, refine_depth=0)
         np.testing.assert_array_equal(ctx.first_map().reached, np.isfinite(g))
         m = gcm.compute_map(lat, lazy, s.speeds, start, window=window)
         times, _, n_def = second_map_features(lat, lazy, s.speeds, start, 0.0, s.horizon_s,
@@ -296,12 +297,19 @@ def test_speed_refusals_can_be_left_out_of_the_riposte_budget(
     attack of rank R in ``riposte_order`` (R refusals before it). With the first three
     attacks refused for a joint's speed (made so here) and ``max_tries=R``, the default
     budget is spent before rank R and nothing is chosen; with speed refusals left out of the
-    budget, the same attack is chosen, after the same cells tried in the same order."""
+    budget, the same attack is chosen, after the same cells tried in the same order. (On the
+    instant maps, with the budget counting speed refusals given explicitly: the offline
+    default leaves them out, :data:`OFFLINE_MAPS`.)"""
+    from dataclasses import asdict
+
     import brain.planning.chooser as chooser
+    from brain.planning import INSTANT_MAPS
 
     s = load_scenario(SCENES / "edge-of-reach.yaml")
     lat = Lattice(s.limb_model(), 8, 8)
-    plain = plan_chain(s, 1, lattice=lat)
+    instant = asdict(INSTANT_MAPS)
+    assert instant["count_speed_refusals"] is True
+    plain = plan_chain(s, 1, lattice=lat, **instant)
     rank = len(plain.rejected)
     assert plain.best == 0 and plain.attack is not None and rank >= 4
     real = chooser.attack_leg
@@ -314,11 +322,12 @@ def test_speed_refusals_can_be_left_out_of_the_riposte_budget(
         return real(ctx, m, cell, occ, parries, stage)
 
     monkeypatch.setattr(chooser, "attack_leg", slow_first)
-    plan = plan_chain(s, 1, lattice=lat, max_tries=rank)
+    plan = plan_chain(s, 1, lattice=lat, max_tries=rank, **instant)
     assert plan.best == -1 and len(calls) == rank
     assert [r.check for r in plan.rejected[:3]] == ["speed"] * 3
     calls.clear()
-    plan = plan_chain(s, 1, lattice=lat, max_tries=rank, count_speed_refusals=False)
+    plan = plan_chain(s, 1, lattice=lat, max_tries=rank,
+                      **(instant | {"count_speed_refusals": False}))
     assert plan.best == 0 and plan.attack is not None
     assert plan.attack[0] == plain.attack[0] and len(calls) == rank + 1
     assert [r.cell for r in plan.rejected] == [r.cell for r in plain.rejected]
@@ -403,3 +412,64 @@ def test_the_children_geometry_kept_is_the_one_computed() -> None:
             np.testing.assert_array_equal(getattr(kids, f), getattr(ref, f))
             np.testing.assert_array_equal(getattr(centre, f), getattr(c0, f))
     assert store.cells <= len(geo.cells)
+
+
+# ------------------------------------------- the offline planner's default maps (issue 14)
+
+
+@pytest.mark.slow
+def test_the_default_plan_does_not_tunnel_through_the_fast_blade() -> None:
+    """The planner's first map as the offline paths compute it, by default
+    (``PlanningContext.compile(s, lat).first_map()``: ``brain strategy``, ``run``, ``memory
+    learn``), on the fast blade at r = K = 12, against the brute-force reference: reached
+    set, effective objects and blade contacts within one cell of the reference's both ways
+    (measured 1.4 % / 0 %, 2.3 % / 0 %, 2.4 % / 0 %). The instant test on the hulls (the
+    live planner's :data:`INSTANT_MAPS`, the default before) reaches ~24 % of its cells
+    beyond the reference's (measured 185 of 763)."""
+    s = load_scenario(SCENES / "fast-sweep.yaml")
+    lat = Lattice(s.limb_model(), 12, 12)
+    ctx = PlanningContext.compile(s, lat)
+    m = ctx.first_map()
+    ref = reference_map(s, lat, ctx.start)
+    assert _rel(m.reached, ref.reached) <= 0.02 and _rel(ref.reached, m.reached) <= 0.02
+    omega, ref_omega = m.reached & (m.label != FREE), ref.reached & (ref.label != FREE)
+    assert _rel(omega, ref_omega) <= 0.05 and _rel(ref_omega, omega) <= 0.05
+    blade = m.reached & np.isin(m.label, [DEFENCE, HIT])
+    ref_blade = ref.reached & np.isin(ref.label, [DEFENCE, HIT])
+    assert _rel(blade, ref_blade) <= 0.05 and _rel(ref_blade, blade) <= 0.05
+    from dataclasses import asdict
+
+    from brain.planning import INSTANT_MAPS, OFFLINE_MAPS
+
+    assert ctx.options == OFFLINE_MAPS and m.info["refine_rounds"] >= 1
+    instant = PlanningContext.compile(s, lat, **asdict(INSTANT_MAPS)).first_map()
+    assert _rel(instant.reached, ref.reached) > 0.1  # what the default no longer does
+
+
+def test_the_default_direct_attack_touches_at_the_edge_of_reach() -> None:
+    """``plan_chain(s, 1)`` with the offline defaults on edge-of-reach at r = K = 12: ≥ 80 %
+    of M1's attack cells have a configuration of their box (11×11×11 samples, exact
+    distances) within 5 mm of the body (measured 88 %; 66 of 75 cells), no reached free cell
+    of 400 sampled has one that touches it (7×7×7, exact), and the attack chosen executes
+    and is one of those cells. The instant test on the hulls (:data:`INSTANT_MAPS`, the
+    default before): 34 % (35 of 102 cells)."""
+    s = load_scenario(SCENES / "edge-of-reach.yaml")
+    lat = Lattice(s.limb_model(), 12, 12)
+    body = np.asarray(scene_relative_to_shoulder(s, 0.0).body)
+    plan = plan_chain(s, 1, lattice=lat)
+    cells = [tuple(int(v) for v in c) for c in np.argwhere(plan.m1.attack)]
+    assert len(cells) > 20
+    assert float(box_flags(lat, cells, None, body, 0.005)[:, ATTACK].mean()) >= 0.8
+    free = np.argwhere(plan.m1.reached & (plan.m1.label == FREE))
+    pick = free[np.random.default_rng(0).choice(len(free), min(400, len(free)), replace=False)]
+    flags = box_flags(lat, [tuple(int(v) for v in c) for c in pick], None, body, 0.0, 7, 7)
+    assert not flags[:, ATTACK].any()
+    assert plan.best == 0 and plan.attack is not None and plan.attack[0] in cells
+    assert plan.legs[-1].verification.intended_made
+    from dataclasses import asdict
+
+    from brain.planning import INSTANT_MAPS
+
+    hull = plan_chain(s, 1, lattice=lat, **asdict(INSTANT_MAPS)).m1
+    cells = [tuple(int(v) for v in c) for c in np.argwhere(hull.attack)]
+    assert float(box_flags(lat, cells, None, body, 0.005)[:, ATTACK].mean()) < 0.5

@@ -270,7 +270,7 @@ def test_a_context_after_a_parry_evaluates_d1_on_the_scene_after_both() -> None:
         occ = occupancy(scenario, lat, parry_time=(1.07, tp), t_from=tp + REACTION_START_S,
                         horizon=tp + scenario.horizon_s)
         g, _, _ = second_map_features(lat, occ, scenario.speeds, ev.cell(i), tp,
-                                      tp + scenario.horizon_s)
+                                      tp + scenario.horizon_s, "fast", ctx.window)
         assert ev.features.n_attacks[i] == len(g)
 
 
@@ -294,6 +294,8 @@ def test_the_cli_options_reach_the_library(tmp_path: object, capsys: pytest.Capt
                  "--json"]) in (0, 1)
     got = json.loads(capsys.readouterr().out)
     assert got["solver"] == "wave" and got["steps"] == 1
+    # the network has no swept test: its default maps are the instant ones
+    assert got["occupancy"] == {"window": 0.0, "refine_depth": 0, "count_speed_refusals": False}
     db = str(out / "memory.db")
     assert main(["memory", "learn", SCENARIO, "--r", "16", "--k", "16", "--sample", "12",
                  "--db", db, "--json"]) == 0
@@ -305,3 +307,30 @@ def test_the_cli_options_reach_the_library(tmp_path: object, capsys: pytest.Capt
     recalled = json.loads(capsys.readouterr().out)
     assert recalled["attributes"] == "IV" and recalled["wrote"] == str(out / "iv.json")
     ChainTrajectoryMsg.model_validate_json((out / "iv.json").read_text())
+
+
+def test_the_occupancy_option_reaches_the_maps(capsys: pytest.CaptureFixture[str]) -> None:
+    """``--occupancy``: by default the offline maps (:data:`brain.planning.OFFLINE_MAPS`: the
+    swept test, the frozen cells refined, speed refusals outside the budget), ``instant`` the
+    instant test on the hulls (:data:`brain.planning.INSTANT_MAPS`), said in the report;
+    ``swept`` with the network is refused in one line, before any map."""
+    import json
+
+    from brain.planning import INSTANT_MAPS, OFFLINE_MAPS
+
+    edge = str(CONFIG.parent / "tests" / "brain" / "scenes" / "edge-of-reach.yaml")
+    size = ["--steps", "1", "--r", "8", "--k", "8"]
+    want = {"swept": dataclasses.asdict(OFFLINE_MAPS) | {"window": "swept"},
+            "instant": dataclasses.asdict(INSTANT_MAPS)}
+    for flag, words in ((None, "swept occupancy, refined 1"), ("swept", "swept occupancy, "
+                        "refined 1"), ("instant", "instant occupancy)")):
+        extra = [] if flag is None else ["--occupancy", flag]
+        assert main(["strategy", edge, *size, *extra, "--json"]) in (0, 1)
+        got = json.loads(capsys.readouterr().out)
+        assert got["occupancy"] == want[flag or "swept"], flag
+        assert main(["strategy", edge, *size, *extra]) in (0, 1)
+        assert words in capsys.readouterr().out, flag
+    assert main(["strategy", edge, *size, "--solver", "wave", "--occupancy", "swept"]) == 2
+    err = capsys.readouterr().err
+    assert "--occupancy: swept: the swept test and the refinement are the fast solver's" in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
