@@ -11,11 +11,9 @@
 Each plan runs once, warm (a small plan first compiles the kernels). ``BENCH_STRATEGY_SAMPLE``
 evaluates only that many cells of D1 in part 1 (default: all of them).
 
-The plans run with the offline default maps (:data:`brain.planning.OFFLINE_MAPS`: the swept
-occupancy test, the frozen cells refined, speed refusals outside the riposte budget); each
-part then runs the same plan on the instant maps (:data:`brain.planning.INSTANT_MAPS`, the
-live planner's) for the ratio, and the eager labels on the instant maps (the eager occupancy
-is not refined lazily, so it is compared with the instant lazy plan, same maps).
+The plans run on the default maps (:data:`brain.planning.DEFAULT_MAPS`, the instant test);
+each part then runs the same plan on the swept, refined maps
+(:data:`brain.planning.OFFLINE_MAPS`, ``--occupancy swept``) for the ratio.
 """
 
 from __future__ import annotations
@@ -26,7 +24,7 @@ from dataclasses import asdict
 
 from brain.chains import beam_chains
 from brain.lattice import Lattice
-from brain.planning import INSTANT_MAPS
+from brain.planning import OFFLINE_MAPS
 from brain.strategy import parry_riposte
 from protocol.scenario import load_scenario
 
@@ -72,33 +70,33 @@ def main() -> None:
               f"{maps_1 / maps_n:.2f}x on the second-order maps")
     print(f"target: {TARGET_S:.0f} s in all; measured {total:.2f} s = {total / TARGET_S:.1f}x the "
           "target" + (" (met)" if total <= TARGET_S else " (not met)"))
+    # the eager path (the occupancy of the whole lattice, then the maps), same plan
+    t = time.perf_counter()
+    eager = parry_riposte(scenario, workers=best_workers, sample=sample,
+                          joint_speed_limits=LIMITS, labels="eager")
+    wall = time.perf_counter() - t
+    same = (eager.best == runs[best_workers][0].best
+            and (eager.d1 == runs[best_workers][0].d1).all())
+    print(f"eager labels, {best_workers} thread(s): total {wall:.2f} s "
+          f"({_stages(eager.timings)}); the default (labels \"auto\") is {wall / total:.2f}x "
+          "faster; "
+          f"same D1 and choice: {bool(same)}")
     chosen = runs[best_workers][0]
     print(f"chosen: parry {tuple(int(v) for v in chosen.d1[chosen.best])} "
           if chosen.best >= 0 else "chosen: none", end="")
     print(f"F = {chosen.compound[chosen.best]:.3f}" if chosen.best >= 0 else "")
-    # the instant maps (the live planner's), same plan otherwise
     t = time.perf_counter()
-    instant = parry_riposte(scenario, workers=best_workers, sample=sample,
-                            joint_speed_limits=LIMITS, **asdict(INSTANT_MAPS))
-    inst_wall = time.perf_counter() - t
-    print(f"instant maps, {best_workers} thread(s): |D1| = {len(instant.d1)}, total "
-          f"{inst_wall:.2f} s ({_stages(instant.timings)}); the offline default is "
-          f"{total / inst_wall:.2f}x that; "
-          + (f"parry {tuple(int(v) for v in instant.d1[instant.best])} "
-             f"F = {instant.compound[instant.best]:.3f}" if instant.best >= 0 else "no chain"))
-    # the eager path (the occupancy of the whole lattice, then the maps), same maps as instant
-    t = time.perf_counter()
-    eager = parry_riposte(scenario, workers=best_workers, sample=sample,
-                          joint_speed_limits=LIMITS, labels="eager", **asdict(INSTANT_MAPS))
+    swept = parry_riposte(scenario, workers=best_workers, sample=sample,
+                          joint_speed_limits=LIMITS, **asdict(OFFLINE_MAPS))
     wall = time.perf_counter() - t
-    same = eager.best == instant.best and (eager.d1 == instant.d1).all()
-    print(f"eager labels, instant maps, {best_workers} thread(s): total {wall:.2f} s "
-          f"({_stages(eager.timings)}); labels \"auto\" are {wall / inst_wall:.2f}x "
-          "faster; "
-          f"same D1 and choice: {bool(same)}")
+    print(f"swept, refined maps (OFFLINE_MAPS), {best_workers} thread(s): |D1| = "
+          f"{len(swept.d1)}, total {wall:.2f} s ({_stages(swept.timings)}), {wall / total:.2f}x "
+          "the default; " + (f"parry {tuple(int(v) for v in swept.d1[swept.best])} "
+                              f"F = {swept.compound[swept.best]:.3f}" if swept.best >= 0
+                              else "no chain"))
 
     renewed = load_scenario("config/scenarios/renewed-attack.yaml")
-    for name, options in (("offline default maps", {}), ("instant maps", asdict(INSTANT_MAPS))):
+    for name, options in (("default maps", {}), ("swept, refined maps", asdict(OFFLINE_MAPS))):
         t = time.perf_counter()
         plan = beam_chains(renewed, 3, beam=2, sample=24, joint_speed_limits=LIMITS, **options)
         wall = time.perf_counter() - t
@@ -108,9 +106,8 @@ def main() -> None:
               f"(D1 {d1.timings['total_s']:.2f} s: {_stages(d1.timings)}; beam "
               f"{plan.timings['beam_s']:.2f} s, {plan.maps} re-planned maps; choice "
               f"{plan.timings['choice_s']:.2f} s); {len(plan.prefixes)} chains, "
-              + (f"chosen F = {plan.compound[plan.best]:.3f}, hit at "
-                 f"{plan.trajectory.hit_time_s:.3f} s" if plan.best >= 0 and plan.trajectory
-                 is not None else "none chosen"))
+              + (f"chosen F = {plan.compound[plan.best]:.3f}" if plan.best >= 0
+                 else "none chosen"))
 
 
 if __name__ == "__main__":

@@ -193,10 +193,11 @@ def _add_solver_option(p: argparse.ArgumentParser) -> None:
 
 def _add_occupancy_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--occupancy", choices=("swept", "instant"), default=None,
-                   help="how the maps test the scene: swept (the default with the fast "
-                   "solver: each cell over the time the front crosses it, the attack and "
-                   "defence cells refined, brain.planning.OFFLINE_MAPS) or instant (at each "
-                   "cell's arrival, on its hull: faster, may tunnel; the network's only test)")
+                   help="how the maps test the scene: instant (the default: each cell at its "
+                   "arrival, on its hull; may tunnel where an object outruns the wave) or "
+                   "swept (fast solver: each cell over the time the front crosses it, the "
+                   "attack and defence cells refined, speed refusals outside the riposte "
+                   "budget, brain.planning.OFFLINE_MAPS; slower, docs/occupancy.md)")
 
 
 def _add_strategy_options(p: argparse.ArgumentParser) -> None:

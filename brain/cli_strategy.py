@@ -30,9 +30,10 @@ def _progress_bar(total_hint: str) -> Any:
 
 
 def map_options(args: argparse.Namespace) -> dict[str, Any]:
-    """The keyword arguments of ``--occupancy`` for the planner: none for the default (the
-    offline maps, :data:`brain.planning.OFFLINE_MAPS`, as the solver takes them),
-    :data:`brain.planning.INSTANT_MAPS`' for ``instant``.
+    """The keyword arguments of ``--occupancy`` for the planner: none for the default
+    (:data:`brain.planning.DEFAULT_MAPS`, as the solver takes them),
+    :data:`brain.planning.OFFLINE_MAPS`' for ``swept``, :data:`brain.planning.INSTANT_MAPS`'
+    for ``instant``.
 
     Raises:
         ValueError: ``--occupancy swept`` with the network, which has no swept test.

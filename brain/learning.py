@@ -19,7 +19,7 @@ from brain.fitness import Motivation
 from brain.lattice import Lattice
 from brain.memory import ChainRecord, MapRecord, MotifRecord, SituationRecord
 from brain.planning import D1Evaluation, PlanningContext, choose_two_step, evaluate_d1
-from brain.planning.context import OFFLINE, Preset
+from brain.planning.context import DEFAULT, Preset
 from brain.planning.result import ChainTrajectory
 from protocol.messages import ChainTrajectoryMsg
 from protocol.scenario import Scenario
@@ -36,16 +36,16 @@ def learn_situation(scenario: Scenario, lattice: Lattice | None = None, *,
                     workers: int | None = None, descriptor: Sequence[float] | None = None,
                     progress: Callable[[int, int], None] | None = None,
                     parry_hold_s: float | None = None,
-                    window: float | None | Preset = OFFLINE,
-                    refine_depth: int | Preset = OFFLINE,
-                    count_speed_refusals: bool | Preset = OFFLINE) -> SituationRecord:
+                    window: float | None | Preset = DEFAULT,
+                    refine_depth: int | Preset = DEFAULT,
+                    count_speed_refusals: bool | Preset = DEFAULT) -> SituationRecord:
     """What the memory keeps of ``scenario`` (the module's docstring); ``workers`` threads
     for the second-order maps (default: all cores), ``descriptor`` the situation's place
     among situations (:func:`brain.families.describe`), stored with it; ``parry_hold_s``
     how long each parry holds after its contact (None: the offline planner's; the live
     reflex's chains hold as the live parry does, :mod:`brain.reflex`); ``window``,
-    ``refine_depth``, ``count_speed_refusals``: the maps' options, by default the offline
-    planner's (:data:`brain.planning.OFFLINE_MAPS`)."""
+    ``refine_depth``, ``count_speed_refusals``: the maps' options, by default
+    :data:`brain.planning.DEFAULT_MAPS` (``OFFLINE_MAPS`` for the swept, refined maps)."""
     ctx = PlanningContext.compile(scenario, lattice, solver=solver,
                                   joint_speed_limits=joint_speed_limits,
                                   parry_hold_s=parry_hold_s, window=window,

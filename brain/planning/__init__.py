@@ -53,8 +53,9 @@ from brain.planning.chooser import (
     root,
 )
 from brain.planning.context import (
+    DEFAULT,
+    DEFAULT_MAPS,
     INSTANT_MAPS,
-    OFFLINE,
     OFFLINE_MAPS,
     Cell,
     MapOptions,
@@ -80,7 +81,8 @@ from brain.planning.result import ChainTrajectory, Plan, join
 from protocol.scenario import Scenario
 
 __all__ = [
-    "DEFAULT_BEAM", "DEFAULT_MAX_TRIES", "INSTANT_MAPS", "MAX_STEPS", "OFFLINE", "OFFLINE_MAPS",
+    "DEFAULT_BEAM", "DEFAULT_MAX_TRIES", "DEFAULT", "DEFAULT_MAPS", "INSTANT_MAPS", "MAX_STEPS",
+    "OFFLINE_MAPS",
     "Cell", "MapOptions", "Preset", "ChainTrajectory", "D1Evaluation",
     "Leg", "Plan", "PlanningContext", "Prefix", "ReactionOccupancies", "Rejection",
     "attack_lethality", "beam_search", "check_chain_options", "check_lattice_size",
@@ -109,9 +111,9 @@ def plan_two_step(
     require: str = "",
     choose: bool = True,
     labels: str | None = None,
-    window: float | None | Preset = OFFLINE,
-    refine_depth: int | Preset = OFFLINE,
-    count_speed_refusals: bool | Preset = OFFLINE,
+    window: float | None | Preset = DEFAULT,
+    refine_depth: int | Preset = DEFAULT,
+    count_speed_refusals: bool | Preset = DEFAULT,
 ) -> Plan:
     """The two-step parry–riposte over D1 (section 3.3) from a scenario.
 
@@ -149,11 +151,11 @@ def plan_two_step(
         count_speed_refusals: whether ripostes refused for a joint's speed count against
             ``max_tries`` (:attr:`brain.planning.context.PlanningContext.count_speed_refusals`).
 
-    ``window``, ``refine_depth`` and ``count_speed_refusals`` default to the offline
-    planner's maps, :data:`brain.planning.context.OFFLINE_MAPS` (the swept test, one level of
-    refinement, speed refusals outside the budget; the network takes the instant test,
-    :func:`brain.planning.context.resolve_map_options`); pass
-    :data:`brain.planning.context.INSTANT_MAPS`' values for the instant test on the hulls.
+    ``window``, ``refine_depth`` and ``count_speed_refusals`` default to
+    :data:`brain.planning.context.DEFAULT_MAPS` (the instant test on the hulls,
+    ``INSTANT_MAPS``; :func:`brain.planning.context.resolve_map_options`); pass
+    :data:`brain.planning.context.OFFLINE_MAPS`' values for the swept, refined maps (no
+    tunnelling, boxes that touch; slower, opt-in: docs/occupancy.md).
     """
     t = time.perf_counter()
     ctx = PlanningContext.compile(scenario, lattice, solver=solver,
@@ -186,9 +188,9 @@ def plan_chain(
     joint_speed_limits: Sequence[float] | None = None,
     require: str = "",
     labels: str | None = None,
-    window: float | None | Preset = OFFLINE,
-    refine_depth: int | Preset = OFFLINE,
-    count_speed_refusals: bool | Preset = OFFLINE,
+    window: float | None | Preset = DEFAULT,
+    refine_depth: int | Preset = DEFAULT,
+    count_speed_refusals: bool | Preset = DEFAULT,
 ) -> Plan:
     """The best executable chain of ``steps`` motifs (1 to :data:`MAX_STEPS`): a direct
     attack, the two-step strategy (:func:`plan_two_step`), or the beam over D1.

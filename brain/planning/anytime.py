@@ -34,9 +34,9 @@ The screen (stated, cheap, from M1 only; no second-order map):
   docs/anytime.md). Ties: the earlier parry first.
 
 Its maps test the scene as the offline planner did before issue 14 A/B: each cell at its
-arrival instant, on its hull (:data:`LIVE_MAPS`), not the offline default's swept test and
-refinement (:data:`brain.planning.context.OFFLINE_MAPS`), which cost seconds per map against
-the bout's 250 ms (measured: :data:`LIVE_MAPS`).
+arrival instant, on its hull (:data:`LIVE_MAPS`), not the swept test and refinement
+(:data:`brain.planning.context.OFFLINE_MAPS`), which cost seconds per map against the bout's
+250 ms (measured: :data:`LIVE_MAPS`), whatever the offline default.
 
 What the screen loses against the exhaustive choice is measured, not assumed: the benchmark
 ``bench/bench_fence.py`` and ``tests/brain/test_anytime.py`` compare eq 25 of the chosen λ1
@@ -83,9 +83,10 @@ from protocol.scenario import Keyframes, Scenario, scene_series
 
 LIVE_MAPS = INSTANT_MAPS
 """The live planner's maps: each cell tested at its arrival instant, on its hull
-(``window=0``, ``refine_depth=0``), not the offline default
-(:data:`brain.planning.context.OFFLINE_MAPS`: the swept test, the frozen cells refined).
-Measured (docs/occupancy.md, "The offline default"): at r = K = 32 a refined map on a new
+(``window=0``, ``refine_depth=0``), given explicitly whatever the offline default
+(:data:`brain.planning.context.DEFAULT_MAPS`), not :data:`brain.planning.context.OFFLINE_MAPS`
+(the swept test, the frozen cells refined). Measured (docs/occupancy.md, "The offline default,
+tried"): at r = K = 32 a refined map on a new
 scene costs seconds (renewed-attack's M1 ~4 s in a fresh process, each reaction map after a
 parry 9–12 s) against the lazy instant M1's ~0.1–0.15 s, far beyond the bout's 250 ms; and
 the swept test without the refinement loses whole pieces of D1 whose first cell is
@@ -433,7 +434,7 @@ class AnytimePlanner:
     def context(self, scenario: Scenario) -> PlanningContext:
         if scenario.limb_model() != self.lattice.limb:
             raise ValueError("scenario: its limb is not the warm lattice's")
-        # the instant test on the hulls (LIVE_MAPS), not the offline default: see LIVE_MAPS
+        # the instant test on the hulls (LIVE_MAPS), whatever the offline default: LIVE_MAPS
         return PlanningContext.compile(scenario, self.lattice,
                                        joint_speed_limits=self.joint_speed_limits,
                                        labels="lazy", window=LIVE_MAPS.window,

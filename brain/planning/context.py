@@ -83,49 +83,56 @@ class MapOptions:
 
 
 OFFLINE_MAPS = MapOptions(window=None, refine_depth=1, count_speed_refusals=False)
-"""The offline planner's maps (``brain strategy``, ``run``, ``memory learn``, the figures'
-strategy, ``make demo``: :func:`brain.planning.plan_two_step`, :func:`plan_chain`,
-:meth:`PlanningContext.compile` by default), where right maps matter more than seconds: the
-swept test (no tunnelling), the frozen cells refined one level (the attack and defence boxes
-really touch), the speed refusals outside the riposte budget. Where a solver or labelling
-cannot take an option it falls back, stated by :func:`resolve_map_options`. What it costs:
-docs/occupancy.md ("The offline default")."""
+"""The right maps (issue 14 A and B): the swept test (no tunnelling), the frozen cells refined
+one level (the attack and defence boxes really touch), the speed refusals outside the riposte
+budget; together they give renewed-attack's three-motif chain back. **Opt-in, not the
+default** (``--occupancy swept`` of ``brain strategy``, ``run``, ``memory learn``): made the
+default of the offline planner it was measured wrong in execution (the end-to-end
+advance-riposte run parried nowhere in PyBullet, the live reflex's situation lost every motif
+with the attribute I) and over the test suite's time budget (docs/occupancy.md, "The offline
+default, tried"). Where a solver or labelling cannot take an option it falls back, stated by
+:func:`resolve_map_options`."""
 
 INSTANT_MAPS = MapOptions(window=0.0, refine_depth=0, count_speed_refusals=True)
-"""The maps as they were before the offline default: each cell tested at its arrival instant,
-on its hull; every riposte refusal counted. The live anytime planner's maps
-(:mod:`brain.planning.anytime`, 250 ms to decide) test the scene this way; offline it is the
-``--occupancy instant`` of the CLI, faster where the maps may tunnel or over-inflate."""
+"""Each cell tested at its arrival instant, on its hull; every riposte refusal counted: the
+maps of :data:`DEFAULT_MAPS` and of the live anytime planner (:mod:`brain.planning.anytime`,
+250 ms to decide). They may tunnel where an object outruns the wave and over-inflate the
+attack and defence cells at the edge of reach (issue 14 A, B)."""
+
+DEFAULT_MAPS = INSTANT_MAPS
+"""The maps the planner's entry points use unless told otherwise (:data:`DEFAULT`): the one
+place to switch the offline default, e.g. to :data:`OFFLINE_MAPS` once the failures measured
+with it are understood (docs/occupancy.md, "The offline default, tried")."""
 
 
 class Preset(enum.Enum):
-    """The type of :data:`OFFLINE` (a default that is not a value of the option)."""
+    """The type of :data:`DEFAULT` (a default that is not a value of the option)."""
 
-    OFFLINE = "offline"
+    DEFAULT = "default"
 
 
-OFFLINE: Final = Preset.OFFLINE
+DEFAULT: Final = Preset.DEFAULT
 """The default of ``window``, ``refine_depth`` and ``count_speed_refusals`` in the planner's
-entry points: :data:`OFFLINE_MAPS`' value, as :func:`resolve_map_options` applies it."""
+entry points: :data:`DEFAULT_MAPS`' value, as :func:`resolve_map_options` applies it."""
 
 
 def resolve_map_options(solver: str, labels: str,
-                        window: float | None | Preset = OFFLINE,
-                        refine_depth: int | Preset = OFFLINE,
-                        count_speed_refusals: bool | Preset = OFFLINE) -> MapOptions:
+                        window: float | None | Preset = DEFAULT,
+                        refine_depth: int | Preset = DEFAULT,
+                        count_speed_refusals: bool | Preset = DEFAULT) -> MapOptions:
     """The options a plan's maps run with: each given one as given, each left at
-    :data:`OFFLINE` from :data:`OFFLINE_MAPS`, except where the solver or the labelling
+    :data:`DEFAULT` from :data:`DEFAULT_MAPS`, except where the solver or the labelling
     cannot take it (then the instant value, never an error for a default): the network
     (``solver="wave"``) has no swept test merged and no refinement, so its default is
     window 0, depth 0; the refinement is of lazy scenes, so ``labels="eager"`` defaults to
-    depth 0 (its maps are then the swept hull maps, not the refined ones)."""
-    if window is OFFLINE:
-        window = OFFLINE_MAPS.window if solver == "fast" else 0.0
-    if refine_depth is OFFLINE:
-        refine_depth = (OFFLINE_MAPS.refine_depth if solver == "fast" and labels != "eager"
+    depth 0."""
+    if window is DEFAULT:
+        window = DEFAULT_MAPS.window if solver == "fast" else 0.0
+    if refine_depth is DEFAULT:
+        refine_depth = (DEFAULT_MAPS.refine_depth if solver == "fast" and labels != "eager"
                         else 0)
-    if count_speed_refusals is OFFLINE:
-        count_speed_refusals = OFFLINE_MAPS.count_speed_refusals
+    if count_speed_refusals is DEFAULT:
+        count_speed_refusals = DEFAULT_MAPS.count_speed_refusals
     assert not isinstance(window, Preset) and not isinstance(refine_depth, Preset)
     assert not isinstance(count_speed_refusals, Preset)
     return MapOptions(window, int(refine_depth), bool(count_speed_refusals))
@@ -365,16 +372,16 @@ class PlanningContext:
     timings: dict[str, float] = field(default_factory=dict)
     window: float | None = 0.0
     """The fast solver's occupancy test for every map (``compute_map(window=)``): None, the
-    swept test over a cell's crossing time (no tunnelling; :meth:`compile`'s default,
-    :data:`OFFLINE_MAPS`); 0 the instant test (the live planner's, :data:`INSTANT_MAPS`)."""
+    swept test over a cell's crossing time (no tunnelling; :data:`OFFLINE_MAPS`); 0 the
+    instant test (:meth:`compile`'s default, :data:`INSTANT_MAPS`)."""
     refine_depth: int = 0
     """Levels of subdivision of the frozen attack and defence cells in the maps computed one
     at a time on lazy scenes (M1, the re-planned ones: ``compute_map(refine_depth=)``); the
-    evaluation of D1's second-order maps keeps the hulls. 0: off; :meth:`compile`'s default
-    1 where the labels are lazy (:data:`OFFLINE_MAPS`, docs/occupancy.md)."""
+    evaluation of D1's second-order maps keeps the hulls. 0: off (:meth:`compile`'s default);
+    :data:`OFFLINE_MAPS` 1 (docs/occupancy.md)."""
     count_speed_refusals: bool = True
     """Whether a riposte refused for a joint's speed counts against ``max_tries``
-    (:meth:`compile`'s default False, :data:`OFFLINE_MAPS`). False: only the other refusals
+    (:meth:`compile`'s default True; :data:`OFFLINE_MAPS` False). False: only the other refusals
     do, so that the many cells of A at the straight arm, cheap to refuse, do not use up the
     tries before an executable riposte (renewed-attack on refined swept maps: the first at
     rank 65, docs/occupancy.md); at most every cell of A is then tried."""
@@ -392,16 +399,17 @@ class PlanningContext:
                 joint_speed_limits: Sequence[float] | None = None,
                 parry_bin_s: float | None = None, t0: float = 0.0,
                 start: Cell | None = None, labels: str | None = None,
-                window: float | None | Preset = OFFLINE,
-                refine_depth: int | Preset = OFFLINE,
-                count_speed_refusals: bool | Preset = OFFLINE,
+                window: float | None | Preset = DEFAULT,
+                refine_depth: int | Preset = DEFAULT,
+                count_speed_refusals: bool | Preset = DEFAULT,
                 parry_hold_s: float | None = None) -> PlanningContext:
         """The context of ``scenario`` on ``lattice`` (default: the scenario's r and K).
         ``labels``: "auto" (the default with the fast solver), "lazy" or "eager" (the
         network's only choice), see :data:`LABELS`; ``window``, ``refine_depth``,
-        ``count_speed_refusals``, ``parry_hold_s``: the attributes, by default the offline
-        planner's (:data:`OFFLINE_MAPS`, as :func:`resolve_map_options` applies them to the
-        solver and labels; :data:`INSTANT_MAPS` the instant test)."""
+        ``count_speed_refusals``, ``parry_hold_s``: the attributes, by default
+        :data:`DEFAULT_MAPS` (the instant test, :data:`INSTANT_MAPS`), as
+        :func:`resolve_map_options` applies them to the solver and labels;
+        :data:`OFFLINE_MAPS` the swept, refined maps."""
         import time
 
         if solver not in SOLVERS:

@@ -86,7 +86,7 @@ def _anytime(name: str):  # type: ignore[no-untyped-def]
 
 @cache
 def _exhaustive(name: str):  # type: ignore[no-untyped-def]
-    # on the live planner's maps (LIVE_MAPS, not the offline default): the screen is
+    # on the live planner's maps (LIVE_MAPS, whatever the offline default): the screen is
     # compared with the exhaustive choice over the same first map and D1
     return plan_two_step(_situation(name)[0], lattice=_planner().lattice,
                          joint_speed_limits=LIMITS, **asdict(LIVE_MAPS))
@@ -304,7 +304,7 @@ def test_the_live_planner_does_not_count_speed_refusals() -> None:
     assert ctx.count_speed_refusals is False
     assert _planner().context(_situation("parry-riposte")[0]).count_speed_refusals is True
     # the live maps keep the instant test on the hulls (LIVE_MAPS' docstring: the 250 ms),
-    # whatever the offline default
+    # given explicitly, whatever the offline default (DEFAULT_MAPS)
     assert (ctx.window, ctx.refine_depth) == (LIVE_MAPS.window, LIVE_MAPS.refine_depth)
     assert (ctx.window, ctx.refine_depth) == (0.0, 0)
     assert "refine_rounds" not in live.first_map(ctx).info

@@ -414,21 +414,23 @@ def test_the_children_geometry_kept_is_the_one_computed() -> None:
     assert store.cells <= len(geo.cells)
 
 
-# ------------------------------------------- the offline planner's default maps (issue 14)
+# ------------------------------- the planner's swept, refined maps (OFFLINE_MAPS, opt-in)
 
 
 @pytest.mark.slow
-def test_the_default_plan_does_not_tunnel_through_the_fast_blade() -> None:
-    """The planner's first map as the offline paths compute it, by default
-    (``PlanningContext.compile(s, lat).first_map()``: ``brain strategy``, ``run``, ``memory
-    learn``), on the fast blade at r = K = 12, against the brute-force reference: reached
-    set, effective objects and blade contacts within one cell of the reference's both ways
-    (measured 1.4 % / 0 %, 2.3 % / 0 %, 2.4 % / 0 %). The instant test on the hulls (the
-    live planner's :data:`INSTANT_MAPS`, the default before) reaches ~24 % of its cells
-    beyond the reference's (measured 185 of 763)."""
+def test_the_swept_refined_plan_does_not_tunnel_through_the_fast_blade() -> None:
+    """The planner's first map with :data:`OFFLINE_MAPS` (``--occupancy swept``) on the fast
+    blade at r = K = 12, against the brute-force reference: reached set, effective objects
+    and blade contacts within one cell of the reference's both ways (measured 1.4 % / 0 %,
+    2.3 % / 0 %, 2.4 % / 0 %). The default maps (:data:`DEFAULT_MAPS`, the instant test on
+    the hulls) reach ~24 % of their cells beyond the reference's (measured 185 of 763)."""
+    from dataclasses import asdict
+
+    from brain.planning import DEFAULT_MAPS, INSTANT_MAPS, OFFLINE_MAPS
+
     s = load_scenario(SCENES / "fast-sweep.yaml")
     lat = Lattice(s.limb_model(), 12, 12)
-    ctx = PlanningContext.compile(s, lat)
+    ctx = PlanningContext.compile(s, lat, **asdict(OFFLINE_MAPS))
     m = ctx.first_map()
     ref = reference_map(s, lat, ctx.start)
     assert _rel(m.reached, ref.reached) <= 0.02 and _rel(ref.reached, m.reached) <= 0.02
@@ -437,26 +439,26 @@ def test_the_default_plan_does_not_tunnel_through_the_fast_blade() -> None:
     blade = m.reached & np.isin(m.label, [DEFENCE, HIT])
     ref_blade = ref.reached & np.isin(ref.label, [DEFENCE, HIT])
     assert _rel(blade, ref_blade) <= 0.05 and _rel(ref_blade, blade) <= 0.05
+    assert ctx.options == OFFLINE_MAPS and m.info["refine_rounds"] >= 1
+    default = PlanningContext.compile(s, lat)
+    assert default.options == DEFAULT_MAPS == INSTANT_MAPS
+    assert _rel(default.first_map().reached, ref.reached) > 0.1  # the default still tunnels
+
+
+def test_the_swept_refined_direct_attack_touches_at_the_edge_of_reach() -> None:
+    """``plan_chain(s, 1, **OFFLINE_MAPS)`` on edge-of-reach at r = K = 12: ≥ 80 % of M1's
+    attack cells have a configuration of their box (11×11×11 samples, exact distances) within
+    5 mm of the body (measured 88 %; 66 of 75 cells), no reached free cell of 400 sampled has
+    one that touches it (7×7×7, exact), and the attack chosen executes and is one of those
+    cells. The default maps (the instant test on the hulls): 34 % (35 of 102 cells)."""
     from dataclasses import asdict
 
-    from brain.planning import INSTANT_MAPS, OFFLINE_MAPS
+    from brain.planning import OFFLINE_MAPS
 
-    assert ctx.options == OFFLINE_MAPS and m.info["refine_rounds"] >= 1
-    instant = PlanningContext.compile(s, lat, **asdict(INSTANT_MAPS)).first_map()
-    assert _rel(instant.reached, ref.reached) > 0.1  # what the default no longer does
-
-
-def test_the_default_direct_attack_touches_at_the_edge_of_reach() -> None:
-    """``plan_chain(s, 1)`` with the offline defaults on edge-of-reach at r = K = 12: ≥ 80 %
-    of M1's attack cells have a configuration of their box (11×11×11 samples, exact
-    distances) within 5 mm of the body (measured 88 %; 66 of 75 cells), no reached free cell
-    of 400 sampled has one that touches it (7×7×7, exact), and the attack chosen executes
-    and is one of those cells. The instant test on the hulls (:data:`INSTANT_MAPS`, the
-    default before): 34 % (35 of 102 cells)."""
     s = load_scenario(SCENES / "edge-of-reach.yaml")
     lat = Lattice(s.limb_model(), 12, 12)
     body = np.asarray(scene_relative_to_shoulder(s, 0.0).body)
-    plan = plan_chain(s, 1, lattice=lat)
+    plan = plan_chain(s, 1, lattice=lat, **asdict(OFFLINE_MAPS))
     cells = [tuple(int(v) for v in c) for c in np.argwhere(plan.m1.attack)]
     assert len(cells) > 20
     assert float(box_flags(lat, cells, None, body, 0.005)[:, ATTACK].mean()) >= 0.8
@@ -466,10 +468,6 @@ def test_the_default_direct_attack_touches_at_the_edge_of_reach() -> None:
     assert not flags[:, ATTACK].any()
     assert plan.best == 0 and plan.attack is not None and plan.attack[0] in cells
     assert plan.legs[-1].verification.intended_made
-    from dataclasses import asdict
-
-    from brain.planning import INSTANT_MAPS
-
-    hull = plan_chain(s, 1, lattice=lat, **asdict(INSTANT_MAPS)).m1
+    hull = plan_chain(s, 1, lattice=lat).m1
     cells = [tuple(int(v) for v in c) for c in np.argwhere(hull.attack)]
     assert float(box_flags(lat, cells, None, body, 0.005)[:, ATTACK].mean()) < 0.5
