@@ -87,9 +87,10 @@ OFFLINE_MAPS = MapOptions(window=None, refine_depth=1, count_speed_refusals=Fals
 one level (the attack and defence boxes really touch), the speed refusals outside the riposte
 budget; together they give renewed-attack's three-motif chain back. **Opt-in, not the
 default** (``--occupancy swept`` of ``brain strategy``, ``run``, ``memory learn``): made the
-default of the offline planner it was measured wrong in execution (the end-to-end
-advance-riposte run parried nowhere in PyBullet, the live reflex's situation lost every motif
-with the attribute I) and over the test suite's time budget (docs/occupancy.md, "The offline
+default of the offline planner it was measured wrong in execution (on the end-to-end
+advance-riposte run the planned parry, a grazing contact, did not happen in PyBullet; the
+live reflex's situation lost every motif with the attribute I) and over the test suite's
+time budget (docs/occupancy.md, "The offline
 default, tried"). Where a solver or labelling cannot take an option it falls back, stated by
 :func:`resolve_map_options`."""
 
