@@ -10,15 +10,21 @@
 
 Each plan runs once, warm (a small plan first compiles the kernels). ``BENCH_STRATEGY_SAMPLE``
 evaluates only that many cells of D1 in part 1 (default: all of them).
+
+The plans run on the default maps (:data:`brain.planning.DEFAULT_MAPS`, the instant test);
+each part then runs the same plan on the swept, refined maps
+(:data:`brain.planning.OFFLINE_MAPS`, ``--occupancy swept``) for the ratio.
 """
 
 from __future__ import annotations
 
 import os
 import time
+from dataclasses import asdict
 
 from brain.chains import beam_chains
 from brain.lattice import Lattice
+from brain.planning import OFFLINE_MAPS
 from brain.strategy import parry_riposte
 from protocol.scenario import load_scenario
 
@@ -79,18 +85,29 @@ def main() -> None:
     print(f"chosen: parry {tuple(int(v) for v in chosen.d1[chosen.best])} "
           if chosen.best >= 0 else "chosen: none", end="")
     print(f"F = {chosen.compound[chosen.best]:.3f}" if chosen.best >= 0 else "")
+    t = time.perf_counter()
+    swept = parry_riposte(scenario, workers=best_workers, sample=sample,
+                          joint_speed_limits=LIMITS, **asdict(OFFLINE_MAPS))
+    wall = time.perf_counter() - t
+    print(f"swept, refined maps (OFFLINE_MAPS), {best_workers} thread(s): |D1| = "
+          f"{len(swept.d1)}, total {wall:.2f} s ({_stages(swept.timings)}), {wall / total:.2f}x "
+          "the default; " + (f"parry {tuple(int(v) for v in swept.d1[swept.best])} "
+                              f"F = {swept.compound[swept.best]:.3f}" if swept.best >= 0
+                              else "no chain"))
 
     renewed = load_scenario("config/scenarios/renewed-attack.yaml")
-    t = time.perf_counter()
-    plan = beam_chains(renewed, 3, beam=2, sample=24, joint_speed_limits=LIMITS)
-    wall = time.perf_counter() - t
-    d1 = plan.first
-    assert d1 is not None
-    print(f"renewed-attack, 3 motifs, beam 2, 24 cells of D1: {wall:.2f} s in all "
-          f"(D1 {d1.timings['total_s']:.2f} s: {_stages(d1.timings)}; beam "
-          f"{plan.timings['beam_s']:.2f} s, {plan.maps} re-planned maps; choice "
-          f"{plan.timings['choice_s']:.2f} s); {len(plan.prefixes)} chains, "
-          + (f"chosen F = {plan.compound[plan.best]:.3f}" if plan.best >= 0 else "none chosen"))
+    for name, options in (("default maps", {}), ("swept, refined maps", asdict(OFFLINE_MAPS))):
+        t = time.perf_counter()
+        plan = beam_chains(renewed, 3, beam=2, sample=24, joint_speed_limits=LIMITS, **options)
+        wall = time.perf_counter() - t
+        d1 = plan.first
+        assert d1 is not None
+        print(f"renewed-attack, 3 motifs, beam 2, 24 cells of D1, {name}: {wall:.2f} s in all "
+              f"(D1 {d1.timings['total_s']:.2f} s: {_stages(d1.timings)}; beam "
+              f"{plan.timings['beam_s']:.2f} s, {plan.maps} re-planned maps; choice "
+              f"{plan.timings['choice_s']:.2f} s); {len(plan.prefixes)} chains, "
+              + (f"chosen F = {plan.compound[plan.best]:.3f}" if plan.best >= 0
+                 else "none chosen"))
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ from brain.lattice import Lattice
 from brain.memory import ChainRecord, MapRecord, MotifRecord, SituationRecord
 from brain.planning import D1Evaluation, PlanningContext, choose_two_step, evaluate_d1
 from brain.planning.chooser import AttackLeg
+from brain.planning.context import DEFAULT, Preset
 from brain.planning.result import ChainTrajectory
 from protocol.messages import ChainTrajectoryMsg
 from protocol.scenario import Scenario
@@ -37,7 +38,10 @@ def learn_situation(scenario: Scenario, lattice: Lattice | None = None, *,
                     progress: Callable[[int, int], None] | None = None,
                     parry_hold_s: float | None = None,
                     parry_horizon_s: float | None = None,
-                    attack: AttackLeg | None = None) -> SituationRecord:
+                    attack: AttackLeg | None = None,
+                    window: float | None | Preset = DEFAULT,
+                    refine_depth: int | Preset = DEFAULT,
+                    count_speed_refusals: bool | Preset = DEFAULT) -> SituationRecord:
     """What the memory keeps of ``scenario`` (the module's docstring); ``workers`` threads
     for the second-order maps (default: all cores), ``descriptor`` the situation's place
     among situations (:func:`brain.families.describe`), stored with it; ``parry_hold_s``
@@ -46,10 +50,14 @@ def learn_situation(scenario: Scenario, lattice: Lattice | None = None, *,
     how far ahead of the scene's start M1 looks, s, so that D1 holds only the parries within
     it (None: the whole horizon; the live situations look as far as the live planner,
     :data:`brain.planning.anytime.PARRY_HORIZON_S`); ``attack`` how a riposte becomes a leg
-    (:func:`brain.planning.chooser.first_executable`'s; None: the offline planner's)."""
+    (:func:`brain.planning.chooser.first_executable`'s; None: the offline planner's);
+    ``window``, ``refine_depth``, ``count_speed_refusals``: the maps' options, by default
+    :data:`brain.planning.DEFAULT_MAPS` (``OFFLINE_MAPS`` for the swept, refined maps)."""
     ctx = PlanningContext.compile(scenario, lattice, solver=solver,
                                   joint_speed_limits=joint_speed_limits,
-                                  parry_hold_s=parry_hold_s)
+                                  parry_hold_s=parry_hold_s, window=window,
+                                  refine_depth=refine_depth,
+                                  count_speed_refusals=count_speed_refusals)
     m1 = ctx.map_from(ctx.start, ctx.occ1, ctx.t0, parry_horizon_s)
     ev = evaluate_d1(ctx, m1, sample=sample, workers=workers, progress=progress)
     maps = [MapRecord("M1", ev.m1.start, 0.0, ev.m1.summary())]

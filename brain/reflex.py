@@ -63,6 +63,7 @@ from brain.lattice import Lattice
 from brain.learning import learn_situation, recalled_trajectory
 from brain.memory import SemanticMemory, SituationRecord, canonical_attributes
 from brain.planning.anytime import (
+    LIVE_MAPS,
     LIVE_PARRY_HOLD_S,
     LIVE_RIPOSTE_MARGIN_M,
     PARRY_HORIZON_S,
@@ -147,13 +148,18 @@ def learn_predicted(scenario: Scenario, *, lattice: Lattice | None = None,
     the deadline) with the live planner's limits (the module's docstring): D1 within
     :data:`~brain.planning.anytime.PARRY_HORIZON_S`, ripostes that also hit the body stepped
     back :data:`~brain.planning.anytime.LIVE_RIPOSTE_MARGIN_M`, parries holding
-    :data:`~brain.planning.anytime.LIVE_PARRY_HOLD_S`; its descriptor the scenario's."""
+    :data:`~brain.planning.anytime.LIVE_PARRY_HOLD_S`, its maps'
+    (:data:`~brain.planning.anytime.LIVE_MAPS`, whatever the offline default) and its riposte
+    search (joint-speed refusals not counted, :func:`~brain.planning.anytime.live_planner`);
+    its descriptor the scenario's."""
     also_on = retreated(scenario, LIVE_RIPOSTE_MARGIN_M)
     return learn_situation(scenario, lattice, sample=sample, workers=workers,
                            joint_speed_limits=joint_speed_limits,
                            descriptor=describe(scenario).tolist(),
                            parry_hold_s=LIVE_PARRY_HOLD_S, parry_horizon_s=PARRY_HORIZON_S,
-                           attack=partial(attack_leg, also_on=also_on))
+                           attack=partial(attack_leg, also_on=also_on),
+                           window=LIVE_MAPS.window, refine_depth=LIVE_MAPS.refine_depth,
+                           count_speed_refusals=False)  # as live_planner's riposte search
 
 
 @dataclass

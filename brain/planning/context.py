@@ -16,10 +16,12 @@ instants are rounded down to bins in which the body moves by at most a quarter o
 
 from __future__ import annotations
 
+import enum
 import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Final
 
 import numpy as np
 from numpy.typing import NDArray
@@ -52,6 +54,95 @@ AUTO_EAGER_MAPS = 8
 an eager occupancy, one that fewer share a lazy scene: at r = K = 32 on two cores an eager
 reaction occupancy costs ~0.7–1 s and labelling lazily adds ~0.1 s to each map that uses it
 (docs/occupancy.md), so the break-even is near 8 maps."""
+
+
+@dataclass(frozen=True)
+class MapOptions:
+    """How the maps of a plan test the scene, and how much the riposte search may refuse:
+    the three options of issue 14 A and B (docs/occupancy.md).
+
+    Attributes:
+        window: the fast solver's occupancy test of a cell (``compute_map(window=)``): None,
+            over the time the front takes to cross it (``fast.crossing_half_time``: an object
+            faster than the wave cannot tunnel through the wall of effective objects); 0, at
+            its arrival instant alone.
+        refine_depth: levels of subdivision of the cells M1 and the re-planned maps freeze as
+            attack or defence (``compute_map(refine_depth=)`` on lazy scenes): boxes whose
+            hull touches an object but whose configurations may not are cut into 3×3×3
+            children; 0: the hulls alone (over-inflated at the edge of reach).
+        count_speed_refusals: whether a riposte refused for a joint's speed counts against
+            ``max_tries``. The riposte search tries the attacks in one fixed order either way,
+            so False never changes a riposte the budget would have found; it only goes on past
+            the budget where the cheap speed refusals (the straight arm at the edge of reach)
+            would have spent it.
+    """
+
+    window: float | None
+    refine_depth: int
+    count_speed_refusals: bool
+
+
+OFFLINE_MAPS = MapOptions(window=None, refine_depth=1, count_speed_refusals=False)
+"""The right maps (issue 14 A and B): the swept test (no tunnelling), the frozen cells refined
+one level (the attack and defence boxes really touch), the speed refusals outside the riposte
+budget; together they give renewed-attack's three-motif chain back. **Opt-in, not the
+default** (``--occupancy swept`` of ``brain strategy``, ``run``, ``memory learn``): made the
+default of the offline planner it was measured wrong in execution (on the end-to-end
+advance-riposte run the planned parry, a grazing contact, did not happen in PyBullet; the
+live reflex's situation lost every motif with the attribute I) and over the test suite's
+time budget (docs/occupancy.md, "The offline
+default, tried"). Where a solver or labelling cannot take an option it falls back, stated by
+:func:`resolve_map_options`."""
+
+INSTANT_MAPS = MapOptions(window=0.0, refine_depth=0, count_speed_refusals=True)
+"""Each cell tested at its arrival instant, on its hull; every riposte refusal counted: the
+maps of :data:`DEFAULT_MAPS` and of the live anytime planner (:mod:`brain.planning.anytime`,
+250 ms to decide). They may tunnel where an object outruns the wave and over-inflate the
+attack and defence cells at the edge of reach (issue 14 A, B)."""
+
+DEFAULT_MAPS = INSTANT_MAPS
+"""The maps the planner's entry points use unless told otherwise (:data:`DEFAULT`): the one
+place to switch the offline default, e.g. to :data:`OFFLINE_MAPS` once the failures measured
+with it are understood (docs/occupancy.md, "The offline default, tried")."""
+
+
+class Preset(enum.Enum):
+    """The type of :data:`DEFAULT` (a default that is not a value of the option)."""
+
+    DEFAULT = "default"
+
+
+DEFAULT: Final = Preset.DEFAULT
+"""The default of ``window``, ``refine_depth`` and ``count_speed_refusals`` in the planner's
+entry points: :data:`DEFAULT_MAPS`' value, as :func:`resolve_map_options` applies it."""
+
+
+def resolve_map_options(solver: str, labels: str,
+                        window: float | None | Preset = DEFAULT,
+                        refine_depth: int | Preset = DEFAULT,
+                        count_speed_refusals: bool | Preset = DEFAULT) -> MapOptions:
+    """The options a plan's maps run with: each given one as given, each left at
+    :data:`DEFAULT` from :data:`DEFAULT_MAPS`, except where the solver or the labelling
+    cannot take it (then the instant value, never an error for a default): the network
+    (``solver="wave"``) has no swept test merged and no refinement, so its default is
+    window 0, depth 0; the refinement is of lazy scenes, so ``labels="eager"`` defaults to
+    depth 0."""
+    if window is DEFAULT:
+        window = DEFAULT_MAPS.window if solver == "fast" else 0.0
+    if refine_depth is DEFAULT:
+        refine_depth = (DEFAULT_MAPS.refine_depth if solver == "fast" and labels != "eager"
+                        else 0)
+    if count_speed_refusals is DEFAULT:
+        count_speed_refusals = DEFAULT_MAPS.count_speed_refusals
+    assert not isinstance(window, Preset) and not isinstance(refine_depth, Preset)
+    assert not isinstance(count_speed_refusals, Preset)
+    return MapOptions(window, int(refine_depth), bool(count_speed_refusals))
+
+
+def astuple_options(o: MapOptions) -> tuple[float | None, int, bool]:
+    """``(window, refine_depth, count_speed_refusals)`` of ``o``."""
+    return o.window, o.refine_depth, o.count_speed_refusals
+
 
 SceneLabels = Occupancy | LazyScene
 """What a map is computed on: the eager occupancy or the lazy scene (the same map)."""
@@ -281,19 +372,20 @@ class PlanningContext:
     """"lazy" or "eager": the first map and the re-planned maps (:meth:`reaction`)."""
     timings: dict[str, float] = field(default_factory=dict)
     window: float | None = 0.0
-    """The fast solver's swept occupancy test for every map (``compute_map(window=)``): 0,
-    the default, the instant test; None the crossing time of a cell (no tunnelling; with it
-    the beam finds no chain on renewed-attack, docs/occupancy.md)."""
+    """The fast solver's occupancy test for every map (``compute_map(window=)``): None, the
+    swept test over a cell's crossing time (no tunnelling; :data:`OFFLINE_MAPS`); 0 the
+    instant test (:meth:`compile`'s default, :data:`INSTANT_MAPS`)."""
     refine_depth: int = 0
     """Levels of subdivision of the frozen attack and defence cells in the maps computed one
     at a time on lazy scenes (M1, the re-planned ones: ``compute_map(refine_depth=)``); the
-    evaluation of D1's second-order maps keeps the hulls. 0: off (docs/occupancy.md)."""
+    evaluation of D1's second-order maps keeps the hulls. 0: off (:meth:`compile`'s default);
+    :data:`OFFLINE_MAPS` 1 (docs/occupancy.md)."""
     count_speed_refusals: bool = True
-    """Whether a riposte refused for a joint's speed counts against ``max_tries`` (the
-    default, as before). False: only the other refusals do, so that the many cells of A at the
-    straight arm, cheap to refuse, do not use up the tries before an executable riposte
-    (renewed-attack on refined swept maps: the first at rank 65, docs/occupancy.md); at most
-    every cell of A is then tried."""
+    """Whether a riposte refused for a joint's speed counts against ``max_tries``
+    (:meth:`compile`'s default True; :data:`OFFLINE_MAPS` False). False: only the other refusals
+    do, so that the many cells of A at the straight arm, cheap to refuse, do not use up the
+    tries before an executable riposte (renewed-attack on refined swept maps: the first at
+    rank 65, docs/occupancy.md); at most every cell of A is then tried."""
     parry_hold_s: float | None = None
     """How long every parry leg of the chooser holds after its contact before the next leg,
     s, held still past the follow-through's end if need be (None: the offline
@@ -308,13 +400,17 @@ class PlanningContext:
                 joint_speed_limits: Sequence[float] | None = None,
                 parry_bin_s: float | None = None, t0: float = 0.0,
                 start: Cell | None = None, labels: str | None = None,
-                window: float | None = 0.0, refine_depth: int = 0,
-                count_speed_refusals: bool = True,
+                window: float | None | Preset = DEFAULT,
+                refine_depth: int | Preset = DEFAULT,
+                count_speed_refusals: bool | Preset = DEFAULT,
                 parry_hold_s: float | None = None) -> PlanningContext:
         """The context of ``scenario`` on ``lattice`` (default: the scenario's r and K).
         ``labels``: "auto" (the default with the fast solver), "lazy" or "eager" (the
         network's only choice), see :data:`LABELS`; ``window``, ``refine_depth``,
-        ``count_speed_refusals``, ``parry_hold_s``: the attributes."""
+        ``count_speed_refusals``, ``parry_hold_s``: the attributes, by default
+        :data:`DEFAULT_MAPS` (the instant test, :data:`INSTANT_MAPS`), as
+        :func:`resolve_map_options` applies them to the solver and labels;
+        :data:`OFFLINE_MAPS` the swept, refined maps."""
         import time
 
         if solver not in SOLVERS:
@@ -323,6 +419,8 @@ class PlanningContext:
             labels = "auto" if solver == "fast" else "eager"
         if labels not in LABELS:
             raise ValueError(f"labels: {labels!r} is not one of {', '.join(LABELS)}")
+        window, refine_depth, count_speed_refusals = astuple_options(
+            resolve_map_options(solver, labels, window, refine_depth, count_speed_refusals))
         if solver != "fast" and (window is None or window != 0):
             raise ValueError(f"window: {window!r}: the swept occupancy test is the fast "
                              "solver's (the network's is not merged, docs/occupancy.md)")
@@ -356,6 +454,11 @@ class PlanningContext:
                    refine_depth=int(refine_depth),
                    count_speed_refusals=bool(count_speed_refusals),
                    parry_hold_s=None if parry_hold_s is None else float(parry_hold_s))
+
+    @property
+    def options(self) -> MapOptions:
+        """The context's :class:`MapOptions` (window, refine_depth, count_speed_refusals)."""
+        return MapOptions(self.window, self.refine_depth, self.count_speed_refusals)
 
     def map_from(self, cell: Cell, occ: SceneLabels, t0: float,
                  span_s: float | None = None) -> MapResult:
