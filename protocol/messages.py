@@ -403,6 +403,8 @@ class SceneStatus(_Output):
         default=None, description="(x front, x back, feet, top) now, m")
     blade_m: list[tuple[float, float]] | None = Field(
         default=None, description="blade points now, m; None when out of P")
+    puppet: bool = Field(default=False, description="the blade is a person's puppet, moved "
+                         "by PUT /v1/scene/puppet (issue 16 part 7)")
 
 
 class StopStatus(_Output):
@@ -523,3 +525,94 @@ class OpponentAccepted(_Output):
 
 
 Telemetry.model_rebuild()
+
+
+# ------------------------------------------------------------ a person plays the opponent
+
+
+PUPPET_SPEED_M_S = 2.0
+"""The puppet blade's speed cap (issue 16 part 7): no point of the blade moves faster than
+this, m/s, whatever poses are posted — the Avatar moves the blade towards the latest posted
+pose at most this fast each control tick. 2 m/s covers the generator's fastest family
+(``flash``, 1.5–2 m/s) and keeps a blade posted far away from being teleported through the
+foil between two contact queries."""
+PUPPET_REACH_M = 3.0
+"""A posted blade point must lie within this distance of the shoulder along each axis, m."""
+PUPPET_LENGTH_TOLERANCE_M = 0.002
+"""A posted segment keeps the scene's blade length to within this, m (the blade is rigid)."""
+
+
+PUPPET_DELAY_S = 0.1
+"""The puppet plays a pose stamped ``t_s`` this long after the earliest it could have
+arrived (a jitter buffer, s): what PyBullet sees is the person's motion on the person's clock,
+not the network's and the machine's timing."""
+
+
+class PuppetPose(_Input):
+    """Where a person puts the opponent's blade (``PUT /v1/scene/puppet``): the pose the
+    puppet goes to, at most :data:`PUPPET_SPEED_M_S` fast. ``blade_m`` null takes the blade
+    out of P (the pass is over; after a parry, the next pass starts from a null pose).
+
+    ``t_s`` (optional) is when the person made the pose on the sender's own clock (the live
+    page: the pointer event's time stamp): the Avatar plays it at ``t_s`` + offset +
+    :data:`PUPPET_DELAY_S` on its control clock, the offset the least (arrival − ``t_s``) seen
+    since the puppet scene was loaded; without ``t_s`` a pose is played on arrival. Stamps
+    increase from one pose to the next."""
+
+    blade_m: Annotated[list[PointM], Field(min_length=1, max_length=2)] | None = Field(
+        description="the blade where it crosses P: 1 point or a segment's 2 (hand, tip), m; "
+        "null: out of P")
+    t_s: NonNegative | None = Field(default=None, description="when the pose was made, on "
+                                    "the sender's clock, s")
+
+
+class PuppetStatus(_Output):
+    """Answer to ``PUT /v1/scene/puppet``: what became of the pose (present state only)."""
+
+    accepted: int = Field(description="poses accepted since the puppet scene was loaded")
+    in_plane: bool = Field(description="whether the blade is in P now")
+    parried: bool = Field(description="the blade was parried in this pass: it stays out of P "
+                          "until a null pose starts the next")
+
+
+class BladeSample(_Input):
+    """The brain's predicted blade at one instant of the scene clock."""
+
+    t_s: Finite = Field(description="scene clock, s")
+    blade_m: Annotated[list[PointM], Field(min_length=1, max_length=2)]
+
+
+class FoilSample(_Input):
+    """The planned chain's hand and foil tip at one instant of the scene clock."""
+
+    t_s: Finite = Field(description="scene clock, s")
+    hand_m: PointM
+    tip_m: PointM
+
+
+BoutPhase = Literal["watching", "detected", "streamed", "late", "over"]
+MAX_BOUT_SAMPLES = 64
+
+
+class BoutAnnotation(_Input):
+    """What the brain decided in the bout it fences now (``PUT /v1/bout``, shown by the live
+    page): posted by ``brain fence`` after each step, off its decision path. Scene-clock times
+    in s; the latency on the brain's wall clock."""
+
+    bout: Annotated[int, Field(strict=True, ge=1)]
+    phase: BoutPhase
+    budget_s: Positive
+    detection_t_s: Finite | None = None
+    decision_latency_s: NonNegative | None = Field(
+        default=None, description="attack detected → first point of the chain streamed, s")
+    predicted_kind: Literal["arc", "thrust"] | None = None
+    predicted_blade: Annotated[list[BladeSample], Field(max_length=MAX_BOUT_SAMPLES)] = []
+    chain: Annotated[list[FoilSample], Field(max_length=MAX_BOUT_SAMPLES)] = Field(
+        default=[], description="the planned chain's foil, sampled")
+    planned_parry_s: Finite | None = None
+    planned_hit_s: Finite | None = None
+    parry_s: Finite | None = Field(default=None, description="the parry that happened")
+    hit_s: Finite | None = Field(default=None, description="the hit that happened")
+    ok: bool | None = None
+    problems: Annotated[list[Annotated[str, Field(max_length=300)]],
+                        Field(max_length=10)] = []

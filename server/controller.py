@@ -28,8 +28,10 @@ from numpy.typing import NDArray
 from protocol.kinematics import JOINT_NAMES
 from protocol.messages import (
     BaseState,
+    BoutAnnotation,
     ContactEvent,
     JointState,
+    PuppetStatus,
     SceneStatus,
     Telemetry,
     TelemetryJoint,
@@ -40,7 +42,14 @@ from protocol.scenario import Scenario
 from protocol.settings import Settings
 from server.backends.interface import Backend, JointFault
 from server.base.control import BaseControl
-from server.control.errors import LoopStopped, NoBase, NoScene, SceneInUse, SceneNotLoaded
+from server.control.errors import (
+    LoopStopped,
+    NoBase,
+    NoScene,
+    PuppetPoseRefused,
+    SceneInUse,
+    SceneNotLoaded,
+)
 from server.control.events import EventLog
 from server.control.loop import LOOP_STATS_TICKS, ControlLoop, Snapshot
 from server.control.motion import JOINT_INDEX, ArrivalProbe, Space, Trajectory
@@ -108,6 +117,9 @@ class Controller:
         self.start_wall_s = time.time()
         self.renderer = Renderer(settings)
         self.opponent = OpponentFeed()  # the observed opponent in telemetry (issue 16)
+        # what the brain says it decided in the bout it fences (PUT /v1/bout, for the page);
+        # one reference, replaced whole, so a reader never sees half of one
+        self.bout: BoutAnnotation | None = None
 
     # -- lifecycle and the loop ------------------------------------------------------------
 
@@ -299,12 +311,15 @@ class Controller:
             raise NoScene(self.settings.avatar.mode)
         return self.scene
 
-    def load_scene(self, scenario: Scenario | None, observe_only: bool = False
-                   ) -> concurrent.futures.Future[SceneStatus]:
+    def load_scene(self, scenario: Scenario | None, observe_only: bool = False,
+                   puppet: bool = False) -> concurrent.futures.Future[SceneStatus]:
         """Replace the scene (None clears it), its script withheld from clients when
-        ``observe_only``; the future completes once its bodies exist. A refused load leaves
-        the scene there as it was, withheld or not."""
+        ``observe_only``; with ``puppet`` its blade is moved by a person
+        (:meth:`pose_puppet`) and withheld too. The future completes once its bodies exist.
+        A refused load leaves the scene there as it was, withheld or not."""
         runner = self._runner()
+        if puppet and scenario is not None and scenario.objects.blade is None:
+            raise PuppetPoseRefused("objects.blade", "a puppet scene needs a blade to move")
         with self.loop.api():
             active = self.motion.active
             if active is not None and active.running and active.start_with_scene:
@@ -317,7 +332,7 @@ class Controller:
                 host.clear()
             else:
                 host.load(scenario)
-            runner.use(scenario, observe_only=observe_only)
+            runner.use(scenario, observe_only=observe_only, puppet=puppet)
             state = runner.state_at(self.loop.t_s)
             if state is not None:
                 host.pose(state)
@@ -359,6 +374,12 @@ class Controller:
 
     def scene_status(self) -> SceneStatus:
         return self._runner().status(self.loop.t_s)
+
+    def pose_puppet(self, blade_m: list[tuple[float, float]] | None,
+                    stamp_s: float | None = None) -> PuppetStatus:
+        """A person's pose of the puppet blade (made at ``stamp_s`` on the sender's clock);
+        the loop moves the blade towards it once its time has come."""
+        return self._runner().pose_puppet(blade_m, stamp_s, self.loop.t_s)
 
     # -- the base --------------------------------------------------------------------------
 

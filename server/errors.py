@@ -80,6 +80,8 @@ DOMAIN_ANSWERS: dict[type[domain.ControlError], tuple[int, str | None]] = {
     domain.SceneInUse: (409, "wait for it or abort it first"),
     domain.SceneIsTheOpponent: (409, f"DELETE {API_PREFIX}/scene before posting tracked poses"),
     domain.ObservationOutOfOrder: (422, f"DELETE {API_PREFIX}/opponent starts a new bout"),
+    domain.NotAPuppet: (409, f"PUT {API_PREFIX}/scene?puppet=true first"),
+    domain.PuppetPoseRefused: (422, None),
     domain.NoBase: (409, "add a [base] table (see config/virtual.toml)"),
     domain.BaseFault: (503, None),
     domain.StreamOver: (409, None),

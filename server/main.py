@@ -19,7 +19,7 @@ from fastapi.middleware.cors import CORSMiddleware
 from protocol.messages import API_PREFIX
 from protocol.settings import Settings
 from server import redact
-from server.api import arm, base, health, joints, observe, page, scene, streams
+from server.api import arm, base, bout, health, joints, observe, page, scene, streams
 from server.auth import AccessGuard, HostPolicy
 from server.backends import Backend, create_backend
 from server.control.process import ProcessController
@@ -75,7 +75,7 @@ def create_app(settings: Settings,
     app.state.settings = settings
     install_handlers(app)
     install_openapi(app)
-    for module in (health, joints, arm, scene, streams, base, observe):
+    for module in (health, joints, arm, scene, streams, base, observe, bout):
         app.include_router(module.router, prefix=API_PREFIX)
     app.include_router(page.router)
     app.mount("/static", page.static_files(), name="static")

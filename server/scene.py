@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,9 +40,24 @@ import pybullet
 
 from protocol.bodies import BLADE_RADIUS_M, OBSTACLE_RADIUS_M
 from protocol.kinematics import Limb
-from protocol.messages import ContactEvent, ContactKind, OpponentObservation, SceneStatus
+from protocol.messages import (
+    PUPPET_DELAY_S,
+    PUPPET_LENGTH_TOLERANCE_M,
+    PUPPET_REACH_M,
+    PUPPET_SPEED_M_S,
+    ContactEvent,
+    ContactKind,
+    OpponentObservation,
+    PuppetStatus,
+    SceneStatus,
+)
 from protocol.scenario import Scenario, SceneState, scene_at
-from server.control.errors import ObservationOutOfOrder, SceneIsTheOpponent
+from server.control.errors import (
+    NotAPuppet,
+    ObservationOutOfOrder,
+    PuppetPoseRefused,
+    SceneIsTheOpponent,
+)
 
 # The camera looks at the plane P from the side (−y), centred ahead of the shoulder.
 CAMERA_DISTANCE_M = 2.2
@@ -226,6 +242,130 @@ SceneHost = BulletScene
 
 
 @dataclass
+class Puppet:
+    """The opponent's blade as a person moves it (issue 16 part 7, ``PUT /v1/scene/puppet``).
+
+    The person posts target poses; at every control tick (:meth:`step`) the blade moves
+    towards the latest one as a rigid body — its centre along the straight line, its angle
+    the short way round — scaled so that no point of it moves faster than
+    :data:`protocol.messages.PUPPET_SPEED_M_S` (a point's displacement is at most
+    |Δc| + |Δθ|·L/2 for a blade of length L). Entering P (from out of it) is a jump to the
+    posted pose: the blade comes into the plane from across it. A parry (the foil on the
+    blade) beats the blade out of P for the rest of the pass: poses are ignored until a null
+    one ends the pass (the brain's prior after a parry, ``AfterParry()``: the blade leaves P
+    at once)."""
+
+    length_m: float
+    """The scene's blade: a segment this long (0: a point blade)."""
+    target: np.ndarray | None = None
+    pose: np.ndarray | None = None
+    parried: bool = False
+    accepted: int = 0
+    last_t_s: float | None = None
+    # the jitter buffer: (control time to play, pose or None) in order; the sender's clock
+    # offset (least arrival − stamp), the last stamp and the last play time
+    queue: deque[tuple[float, np.ndarray | None]] = field(default_factory=deque)
+    offset_s: float = math.inf
+    last_stamp_s: float | None = None
+    last_play_s: float = -math.inf
+
+    @staticmethod
+    def of(scenario: Scenario) -> Puppet:
+        blade = scenario.objects.blade
+        if blade is None:
+            raise PuppetPoseRefused("objects.blade", "a puppet scene needs a blade to move")
+        pts = np.asarray(blade.points_m, dtype=float)
+        return Puppet(length_m=0.0 if len(pts) == 1 else float(np.hypot(*(pts[1] - pts[0]))))
+
+    def set(self, blade_m: list[tuple[float, float]] | None, stamp_s: float | None = None,
+            now_s: float = 0.0) -> None:
+        """Hold a posted pose (None: out of P), made at ``stamp_s`` on the sender's clock
+        (None: play it on arrival), arriving at control time ``now_s``.
+
+        Raises:
+            PuppetPoseRefused: a point out of reach, the wrong number of points, a segment
+                whose length is not the scene's blade's, or a stamp that does not increase.
+        """
+        pose = None if blade_m is None else self._checked(blade_m)
+        if stamp_s is None:
+            play = now_s
+        else:
+            if self.last_stamp_s is not None and not stamp_s > self.last_stamp_s:
+                raise PuppetPoseRefused("t_s", f"{stamp_s} s must be later than the previous "
+                                        f"pose's {self.last_stamp_s} s")
+            self.last_stamp_s = stamp_s
+            self.offset_s = min(self.offset_s, now_s - stamp_s)
+            play = stamp_s + self.offset_s + PUPPET_DELAY_S
+        # in order, and never later than one buffer from now (a sender's clock that jumped)
+        play = min(max(play, self.last_play_s), now_s + PUPPET_DELAY_S)
+        self.last_play_s = play
+        self.queue.append((play, pose))
+        self.accepted += 1
+
+    def _checked(self, blade_m: list[tuple[float, float]]) -> np.ndarray:
+        pts = np.asarray(blade_m, dtype=float)
+        want = 1 if self.length_m == 0.0 else 2
+        if len(pts) != want:
+            raise PuppetPoseRefused("blade_m", f"the scene's blade is a "
+                                    f"{'point' if want == 1 else 'segment'}: give {want} "
+                                    f"point(s), got {len(pts)}")
+        if np.abs(pts).max() > PUPPET_REACH_M:
+            raise PuppetPoseRefused("blade_m", f"points must lie within {PUPPET_REACH_M:g} m "
+                                    f"of the shoulder along each axis, got {pts.tolist()}")
+        if want == 2:
+            length = float(np.hypot(*(pts[1] - pts[0])))
+            if abs(length - self.length_m) > PUPPET_LENGTH_TOLERANCE_M:
+                raise PuppetPoseRefused("blade_m", f"the blade is rigid: its length is "
+                                        f"{self.length_m:.4f} m, got {length:.4f} m")
+        return pts
+
+    def step(self, control_t_s: float) -> np.ndarray | None:
+        """The blade's pose at this control tick (None: out of P), moved towards the target
+        at most :data:`PUPPET_SPEED_M_S` since the last tick."""
+        dt = 0.0 if self.last_t_s is None else max(control_t_s - self.last_t_s, 0.0)
+        self.last_t_s = control_t_s
+        while self.queue and self.queue[0][0] <= control_t_s + 1e-9:
+            _, self.target = self.queue.popleft()
+            if self.target is None:
+                self.parried = False  # the pass is over; the next may be parried again
+        if self.target is None or self.parried:
+            self.pose = None
+        elif self.pose is None:
+            self.pose = self.target.copy()  # enters P where it is posted
+        else:
+            self.pose = _rigid_step(self.pose, self.target, PUPPET_SPEED_M_S * dt)
+        return None if self.pose is None else self.pose.copy()
+
+    def status(self) -> PuppetStatus:
+        return PuppetStatus(accepted=self.accepted, in_plane=self.pose is not None,
+                            parried=self.parried)
+
+
+def _rigid_step(pose: np.ndarray, target: np.ndarray, max_move_m: float) -> np.ndarray:
+    """``pose`` moved rigidly towards ``target`` (both ``(n, 2)``, n = 1 or 2) so that no
+    point moves more than ``max_move_m``: centre and angle interpolated together."""
+    c0, c1 = pose.mean(axis=0), target.mean(axis=0)
+    dc = c1 - c0
+    if len(pose) == 1:
+        dth, half = 0.0, 0.0
+    else:
+        a0 = math.atan2(*(pose[1] - pose[0])[::-1])
+        a1 = math.atan2(*(target[1] - target[0])[::-1])
+        dth = (a1 - a0 + math.pi) % (2 * math.pi) - math.pi
+        half = float(np.hypot(*(pose[1] - pose[0]))) / 2
+    move = float(np.hypot(*dc)) + abs(dth) * half
+    if move <= max_move_m:
+        return target.copy()
+    f = max_move_m / move
+    c = c0 + f * dc
+    if len(pose) == 1:
+        return c[None, :]
+    a = a0 + f * dth
+    u = half * np.array([math.cos(a), math.sin(a)])
+    return np.array([c - u, c + u])
+
+
+@dataclass
 class _Episode:
     last_seen_s: float  # control clock
 
@@ -248,6 +388,8 @@ class SceneRunner:
     # the script is withheld from clients (PUT /v1/scene?observe_only=true): they see only
     # the sensor's present state (issue 16)
     observe_only: bool = False
+    # a person moves the blade (PUT /v1/scene?puppet=true): its poses, not the script's
+    puppet: Puppet | None = None
 
     def loaded(self) -> bool:
         return self.scenario is not None
@@ -259,17 +401,22 @@ class SceneRunner:
                 return False
             return control_t_s - self.t0_control_s < self.scenario.horizon_s
 
-    def use(self, scenario: Scenario | None, observe_only: bool = False) -> None:
+    def use(self, scenario: Scenario | None, observe_only: bool = False,
+            puppet: bool = False) -> None:
         """Play ``scenario`` (None: no scene); with ``observe_only`` its script is withheld
-        from clients, set under the same lock so that no answer shows it unwithheld."""
+        from clients, set under the same lock so that no answer shows it unwithheld. With
+        ``puppet`` the blade is a person's (:class:`Puppet`): withheld too (its poses reach
+        clients only as the sensor sees the blade), the script's blade unused."""
+        made = Puppet.of(scenario) if puppet and scenario is not None else None
         with self.lock:
             self.scenario = scenario
-            self.observe_only = observe_only
+            self.observe_only = observe_only or made is not None
+            self.puppet = made
             self.t0_control_s = None
             self.parry_times_s = []
             self.started_by = None
             self.episodes.clear()
-            self._last_state = None if scenario is None else scene_at(scenario, 0.0)
+            self._last_state = None if scenario is None else self._scene_at(0.0)
 
     def start_clock(self, control_t_s: float, by: str | None) -> None:
         with self.lock:
@@ -295,16 +442,43 @@ class SceneRunner:
             t = self._clock(control_t_s)
             if self.scenario is None or t is None:
                 return None
-            state = scene_at(self.scenario, t, self.parry_times_s)
+            state = self._scene_at(t)
+            if self.puppet is not None:
+                blade = self.puppet.step(control_t_s)
+                state = SceneState(state.t, state.body, blade, state.obstacles)
             self._last_state = state
             return state
+
+    def _scene_at(self, t: float) -> SceneState:
+        """The script's scene at t (lock held); a puppet's blade as it stands now."""
+        assert self.scenario is not None
+        state = scene_at(self.scenario, t, self.parry_times_s)
+        if self.puppet is not None:
+            pose = self.puppet.pose
+            state = SceneState(state.t, state.body, None if pose is None else pose.copy(),
+                               state.obstacles)
+        return state
+
+    def pose_puppet(self, blade_m: list[tuple[float, float]] | None, stamp_s: float | None,
+                    control_t_s: float) -> PuppetStatus:
+        """A person's pose of the blade (``PUT /v1/scene/puppet``).
+
+        Raises:
+            NotAPuppet: the scene is not a puppet scene (or there is none).
+            PuppetPoseRefused: the pose is refused (:meth:`Puppet.set`).
+        """
+        with self.lock:
+            if self.puppet is None:
+                raise NotAPuppet(self.scenario is not None)
+            self.puppet.set(blade_m, stamp_s, control_t_s)
+            return self.puppet.status()
 
     def status(self, control_t_s: float) -> SceneStatus:
         with self.lock:
             if self.scenario is None:
                 return SceneStatus(loaded=False)
             t = self._clock(control_t_s) or 0.0
-            state = scene_at(self.scenario, t, self.parry_times_s)
+            state = self._scene_at(t)
             if self.observe_only:
                 # what a sensor would report, noise included; the name is withheld too (a
                 # client could look the shipped script up by it)
@@ -317,7 +491,8 @@ class SceneRunner:
                 parry_times_s=list(self.parry_times_s),
                 body_m=state.body,
                 blade_m=None if state.blade is None else [(float(p[0]), float(p[1]))
-                                                          for p in state.blade])
+                                                          for p in state.blade],
+                puppet=self.puppet is not None)
 
     def observation(self) -> OpponentObservation | None:
         """The opponent as the scene last posed it (the tick's scene time), through the
@@ -356,6 +531,9 @@ class SceneRunner:
                 if key[0] == "defence" and self._new_parry(t):
                     # a parry: from now on the opponent follows after_parry
                     self.parry_times_s.append(t)
+                if key[0] == "defence" and self.puppet is not None:
+                    # the person's blade is beaten out of P for the rest of its pass
+                    self.puppet.parried = True
             return events
 
     def _new_parry(self, t: float) -> bool:

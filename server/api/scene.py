@@ -9,7 +9,14 @@ from typing import Annotated
 import numpy as np
 from fastapi import APIRouter, Query, Response
 
-from protocol.messages import ContactEvent, ContactKind, ErrorBody, SceneStatus
+from protocol.messages import (
+    ContactEvent,
+    ContactKind,
+    ErrorBody,
+    PuppetPose,
+    PuppetStatus,
+    SceneStatus,
+)
 from protocol.scenario import Scenario
 from server.api.deps import ControllerDep, SettingsDep, on_loop
 from server.control.render import RENDER_TIMEOUT_S
@@ -32,7 +39,10 @@ async def put_scene(scenario: Scenario, controller: ControllerDep, settings: Set
                     observe_only: Annotated[bool | None, Query(
                         description="withhold the script: every route gives the present "
                         "state only, as a sensor sees it (default: avatar.observe_only of "
-                        "the settings)")] = None) -> SceneStatus:
+                        "the settings)")] = None,
+                    puppet: Annotated[bool, Query(
+                        description="a person moves the blade (PUT /v1/scene/puppet), not "
+                        "its script; implies observe_only")] = False) -> SceneStatus:
     """Load a scenario (the brain's schema, ``protocol.scenario.Scenario``): the opponent's body,
     blade and the obstacles become PyBullet bodies, posed at scene time 0. The clock starts
     with a trajectory that has ``start_with_scene``, with ``POST /v1/scene/start``, or at once
@@ -42,9 +52,14 @@ async def put_scene(scenario: Scenario, controller: ControllerDep, settings: Set
     With ``?observe_only=true`` the opponent's script (keyframes, arcs, windows,
     ``after_parry``, and the scenario's name) is never given back: the scene's status and the
     telemetry carry only where the body and the blade are now, through the scenario's
-    ``observation`` noise."""
+    ``observation`` noise.
+
+    With ``?puppet=true`` the blade is a person's puppet (the live page's "play the
+    opponent"): it is out of P until ``PUT /v1/scene/puppet`` poses it, and its script is
+    not used; the scene is withheld as with ``observe_only``."""
     withhold = settings.avatar.observe_only if observe_only is None else observe_only
-    status = await on_loop(controller.load_scene(scenario, observe_only=withhold), "scene")
+    status = await on_loop(controller.load_scene(scenario, observe_only=withhold,
+                                                 puppet=puppet), "scene")
     if start:
         status = controller.start_scene()
     return status
@@ -66,6 +81,26 @@ async def delete_scene(controller: ControllerDep) -> SceneStatus:
 async def start_scene(controller: ControllerDep) -> SceneStatus:
     """Start (or restart) the scene clock at t = 0 now."""
     return controller.start_scene()
+
+
+PUPPET_ERRORS: dict[int | str, dict[str, object]] = {
+    409: {"model": ErrorBody, "description": "the scene is not a puppet scene"},
+    422: {"model": ErrorBody, "description": "the pose is refused: out of reach, the wrong "
+          "number of points, or not the blade's length (the field and the reason)"},
+    503: {"model": ErrorBody, "description": "no virtual scene (robot mode)"},
+}
+
+
+@router.put("/scene/puppet", response_model=PuppetStatus, responses=PUPPET_ERRORS)
+async def pose_puppet(pose: PuppetPose, controller: ControllerDep) -> PuppetStatus:
+    """Where a person puts the puppet blade (a scene loaded with ``?puppet=true``): the
+    Avatar moves the blade there as a rigid body, no point of it faster than
+    ``protocol.messages.PUPPET_SPEED_M_S`` (2 m/s), and PyBullet judges its contacts like
+    any opponent's. Null takes it out of P; a parried blade stays out until a null pose ends
+    its pass. A pose stamped ``t_s`` (the sender's clock) is played on that clock, 0.1 s
+    behind it (``PUPPET_DELAY_S``: a jitter buffer); a stamp must increase (422 ``t_s``)."""
+    return controller.pose_puppet(None if pose.blade_m is None else list(pose.blade_m),
+                                  pose.t_s)
 
 
 @router.get("/events", response_model=list[ContactEvent])

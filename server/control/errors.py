@@ -95,6 +95,18 @@ class ObservationOutOfOrder(ControlError):
                          f"{previous_s} s")
 
 
+class NotAPuppet(ControlError):
+    """A person's pose of the blade while the scene is not a puppet scene."""
+
+    def __init__(self, loaded: bool) -> None:
+        super().__init__("scene", "the scene's blade follows its script, not a person"
+                         if loaded else "no scene is loaded")
+
+
+class PuppetPoseRefused(ControlError):
+    """A person's pose of the blade that the puppet cannot take (out of reach, not rigid)."""
+
+
 class NoBase(ControlError):
     def __init__(self) -> None:
         super().__init__("base", "these settings have no wheeled base")
