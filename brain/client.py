@@ -30,6 +30,7 @@ from brain.footwork import (  # noqa: F401 - the footwork's names, as the client
 from protocol.messages import (
     API_PREFIX,
     BaseState,
+    BoutAnnotation,
     ContactEvent,
     Health,
     JointState,
@@ -158,6 +159,11 @@ class AvatarClient:
 
     def scene(self) -> SceneStatus:
         return SceneStatus.model_validate(self._request("GET", "/scene"))
+
+    def put_bout(self, annotation: BoutAnnotation) -> BoutAnnotation:
+        """Tell the Avatar (and its live page) what the brain decided in this bout."""
+        return BoutAnnotation.model_validate(self._request(
+            "PUT", "/bout", json_body=annotation.model_dump(mode="json")))
 
     def events(self, since: int | None = None) -> list[ContactEvent]:
         params = {"since": since} if since is not None else None

@@ -48,6 +48,7 @@ import contextlib
 import json
 import math
 import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -63,7 +64,16 @@ from brain.predict import Observation, Prediction, Predictor, predicted_scenario
 from brain.reflex import DEFAULT_REFLEX_K, DEFAULT_REFLEX_S, Reflex
 from brain.run import judge, move_to
 from protocol.kinematics import JOINT_NAMES
-from protocol.messages import RobotInfo, Telemetry, TrajectoryPoint
+from protocol.messages import (
+    MAX_BOUT_SAMPLES,
+    BladeSample,
+    BoutAnnotation,
+    BoutPhase,
+    FoilSample,
+    RobotInfo,
+    Telemetry,
+    TrajectoryPoint,
+)
 from protocol.scenario import Scenario, load_scenario
 from protocol.settings import config_dir
 
@@ -85,6 +95,59 @@ for (the memory learns one chain per combination of attributes, and a combinatio
 parry with all of them)."""
 IDLE_END_S = 1.0
 """A bout ends once its clock has not moved on for this long, s (a tracker gone quiet)."""
+PREDICTION_SAMPLES = 8
+"""The predicted blade is shown on the live page at this many instants."""
+PREDICTION_SHOWN_S = 1.0
+"""… from the detection to the planned parry, or this long after the detection, s."""
+
+
+class BoutBoard:
+    """Tells the Avatar what the brain decided, for the live page (``PUT /v1/bout``, issue 16
+    part 7), off the decision path: :meth:`post` only hands the annotation to a thread of
+    its own, with its own connection, that sends the latest one (an older one still waiting
+    is dropped). A failure is told once on stderr and never stops the bout (an Avatar
+    without the route, a dropped connection)."""
+
+    def __init__(self, base_url: str, token: str | None = None) -> None:
+        self.base_url, self.token = base_url, token
+        self._pending: BoutAnnotation | None = None
+        self._cond = threading.Condition()
+        self._closed = False
+        self.sent = 0
+        self.error: str | None = None
+        self._thread = threading.Thread(target=self._run, name="bout-board", daemon=True)
+        self._thread.start()
+
+    def post(self, annotation: BoutAnnotation) -> None:
+        with self._cond:
+            self._pending = annotation
+            self._cond.notify()
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        """Send what is pending, then stop."""
+        with self._cond:
+            self._closed = True
+            self._cond.notify()
+        self._thread.join(timeout=timeout_s)
+
+    def _run(self) -> None:
+        with AvatarClient(self.base_url, token=self.token, timeout_s=2.0,
+                          connect_retries=1) as client:
+            while True:
+                with self._cond:
+                    while self._pending is None and not self._closed:
+                        self._cond.wait()
+                    note, self._pending = self._pending, None
+                    if note is None:
+                        return
+                try:
+                    client.put_bout(note)
+                    self.sent += 1
+                except AvatarError as err:
+                    if self.error is None:
+                        self.error = str(err)
+                        print(f"brain fence: the live page is not told of the bout: {err}",
+                              file=sys.stderr, flush=True)
 
 
 @dataclass
@@ -211,7 +274,8 @@ class Bout:
                  planner: Any = None,
                  guard: tuple[float, float, float] | None = GUARD_JOINTS,
                  on_watch: Callable[[int], None] | None = None,
-                 reflex: Reflex | None = None) -> None:
+                 reflex: Reflex | None = None,
+                 board: BoutBoard | None = None) -> None:
         self.client = client
         self.report = BoutReport(bout=index, budget_s=budget_s)
         self.speeds, self.lattice = speeds, lattice
@@ -225,10 +289,52 @@ class Bout:
         # the memory as a reflex (brain.reflex): a whole chain recalled before the planner
         self.reflex = reflex
         self.stream: TrajectoryStream | None = None
+        # the live page's account of the bout (None: nobody is told)
+        self.board = board
+        self.foil_m = 0.0
+        self._shown: dict[str, Any] = {}
+
+    def _tell(self, phase: BoutPhase, **shown: Any) -> None:
+        """Post the bout's state to the board (off the decision path), adding ``shown`` (the
+        predicted blade, the chain) to what was shown before."""
+        if self.board is None:
+            return
+        self._shown.update(shown)
+        rep = self.report
+        self.board.post(BoutAnnotation(
+            bout=rep.bout, phase=phase, budget_s=rep.budget_s,
+            detection_t_s=rep.detection_t_s, decision_latency_s=rep.decision_latency_s,
+            predicted_kind=rep.predicted_kind,  # type: ignore[arg-type]
+            planned_parry_s=rep.planned_parry_s, planned_hit_s=rep.planned_hit_s,
+            parry_s=rep.parry_s, hit_s=rep.hit_s,
+            ok=rep.ok if phase == "over" else None,
+            problems=[p[:300] for p in rep.problems[:10]], **self._shown))
+
+    def _chain_shown(self, chain: ChainTrajectory, deadline: float) -> list[FoilSample]:
+        """The chain's hand and foil tip at up to :data:`MAX_BOUT_SAMPLES` instants, on the
+        scene clock (the chain's t = 0 is the deadline)."""
+        idx = np.unique(np.linspace(0, len(chain.t_s) - 1, MAX_BOUT_SAMPLES).astype(int))
+        tips = chain.hand_m[idx] + self.foil_m * np.stack(
+            [np.cos(chain.alpha_rad[idx]), np.sin(chain.alpha_rad[idx])], axis=-1)
+        return [FoilSample(t_s=float(deadline + chain.t_s[i]),
+                           hand_m=(float(chain.hand_m[i, 0]), float(chain.hand_m[i, 1])),
+                           tip_m=(float(tip[0]), float(tip[1])))
+                for i, tip in zip(idx, tips, strict=True)]
+
+    def _prediction_shown(self, pred: Prediction, t_det: float) -> list[BladeSample]:
+        """The predicted blade from the detection to the planned parry (or
+        :data:`PREDICTION_SHOWN_S` on), at :data:`PREDICTION_SAMPLES` instants."""
+        assert pred.blade is not None
+        end = self.report.planned_parry_s or t_det + PREDICTION_SHOWN_S
+        times = np.linspace(t_det, max(end, t_det + 0.05), PREDICTION_SAMPLES)
+        pts = pred.blade.at(times)
+        return [BladeSample(t_s=float(t), blade_m=[(float(x), float(y)) for x, y in p])
+                for t, p in zip(times, pts, strict=True)]
 
     def run(self) -> BoutReport:
         client, rep = self.client, self.report
         robot = client.robot()  # once: the limb and limits do not change during a bout
+        self.foil_m = robot.limb.foil_m
         if self.planner is None:
             self.planner = make_planner(robot, self.speeds, self.lattice)
         if self.guard is not None:
@@ -242,6 +348,7 @@ class Bout:
                 frames = _Frames(rec)
                 if self.on_watch is not None:
                     self.on_watch(self.report.bout)
+                self._tell("watching")
                 self._wait_start(frames)
                 frames.restart()
                 horizon = self._horizon()  # the scene's, now that it runs
@@ -286,12 +393,31 @@ class Bout:
         rep.lethality = None if hit is None else hit.lethality
         rep.problems += problems
         rep.ok = ok and rep.streamed and rep.planned_hit_s is not None
+        self._tell("over")
         return rep
 
     def _decide(self, robot: RobotInfo, frames: _Frames, f: Telemetry, pred: Prediction,
                 horizon: float) -> Any:
         """Detected at frame ``f``: plan for the deadline (detection + budget), stream the
-        parry as soon as it is chosen, then the riposte; the chain streamed (None: none)."""
+        parry as soon as it is chosen, then the riposte; the chain streamed (None: none).
+        The live page is told (:class:`BoutBoard`) once the parry is streamed (or refused),
+        and again once the riposte is."""
+        chain = self._decide_and_stream(robot, frames, f, pred, horizon)
+        if self.board is not None:
+            rep = self.report
+            assert rep.detection_t_s is not None
+            deadline = rep.detection_t_s + rep.budget_s
+            shown: dict[str, Any] = {"predicted_blade": self._prediction_shown(
+                pred, rep.detection_t_s)}
+            if chain is not None:
+                shown["chain"] = self._chain_shown(chain, deadline)
+            self._tell("streamed" if rep.streamed else "late" if rep.late else "detected",
+                       **shown)
+        return chain
+
+    def _decide_and_stream(self, robot: RobotInfo, frames: _Frames, f: Telemetry,
+                           pred: Prediction, horizon: float) -> Any:
+        """:meth:`_decide`'s work; the chain streamed (None: none)."""
         rep = self.report
         obs = f.opponent
         assert obs is not None and pred.blade is not None
@@ -328,6 +454,9 @@ class Bout:
         origin = self._send_first(frames, first, deadline, q_now, limb, limits, detect_wall)
         if origin is None:
             return None
+        if self.board is not None:  # the parry is under way: the page sees it now
+            self._tell("streamed", predicted_blade=self._prediction_shown(pred, obs.t_s),
+                       chain=self._chain_shown(first, deadline))
         stream = self.stream
         assert stream is not None
         # stage 2, while the arm moves: the riposte from the chosen parry
@@ -622,6 +751,10 @@ def command(args: argparse.Namespace) -> int:
         # bouts: they depend on the limb and (r, K) only)
         options["planner"] = make_planner(client.robot(), options["speeds"],
                                           options["lattice"])
+        # the live page's account of each bout (PUT /v1/bout), from a thread of its own
+        board = BoutBoard(args.avatar, token=args.token)
+        stack.callback(board.close)
+        options["board"] = board
         for i in range(args.bouts):
             rep = Bout(client, i + 1, **options).run()
             reports.append(rep)

@@ -265,6 +265,7 @@ class Puppet:
     # the jitter buffer: (control time to play, pose or None) in order; the sender's clock
     # offset (least arrival − stamp), the last stamp and the last play time
     queue: deque[tuple[float, np.ndarray | None]] = field(default_factory=deque)
+    played: tuple[float, np.ndarray | None] | None = None  # the last pose whose time came
     offset_s: float = math.inf
     last_stamp_s: float | None = None
     last_play_s: float = -math.inf
@@ -325,9 +326,18 @@ class Puppet:
         dt = 0.0 if self.last_t_s is None else max(control_t_s - self.last_t_s, 0.0)
         self.last_t_s = control_t_s
         while self.queue and self.queue[0][0] <= control_t_s + 1e-9:
-            _, self.target = self.queue.popleft()
+            self.played = self.queue.popleft()
+            self.target = self.played[1]
             if self.target is None:
                 self.parried = False  # the pass is over; the next may be parried again
+        if self.target is not None and self.queue and self.queue[0][1] is not None \
+                and self.played is not None:
+            # between two poses of a pass, the blade goes from one to the next at a steady
+            # pace (a first-order hold: a drag sampled at the pointer's rate is played as the
+            # motion it samples, not as steps)
+            (t0, last), (t1, nxt) = self.played, self.queue[0]
+            if t1 > t0 and last is not None and nxt is not None:
+                self.target = _rigid_lerp(last, nxt, (control_t_s - t0) / (t1 - t0))
         if self.target is None or self.parried:
             self.pose = None
         elif self.pose is None:
@@ -339,6 +349,21 @@ class Puppet:
     def status(self) -> PuppetStatus:
         return PuppetStatus(accepted=self.accepted, in_plane=self.pose is not None,
                             parried=self.parried)
+
+
+def _rigid_lerp(a: np.ndarray, b: np.ndarray, f: float) -> np.ndarray:
+    """The rigid pose a fraction ``f`` (0–1) of the way from ``a`` to ``b`` (``(n, 2)``):
+    centre along the line, angle the short way round."""
+    f = min(max(f, 0.0), 1.0)
+    ca, cb = a.mean(axis=0), b.mean(axis=0)
+    c = ca + f * (cb - ca)
+    if len(a) == 1:
+        return c[None, :]
+    a0 = math.atan2(*(a[1] - a[0])[::-1])
+    a1 = math.atan2(*(b[1] - b[0])[::-1])
+    ang = a0 + f * ((a1 - a0 + math.pi) % (2 * math.pi) - math.pi)
+    u = float(np.hypot(*(a[1] - a[0]))) / 2 * np.array([math.cos(ang), math.sin(ang)])
+    return np.array([c - u, c + u])
 
 
 def _rigid_step(pose: np.ndarray, target: np.ndarray, max_move_m: float) -> np.ndarray:

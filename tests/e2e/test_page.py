@@ -1,12 +1,19 @@
 """The Avatar's live page in a real browser: Debian's Chromium, headless, driven by Playwright.
 
 The scene draws; telemetry updates while a trajectory runs; a slider moves its joint; the stop
-button halts motion; a screenshot shows the limb (not a blank canvas).
+button halts motion; a screenshot shows the limb (not a blank canvas). And a person fences the
+brain from the page (issue 16 part 7): real ``avatar-server`` and ``brain fence`` processes, a
+scripted drag of the puppet blade through the page's own pointer events, parried in PyBullet,
+the decision latency shown.
 """
 
 from __future__ import annotations
 
+import json
 import shutil
+import subprocess
+import sys
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -18,7 +25,8 @@ import pytest
 
 from protocol.scenario import load_scenario
 from protocol.settings import Settings
-from tests.conftest import CONFIG
+from tests.conftest import CONFIG, REPO
+from tests.e2e.test_end_to_end import _avatar_server
 from tests.server.conftest import Avatar, run_avatar
 
 pytestmark = pytest.mark.browser
@@ -145,3 +153,134 @@ def test_slider_moves_its_joint_and_stop_halts(browser: Any, avatar: Avatar) -> 
         page.wait_for_function("document.getElementById('command-status').textContent === ''")
         assert c.get("/health").json()["estopped"] is False
     page.close()
+
+
+# ------------------------------------------------------------------ a person plays the opponent
+
+BIN = Path(sys.executable).parent
+TIP = (0.45, 0.0)  # the puppet blade's tip, level (server/static/app.js, PUPPET_SCENARIO)
+THRUST_M_S = 0.2
+"""The drag: a level thrust at the subject, within the generator's thrusts (brain/opponents.py:
+0.15–0.5 m/s); unparried, it comes down on the upper arm about 2 s after it starts."""
+FENCE_BUDGET_S = 0.8
+"""The brain's decision budget in this test, s. The issue's 250 ms is bench_fence's to
+measure (docs/anytime.md); this test is about the path from a person's pointer to a parry in
+PyBullet, and it runs a browser, the Avatar and the brain on a shared two-core machine: at a
+0.4 s budget the parry stage took 0.42–0.81 s at a load of 4–6 (16 Dec 2026) and the bout was
+late (nothing sent, as it must be). 0.8 s still leaves the parry before the thrust's touch."""
+
+
+def _drawing_area(page: Any) -> dict[str, float]:
+    """The canvas's drawing area in the viewport's CSS pixels (inside its border)."""
+    area: dict[str, float] = page.evaluate("""() => {
+        const c = document.getElementById('plane'), r = c.getBoundingClientRect();
+        return {x: r.left + c.clientLeft, y: r.top + c.clientTop, width: c.clientWidth,
+                height: c.clientHeight};
+    }""")
+    return area
+
+
+def _to_page(box: dict[str, float], point: tuple[float, float]) -> tuple[float, float]:
+    """A point of P (m) in the viewport's CSS pixels, as app.js's toPx maps it (the canvas
+    is 500 × 640 px, shown unscaled)."""
+    x0, x1, y0, y1 = -0.45, 1.15, -1.5, 0.55
+    s = min(box["width"] / (x1 - x0), box["height"] / (y1 - y0))
+    return box["x"] + (point[0] - x0) * s, box["y"] + box["height"] - (point[1] - y0) * s
+
+
+@pytest.mark.slow
+def test_a_person_fences_the_brain_from_the_page(browser: Any) -> None:
+    """`brain fence` on guard; on the page, "play the opponent" loads the puppet scene and
+    starts the bout; the test presses on the blade's tip and drags it level at the subject at
+    0.2 m/s with the browser's own pointer (CDP input events, as Playwright's mouse sends
+    them, stamped with the instant of each position), the page posting poses at 50 Hz. The
+    brain detects, predicts, and streams a parry: the Avatar's contact events show the foil
+    on the blade (without the brain, the thrust comes down on the arm: a hit, no parry), and
+    the page shows the brain's decision latency, the one it reported."""
+    with _avatar_server() as url:
+        brain = subprocess.Popen(
+            [str(BIN / "brain"), "fence", "--avatar", url, "--bouts", "1", "--json",
+             "--wait", "120", "--budget-s", str(FENCE_BUDGET_S)], cwd=REPO,
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        err: list[str] = []
+        watching = threading.Event()
+
+        def read_err() -> None:
+            assert brain.stderr is not None
+            for line in brain.stderr:
+                err.append(line)
+                if "on guard, watching" in line:
+                    watching.set()
+
+        reader = threading.Thread(target=read_err, daemon=True)
+        reader.start()
+        # tall enough that the whole plane is in view, unscrolled
+        page = browser.new_page(viewport={"width": 1280, "height": 1000})
+        try:
+            page.goto(url + "/")
+            page.wait_for_selector("#link.on", timeout=15_000)
+            assert watching.wait(timeout=180), "".join(err[-20:])
+            # the brain's board told the page it is on guard
+            page.wait_for_function("document.getElementById('bout-phase').textContent"
+                                   ".includes('watching')", timeout=10_000)
+            page.click("#fence")
+            page.wait_for_function("document.getElementById('puppet-status').textContent"
+                                   ".includes('you are the opponent')", timeout=10_000)
+            time.sleep(1.0)  # the page's null poses teach the Avatar its clock
+            box = _drawing_area(page)
+            assert box["y"] >= 0 and box["y"] + box["height"] <= 1000, box  # all of it in view
+            # the browser's own input pipeline over CDP (what Playwright's mouse uses), each
+            # event stamped with the instant its position was computed for
+            cdp = page.context.new_cdp_session(page)
+
+            def mouse(kind: str, point: tuple[float, float], buttons: int, at: float) -> None:
+                x, y = _to_page(box, point)
+                cdp.send("Input.dispatchMouseEvent", {
+                    "type": kind, "x": x, "y": y, "button": "left", "buttons": buttons,
+                    "clickCount": 1 if kind != "mouseMoved" else 0, "timestamp": at})
+
+            t0 = time.time()
+            mouse("mousePressed", TIP, 1, t0)
+            with httpx.Client(base_url=url + "/v1", timeout=10) as c:
+                while (t := time.time() - t0) < 2.0:
+                    mouse("mouseMoved", (TIP[0] - THRUST_M_S * t, TIP[1]), 1, t0 + t)
+                    # ~30 Hz: the browser stamps each position, the Avatar plays them on that
+                    # clock; faster, this loop would take the CPU the brain needs
+                    time.sleep(0.03)
+                mouse("mouseReleased", (TIP[0] - THRUST_M_S * t, TIP[1]), 0, time.time())
+                assert brain.stdout is not None
+                line = brain.stdout.readline()  # the bout ends at the puppet scene's horizon
+                assert line, "".join(err[-20:])
+                rep = json.loads(line)
+                events = c.get("/events").json()
+                streams = [t["id"] for t in c.get("/arm/trajectories").json()
+                           if t["kind"] == "stream"]
+            print(f"\nperson's bout: {rep}\nevents: {events}", file=sys.stderr)
+            parries = [e for e in events if e["kind"] == "defence"]
+            assert rep["detected"] and rep["streamed"] and not rep["late"], rep
+            assert parries and parries[0]["link"] == "foil" and parries[0]["object"] == "blade", \
+                events
+            # the brain's parry: made while its stream moved the arm (not a blade run into a
+            # foil held still)
+            assert streams and parries[0]["trajectory_id"] == streams[-1], (streams, events)
+            assert rep["parry_s"] == pytest.approx(parries[0]["t_s"])
+            hits = [e for e in events if e["kind"] == "hit"]
+            assert not hits or hits[0]["t_s"] > parries[0]["t_s"], events  # parried first
+            # the page shows the decision latency the brain reported, and the parry
+            want = f"{1000 * rep['decision_latency_s']:.0f} ms"
+            page.wait_for_function(f"document.getElementById('latency').textContent"
+                                   f".startsWith('{want}')", timeout=10_000)
+            page.wait_for_function("document.getElementById('bout-phase').textContent"
+                                   ".includes('bout over')", timeout=10_000)
+            assert page.locator("#events .ev-defence").count() >= 1
+            assert page.locator("#bout-predicted").inner_text() == rep["predicted_kind"]
+            brain.wait(timeout=30)
+        finally:
+            page.close()
+            if brain.poll() is None:
+                brain.kill()
+                brain.wait()
+            reader.join(timeout=5)
+            for f in (brain.stdout, brain.stderr):
+                if f is not None:
+                    f.close()

@@ -137,9 +137,10 @@ def test_the_jitter_buffer_plays_the_persons_motion_on_the_persons_clock(seed: i
     stamped = _played(True, seed)
     assert len(stamped) > 30
     lag = [t - a / 0.6 for t, a in stamped]
-    # one delay: PUPPET_DELAY_S behind the earliest arrival, up to a tick (10 ms) and what
-    # the 20 null poses' least delay leaves of the estimator's error
-    assert max(lag) - min(lag) <= 0.02 + 1e-9, (min(lag), max(lag))
+    # one delay: PUPPET_DELAY_S behind the earliest arrival, up to what the 20 null poses'
+    # least delay leaves of the estimator's error (between two poses the blade is
+    # interpolated, so a tick's phase adds nothing)
+    assert max(lag) - min(lag) <= 0.01 + 1e-9, (min(lag), max(lag))
     assert 1.0 + PUPPET_DELAY_S - 1e-9 <= min(lag) <= 1.0 + PUPPET_DELAY_S + 0.03, min(lag)
     unstamped = _played(False, seed)
     lag_u = [t - a / 0.6 for t, a in unstamped]
