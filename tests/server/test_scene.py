@@ -128,7 +128,8 @@ def test_scene_errors(client: httpx.Client) -> None:
     assert client.post("/scene/start").status_code == 409
     assert client.get("/scene").json() == {
         "loaded": False, "name": None, "running": False, "t_s": 0.0, "horizon_s": None,
-        "parry_time_s": None, "parry_times_s": [], "body_m": None, "blade_m": None}
+        "parry_time_s": None, "parry_times_s": [], "body_m": None, "blade_m": None,
+        "puppet": False}
     r = client.get("/render.png", params={"width": 160, "height": 120})
     assert r.status_code == 200 and r.content[:8] == b"\x89PNG\r\n\x1a\n"
 
