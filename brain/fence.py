@@ -143,7 +143,7 @@ class BoutBoard:
                 try:
                     client.put_bout(note)
                     self.sent += 1
-                except AvatarError as err:
+                except (AvatarError, ValueError) as err:  # ValueError: an answer misread
                     if self.error is None:
                         self.error = str(err)
                         print(f"brain fence: the live page is not told of the bout: {err}",

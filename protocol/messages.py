@@ -573,6 +573,8 @@ class PuppetStatus(_Output):
     in_plane: bool = Field(description="whether the blade is in P now")
     parried: bool = Field(description="the blade was parried in this pass: it stays out of P "
                           "until a null pose starts the next")
+    late: int = Field(default=0, description="stamped poses that arrived after their time to "
+                      "play (later than the jitter buffer allows): played on arrival")
 
 
 class BladeSample(_Input):

@@ -266,6 +266,7 @@ class Puppet:
     # offset (least arrival − stamp), the last stamp and the last play time
     queue: deque[tuple[float, np.ndarray | None]] = field(default_factory=deque)
     played: tuple[float, np.ndarray | None] | None = None  # the last pose whose time came
+    late: int = 0  # stamped poses that arrived after their time to play
     offset_s: float = math.inf
     last_stamp_s: float | None = None
     last_play_s: float = -math.inf
@@ -297,6 +298,8 @@ class Puppet:
             self.last_stamp_s = stamp_s
             self.offset_s = min(self.offset_s, now_s - stamp_s)
             play = stamp_s + self.offset_s + PUPPET_DELAY_S
+            if play < now_s:
+                self.late += 1  # it came too late for the buffer: played on arrival
         # in order, and never later than one buffer from now (a sender's clock that jumped)
         play = min(max(play, self.last_play_s), now_s + PUPPET_DELAY_S)
         self.last_play_s = play
@@ -348,7 +351,7 @@ class Puppet:
 
     def status(self) -> PuppetStatus:
         return PuppetStatus(accepted=self.accepted, in_plane=self.pose is not None,
-                            parried=self.parried)
+                            parried=self.parried, late=self.late)
 
 
 def _rigid_lerp(a: np.ndarray, b: np.ndarray, f: float) -> np.ndarray:

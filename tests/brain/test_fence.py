@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from brain.client import AvatarClient
-from brain.fence import GUARD_JOINTS, Bout, BoutReport
+from brain.fence import GUARD_JOINTS, Bout, BoutBoard, BoutReport
 from brain.planning.result import ChainTrajectory
 from brain.predict import MIN_BLADE_FRAMES
 from protocol.scenario import Scenario, load_scenario
@@ -200,3 +200,67 @@ def test_the_anytime_planner_fences_the_shipped_attack(avatar: Avatar) -> None:
           f"{rep.parry_s} hit {rep.hit_s}; {rep.problems}")
     assert rep.ok and rep.parry_s is not None and rep.hit_s is not None, rep
     assert rep.parry_s < rep.hit_s
+
+
+def test_the_bout_is_told_to_the_page_as_it_goes(avatar: Avatar) -> None:
+    """Issue 16 part 7: with a board, the Avatar's ``/v1/bout`` shows the bout the brain
+    fences — watching while on guard, then the detection, the latency, the planned parry and
+    the predicted blade from the detection on, and the outcome at the end — exactly the
+    report's figures; the board never delays the stream (the latency is measured first)."""
+    seen: list[dict[str, Any]] = []
+    stop = threading.Event()
+
+    def watch() -> None:
+        with httpx.Client(base_url=avatar + "/v1", timeout=10) as c:
+            while not stop.is_set():
+                got = c.get("/bout").json()
+                if got is not None and (not seen or got != seen[-1]):
+                    seen.append(got)
+                time.sleep(0.01)
+
+    watcher = threading.Thread(target=watch)
+    watcher.start()
+    board = BoutBoard(avatar)
+    try:
+        rep, _ = bout_against(avatar, budget_s=1.5, planner=Still(), board=board)
+    finally:
+        board.close()
+        time.sleep(0.1)
+        stop.set()
+        watcher.join(timeout=10)
+    assert board.error is None and board.sent >= 3
+    phases = [s["phase"] for s in seen]
+    assert phases[0] == "watching" and phases[-1] == "over", phases
+    assert "streamed" in phases, phases
+    last = seen[-1]
+    assert last["detection_t_s"] == rep.detection_t_s
+    assert last["decision_latency_s"] == pytest.approx(rep.decision_latency_s, abs=1e-12)
+    assert last["planned_parry_s"] == pytest.approx(rep.planned_parry_s, abs=1e-12)
+    assert last["ok"] is False and last["problems"] == rep.problems
+    assert last["predicted_kind"] == "arc"
+    # the predicted blade from the detection to the planned parry, on the fitted arc: its
+    # points stay 0.5 m apart (the shipped blade) and turn counter-clockwise
+    pred = last["predicted_blade"]
+    assert pred[0]["t_s"] == pytest.approx(rep.detection_t_s)
+    assert pred[-1]["t_s"] == pytest.approx(rep.planned_parry_s)
+    angles = [np.arctan2(*(np.subtract(*p["blade_m"][::-1]))[::-1]) for p in pred]
+    assert all(b > a for a, b in zip(angles, angles[1:], strict=False))
+    for p in pred:
+        assert np.hypot(*np.subtract(*p["blade_m"])) == pytest.approx(0.5, abs=1e-6)
+    assert last["chain"] and last["chain"][0]["t_s"] == pytest.approx(
+        rep.detection_t_s + 1.5)  # the chain's t = 0 is the deadline
+
+
+def test_a_board_that_cannot_post_never_stops_the_bout(avatar: Avatar,
+                                                       capsys: pytest.CaptureFixture[str]
+                                                       ) -> None:
+    """An Avatar that refuses the annotations (here: a board pointed at a closed port) is told
+    once on stderr; the bout runs and reports as without a board."""
+    board = BoutBoard("http://127.0.0.1:9")
+    try:
+        rep, _ = bout_against(avatar, budget_s=1.5, planner=Still(), board=board)
+    finally:
+        board.close()
+    assert rep.detected and rep.streamed, rep
+    assert board.error is not None and board.sent == 0
+    assert capsys.readouterr().err.count("the live page is not told of the bout") == 1

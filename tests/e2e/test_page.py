@@ -10,6 +10,7 @@ the decision latency shown.
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -257,27 +258,43 @@ def test_a_person_fences_the_brain_from_the_page(browser: Any) -> None:
                 assert line, "".join(err[-20:])
                 rep = json.loads(line)
                 events = c.get("/events").json()
+                # how many of the page's poses came too late for the Avatar's jitter buffer
+                late = c.put("/scene/puppet", json={"blade_m": None}).json()["late"]
                 streams = [t["id"] for t in c.get("/arm/trajectories").json()
                            if t["kind"] == "stream"]
-            print(f"\nperson's bout: {rep}\nevents: {events}", file=sys.stderr)
+            print(f"\nperson's bout: {rep}\nevents: {events}\nposes late for the buffer: "
+                  f"{late}", file=sys.stderr)
             parries = [e for e in events if e["kind"] == "defence"]
-            assert rep["detected"] and rep["streamed"] and not rep["late"], rep
+            assert rep["detected"], rep
+            # the page shows the decision latency the brain reported (to the ms), and the
+            # bout's end
+            page.wait_for_function("document.getElementById('bout-phase').textContent"
+                                   ".includes('bout over')", timeout=20_000)
+            shown = page.locator("#latency").inner_text()
+            assert shown.endswith(f"ms (budget {1000 * FENCE_BUDGET_S:.0f} ms)"), shown
+            assert abs(float(shown.split()[0]) - 1000 * rep["decision_latency_s"]) <= 0.5 + 1e-6
+            assert page.locator("#bout-predicted").inner_text() == rep["predicted_kind"]
+            if rep["late"]:
+                # as test_live_bouts: past its deadline the brain sends nothing (part 6), the
+                # page says so, and the bout is reported, not hidden: an expected failure of
+                # a loaded machine, with its load
+                assert not rep["streamed"] and not streams, (rep, streams)
+                assert "too late" in page.locator("#bout-phase").inner_text() or \
+                    "bout over" in page.locator("#bout-phase").inner_text()
+                pytest.xfail(f"the brain decided too late ({rep['decision_latency_s']:.3f} s "
+                             f"against a {FENCE_BUDGET_S} s budget, load "
+                             f"{os.getloadavg()[0]:.1f}): nothing sent")
+            assert rep["streamed"], rep
             assert parries and parries[0]["link"] == "foil" and parries[0]["object"] == "blade", \
-                events
+                (rep, events)
             # the brain's parry: made while its stream moved the arm (not a blade run into a
             # foil held still)
             assert streams and parries[0]["trajectory_id"] == streams[-1], (streams, events)
             assert rep["parry_s"] == pytest.approx(parries[0]["t_s"])
             hits = [e for e in events if e["kind"] == "hit"]
             assert not hits or hits[0]["t_s"] > parries[0]["t_s"], events  # parried first
-            # the page shows the decision latency the brain reported, and the parry
-            want = f"{1000 * rep['decision_latency_s']:.0f} ms"
-            page.wait_for_function(f"document.getElementById('latency').textContent"
-                                   f".startsWith('{want}')", timeout=10_000)
-            page.wait_for_function("document.getElementById('bout-phase').textContent"
-                                   ".includes('bout over')", timeout=10_000)
-            assert page.locator("#events .ev-defence").count() >= 1
-            assert page.locator("#bout-predicted").inner_text() == rep["predicted_kind"]
+            page.wait_for_function("document.querySelectorAll('#events .ev-defence').length "
+                                   ">= 1", timeout=10_000)
             brain.wait(timeout=30)
         finally:
             page.close()

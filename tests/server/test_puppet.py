@@ -147,6 +147,15 @@ def test_the_jitter_buffer_plays_the_persons_motion_on_the_persons_clock(seed: i
     assert max(lag_u) - min(lag_u) > 0.03, (min(lag_u), max(lag_u))  # on arrival: jittered
 
 
+def test_poses_too_late_for_the_buffer_are_counted() -> None:
+    p = Puppet(length_m=LENGTH_M)
+    p.set(None, 0.0, 1.0)  # the offset: 1.0 s
+    p.set(_segment((0.5, 0.2), 0.0).tolist(), 0.02, 1.02 + PUPPET_DELAY_S / 2)  # in time
+    assert p.late == 0
+    p.set(_segment((0.5, 0.2), 0.0).tolist(), 0.04, 1.04 + 2 * PUPPET_DELAY_S)  # too late
+    assert p.late == 1 and p.status().late == 1
+
+
 def test_a_stamp_must_increase() -> None:
     p = Puppet(length_m=LENGTH_M)
     p.set(_segment((0.5, 0.2), 0.0).tolist(), 1.0, 0.0)
