@@ -243,8 +243,8 @@ def test_the_bout_is_told_to_the_page_as_it_goes(avatar: Avatar) -> None:
     pred = last["predicted_blade"]
     assert pred[0]["t_s"] == pytest.approx(rep.detection_t_s)
     assert pred[-1]["t_s"] == pytest.approx(rep.planned_parry_s)
-    angles = [np.arctan2(*(np.subtract(*p["blade_m"][::-1]))[::-1]) for p in pred]
-    assert all(b > a for a, b in zip(angles, angles[1:], strict=False))
+    angles = np.unwrap([np.arctan2(*(np.subtract(*p["blade_m"][::-1]))[::-1]) for p in pred])
+    assert (np.diff(angles) > 0).all(), angles
     for p in pred:
         assert np.hypot(*np.subtract(*p["blade_m"])) == pytest.approx(0.5, abs=1e-6)
     assert last["chain"] and last["chain"][0]["t_s"] == pytest.approx(
