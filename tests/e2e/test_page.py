@@ -281,9 +281,10 @@ def test_a_person_fences_the_brain_from_the_page(browser: Any) -> None:
                 assert not rep["streamed"] and not streams, (rep, streams)
                 assert "too late" in page.locator("#bout-phase").inner_text() or \
                     "bout over" in page.locator("#bout-phase").inner_text()
-                pytest.xfail(f"the brain decided too late ({rep['decision_latency_s']:.3f} s "
-                             f"against a {FENCE_BUDGET_S} s budget, load "
-                             f"{os.getloadavg()[0]:.1f}): nothing sent")
+                pytest.xfail(f"the brain's parry was too late for its deadline (decision "
+                             f"latency {rep['decision_latency_s']:.3f} s from the detection "
+                             f"frame's arrival, which may itself come late; budget "
+                             f"{FENCE_BUDGET_S} s; load {os.getloadavg()[0]:.1f}): nothing sent")
             assert rep["streamed"], rep
             assert parries and parries[0]["link"] == "foil" and parries[0]["object"] == "blade", \
                 (rep, events)
