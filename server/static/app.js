@@ -260,7 +260,13 @@ function bindPuppet() {
     puppet.inPlane = true;
     ev.preventDefault();
   });
-  canvas.addEventListener("pointermove", (ev) => { if (ev.pointerId === puppet.pointer) aim(ev); });
+  canvas.addEventListener("pointermove", (ev) => {
+    if (ev.pointerId !== puppet.pointer) return;
+    // the browser may coalesce moves into one event per frame: take the latest of them, its
+    // position with its own time stamp
+    const all = ev.getCoalescedEvents ? ev.getCoalescedEvents() : [];
+    aim(all.length ? all[all.length - 1] : ev);
+  });
   const release = (ev) => {
     if (ev.pointerId !== puppet.pointer) return;
     puppet.pointer = null; puppet.inPlane = false; puppet.stamp = ev.timeStamp;
