@@ -311,8 +311,9 @@ def test_a_person_fences_the_brain_from_the_page(person_bout: dict[str, Any]) ->
 @pytest.mark.xfail(strict=False, reason="issue 16 part 7 not met reliably: on 16 Dec 2026 the "
                    "drag was parried before any touch in 2 of 14 runs (loads 3.4 and 5.0); in "
                    "the others (loads 2.9-10, the machine shared with two other sessions) 3 "
-                   "late (nothing sent), 5 parries streamed in time that missed, 3 parries "
-                   "after the rising forearm met the blade, 2 not recorded "
+                   "late (nothing sent), 4 with no parry (3 streamed in time that missed, 1 "
+                   "not recorded in detail), 3 parries after the rising forearm met the "
+                   "blade, 2 not recorded "
                    "(docs/live-fencing.md)")
 def test_the_persons_drag_is_parried(person_bout: dict[str, Any]) -> None:
     """The outcome, in PyBullet: the brain's parry (the foil on the blade, while its stream
