@@ -521,26 +521,30 @@ def read_recording(path: str | Path) -> list[Observation]:
 
     Raises:
         ValueError: naming the file, the line and the field, for a line that is not an
-            observation or a time that does not increase; or an empty recording.
+            observation or a time that does not increase; an empty or unreadable file.
     """
     out: list[Observation] = []
-    with open(path) as f:
-        for number, line in enumerate(f, 1):
-            if not line.strip():
-                continue
-            try:
-                msg = OpponentObservation.model_validate_json(line)
-            except ValidationError as err:
-                first = err.errors()[0]
-                where = ".".join(str(v) for v in first["loc"])
-                # a check of the whole observation names its field in its message
-                why = str(first["msg"]).removeprefix("Value error, ")
-                raise ValueError(f"{path}:{number}: " + (f"{where}: {why}" if where else why)
-                                 ) from None
-            if out and not msg.t_s > out[-1].t:
-                raise ValueError(f"{path}:{number}: t_s: {msg.t_s} s does not increase (the "
-                                 f"line before: {out[-1].t} s)")
-            out.append(Observation.of(msg))
+    try:
+        lines = Path(path).read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError) as err:
+        raise ValueError(f"{path}: cannot read the recording "
+                         f"({getattr(err, 'strerror', None) or err})") from None
+    for number, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            msg = OpponentObservation.model_validate_json(line)
+        except ValidationError as err:
+            first = err.errors()[0]
+            where = ".".join(str(v) for v in first["loc"])
+            # a check of the whole observation names its field in its message
+            why = str(first["msg"]).removeprefix("Value error, ")
+            raise ValueError(f"{path}:{number}: " + (f"{where}: {why}" if where else why)
+                             ) from None
+        if out and not msg.t_s > out[-1].t:
+            raise ValueError(f"{path}:{number}: t_s: {msg.t_s} s does not increase (the "
+                             f"line before: {out[-1].t} s)")
+        out.append(Observation.of(msg))
     if not out:
         raise ValueError(f"{path}: no observation in the recording")
     return out

@@ -264,6 +264,11 @@ def test_recall_from_a_recorded_motion_on_the_command_line(
                      str(live_db)]) == code
         err = capsys.readouterr().err
         assert field in err and "Traceback" not in err and err.count("\n") == 1, err
+    missing = str(tmp_path / "missing.jsonl")
+    assert main(["memory", "recall", "--situation", missing, "--attributes", "I", "--db",
+                 str(live_db)]) == 2
+    err = capsys.readouterr().err
+    assert "missing.jsonl: cannot read the recording" in err and "Traceback" not in err
     blind = tmp_path / "blind.jsonl"
     data = truth.model_dump(mode="json")
     data["objects"]["blade"] = None
