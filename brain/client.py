@@ -65,6 +65,9 @@ class AvatarError(RuntimeError):
         super().__init__(f"{prefix}: {message}")
 
 
+START_WAIT_S = 0.3
+"""How long :meth:`AvatarClient.follow_footwork` waits for its last, short move to start, s."""
+
 class AvatarClient:
     """REST and WebSocket client of one Avatar.
 
@@ -286,6 +289,12 @@ class AvatarClient:
         rest = footwork.frames[-1].offset_m - now.position_m
         if abs(rest) >= FOOTWORK_CORRECTION_M:
             answers.append(self.base_move(rest))
+            # a move of less than the Avatar's "done" tolerance (2 mm) reads "not moving"
+            # until its first tick has sped the base up: wait a moment for it to start (a
+            # fresh-clone CI run saw this return with the base 0.7 mm short and moving)
+            started = time.monotonic() + START_WAIT_S
+            while not self.base().moving and time.monotonic() < min(started, deadline):
+                time.sleep(0.01)
             while self.base().moving and time.monotonic() < deadline:
                 time.sleep(0.02)
         return answers

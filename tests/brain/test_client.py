@@ -160,6 +160,29 @@ def test_check_footwork_names_what_the_base_lacks() -> None:
     check_footwork(s.model_copy(update={"footwork": None}), base)  # nothing to check
 
 
+def test_a_last_correction_shorter_than_the_servers_done_tolerance_is_made() -> None:
+    """The last move of a footwork may be shorter than the Avatar's tolerance for a finished
+    move (2 mm): the base reads "not moving" until the move's first tick. The client waits for
+    it to start, then to end at the script's last offset (before, follow_footwork returned at
+    once: here with the base still 1.5 mm short, in a fresh-clone CI run 0.7 mm short and
+    moving)."""
+    from protocol.settings import load_settings
+
+    with run_avatar(load_settings(CONFIG / "virtual.toml")) as url, AvatarClient(url) as c:
+        c.base_move(-0.0015)
+        deadline = time.monotonic() + 5
+        start = c.base()
+        while (start.moving or abs(start.position_m + 0.0015) > 1e-4) and \
+                time.monotonic() < deadline:  # the same short move, waited for here
+            time.sleep(0.02)
+            start = c.base()
+        assert not start.moving and start.position_m == pytest.approx(-0.0015, abs=1e-4)
+        # a script that stands still at 0: nothing but the last correction, 1.5 mm
+        c.follow_footwork(_footwork((0.0, 0.0), (0.1, 0.0)), time.monotonic())
+        end = c.base()
+        assert not end.moving and end.position_m == pytest.approx(0.0, abs=5e-4), end
+
+
 def test_the_base_follows_a_footwork_on_a_clock_and_ends_at_its_last_offset() -> None:
     """Real time (the script's clock is the wall clock): the base gets the velocity commands
     and a last move, and rests at the script's last offset. How closely it tracked the script
