@@ -450,6 +450,10 @@ class Bout:
             rep.problems.append("no executable parry on the prediction")
             rep.decision_latency_s = time.monotonic() - detect_wall
             return None
+        if getattr(choice, "shallow", False):  # a ParryChoice's (a planner is duck-typed)
+            rep.problems.append(
+                f"the parry only grazes the blade: none of the {choice.tried} tried met it at "
+                f"{choice.context.parry_depth:.2f} of the contact distance")
         rep.planned_parry_s = deadline + float(first.parry_times_s[0])
         origin = self._send_first(frames, first, deadline, q_now, limb, limits, detect_wall)
         if origin is None:

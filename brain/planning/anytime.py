@@ -48,7 +48,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import partial
 from typing import Any
 
@@ -115,6 +115,16 @@ LIVE_PARRY_HOLD_S = 0.06
 leaves, s (the offline legs: :data:`brain.planning.legs.AFTER_CONTACT_S`, 10 ms). Against a
 live Avatar the arm runs 20–40 ms behind the plan (measured, docs/anytime.md): with 10 ms the
 riposte pulled the foil away before it reached the blade, and PyBullet never saw the parry."""
+
+LIVE_PARRY_DEPTH = 0.5
+"""The fraction of the contact distance (the foil's radius plus the blade's) at which the live
+parry must also meet the blade (:attr:`PlanningContext.parry_depth`), and at which the screen
+asks for a held contact. A parry that only touches at the full distance grazes: the arm tracks
+its stream a few mm off, and the blade passes. Measured on ``bench_fence``'s 22 situations at
+r = K = 32 (``bench.parry_depth``): with 1, 17 parries, of which 7 are still made at half the
+distance and 5 at a quarter; with 0.5, 16 parries (one grazing parry lost, no other found),
+all 16 made at half the distance and 9 at a quarter, the same 6 ripostes, and the first parry
+tried passes in 15 of 16 (docs/anytime.md)."""
 
 LIVE_RIPOSTE_MARGIN_M = 0.03
 """How much further back than predicted the live riposte must still hit the opponent's body
@@ -245,8 +255,8 @@ def _held_kernel(start: NDArray[np.float64], end: NDArray[np.float64],
 
 
 def held_contact(ctx: PlanningContext, d1: NDArray[np.int64], arrival: NDArray[np.float64],
-                 hold_s: float = FOLLOW_THROUGH_S[DEFENCE], step_s: float = SCREEN_STEP_S
-                 ) -> NDArray[np.bool_]:
+                 hold_s: float = FOLLOW_THROUGH_S[DEFENCE], step_s: float = SCREEN_STEP_S,
+                 depth: float = 1.0) -> NDArray[np.bool_]:
     """The held-contact screen (:func:`held_contact_reference`), compiled: the same
     answer, a loop that stops at each cell's first touch."""
     if len(d1) == 0:
@@ -255,19 +265,21 @@ def held_contact(ctx: PlanningContext, d1: NDArray[np.int64], arrival: NDArray[n
     if got is None:
         return np.zeros(len(d1), dtype=bool)
     start, end, blade, present, m = got
-    return _held_kernel(start, end, blade, present, physical_tolerance(), m, FOIL_FIRST)
+    return _held_kernel(start, end, blade, present, depth * physical_tolerance(), m, FOIL_FIRST)
 
 
 def held_contact_reference(ctx: PlanningContext, d1: NDArray[np.int64],
                            arrival: NDArray[np.float64],
                            hold_s: float = FOLLOW_THROUGH_S[DEFENCE],
-                           step_s: float = SCREEN_STEP_S) -> NDArray[np.bool_]:
+                           step_s: float = SCREEN_STEP_S, depth: float = 1.0
+                           ) -> NDArray[np.bool_]:
     """``(n,)`` for each cell of ``d1`` reached at ``arrival`` (s since the context's first
     map started): whether the limb held at the cell's configuration over
     [arrival, arrival + hold_s] first touches the blade with its foil (the blade within the
-    pieces' radii plus its own, :func:`brain.contact.physical_tolerance`), not with the arm.
-    The blade only: the body and obstacles are the leg's verification's business. Plain
-    NumPy (:mod:`brain.contact`'s distances), the reference of :func:`held_contact`."""
+    pieces' radii plus its own, :func:`brain.contact.physical_tolerance`, times ``depth``),
+    not with the arm. The blade only: the body and obstacles are the leg's verification's
+    business. Plain NumPy (:mod:`brain.contact`'s distances), the reference of
+    :func:`held_contact`."""
     n = len(d1)
     if n == 0:
         return np.zeros(0, dtype=bool)
@@ -281,7 +293,7 @@ def held_contact_reference(ctx: PlanningContext, d1: NDArray[np.int64],
         d = point_segment_distance(blade[:, None, 0], a, b)
     else:
         d = segment_distance(a, b, blade[:, None, 0], blade[:, None, 1])
-    near = (d <= physical_tolerance()[None, :]) & present[:, None]
+    near = (d <= depth * physical_tolerance()[None, :]) & present[:, None]
     foil = near[:, _FOIL].any(-1).reshape(n, m)
     arm = near[:, _ARM].any(-1).reshape(n, m)
     touched = foil | arm
@@ -316,12 +328,21 @@ def riposte_estimate(ctx: PlanningContext, m1: MapResult, d1: NDArray[np.int64]
 
 def screen_d1(ctx: PlanningContext, m1: MapResult) -> Screen:
     """D1 of ``m1`` ranked by the module's screen: cells with a held contact first, each group
-    by the estimated riposte time, then the earlier parry."""
+    by the estimated riposte time, then the earlier parry. With a parry depth below 1
+    (:attr:`PlanningContext.parry_depth`) a held contact must also be made, foil first, at
+    that fraction of the contact distance (the check the parry's leg will have to pass); the
+    cells held at the full distance only come next, then the others."""
     d1 = np.argwhere(m1.defence).astype(np.int64)
     arrival = m1.arrival[tuple(d1.T)].astype(np.float64) if len(d1) else np.zeros(0)
-    held = held_contact(ctx, d1, arrival)
+    touched = held_contact(ctx, d1, arrival)
+    held = touched.copy()
+    if ctx.parry_depth < 1.0:
+        held &= held_contact(ctx, d1, arrival, depth=ctx.parry_depth)
     est = riposte_estimate(ctx, m1, d1)
-    order = np.lexsort((arrival, est, ~held)).astype(np.int64)
+    # the deep held contacts, then those that only touch (the grazes the planner falls back
+    # on when no parry is deep enough), then the rest
+    level = held.astype(np.int64) + touched.astype(np.int64)
+    order = np.lexsort((arrival, est, -level)).astype(np.int64)
     return Screen(d1, arrival, held, est, order)
 
 
@@ -371,6 +392,7 @@ class ParryChoice:
         context, m1, screen: what it was chosen on.
         index: into ``screen.d1`` (−1: none executed); leg: its verified leg.
         tried: parries verified; rejected: why the others were refused.
+        shallow: the parry only grazes (below).
         timings: seconds per stage ("compile_s", "first_map_s", "screen_s", "parry_s",
             "total_s").
     """
@@ -383,6 +405,10 @@ class ParryChoice:
     tried: int
     rejected: list[Rejection] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
+    shallow: bool = False
+    """Whether the parry only grazes: no parry tried met the blade at the planner's
+    :attr:`~AnytimePlanner.parry_depth`, and this one, the first that failed only that
+    check, is taken rather than none (its rejection stays in ``rejected``)."""
 
     @property
     def cell(self) -> Cell | None:
@@ -418,6 +444,9 @@ class AnytimePlanner:
         riposte_margin_m: the riposte must also hit the body this much further back after
             the parry (:func:`retreated`; 0: no second check, as offline; the live bout:
             :data:`LIVE_RIPOSTE_MARGIN_M`).
+        parry_depth: the fraction of the contact distance at which the parry must also meet
+            the blade (:attr:`PlanningContext.parry_depth`; 1, as offline; the live bout:
+            :data:`LIVE_PARRY_DEPTH`).
     """
 
     lattice: Lattice
@@ -430,6 +459,7 @@ class AnytimePlanner:
     parry_hold_s: float = LIVE_PARRY_HOLD_S
     count_speed_refusals: bool = True
     riposte_margin_m: float = 0.0
+    parry_depth: float = 1.0
 
     def context(self, scenario: Scenario) -> PlanningContext:
         if scenario.limb_model() != self.lattice.limb:
@@ -439,7 +469,8 @@ class AnytimePlanner:
                                        joint_speed_limits=self.joint_speed_limits,
                                        labels="lazy", window=LIVE_MAPS.window,
                                        refine_depth=LIVE_MAPS.refine_depth,
-                                       count_speed_refusals=self.count_speed_refusals)
+                                       count_speed_refusals=self.count_speed_refusals,
+                                       parry_depth=self.parry_depth)
 
     def first_map(self, ctx: PlanningContext) -> MapResult:
         """M1, looking :attr:`parry_horizon_s` ahead (None: the context's whole span). The
@@ -465,19 +496,30 @@ class AnytimePlanner:
         timings["screen_s"] = time.perf_counter() - t
         t = time.perf_counter()
         rejected: list[Rejection] = []
-        index, leg, tried = -1, None, 0
+        index, leg, tried, grazing = -1, None, 0, -1
         for i in screen.order[:self.max_tries]:
             tried += 1
             got = parry_leg(ctx, m1, screen.cell(int(i)), ctx.occ1, ctx.parries, "parry 1",
                             self.parry_hold_s)
             if isinstance(got, Rejection):
                 rejected.append(got)
+                if got.check == "depth" and grazing < 0:
+                    grazing = int(i)
                 continue
             index, leg = int(i), got
             break
+        shallow = False
+        if leg is None and grazing >= 0:
+            # none meets the blade that deep: the first that grazes it, rather than no parry
+            # at all (a graze may still be made; an arm that stands still is hit). Its leg is
+            # made again without the depth check (one leg, the only extra cost)
+            got = parry_leg(replace(ctx, parry_depth=1.0), m1, screen.cell(grazing), ctx.occ1,
+                            ctx.parries, "parry 1", self.parry_hold_s)
+            if not isinstance(got, Rejection):
+                index, leg, shallow = grazing, got, True
         timings["parry_s"] = time.perf_counter() - t
         timings["total_s"] = time.perf_counter() - t_all
-        return ParryChoice(ctx, m1, screen, index, leg, tried, rejected, timings)
+        return ParryChoice(ctx, m1, screen, index, leg, tried, rejected, timings, shallow)
 
     def riposte(self, choice: ParryChoice, give_up_at: float | None = None) -> Plan:
         """Stage 2: the chain through the chosen parry (:class:`Plan`, ``best`` −1 when no
@@ -521,10 +563,11 @@ def live_planner(lattice: Lattice, joint_speed_limits: Sequence[float] | None = 
     """The planner of the live bout (``brain fence``, ``bench_fence``) on a warm lattice: the
     defaults of :class:`AnytimePlanner` are the offline pipeline's (the tests compare the
     two); live, ripostes refused for a joint's speed (cheap: a check on the extracted leg)
-    do not use up the tries, and each riposte keeps its margin
-    (:data:`LIVE_RIPOSTE_MARGIN_M`)."""
+    do not use up the tries, each riposte keeps its margin (:data:`LIVE_RIPOSTE_MARGIN_M`),
+    and each parry meets the blade at :data:`LIVE_PARRY_DEPTH` of the contact distance."""
     return AnytimePlanner(lattice, joint_speed_limits=joint_speed_limits,
-                          count_speed_refusals=False, riposte_margin_m=LIVE_RIPOSTE_MARGIN_M)
+                          count_speed_refusals=False, riposte_margin_m=LIVE_RIPOSTE_MARGIN_M,
+                          parry_depth=LIVE_PARRY_DEPTH)
 
 
 def lead_in(trajectory: ChainTrajectory, limb: Limb, joints: Sequence[float], t_from: float,

@@ -393,6 +393,15 @@ class PlanningContext:
     learned for the live bout's reflex hold as the live parry does
     (:data:`brain.planning.anytime.LIVE_PARRY_HOLD_S`): the arm runs behind the plan, and a
     parry left at once is never made (docs/memory.md)."""
+    parry_depth: float = 1.0
+    """The fraction of the contact distance (the foil's radius plus the blade's,
+    :func:`brain.contact.physical_tolerance`) at which every parry leg must also meet the
+    blade: 1, a touch of the surfaces is enough (a graze); 0.5, the centre lines pass within
+    half of it, so that the parry is still made when the arm tracks its plan a few mm off
+    (check "depth"). The live planner asks for
+    :data:`brain.planning.anytime.LIVE_PARRY_DEPTH`; the offline chooser keeps 1 (it tries
+    D1 by fitness alone, and on an unseen scene its first 120 cells held no parry that deep:
+    docs/anytime.md, "How deep the parries meet the blade")."""
 
     @classmethod
     def compile(cls, scenario: Scenario, lattice: Lattice | None = None, *,
@@ -403,11 +412,12 @@ class PlanningContext:
                 window: float | None | Preset = DEFAULT,
                 refine_depth: int | Preset = DEFAULT,
                 count_speed_refusals: bool | Preset = DEFAULT,
-                parry_hold_s: float | None = None) -> PlanningContext:
+                parry_hold_s: float | None = None,
+                parry_depth: float = 1.0) -> PlanningContext:
         """The context of ``scenario`` on ``lattice`` (default: the scenario's r and K).
         ``labels``: "auto" (the default with the fast solver), "lazy" or "eager" (the
         network's only choice), see :data:`LABELS`; ``window``, ``refine_depth``,
-        ``count_speed_refusals``, ``parry_hold_s``: the attributes, by default
+        ``count_speed_refusals``, ``parry_hold_s``, ``parry_depth``: the attributes, by default
         :data:`DEFAULT_MAPS` (the instant test, :data:`INSTANT_MAPS`), as
         :func:`resolve_map_options` applies them to the solver and labels;
         :data:`OFFLINE_MAPS` the swept, refined maps."""
@@ -415,6 +425,9 @@ class PlanningContext:
 
         if solver not in SOLVERS:
             raise ValueError(f"solver: {solver!r} is not one of {', '.join(SOLVERS)}")
+        if not 0.0 < parry_depth <= 1.0:
+            raise ValueError(f"parry_depth: {parry_depth!r} is not in (0, 1] (a fraction of "
+                             "the contact distance)")
         if labels is None:
             labels = "auto" if solver == "fast" else "eager"
         if labels not in LABELS:
@@ -453,7 +466,8 @@ class PlanningContext:
                    limits=limits, timings=timings, labels=labels, window=window,
                    refine_depth=int(refine_depth),
                    count_speed_refusals=bool(count_speed_refusals),
-                   parry_hold_s=None if parry_hold_s is None else float(parry_hold_s))
+                   parry_hold_s=None if parry_hold_s is None else float(parry_hold_s),
+                   parry_depth=float(parry_depth))
 
     @property
     def options(self) -> MapOptions:

@@ -38,6 +38,7 @@ CHECKS = {
     "contact": "the limb never makes the intended contact",
     "speed": "a joint would exceed its speed limit",
     "after": "the parry touches something after its contact",
+    "depth": "the parry only grazes the blade (not made at the context's parry depth)",
     "hold": "the parry does not hold at its cell",
     "map": "not a defence cell of its map",
     "margin": "the attack misses the body standing further back (the live riposte's margin)",
@@ -177,6 +178,15 @@ def make_leg(ctx: PlanningContext, m: MapResult, cell: Cell, occ: SceneLabels, i
     if not check.intended_made or check.first_contact_s is None:
         return Rejection(stage, cell, "contact", CHECKS["contact"])
     last_contact = check.first_contact_s
+    deep_s = 0.0  # the parry's contact at the context's depth (its first touch: 1)
+    if intended == DEFENCE and ctx.parry_depth < 1.0:
+        deep = verify(traj, scenario, limb, parry_time=parry_time, intended=intended,
+                      tol=ctx.parry_depth * physical_tolerance())
+        if not deep.intended_made or deep.first_contact_s is None:
+            return Rejection(stage, cell, "depth",
+                             f"{CHECKS['depth']}: the blade passes further than "
+                             f"{ctx.parry_depth:.2f} of the contact distance from the limb")
+        deep_s = deep.first_contact_s
     if also_on is not None and intended == ATTACK:
         other = verify(traj, also_on, limb, parry_time=parry_time, intended=intended)
         if not (other.ok and other.intended_made) or other.first_contact_s is None:
@@ -184,7 +194,9 @@ def make_leg(ctx: PlanningContext, m: MapResult, cell: Cell, occ: SceneLabels, i
         last_contact = max(last_contact, other.first_contact_s)
     # never before the cell is reached: the next leg starts there
     after = AFTER_CONTACT_S[intended] if after_contact_s is None else after_contact_s
-    t_cut = max(traj.arrival_s, last_contact + after)
+    # held from its first touch, and never cut before its deep contact: the streamed motion
+    # must reach that too
+    t_cut = max(traj.arrival_s, last_contact + after, deep_s)
     if ctx.parry_hold_s is not None and intended == DEFENCE and t_cut > traj.times[-1]:
         # the context's parry hold (the reflex's learned chains: the arm runs behind the plan)
         # is kept even when the blade comes onto the foil at the end of the follow-through,

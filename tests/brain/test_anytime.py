@@ -24,6 +24,7 @@ from brain.opponents import generate
 from brain.planning import plan_two_step
 from brain.planning.anytime import (
     LIVE_MAPS,
+    LIVE_PARRY_DEPTH,
     LIVE_RIPOSTE_MARGIN_M,
     AnytimePlanner,
     held_contact,
@@ -33,7 +34,8 @@ from brain.planning.anytime import (
     retreated,
     warm_lattice,
 )
-from brain.planning.legs import joint_speeds
+from brain.planning.context import PlanningContext
+from brain.planning.legs import Rejection, joint_speeds, parry_leg
 from brain.predict import detect, predicted_scenario
 from brain.trajectory import verify
 from protocol.kinematics import check_joint_limits
@@ -195,13 +197,85 @@ def test_the_screen_kernel_is_its_reference() -> None:
     for name in CASES:
         choice = _anytime(name)[0]
         s = choice.screen
-        got = held_contact(choice.context, s.d1, s.arrival)
-        ref = held_contact_reference(choice.context, s.d1, s.arrival)
-        np.testing.assert_array_equal(got, ref)
-        n_true += int(got.sum())
-        n_all += len(got)
+        for depth in (1.0, LIVE_PARRY_DEPTH):
+            got = held_contact(choice.context, s.d1, s.arrival, depth=depth)
+            ref = held_contact_reference(choice.context, s.d1, s.arrival, depth=depth)
+            np.testing.assert_array_equal(got, ref)
+            n_true += int(got.sum())
+            n_all += len(got)
     assert 0 < n_true < n_all  # neither all nor none: the comparison is not vacuous
     del planner
+
+
+def _made_at(trajectory, scenario: Scenario, f: float) -> bool:  # type: ignore[no-untyped-def]
+    """Whether the parry's first contact, with the contact distance scaled by ``f``, is the
+    foil on the blade (nothing before it)."""
+    check = verify(trajectory, scenario, scenario.limb_model(), intended=DEFENCE,
+                   tol=f * physical_tolerance())
+    return check.ok and check.intended_made
+
+
+def test_the_live_parry_meets_the_blade_at_its_depth() -> None:
+    """The defect (issues 14 and 16): a parry accepted when the surfaces only touch is lost to
+    the few mm the arm tracks its stream off. On ``thrust-7`` the planner that asks for no
+    depth parries at a cell where the blade only grazes the foil (made at the full contact
+    distance, not at half of it); the live planner's parry is made at
+    ``LIVE_PARRY_DEPTH`` of it, on the prediction and on the opponent's true script, and on
+    every case it parries. The check is replayed here, not read from the planner."""
+    graze = _anytime("thrust-7")[0]
+    assert graze.leg is not None and graze.context.parry_depth == 1.0
+    scenario, t0 = _situation("thrust-7")
+    assert _made_at(graze.leg.trajectory, scenario, 1.0)
+    assert not _made_at(graze.leg.trajectory, scenario, LIVE_PARRY_DEPTH)
+    live = live_planner(_planner().lattice, LIMITS)
+    assert live.parry_depth == LIVE_PARRY_DEPTH < 1.0
+    deep, shallow = [], []
+    for name in CASES:
+        scenario, t0 = _situation(name)
+        choice = live.parry(scenario)
+        assert choice.context.parry_depth == LIVE_PARRY_DEPTH
+        assert choice.leg is not None, name  # every case has at least a graze
+        traj = choice.leg.trajectory
+        if choice.shallow:
+            # none met the blade that deep: the first grazing parry rather than none, which
+            # was refused for its depth alone and is made at the full distance
+            shallow.append(name)
+            assert [r.check for r in choice.rejected if r.cell == choice.cell] == ["depth"]
+            assert _made_at(traj, scenario, 1.0) and not _made_at(traj, scenario,
+                                                                  LIVE_PARRY_DEPTH), name
+            continue
+        deep.append(name)
+        assert _made_at(traj, scenario, LIVE_PARRY_DEPTH), name
+        assert _made_at(replace(traj, t0=traj.t0 + t0), CASES[name], LIVE_PARRY_DEPTH), name
+        assert choice.cell is not None and bool(
+            choice.screen.held_contact[choice.index]), name  # the screen held it deep too
+    # measured at r = K = 16: arc-above-3 has only grazes; thrust-7 a deeper parry elsewhere
+    assert "thrust-7" in deep and len(deep) >= 4 and shallow == ["arc-above-3"], (deep, shallow)
+    assert live.parry(_situation("thrust-7")[0]).cell != graze.cell
+
+
+def test_a_grazing_parry_is_refused_by_its_depth_and_named() -> None:
+    """The graze of ``thrust-7`` made into a leg in a context that asks for a depth: refused
+    with check "depth" (the reason a user reads), accepted in one that does not."""
+    graze = _anytime("thrust-7")[0]
+    assert graze.cell is not None
+    scenario = _situation("thrust-7")[0]
+    for depth, refused in ((1.0, False), (LIVE_PARRY_DEPTH, True)):
+        ctx = PlanningContext.compile(scenario, _planner().lattice, joint_speed_limits=LIMITS,
+                                      labels="lazy", parry_depth=depth,
+                                      **asdict(LIVE_MAPS))
+        m1 = _planner().first_map(ctx)
+        got = parry_leg(ctx, m1, graze.cell, ctx.occ1, ctx.parries, "parry 1", 0.06)
+        assert isinstance(got, Rejection) is refused, (depth, got)
+        if refused:
+            assert isinstance(got, Rejection) and got.check == "depth"
+            assert "grazes" in got.detail and "0.50 of the contact distance" in got.detail
+
+
+@pytest.mark.parametrize("depth", [0.0, -0.5, 1.5, float("nan")])
+def test_a_parry_depth_outside_0_1_is_refused(depth: float) -> None:
+    with pytest.raises(ValueError, match="parry_depth"):
+        PlanningContext.compile(_base(), _planner().lattice, parry_depth=depth)
 
 
 def test_the_screen_orders_the_held_contacts_first() -> None:
