@@ -503,8 +503,13 @@ class AnytimePlanner:
                             self.parry_hold_s)
             if isinstance(got, Rejection):
                 rejected.append(got)
-                if got.check == "depth" and grazing < 0:
-                    grazing = int(i)
+                if got.check == "depth":
+                    grazing = int(i) if grazing < 0 else grazing
+                    if not screen.held_contact[i]:
+                        # past the cells the screen held deep: the rest are held at the full
+                        # distance at best, so the first graze is taken now (measured: going
+                        # on through max_tries found no deeper parry, and took 1.3 s)
+                        break
                 continue
             index, leg = int(i), got
             break
