@@ -114,6 +114,7 @@ def plan_two_step(
     window: float | None | Preset = DEFAULT,
     refine_depth: int | Preset = DEFAULT,
     count_speed_refusals: bool | Preset = DEFAULT,
+    parry_depth: float | Preset = DEFAULT,
 ) -> Plan:
     """The two-step parry–riposte over D1 (section 3.3) from a scenario.
 
@@ -150,6 +151,9 @@ def plan_two_step(
             the hulls alone).
         count_speed_refusals: whether ripostes refused for a joint's speed count against
             ``max_tries`` (:attr:`brain.planning.context.PlanningContext.count_speed_refusals`).
+        parry_depth: the fraction of the contact distance at which every parry must also meet
+            the blade (:attr:`brain.planning.context.PlanningContext.parry_depth`; 1: a touch;
+            by default :data:`brain.planning.context.DEFAULT_MAPS`').
 
     ``window``, ``refine_depth`` and ``count_speed_refusals`` default to
     :data:`brain.planning.context.DEFAULT_MAPS` (the instant test on the hulls,
@@ -162,7 +166,8 @@ def plan_two_step(
                                   joint_speed_limits=joint_speed_limits,
                                   parry_bin_s=parry_bin_s, labels=labels, window=window,
                                   refine_depth=refine_depth,
-                                  count_speed_refusals=count_speed_refusals)
+                                  count_speed_refusals=count_speed_refusals,
+                                  parry_depth=parry_depth)
     ev = evaluate_d1(ctx, sample=sample, seed=seed, whole_chain=whole_chain,
                      threshold=threshold, workers=workers, progress=progress)
     plan = choose_two_step(ev, motivation, require=require,
@@ -191,13 +196,14 @@ def plan_chain(
     window: float | None | Preset = DEFAULT,
     refine_depth: int | Preset = DEFAULT,
     count_speed_refusals: bool | Preset = DEFAULT,
+    parry_depth: float | Preset = DEFAULT,
 ) -> Plan:
     """The best executable chain of ``steps`` motifs (1 to :data:`MAX_STEPS`): a direct
     attack, the two-step strategy (:func:`plan_two_step`), or the beam over D1.
 
     ``require`` applies to the two-step choice (the attributes of its parry); ``beam`` is the
     beam's width for 3 and 4 motifs; the other arguments (``labels``, ``window``,
-    ``refine_depth``, ``count_speed_refusals`` too) are
+    ``refine_depth``, ``count_speed_refusals``, ``parry_depth`` too) are
     :func:`plan_two_step`'s.
     """
     check_chain_options(steps, beam)
@@ -210,12 +216,14 @@ def plan_chain(
                              workers=workers, progress=progress, max_tries=max_tries,
                              joint_speed_limits=joint_speed_limits, require=require,
                              labels=labels, window=window, refine_depth=refine_depth,
-                             count_speed_refusals=count_speed_refusals)
+                             count_speed_refusals=count_speed_refusals,
+                             parry_depth=parry_depth)
     t = time.perf_counter()
     ctx = PlanningContext.compile(scenario, lattice, solver=solver,
                                   joint_speed_limits=joint_speed_limits, labels=labels,
                                   window=window, refine_depth=refine_depth,
-                                  count_speed_refusals=count_speed_refusals)
+                                  count_speed_refusals=count_speed_refusals,
+                                  parry_depth=parry_depth)
     if steps == 1:
         plan = direct_attack(ctx, motivation, threshold=threshold, max_tries=max_tries)
     else:

@@ -75,7 +75,13 @@ from brain.planning.chooser import (
     extend_with,
     root,
 )
-from brain.planning.context import INSTANT_MAPS, Cell, PlanningContext, check_lattice_size
+from brain.planning.context import (
+    DEEP_PARRY,
+    INSTANT_MAPS,
+    Cell,
+    PlanningContext,
+    check_lattice_size,
+)
 from brain.planning.legs import FOLLOW_THROUGH_S, Leg, Rejection, attack_leg, parry_leg
 from brain.planning.result import ChainTrajectory, Plan, join
 from protocol.kinematics import JOINT_NAMES, Limb, forward
@@ -116,7 +122,7 @@ leaves, s (the offline legs: :data:`brain.planning.legs.AFTER_CONTACT_S`, 10 ms)
 live Avatar the arm runs 20–40 ms behind the plan (measured, docs/anytime.md): with 10 ms the
 riposte pulled the foil away before it reached the blade, and PyBullet never saw the parry."""
 
-LIVE_PARRY_DEPTH = 0.5
+LIVE_PARRY_DEPTH = DEEP_PARRY
 """The fraction of the contact distance (the foil's radius plus the blade's) at which the live
 parry must also meet the blade (:attr:`PlanningContext.parry_depth`), and at which the screen
 asks for a held contact. A parry that only touches at the full distance grazes: the arm tracks

@@ -58,8 +58,9 @@ reaction occupancy costs ~0.7–1 s and labelling lazily adds ~0.1 s to each map
 
 @dataclass(frozen=True)
 class MapOptions:
-    """How the maps of a plan test the scene, and how much the riposte search may refuse:
-    the three options of issue 14 A and B (docs/occupancy.md).
+    """How the maps of a plan test the scene, how much the riposte search may refuse, and
+    how deep a parry must meet the blade: the options of issue 14 A and B
+    (docs/occupancy.md) and of the parries that only graze (docs/anytime.md).
 
     Attributes:
         window: the fast solver's occupancy test of a cell (``compute_map(window=)``): None,
@@ -75,17 +76,32 @@ class MapOptions:
             so False never changes a riposte the budget would have found; it only goes on past
             the budget where the cheap speed refusals (the straight arm at the edge of reach)
             would have spent it.
+        parry_depth: the fraction of the contact distance at which every parry must also
+            meet the blade (:attr:`PlanningContext.parry_depth`; 1, a touch is enough).
     """
 
     window: float | None
     refine_depth: int
     count_speed_refusals: bool
+    parry_depth: float = 1.0
 
 
-OFFLINE_MAPS = MapOptions(window=None, refine_depth=1, count_speed_refusals=False)
+DEEP_PARRY = 0.5
+"""The parry depth the swept maps (:data:`OFFLINE_MAPS`) and the live planner
+(:data:`brain.planning.anytime.LIVE_PARRY_DEPTH`) ask for: the centre lines of the foil and
+the blade within half the sum of their radii. A parry made only at the full distance grazes,
+and the arm, a few mm off its plan, misses it: the swept maps' advance-riposte parry
+(41, 9, 2) did so in PyBullet; asked for this depth they choose (38, 10, 3) (docs/anytime.md,
+"How deep the parries meet the blade")."""
+
+
+OFFLINE_MAPS = MapOptions(window=None, refine_depth=1, count_speed_refusals=False,
+                          parry_depth=DEEP_PARRY)
 """The right maps (issue 14 A and B): the swept test (no tunnelling), the frozen cells refined
 one level (the attack and defence boxes really touch), the speed refusals outside the riposte
-budget; together they give renewed-attack's three-motif chain back. **Opt-in, not the
+budget; together they give renewed-attack's three-motif chain back; and parries that meet the
+blade at :data:`DEEP_PARRY` of the contact distance (the refined boxes really touch, so the
+chooser by fitness finds them; on the hulls of :data:`INSTANT_MAPS` it did not). **Opt-in, not the
 default** (``--occupancy swept`` of ``brain strategy``, ``run``, ``memory learn``): made the
 default of the offline planner it was measured wrong in execution (on the end-to-end
 advance-riposte run the planned parry, a grazing contact, did not happen in PyBullet; the
@@ -94,8 +110,12 @@ time budget (docs/occupancy.md, "The offline
 default, tried"). Where a solver or labelling cannot take an option it falls back, stated by
 :func:`resolve_map_options`."""
 
-INSTANT_MAPS = MapOptions(window=0.0, refine_depth=0, count_speed_refusals=True)
-"""Each cell tested at its arrival instant, on its hull; every riposte refusal counted: the
+INSTANT_MAPS = MapOptions(window=0.0, refine_depth=0, count_speed_refusals=True,
+                          parry_depth=1.0)
+"""Each cell tested at its arrival instant, on its hull; every riposte refusal counted; a
+parry that touches the blade is enough (on the hulls, most of D1's fittest cells never make
+contact at all, and the chooser by fitness ran out of tries before a deep one: on a predicted
+parry-riposte at r = K = 32, 105 of the first 120 never touched, docs/anytime.md): the
 maps of :data:`DEFAULT_MAPS` and of the live anytime planner (:mod:`brain.planning.anytime`,
 250 ms to decide). They may tunnel where an object outruns the wave and over-inflate the
 attack and defence cells at the edge of reach (issue 14 A, B)."""
@@ -113,14 +133,16 @@ class Preset(enum.Enum):
 
 
 DEFAULT: Final = Preset.DEFAULT
-"""The default of ``window``, ``refine_depth`` and ``count_speed_refusals`` in the planner's
+"""The default of ``window``, ``refine_depth``, ``count_speed_refusals`` and ``parry_depth``
+in the planner's
 entry points: :data:`DEFAULT_MAPS`' value, as :func:`resolve_map_options` applies it."""
 
 
 def resolve_map_options(solver: str, labels: str,
                         window: float | None | Preset = DEFAULT,
                         refine_depth: int | Preset = DEFAULT,
-                        count_speed_refusals: bool | Preset = DEFAULT) -> MapOptions:
+                        count_speed_refusals: bool | Preset = DEFAULT,
+                        parry_depth: float | Preset = DEFAULT) -> MapOptions:
     """The options a plan's maps run with: each given one as given, each left at
     :data:`DEFAULT` from :data:`DEFAULT_MAPS`, except where the solver or the labelling
     cannot take it (then the instant value, never an error for a default): the network
@@ -134,14 +156,16 @@ def resolve_map_options(solver: str, labels: str,
                         else 0)
     if count_speed_refusals is DEFAULT:
         count_speed_refusals = DEFAULT_MAPS.count_speed_refusals
+    if parry_depth is DEFAULT:
+        parry_depth = DEFAULT_MAPS.parry_depth
     assert not isinstance(window, Preset) and not isinstance(refine_depth, Preset)
-    assert not isinstance(count_speed_refusals, Preset)
-    return MapOptions(window, int(refine_depth), bool(count_speed_refusals))
+    assert not isinstance(count_speed_refusals, Preset) and not isinstance(parry_depth, Preset)
+    return MapOptions(window, int(refine_depth), bool(count_speed_refusals), float(parry_depth))
 
 
-def astuple_options(o: MapOptions) -> tuple[float | None, int, bool]:
-    """``(window, refine_depth, count_speed_refusals)`` of ``o``."""
-    return o.window, o.refine_depth, o.count_speed_refusals
+def astuple_options(o: MapOptions) -> tuple[float | None, int, bool, float]:
+    """``(window, refine_depth, count_speed_refusals, parry_depth)`` of ``o``."""
+    return o.window, o.refine_depth, o.count_speed_refusals, o.parry_depth
 
 
 SceneLabels = Occupancy | LazyScene
@@ -398,10 +422,9 @@ class PlanningContext:
     :func:`brain.contact.physical_tolerance`) at which every parry leg must also meet the
     blade: 1, a touch of the surfaces is enough (a graze); 0.5, the centre lines pass within
     half of it, so that the parry is still made when the arm tracks its plan a few mm off
-    (check "depth"). The live planner asks for
-    :data:`brain.planning.anytime.LIVE_PARRY_DEPTH`; the offline chooser keeps 1 (it tries
-    D1 by fitness alone, and on an unseen scene its first 120 cells held no parry that deep:
-    docs/anytime.md, "How deep the parries meet the blade")."""
+    (check "depth"). By default :data:`DEFAULT_MAPS`' (1 on the instant hulls,
+    :data:`DEEP_PARRY` with the swept maps); the live planner asks for
+    :data:`brain.planning.anytime.LIVE_PARRY_DEPTH` (docs/anytime.md)."""
 
     @classmethod
     def compile(cls, scenario: Scenario, lattice: Lattice | None = None, *,
@@ -413,7 +436,7 @@ class PlanningContext:
                 refine_depth: int | Preset = DEFAULT,
                 count_speed_refusals: bool | Preset = DEFAULT,
                 parry_hold_s: float | None = None,
-                parry_depth: float = 1.0) -> PlanningContext:
+                parry_depth: float | Preset = DEFAULT) -> PlanningContext:
         """The context of ``scenario`` on ``lattice`` (default: the scenario's r and K).
         ``labels``: "auto" (the default with the fast solver), "lazy" or "eager" (the
         network's only choice), see :data:`LABELS`; ``window``, ``refine_depth``,
@@ -425,15 +448,16 @@ class PlanningContext:
 
         if solver not in SOLVERS:
             raise ValueError(f"solver: {solver!r} is not one of {', '.join(SOLVERS)}")
-        if not 0.0 < parry_depth <= 1.0:
-            raise ValueError(f"parry_depth: {parry_depth!r} is not in (0, 1] (a fraction of "
-                             "the contact distance)")
         if labels is None:
             labels = "auto" if solver == "fast" else "eager"
         if labels not in LABELS:
             raise ValueError(f"labels: {labels!r} is not one of {', '.join(LABELS)}")
-        window, refine_depth, count_speed_refusals = astuple_options(
-            resolve_map_options(solver, labels, window, refine_depth, count_speed_refusals))
+        window, refine_depth, count_speed_refusals, parry_depth = astuple_options(
+            resolve_map_options(solver, labels, window, refine_depth, count_speed_refusals,
+                                parry_depth))
+        if not 0.0 < parry_depth <= 1.0:
+            raise ValueError(f"parry_depth: {parry_depth!r} is not in (0, 1] (a fraction of "
+                             "the contact distance)")
         if solver != "fast" and (window is None or window != 0):
             raise ValueError(f"window: {window!r}: the swept occupancy test is the fast "
                              "solver's (the network's is not merged, docs/occupancy.md)")
@@ -471,8 +495,10 @@ class PlanningContext:
 
     @property
     def options(self) -> MapOptions:
-        """The context's :class:`MapOptions` (window, refine_depth, count_speed_refusals)."""
-        return MapOptions(self.window, self.refine_depth, self.count_speed_refusals)
+        """The context's :class:`MapOptions` (window, refine_depth, count_speed_refusals,
+        parry_depth)."""
+        return MapOptions(self.window, self.refine_depth, self.count_speed_refusals,
+                          self.parry_depth)
 
     def map_from(self, cell: Cell, occ: SceneLabels, t0: float,
                  span_s: float | None = None) -> MapResult:

@@ -19,7 +19,8 @@ def summary(plan: Plan) -> dict[str, Any]:
         "solver": plan.context.solver,
         "occupancy": {"window": "swept" if plan.context.window is None else
                       plan.context.window, "refine_depth": plan.context.refine_depth,
-                      "count_speed_refusals": plan.context.count_speed_refusals},
+                      "count_speed_refusals": plan.context.count_speed_refusals,
+                      "parry_depth": plan.context.parry_depth},
         "steps": plan.steps,
         "chain": plan.chosen(),
         "rejected": [str(r) for r in plan.rejected],
@@ -50,10 +51,14 @@ def summary(plan: Plan) -> dict[str, Any]:
 
 
 def occupancy_words(o: dict[str, Any]) -> str:
-    """The maps' occupancy test of a summary in words, e.g. "swept occupancy, refined 1"."""
+    """The maps' occupancy test of a summary in words, e.g. "swept occupancy, refined 1,
+    parries 0.5 deep" (the parry depth said when a parry must meet the blade deeper than a
+    touch)."""
     test = ("swept occupancy" if o["window"] == "swept" else
             "instant occupancy" if o["window"] == 0 else f"occupancy ±{o['window']:g} s")
-    return test + (f", refined {o['refine_depth']}" if o["refine_depth"] else "")
+    depth = o.get("parry_depth", 1.0)
+    return (test + (f", refined {o['refine_depth']}" if o["refine_depth"] else "")
+            + (f", parries {depth:g} deep" if depth < 1.0 else ""))
 
 
 def lines(s: dict[str, Any]) -> list[str]:

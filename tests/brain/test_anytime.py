@@ -262,8 +262,8 @@ def test_a_grazing_parry_is_refused_by_its_depth_and_named() -> None:
     scenario = _situation("thrust-7")[0]
     for depth, refused in ((1.0, False), (LIVE_PARRY_DEPTH, True)):
         ctx = PlanningContext.compile(scenario, _planner().lattice, joint_speed_limits=LIMITS,
-                                      labels="lazy", parry_depth=depth,
-                                      **asdict(LIVE_MAPS))
+                                      labels="lazy",
+                                      **(asdict(LIVE_MAPS) | {"parry_depth": depth}))
         m1 = _planner().first_map(ctx)
         got = parry_leg(ctx, m1, graze.cell, ctx.occ1, ctx.parries, "parry 1", 0.06)
         assert isinstance(got, Rejection) is refused, (depth, got)

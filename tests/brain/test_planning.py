@@ -325,7 +325,8 @@ def test_the_cli_options_reach_the_library(tmp_path: object, capsys: pytest.Capt
     got = json.loads(capsys.readouterr().out)
     assert got["solver"] == "wave" and got["steps"] == 1
     # the network has no swept test: its maps are the instant ones
-    assert got["occupancy"] == {"window": 0.0, "refine_depth": 0, "count_speed_refusals": True}
+    assert got["occupancy"] == {"window": 0.0, "refine_depth": 0, "count_speed_refusals": True,
+                                "parry_depth": 1.0}
     db = str(out / "memory.db")
     assert main(["memory", "learn", SCENARIO, "--r", "16", "--k", "16", "--sample", "12",
                  "--db", db, "--json"]) == 0
@@ -353,7 +354,8 @@ def test_the_occupancy_option_reaches_the_maps(capsys: pytest.CaptureFixture[str
     want = {"swept": dataclasses.asdict(OFFLINE_MAPS) | {"window": "swept"},
             "instant": dataclasses.asdict(INSTANT_MAPS)}
     assert DEFAULT_MAPS == INSTANT_MAPS
-    for flag, words in ((None, "instant occupancy)"), ("swept", "swept occupancy, refined 1)"),
+    for flag, words in ((None, "instant occupancy)"),
+                        ("swept", "swept occupancy, refined 1, parries 0.5 deep)"),
                         ("instant", "instant occupancy)")):
         extra = [] if flag is None else ["--occupancy", flag]
         assert main(["strategy", edge, *size, *extra, "--json"]) in (0, 1)
