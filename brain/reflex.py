@@ -159,7 +159,10 @@ def learn_predicted(scenario: Scenario, *, lattice: Lattice | None = None,
                            parry_hold_s=LIVE_PARRY_HOLD_S, parry_horizon_s=PARRY_HORIZON_S,
                            attack=partial(attack_leg, also_on=also_on),
                            window=LIVE_MAPS.window, refine_depth=LIVE_MAPS.refine_depth,
-                           count_speed_refusals=False)  # as live_planner's riposte search
+                           count_speed_refusals=False,  # as live_planner's riposte search
+                           # a touch, not the live parry's depth: by fitness on the hulls the
+                           # chooser finds no parry that deep within its tries (docs/memory.md)
+                           parry_depth=LIVE_MAPS.parry_depth)
 
 
 @dataclass
