@@ -471,3 +471,36 @@ def test_the_swept_refined_direct_attack_touches_at_the_edge_of_reach() -> None:
     hull = plan_chain(s, 1, lattice=lat).m1
     cells = [tuple(int(v) for v in c) for c in np.argwhere(hull.attack)]
     assert float(box_flags(lat, cells, None, body, 0.005)[:, ATTACK].mean()) < 0.5
+
+
+@pytest.mark.slow
+def test_the_swept_maps_parry_the_advance_deep_enough_to_be_made() -> None:
+    """The swept, refined maps of ``advance-riposte.yaml`` (the shipped lattice): asked for a
+    touch only, the chooser's parry (41, 9, 2) grazes the blade — its foil's centre line comes
+    within the contact distance and not within 0.75 of it — and in PyBullet it was never made
+    (the end-to-end advance run with these maps as the default, docs/occupancy.md). With
+    :data:`OFFLINE_MAPS`' own depth (:data:`brain.planning.context.DEEP_PARRY`) the chosen
+    parry meets the blade at half the distance, replayed here in continuous time, and its
+    riposte hits (~30 s: two plans)."""
+    from dataclasses import asdict
+
+    from brain.contact import physical_tolerance
+    from brain.planning import OFFLINE_MAPS, plan_two_step
+    from brain.planning.context import DEEP_PARRY
+    from brain.trajectory import verify
+
+    s = load_scenario(CONFIG / "scenarios" / "advance-riposte.yaml")
+    limb = s.limb_model()
+    made = {}
+    for depth in (1.0, DEEP_PARRY):
+        plan = plan_two_step(s, joint_speed_limits=(6.0, 6.0, 8.0), workers=2,
+                             **(asdict(OFFLINE_MAPS) | {"parry_depth": depth}))
+        assert plan.best >= 0 and plan.context.parry_depth == depth, plan.why_none()
+        parry, riposte = plan.legs
+        made[depth] = [verify(parry.trajectory, s, limb, intended=DEFENCE,
+                              tol=f * physical_tolerance()).intended_made
+                       for f in (1.0, 0.75, DEEP_PARRY)]
+        assert riposte.verification.intended_made
+    assert made[1.0] == [True, False, False]  # the graze
+    assert made[DEEP_PARRY] == [True, True, True]
+    assert OFFLINE_MAPS.parry_depth == DEEP_PARRY < 1.0
