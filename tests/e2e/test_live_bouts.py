@@ -12,9 +12,11 @@ The bouts run once (a module fixture); two tests read them:
   time (the `flash` family) streams nothing and says why; a hit comes after its parry.
 * the rate the issue names, parry then hit in PyBullet in at least 80 % of the parryable bouts:
   **not met** (measured 16 Dec 2026: 0 of 15, at load 2.5 7 of them late, at load 5–8 14;
-  on the true scripts in-process, ``bench.fence_outcomes``, 3 of 15: six bodies stand beyond
-  the foil's reach, and five have every riposte refused at its edge: docs/anytime.md). It is
-  an ``xfail`` (not strict) with the figures printed, until the brain gets there.
+  with the live parry's depth, at load 1.8–3, 1 of 15, 6 late, every parry streamed in time
+  made in PyBullet (9 of 9); on the true scripts in-process, ``bench.fence_outcomes``, 3 of
+  15: six bodies stand beyond the foil's reach, and five have every riposte refused at its
+  edge: docs/anytime.md). It is an ``xfail`` (not strict) with the figures printed, until the
+  brain gets there.
 """
 
 from __future__ import annotations
@@ -157,7 +159,9 @@ def test_twenty_unseen_opponents_are_fenced_safely(
 @pytest.mark.slow
 @pytest.mark.xfail(strict=False, reason="issue 16 part 5 not met: parry then hit in 0 of 15 "
                    "parryable bouts on 16 Dec 2026 (load 2.5: 7 late, nothing sent; load 5-8: "
-                   "14 late); on the true scripts in-process (bench.fence_outcomes) 3 of 15: "
+                   "14 late), 1 of 15 with the live parry's depth (load 1.8-3: 6 late, every "
+                   "parry streamed in time made); on the true scripts in-process "
+                   "(bench.fence_outcomes) 3 of 15: "
                    "6 bodies out of the foil's reach, 5 with every riposte refused at its "
                    "edge (docs/anytime.md)")
 def test_most_parryable_opponents_are_parried_then_hit(
