@@ -95,13 +95,18 @@ def create_app(settings: Settings,
 
 
 def uvicorn_options(settings: Settings) -> dict[str, Any]:
-    """The ``uvicorn.run``/``uvicorn.Config`` options the app needs: the WebSocket
+    """The ``uvicorn.run``/``uvicorn.Config`` options the app needs: the HTTP parser and the
+    event loop (httptools and uvloop, dependencies of the project: a bare FastAPI route
+    served 1.8x the requests of h11 + asyncio on the 2-core bench machine, issue 17,
+    docs/benchmarks.md; uvicorn's ``auto`` would fall back to h11 + asyncio silently when
+    they are missing, so they are named), the WebSocket
     implementation (uvicorn's ``websockets-sansio``, the current websockets API with no
     deprecated legacy module, with pings and pongs counted against ``ws_max_frames_per_s``:
     :class:`server.limits.LimitedWebSocketProtocol`), and a backstop on message size (the
     streams close with a reason at ``ws_max_message_bytes``; uvicorn drops the connection
     past twice that)."""
     s = settings.server
-    return {"ws": websocket_protocol(s.ws_max_message_bytes, s.ws_max_frames_per_s),
+    return {"http": "httptools", "loop": "uvloop",
+            "ws": websocket_protocol(s.ws_max_message_bytes, s.ws_max_frames_per_s),
             "ws_max_size": 2 * settings.server.ws_max_message_bytes,
             "timeout_graceful_shutdown": 2}
