@@ -25,6 +25,7 @@ from server.backends import Backend, create_backend
 from server.control.process import ProcessController
 from server.controller import Controller
 from server.errors import install_handlers
+from server.fastpath import JointFastPath
 from server.limits import BodyLimit, websocket_protocol
 from server.openapi import install_openapi
 
@@ -82,7 +83,9 @@ def create_app(settings: Settings,
     app.state.token_required = token is not None
     s = settings.server
     # the last added is the outermost: CORS answers preflights, the guard refuses before a
-    # body is read, the body limit before the app buffers one
+    # body is read, the body limit before the app buffers one; innermost, the fast path of
+    # the joints' read and goal (server/fastpath.py), inside every check
+    app.add_middleware(JointFastPath)
     app.add_middleware(BodyLimit, max_bytes=s.max_body_bytes)
     # the Host names the server answers to: its listening address (server.host; the command
     # line puts its --host there) and server.allowed_hosts
