@@ -19,6 +19,7 @@ from starlette.types import Message
 from protocol.errors import KinematicsError
 from protocol.messages import ErrorItem, StreamAck, StreamFrame
 from server.api.deps import ws_controller
+from server.api.telemetry_hub import hub_for
 from server.backends.interface import JointFault
 from server.control.errors import ControlError
 from server.controller import Controller, Trajectory
@@ -73,26 +74,21 @@ async def telemetry(websocket: WebSocket) -> None:
         if asked is not None and 0 < float(asked) < rate:
             rate = float(asked)
     period = 1.0 / rate
+    # the newest event now, and the subscription, with no await between (telemetry_hub.py)
     cursor = max((e.seq for e in controller.event_list()), default=0)
-    loop = asyncio.get_running_loop()
+    hub = hub_for(websocket.app.state, controller, period)
+    subscriber = hub.subscribe(cursor)
 
     async def send() -> None:
-        nonlocal cursor
-        deadline = loop.time()
         while True:
-            frame, cursor = controller.telemetry(cursor)
-            await websocket.send_text(frame.model_dump_json())
-            deadline += period
-            delay = deadline - loop.time()
-            if delay < -period:  # a slow client: skip frames rather than burst
-                deadline = loop.time()
-            await asyncio.sleep(max(delay, 0.0))
+            await websocket.send_text(await subscriber.next_text())
 
     sender = asyncio.ensure_future(send())
     closer = asyncio.ensure_future(_until_disconnect(websocket))
     try:
         await asyncio.wait({sender, closer}, return_when=asyncio.FIRST_COMPLETED)
     finally:
+        hub.unsubscribe(subscriber)
         for task in (sender, closer):
             task.cancel()
         for task in (sender, closer):
