@@ -21,8 +21,16 @@ receives is what it received before:
   delay the others and is not sent a burst;
 * **a failure of the controller** (a loop that stopped: 503 elsewhere) ends every client's
   stream with that exception, as each client's own read ended it before;
-* the pacing is the one each client had: a deadline per period, reset rather than caught up
-  when the hub falls more than a period behind.
+* **the pacing keeps the rate**: a deadline per period, on a fixed grid. A hub that was held
+  up (the event loop busy, the process waiting for a core: on the 2-core bench machine under
+  a saturating load it woke 10-26 ms late now and then) sends the frames it owes at once,
+  each built from the state at that moment, and goes on on the grid: those frames are late,
+  not dropped (the gap a client sees says how late). Only a hub more than
+  :data:`MAX_CATCH_UP_PERIODS` behind starts a new grid from now, dropping the frames of the
+  stall rather than sending a burst of them. Each client's sender still sends only the
+  newest frame it has (above), so a slow client gets no burst either. (Each client's own task
+  reset its pacing when more than one period late: a third of the frames were lost that
+  way under load.)
 
 The hub runs while it has clients: it starts with the first (whose first frame is built at
 once) and stops after the last has gone.
@@ -34,6 +42,20 @@ import asyncio
 from typing import Any
 
 from protocol.messages import Telemetry
+
+# How far behind its grid the hub may fall and still send the frames it owes (periods); past
+# that, a stall, it starts a new grid from now.
+MAX_CATCH_UP_PERIODS = 5
+
+
+def next_deadline(deadline_s: float, now_s: float, period_s: float) -> tuple[float, float]:
+    """The next frame's deadline on the grid after ``deadline_s`` and how long to wait for it
+    from ``now_s`` (0: the frame is owed, send it at once); a new grid from now when more than
+    :data:`MAX_CATCH_UP_PERIODS` behind. Seconds on the event loop's clock."""
+    deadline_s += period_s
+    if deadline_s - now_s < -MAX_CATCH_UP_PERIODS * period_s:
+        deadline_s = now_s
+    return deadline_s, max(deadline_s - now_s, 0.0)
 
 
 class Subscriber:
@@ -123,11 +145,8 @@ class TelemetryHub:
                 for sub in list(self.subscribers):
                     sub.fail(err)
                 return
-            deadline += self.period_s
-            delay = deadline - loop.time()
-            if delay < -self.period_s:  # late by more than a period: skip, do not burst
-                deadline = loop.time()
-            await asyncio.sleep(max(delay, 0.0))
+            deadline, delay = next_deadline(deadline, loop.time(), self.period_s)
+            await asyncio.sleep(delay)  # 0: a frame owed, at once (after the clients' sends)
 
 
 def hub_for(state: Any, controller: Any, period_s: float) -> TelemetryHub:

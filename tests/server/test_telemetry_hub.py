@@ -14,7 +14,13 @@ import pytest
 from websockets.sync.client import connect
 
 from protocol.messages import ContactEvent, Telemetry, TelemetryJoint
-from server.api.telemetry_hub import Subscriber, TelemetryHub, hub_for
+from server.api.telemetry_hub import (
+    MAX_CATCH_UP_PERIODS,
+    Subscriber,
+    TelemetryHub,
+    hub_for,
+    next_deadline,
+)
 from tests.server.conftest import Avatar
 
 PERIOD_S = 0.002
@@ -144,6 +150,24 @@ def test_a_failure_ends_every_stream_and_the_hub_restarts_with_a_new_client() ->
         assert c.calls == calls, "the hub kept building frames with no client"
 
     asyncio.run(go())
+
+
+def test_the_pacing_keeps_the_rate_and_does_not_burst_after_a_stall() -> None:
+    period = 0.01
+    # on time: wait for the next slot of the grid
+    assert next_deadline(1.0, 1.002, period) == pytest.approx((1.01, 0.008))
+    # held up 2.5 periods: the frames owed go at once, on the same grid (no frame lost) ...
+    deadline, now, owed = 1.0, 1.025, 0
+    while True:
+        deadline, delay = next_deadline(deadline, now, period)
+        if delay > 0:
+            break
+        owed += 1
+    assert owed == 2 and deadline == pytest.approx(1.03)
+    # ... and a stall of more than MAX_CATCH_UP_PERIODS starts a new grid from now
+    stall = (MAX_CATCH_UP_PERIODS + 2) * period
+    assert next_deadline(1.0, 1.0 + stall, period) == pytest.approx((1.0 + stall, 0.0))
+    assert next_deadline(1.0 + stall, 1.0 + stall, period)[1] == pytest.approx(period)
 
 
 def test_one_hub_per_rate_and_per_controller() -> None:
