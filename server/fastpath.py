@@ -40,6 +40,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from protocol.kinematics import JOINT_NAMES
 from protocol.messages import API_PREFIX, JointCommand, MotionAccepted
+from server.api.deps import move_joint
 
 PREFIX = API_PREFIX + "/joints/"
 NAMES = frozenset(JOINT_NAMES)
@@ -124,8 +125,8 @@ class JointFastPath:
             await self.app(scope, replay, send)
             return
         try:
-            move = controller.move_joint(name, command.position_rad, command.duration_s,
-                                         command.speed_rad_s)
+            move = await move_joint(controller, name, command.position_rad, command.duration_s,
+                                    command.speed_rad_s)
         except Exception as err:  # noqa: BLE001 - answered as the application would
             await self._refused(owner, err, scope, replay, send)
             return

@@ -11,6 +11,7 @@ from fastapi import Depends, Request, WebSocket
 from protocol.settings import Settings
 from server.controller import Controller
 from server.errors import Unavailable
+from server.planning import JointMove
 
 T = TypeVar("T")
 # How long a route waits for the control loop to run something for it, s.
@@ -39,6 +40,18 @@ def ws_controller(websocket: WebSocket) -> Controller:
 
 ControllerDep = Annotated[Controller, Depends(get_controller)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
+
+
+async def move_joint(controller: Controller, name: str, position: float,
+                     duration: float | None, speed: float | None) -> JointMove:
+    """``controller.move_joint``, awaited where the controller can (the control process's:
+    :meth:`server.control.process.ProcessController.move_joint_async`), so that the event
+    loop is not held for the round trip; the threaded controller answers at once."""
+    awaitable = getattr(controller, "move_joint_async", None)
+    if awaitable is not None:
+        move: JointMove = await awaitable(name, position, duration, speed)
+        return move
+    return controller.move_joint(name, position, duration, speed)
 
 
 async def on_loop(future: concurrent.futures.Future[T], what: str,

@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from protocol.messages import ErrorBody, JointCommand, JointState, MotionAccepted, TorqueCommand
-from server.api.deps import ControllerDep, on_loop
+from server.api.deps import ControllerDep, move_joint, on_loop
 
 router = APIRouter(prefix="/joints", tags=["joints"])
 
@@ -34,8 +34,8 @@ async def rotate_joint(name: str, command: JointCommand,
                        controller: ControllerDep) -> MotionAccepted:
     """Rotate one joint to ``position_rad`` within ``duration_s`` or at ``speed_rad_s``
     (default: its maximum speed). Answers at once; the motion runs in the control loop."""
-    move = controller.move_joint(name, command.position_rad, command.duration_s,
-                                 command.speed_rad_s)
+    move = await move_joint(controller, name, command.position_rad, command.duration_s,
+                            command.speed_rad_s)
     return MotionAccepted(name=name, start_rad=move.start_rad, target_rad=move.target_rad,
                           duration_s=move.duration_s, speed_rad_s=move.speed_rad_s)
 

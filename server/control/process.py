@@ -27,6 +27,7 @@ no fork of a threaded server) with a GIL of their own, and the web side holds a
 
 from __future__ import annotations
 
+import asyncio
 import concurrent.futures
 import contextlib
 import fcntl
@@ -730,6 +731,23 @@ class ProcessController:
                    speed: float | None) -> JointMove:
         joint_index(name)
         move: JointMove = self._ask("move_joint", name, position, duration, speed)
+        return move
+
+    async def move_joint_async(self, name: str, position: float, duration: float | None,
+                               speed: float | None) -> JointMove:
+        """:meth:`move_joint` awaited, not waited for: the event loop answers other requests
+        during the round trip to the child (~2 ms on the bench machine, more under load),
+        instead of every request and telemetry frame queueing behind each goal (saturated
+        goals: 220-820 /s with the loop blocked, docs/benchmarks.md). The same answer, the
+        same refusals, the same timeout as :meth:`move_joint`."""
+        joint_index(name)
+        future = self._request("move_joint", name, position, duration, speed)
+        try:
+            move: JointMove = await asyncio.wait_for(asyncio.wrap_future(future),
+                                                     ANSWER_TIMEOUT_S)
+        except TimeoutError:
+            raise LoopStopped(f"the control process did not answer within "
+                              f"{ANSWER_TIMEOUT_S:g} s") from None
         return move
 
     def set_torque(self, name: str, enabled: bool) -> concurrent.futures.Future[None]:

@@ -64,6 +64,20 @@ class StubController:
                       t0_s=0.0)
 
 
+class AwaitableStub(StubController):
+    """A controller with ``move_joint_async`` (the control process's): both paths must await
+    it, never block on ``move_joint``."""
+
+    def move_joint(self, name: str, position: float, duration: float | None,
+                   speed: float | None) -> JointMove:
+        raise AssertionError("move_joint called where move_joint_async exists")
+
+    async def move_joint_async(self, name: str, position: float, duration: float | None,
+                               speed: float | None) -> JointMove:
+        await asyncio.sleep(0)
+        return StubController.move_joint(self, name, position, duration, speed)
+
+
 def _without_fast_path(app: FastAPI) -> FastAPI:
     app.user_middleware = [m for m in app.user_middleware if m.cls is not JointFastPath]
     return app
@@ -85,8 +99,9 @@ class Pair:
     """The served app and the reference app, one stub controller, and a spy counting the
     requests that went past the fast path into the application."""
 
-    def __init__(self, settings: Settings, token: str | None) -> None:
-        self.stub = StubController()
+    def __init__(self, settings: Settings, token: str | None,
+                 stub: StubController | None = None) -> None:
+        self.stub = stub if stub is not None else StubController()
         self.fast_app = create_app(settings, token=token)
         self.ref_app = _without_fast_path(create_app(settings, token=token))
         for app in (self.fast_app, self.ref_app):
@@ -229,4 +244,16 @@ def test_the_guard_and_the_body_limit_still_come_first(virtual_settings: Setting
         assert p.stub.calls == [], "the controller was reached past a refusal"
     assert p.both("PUT", "/v1/joints/wrist", json=goal, headers=auth)[0] == 202
     assert p.both("GET", "/v1/joints/wrist")[0] == 200  # reads are open
+    p.close()
+
+
+@pytest.mark.parametrize("make", [lambda: None, *REFUSALS[:2], REFUSALS[-1]])
+def test_an_awaitable_controller_is_awaited_on_both_paths(
+        virtual_settings: Settings, make: Callable[[], BaseException | None]) -> None:
+    p = Pair(virtual_settings, None, AwaitableStub())
+    p.stub.fail = make()
+    status, _ = p.both("PUT", "/v1/joints/elbow", json={"position_rad": 2.0, "duration_s": 1.0})
+    assert (status == 202) == (p.stub.fail is None) and status in (202, 409, 500)
+    assert p.stub.calls == [("move_joint", "elbow", 2.0, 1.0, None)]
+    assert p.passed_on == 0  # answered (or refused) by the fast path itself
     p.close()
