@@ -152,7 +152,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     # so that a stop asked for is a normal exit (status 0), not a death by signal
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: None)
-    uvicorn.run(app, host=host, port=port, log_level=args.log_level,
+    # uvicorn's access log is written at INFO: above that level no line of it is printed, but
+    # each request still formatted its arguments (the client, the quoted path) for the call;
+    # a few per cent of a read's cost under load (issue 17)
+    access_log = logging.getLevelName(args.log_level.upper()) <= logging.INFO
+    uvicorn.run(app, host=host, port=port, log_level=args.log_level, access_log=access_log,
                 **uvicorn_options(settings))
     return 0
 
