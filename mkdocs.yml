@@ -47,4 +47,5 @@ nav:
       - Reliability: reliability.md
       - Threat model: threat-model.md
       - Benchmarks: benchmarks.md
+      - REST and telemetry speed: rest-speed.md
       - Tests: tests.md

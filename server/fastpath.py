@@ -5,8 +5,7 @@ what a client polls and commands at the control rate. Through FastAPI each paid 
 matching (every route of every router, tried in turn), the dependency solver, the request
 body's content-type parsing and a re-validation of the response model before its
 serialisation: about 0.45 ms of a read's and 0.75 ms of a goal's CPU time on the bench machine,
-beside a few tens of microseconds of the Avatar's own work (docs/benchmarks.md, "The REST's
-hot paths").
+beside a few tens of microseconds of the Avatar's own work (docs/rest-speed.md).
 
 :class:`JointFastPath` is a pure ASGI middleware, the innermost one: the access guard (host,
 origin, token), the body limit and CORS have run before it, exactly as for any route. It answers
