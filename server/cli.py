@@ -117,7 +117,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     import uvicorn
 
     from server.backends import BackendError, check_backend
-    from server.main import create_app, uvicorn_options
+    from server.main import create_app, fast_http_missing, uvicorn_options
 
     try:
         check_backend(settings)
@@ -145,6 +145,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
         print(f"avatar-server: ${env} is not set: commands need no token (loopback only)",
               flush=True)
+    missing = fast_http_missing()
+    if missing:
+        print(f"avatar-server: {' and '.join(missing)} not installed (a venv older than the "
+              "dependency): serving with uvicorn's slower h11/asyncio; `make "
+              ".venv/.installed-stamp` installs them", flush=True)
     print(f"avatar-server: listening on http://{host}:{port} (API under /v1, docs at /docs)",
           flush=True)
     # uvicorn shuts down on SIGINT/SIGTERM (the lifespan halts the arm and releases the bus),

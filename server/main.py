@@ -7,6 +7,7 @@ route reaches the robot through the :class:`server.controller.Controller` only.
 
 from __future__ import annotations
 
+import importlib.util
 import os
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
@@ -97,19 +98,27 @@ def create_app(settings: Settings,
     return app
 
 
+def fast_http_missing() -> list[str]:
+    """Which of uvicorn's fast HTTP parser and event loop (``httptools``, ``uvloop``) cannot
+    be imported here."""
+    return [m for m in ("httptools", "uvloop") if importlib.util.find_spec(m) is None]
+
+
 def uvicorn_options(settings: Settings) -> dict[str, Any]:
     """The ``uvicorn.run``/``uvicorn.Config`` options the app needs: the HTTP parser and the
     event loop (httptools and uvloop, dependencies of the project: a bare FastAPI route
     served 1.8x the requests of h11 + asyncio on the 2-core bench machine, issue 17,
-    docs/benchmarks.md; uvicorn's ``auto`` would fall back to h11 + asyncio silently when
-    they are missing, so they are named), the WebSocket
+    docs/rest-speed.md; named, h11 and asyncio where a venv made before they were added lacks
+    them: :func:`fast_http_missing` says so, and the command line prints it), the WebSocket
     implementation (uvicorn's ``websockets-sansio``, the current websockets API with no
     deprecated legacy module, with pings and pongs counted against ``ws_max_frames_per_s``:
     :class:`server.limits.LimitedWebSocketProtocol`), and a backstop on message size (the
     streams close with a reason at ``ws_max_message_bytes``; uvicorn drops the connection
     past twice that)."""
     s = settings.server
-    return {"http": "httptools", "loop": "uvloop",
+    missing = fast_http_missing()
+    return {"http": "h11" if "httptools" in missing else "httptools",
+            "loop": "asyncio" if "uvloop" in missing else "uvloop",
             "ws": websocket_protocol(s.ws_max_message_bytes, s.ws_max_frames_per_s),
             "ws_max_size": 2 * settings.server.ws_max_message_bytes,
             "timeout_graceful_shutdown": 2}

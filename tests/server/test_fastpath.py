@@ -257,3 +257,20 @@ def test_an_awaitable_controller_is_awaited_on_both_paths(
     assert p.stub.calls == [("move_joint", "elbow", 2.0, 1.0, None)]
     assert p.passed_on == 0  # answered (or refused) by the fast path itself
     p.close()
+
+
+def test_uvicorn_runs_on_httptools_and_uvloop_and_falls_back_where_missing(
+        virtual_settings: Settings, monkeypatch: pytest.MonkeyPatch) -> None:
+    import importlib.util
+
+    import server.main as main
+    assert main.fast_http_missing() == []  # dependencies of the project
+    opts = main.uvicorn_options(virtual_settings)
+    assert (opts["http"], opts["loop"]) == ("httptools", "uvloop")
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "uvloop" else real(name, *a))
+    assert main.fast_http_missing() == ["uvloop"]
+    opts = main.uvicorn_options(virtual_settings)
+    assert (opts["http"], opts["loop"]) == ("httptools", "asyncio")
+    assert opts["ws"].__name__ == "LimitedWebSocketProtocol"  # the limits stay
