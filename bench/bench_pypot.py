@@ -208,7 +208,22 @@ def _sat_row(name: str, a: _load.Load, p: _load.Load | None) -> None:
           f"{_mark(a.p99_s <= SATURATED_P99_S)} (<= 5 ms) |")
 
 
-def run(with_pypot: bool, seconds: float) -> None:
+def _avatar_settings(design: str, folder: Path) -> Path:
+    """``config/virtual.toml``, with ``avatar.control_process = true`` for ``process``."""
+    source = REPO / "config" / "virtual.toml"
+    if design == "thread":
+        return source
+    if design != "process":
+        raise SystemExit(f"bench_pypot: --designs: {design!r} is neither thread nor process")
+    text = source.read_text(encoding="utf-8")
+    assert "\n[avatar]\n" in text
+    path = folder / "virtual-process.toml"
+    path.write_text(text.replace("\n[avatar]\n", "\n[avatar]\ncontrol_process = true\n", 1),
+                    encoding="utf-8")
+    return path
+
+
+def run(with_pypot: bool, seconds: float, design: str = "thread") -> None:
     reason = None
     if with_pypot:
         reason = install()
@@ -220,8 +235,12 @@ def run(with_pypot: bool, seconds: float) -> None:
           f"load average at start {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (shared "
           "machine: figures indicative)")
     print(f"pypot: {version}" if version else f"pypot skipped: {reason}")
-    avatar_args = [*SERVER, "--settings", str(REPO / "config" / "virtual.toml")]
+    print("the Avatar: config/virtual.toml, the control loop "
+          + ("in a process of its own (avatar.control_process = true)" if design == "process"
+             else "a thread of the web server"))
     with contextlib.ExitStack() as stack:
+        folder = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="bench-pypot-")))
+        avatar_args = [*SERVER, "--settings", str(_avatar_settings(design, folder))]
         aurl = stack.enter_context(_serve(avatar_args, "/v1/health"))
         avatar = Target(aurl, "/v1/joints/shoulder",
                         ("PUT", "/v1/joints/wrist", ({"position_rad": 0.2},
@@ -265,8 +284,14 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--install", action="store_true",
                    help=f"install pypot into its own venv ({VENV}) when it is missing")
     p.add_argument("--seconds", type=float, default=SATURATE_S, help="each saturated run, s")
+    p.add_argument("--designs", default="thread",
+                   help="comma-separated: thread (the loop a thread of the web server, "
+                   "config/virtual.toml as it is), process (avatar.control_process = true); "
+                   "each a run of its own, pypot beside it")
     args = p.parse_args(argv if argv is not None else [])
-    run(args.install or os.environ.get("BENCH_PYPOT") == "1", args.seconds)
+    for design in args.designs.split(","):
+        run(args.install or os.environ.get("BENCH_PYPOT") == "1", args.seconds,
+            design.strip())
 
 
 if __name__ == "__main__":
