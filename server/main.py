@@ -7,6 +7,7 @@ route reaches the robot through the :class:`server.controller.Controller` only.
 
 from __future__ import annotations
 
+import importlib.util
 import os
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
@@ -25,6 +26,7 @@ from server.backends import Backend, create_backend
 from server.control.process import ProcessController
 from server.controller import Controller
 from server.errors import install_handlers
+from server.fastpath import JointFastPath
 from server.limits import BodyLimit, websocket_protocol
 from server.openapi import install_openapi
 
@@ -82,7 +84,9 @@ def create_app(settings: Settings,
     app.state.token_required = token is not None
     s = settings.server
     # the last added is the outermost: CORS answers preflights, the guard refuses before a
-    # body is read, the body limit before the app buffers one
+    # body is read, the body limit before the app buffers one; innermost, the fast path of
+    # the joints' read and goal (server/fastpath.py), inside every check
+    app.add_middleware(JointFastPath)
     app.add_middleware(BodyLimit, max_bytes=s.max_body_bytes)
     # the Host names the server answers to: its listening address (server.host; the command
     # line puts its --host there) and server.allowed_hosts
@@ -94,14 +98,27 @@ def create_app(settings: Settings,
     return app
 
 
+def fast_http_missing() -> list[str]:
+    """Which of uvicorn's fast HTTP parser and event loop (``httptools``, ``uvloop``) cannot
+    be imported here."""
+    return [m for m in ("httptools", "uvloop") if importlib.util.find_spec(m) is None]
+
+
 def uvicorn_options(settings: Settings) -> dict[str, Any]:
-    """The ``uvicorn.run``/``uvicorn.Config`` options the app needs: the WebSocket
+    """The ``uvicorn.run``/``uvicorn.Config`` options the app needs: the HTTP parser and the
+    event loop (httptools and uvloop, dependencies of the project: a bare FastAPI route
+    served 1.8x the requests of h11 + asyncio on the 2-core bench machine, issue 17,
+    docs/rest-speed.md; named, h11 and asyncio where a venv made before they were added lacks
+    them: :func:`fast_http_missing` says so, and the command line prints it), the WebSocket
     implementation (uvicorn's ``websockets-sansio``, the current websockets API with no
     deprecated legacy module, with pings and pongs counted against ``ws_max_frames_per_s``:
     :class:`server.limits.LimitedWebSocketProtocol`), and a backstop on message size (the
     streams close with a reason at ``ws_max_message_bytes``; uvicorn drops the connection
     past twice that)."""
     s = settings.server
-    return {"ws": websocket_protocol(s.ws_max_message_bytes, s.ws_max_frames_per_s),
+    missing = fast_http_missing()
+    return {"http": "h11" if "httptools" in missing else "httptools",
+            "loop": "asyncio" if "uvloop" in missing else "uvloop",
+            "ws": websocket_protocol(s.ws_max_message_bytes, s.ws_max_frames_per_s),
             "ws_max_size": 2 * settings.server.ws_max_message_bytes,
             "timeout_graceful_shutdown": 2}
