@@ -127,10 +127,11 @@ LIVE_PARRY_DEPTH = DEEP_PARRY
 parry must also meet the blade (:attr:`PlanningContext.parry_depth`), and at which the screen
 asks for a held contact. A parry that only touches at the full distance grazes: the arm tracks
 its stream a few mm off, and the blade passes. Measured on ``bench_fence``'s 22 situations at
-r = K = 32 (``bench.parry_depth``): with 1, 17 parries, of which 7 are still made at half the
-distance and 5 at a quarter; with 0.5, 16 parries (one grazing parry lost, no other found),
-all 16 made at half the distance and 9 at a quarter, the same 6 ripostes, and the first parry
-tried passes in 15 of 16 (docs/anytime.md)."""
+r = K = 32 (``bench.parry_depth``, load ~1.7): asking for no depth, 17 parries, of which 7 are
+still made at half the distance and 5 at a quarter; with 0.5, 17 parries, 16 made at half the
+distance (the 17th is the fallback graze of :meth:`AnytimePlanner.parry`) and 7 at a quarter,
+the first parry tried passing in 15; the parry stage's median 35 ms against 26 ms. Over real
+processes every parry streamed in time was then made in PyBullet (9 of 9; docs/anytime.md)."""
 
 LIVE_RIPOSTE_MARGIN_M = 0.03
 """How much further back than predicted the live riposte must still hit the opponent's body
