@@ -101,13 +101,13 @@ OFFLINE_MAPS = MapOptions(window=None, refine_depth=1, count_speed_refusals=Fals
 one level (the attack and defence boxes really touch), the speed refusals outside the riposte
 budget; together they give renewed-attack's three-motif chain back; and parries that meet the
 blade at :data:`DEEP_PARRY` of the contact distance (the refined boxes really touch, so the
-chooser by fitness finds them; on the hulls of :data:`INSTANT_MAPS` it did not). **Opt-in, not the
-default** (``--occupancy swept`` of ``brain strategy``, ``run``, ``memory learn``): made the
-default of the offline planner it was measured wrong in execution (on the end-to-end
-advance-riposte run the planned parry, a grazing contact, did not happen in PyBullet; the
-live reflex's situation lost every motif with the attribute I) and over the test suite's
-time budget (docs/occupancy.md, "The offline
-default, tried"). Where a solver or labelling cannot take an option it falls back, stated by
+chooser by fitness finds them; on the hulls of :data:`INSTANT_MAPS` it did not). **Opt-in,
+not the default** (``--occupancy swept`` of ``brain strategy``, ``run``, ``memory learn``).
+Made the default without the depth, the end-to-end advance-riposte parry (a graze) did not
+happen in PyBullet; with it, that run parries and hits, but renewed-attack's first parry,
+met by a creeping blade, happens 73 ms after its planned first touch; and the test suite
+grows past its time budget (docs/occupancy.md, "The offline default, tried"). Where a
+solver or labelling cannot take an option it falls back, stated by
 :func:`resolve_map_options`."""
 
 INSTANT_MAPS = MapOptions(window=0.0, refine_depth=0, count_speed_refusals=True,
