@@ -12,6 +12,7 @@ functional failure.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import subprocess
@@ -156,12 +157,19 @@ def _stream_while_the_event_loop_is_blocked(avatar: Avatar, block_s: float,
                 avatar.loop.call_soon_threadsafe(time.sleep, block_s)
             if send_during or not blocking or t > blocked_at + block_s:
                 s = t + LEAD_S
-                ws.send(json.dumps({"type": "point", "t_s": s, "joints_rad": {
-                    "shoulder": -0.6 + 0.1 * s, "elbow": 2.2, "wrist": 0.3}}))
+                try:
+                    ws.send(json.dumps({"type": "point", "t_s": s, "joints_rad": {
+                        "shoulder": -0.6 + 0.1 * s, "elbow": 2.2, "wrist": 0.3}}))
+                except ConnectionClosed:
+                    # the server ended the stream (its final frame, which the reader
+                    # records, came first) before this thread saw it: a fresh-clone CI run
+                    # raised here after the abort's close (4000)
+                    break
                 sent += 1
             time.sleep(POINT_PERIOD_S)
         if not end:
-            ws.send(json.dumps({"type": "end"}))
+            with contextlib.suppress(ConnectionClosed):
+                ws.send(json.dumps({"type": "end"}))
         reader.join(timeout=10)
     return end, sent
 
