@@ -95,9 +95,13 @@ def test_moves_send_move_in_mm_and_the_odometry_follows(
     wait_for(lambda: pioneer.received(p2os.MOVE) == [150], what="MOVE 150")
     wait_for(lambda: pioneer.goal_mm is None and pioneer.v_mm_s == 0.0, what="the robot at rest")
     assert pioneer.x_mm == pytest.approx(150.0, abs=1.0)
-    wait_for(lambda: abs(client.get("/base").json()["position_m"] - 0.15) < 2e-3,
-             what="the odometry at 0.15 m")
-    client.post("/base/move", json={"distance_m": -0.25})  # a negative int argument (0x1B)
+    # the SIP's integer millimetres at rest: a reading 2 mm short is a SIP from before the
+    # robot stopped, and a move asked from it ends 2 mm further (the goal is where the base
+    # was asked from, plus the distance; the MOVE sent is the rest from where it stands)
+    wait_for(lambda: abs(client.get("/base").json()["position_m"] - 0.15) < 0.5e-3,
+             what="the odometry at 0.150 m")
+    r = client.post("/base/move", json={"distance_m": -0.25})  # a negative int arg (0x1B)
+    assert r.status_code == 202, r.text
     wait_for(lambda: pioneer.received(p2os.MOVE) == [150, -250], what="MOVE -250")
     # the position wraps below 0 in the SIP (modulo 4096 mm): the driver unwraps it
     wait_for(lambda: abs(client.get("/base").json()["position_m"] + 0.10) < 2e-3,
