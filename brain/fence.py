@@ -45,12 +45,13 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import json
 import math
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -332,11 +333,15 @@ class Bout:
                 for t, p in zip(times, pts, strict=True)]
 
     def run(self) -> BoutReport:
-        client, rep = self.client, self.report
-        robot = client.robot()  # once: the limb and limits do not change during a bout
+        robot = self.client.robot()  # once: the limb and limits do not change during a bout
         self.foil_m = robot.limb.foil_m
         if self.planner is None:
             self.planner = make_planner(robot, self.speeds, self.lattice)
+        with steady_memory():
+            return self._run(robot)
+
+    def _run(self, robot: RobotInfo) -> BoutReport:
+        client, rep = self.client, self.report
         if self.guard is not None:
             # take guard before the bout (a fencer does): the plan starts from where the arm
             # stands at the detection, whatever that is
@@ -378,11 +383,15 @@ class Bout:
             if self.stream is not None:
                 self.stream.finish()
                 acks = self.stream.close()
-                last = acks[-1].type if acks else "no acknowledgement"
+                last = acks[-1] if acks else None
                 if self.stream.error is not None:
                     rep.problems.append(f"the stream failed: {self.stream.error}")
-                elif last != "done":
-                    rep.problems.append(f"the stream ended with {last}")
+                elif last is None:
+                    rep.problems.append("the stream ended with no acknowledgement")
+                elif last.type != "done":
+                    why = f" (point {last.index})" if last.index is not None else ""
+                    rep.problems.append(f"the stream ended with {last.type}{why}: "
+                                        f"{last.message or last.detail}")
         events = client.events(since=since)
         status = client.scene() if client.health().mode == "virtual" else None
         parry_times = status.parry_times_s if status is not None else None
@@ -577,6 +586,25 @@ class Bout:
     @staticmethod
     def _over(f: Telemetry, horizon: float) -> bool:
         return f.scene_t_s is not None and f.scene_t_s >= horizon - 1e-9
+
+
+@contextlib.contextmanager
+def steady_memory() -> Iterator[None]:
+    """No long garbage-collection pause while the bout runs: what the process holds is
+    collected once, before, and frozen (:func:`gc.freeze`), so that a collection during the
+    bout walks only what the bout itself allocates; unfrozen after.
+
+    A full collection walks every object the process tracks and holds the GIL meanwhile: in
+    the test process (the Avatar on a thread of it) one took 0.42 s on two loaded cores,
+    longer than the Avatar's stream watchdog (0.25 s): the trajectory stream's thread sent
+    nothing, the watchdog halted the arm before the riposte, and the next point was refused
+    (a fresh-clone CI run of 17 Dec 2026: "the stream ended with error")."""
+    gc.collect()
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 def _points(chain: ChainTrajectory, origin: float) -> list[TrajectoryPoint]:

@@ -4,6 +4,7 @@ streams the chain at its deadline or — too late — sends nothing."""
 
 from __future__ import annotations
 
+import gc
 import threading
 import time
 from collections.abc import Iterator
@@ -142,6 +143,40 @@ def test_a_timely_parry_is_streamed_at_once_and_moves_at_its_deadline(avatar: Av
     # still meet the foil held at guard, late in the bout)
     assert any("no riposte" in p for p in rep.problems), rep.problems
     assert not rep.ok and rep.hit_s is None and rep.planned_hit_s is None
+
+
+def test_a_full_collection_during_the_bout_does_not_stall_the_stream(avatar: Avatar) -> None:
+    """A process holding millions of objects, whose full garbage collection holds the GIL
+    longer than the Avatar's stream watchdog (0.25 s), collects again and again during the
+    bout: the stream still runs to its end (this failed before :func:`steady_memory`: the
+    watchdog halted the arm, "the stream ended with error", as in a CI run of 17 Dec 2026
+    where the test process's own collection took that long)."""
+    heap = [[i] for i in range(3_000_000)]
+    t = time.perf_counter()
+    gc.collect()
+    pause = time.perf_counter() - t
+    if pause < 0.3:
+        pytest.skip(f"a full collection takes {pause:.3f} s here: too quick to stall the "
+                    "stream past its watchdog")
+    done = threading.Event()
+
+    def collect() -> None:
+        while not done.wait(0.05):
+            gc.collect()
+
+    collector = threading.Thread(target=collect)
+    collector.start()
+    try:
+        rep, _ = bout_against(avatar, budget_s=1.5, planner=Still())
+    finally:
+        done.set()
+        collector.join()
+    del heap
+    assert rep.detected and rep.streamed, rep
+    assert not any("stream" in p for p in rep.problems), rep.problems
+    with httpx.Client(base_url=avatar + "/v1") as c:
+        trajs = c.get("/arm/trajectories").json()
+    assert trajs[-1]["kind"] == "stream" and trajs[-1]["state"] == "done", trajs[-1]
 
 
 def test_a_scene_left_frozen_at_its_horizon_is_not_a_start(avatar: Avatar) -> None:
