@@ -9,9 +9,11 @@ carrying what the server said (its status, its one-line message, and the per-fie
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import gc
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from types import TracebackType
 from typing import Any, Literal
 
@@ -407,6 +409,25 @@ class TelemetryRecorder:
             self.error = f"{type(err).__name__}: {err}"
         finally:
             self._open.set()
+
+
+@contextlib.contextmanager
+def steady_memory() -> Iterator[None]:
+    """No long garbage-collection pause while a stream runs (a bout, a chain played): what
+    the process holds is collected once, before, and frozen (:func:`gc.freeze`), so that a
+    collection meanwhile walks only what is allocated since; unfrozen after.
+
+    A full collection walks every object the process tracks and holds the GIL meanwhile: in
+    the test process (the Avatar on a thread of it) one took 0.42 s on two loaded cores,
+    longer than the Avatar's stream watchdog (0.25 s): the trajectory stream's thread sent
+    nothing, the watchdog halted the arm before the riposte, and the next point was refused
+    (a fresh-clone CI run of 17 Dec 2026: "the stream ended with error")."""
+    gc.collect()
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 class TrajectoryStream:

@@ -45,19 +45,24 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import gc
 import json
 import math
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 
-from brain.client import AvatarClient, AvatarError, TelemetryRecorder, TrajectoryStream
+from brain.client import (
+    AvatarClient,
+    AvatarError,
+    TelemetryRecorder,
+    TrajectoryStream,
+    steady_memory,
+)
 from brain.planning.anytime import AnytimePlanner, lead_in, live_planner, warm_lattice
 from brain.planning.context import check_lattice_size
 from brain.planning.result import ChainTrajectory
@@ -586,25 +591,6 @@ class Bout:
     @staticmethod
     def _over(f: Telemetry, horizon: float) -> bool:
         return f.scene_t_s is not None and f.scene_t_s >= horizon - 1e-9
-
-
-@contextlib.contextmanager
-def steady_memory() -> Iterator[None]:
-    """No long garbage-collection pause while the bout runs: what the process holds is
-    collected once, before, and frozen (:func:`gc.freeze`), so that a collection during the
-    bout walks only what the bout itself allocates; unfrozen after.
-
-    A full collection walks every object the process tracks and holds the GIL meanwhile: in
-    the test process (the Avatar on a thread of it) one took 0.42 s on two loaded cores,
-    longer than the Avatar's stream watchdog (0.25 s): the trajectory stream's thread sent
-    nothing, the watchdog halted the arm before the riposte, and the next point was refused
-    (a fresh-clone CI run of 17 Dec 2026: "the stream ended with error")."""
-    gc.collect()
-    gc.freeze()
-    try:
-        yield
-    finally:
-        gc.unfreeze()
 
 
 def _points(chain: ChainTrajectory, origin: float) -> list[TrajectoryPoint]:

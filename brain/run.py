@@ -33,7 +33,7 @@ import time
 import numpy as np
 
 from brain.camera import CameraGrabber
-from brain.client import AvatarClient, AvatarError, TelemetryRecorder
+from brain.client import AvatarClient, AvatarError, TelemetryRecorder, steady_memory
 from brain.footwork import footwork_deviation_bound, footwork_velocities
 from brain.outcome import FootworkReport, Outcome, judge, parries_of
 from brain.planning.result import ChainTrajectory as JointTrajectory
@@ -251,7 +251,7 @@ def execute(client: AvatarClient, scenario: Scenario, plan: JointTrajectory,
     problems = []
     # the telemetry is the evidence of how the base followed the footwork
     recorder = TelemetryRecorder(client) if follower is not None else None
-    with recorder if recorder is not None else contextlib.nullcontext():
+    with steady_memory(), recorder if recorder is not None else contextlib.nullcontext():
         if follower is not None:
             follower.start()
         clocks = [c.start_clock for c in (follower, camera) if c is not None]
