@@ -501,6 +501,31 @@ class TrajectoryStream:
         with self._lock:
             return self._points[self.sent - 1].t_s if self.sent else None
 
+    def switch_point(self, after_s: float) -> tuple[int, TrajectoryPoint] | None:
+        """The first point queued and not yet sent whose time is ``after_s`` or later (s on
+        the stream's clock), with its index: where a new chain can take over
+        (:meth:`replace_after`); None when there is none."""
+        with self._lock:
+            for i in range(self.sent, len(self._points)):
+                if self._points[i].t_s >= after_s:
+                    return i, self._points[i]
+        return None
+
+    def replace_after(self, index: int, points: Sequence[TrajectoryPoint]) -> bool:
+        """Keep the points up to ``index``, drop those queued after it and queue ``points``
+        instead (times after ``index``'s), unless ``index`` has been sent already; whether
+        it was done. The stream is open again for :meth:`push` until :meth:`finish`."""
+        with self._lock:
+            if self.sent > index or index >= len(self._points):
+                return False
+            if points and not points[0].t_s > self._points[index].t_s:
+                raise ValueError(f"points[0].t_s: {points[0].t_s} s is not after the point "
+                                 f"kept, at {self._points[index].t_s} s")
+            del self._points[index + 1:]
+            self._points.extend(points)
+            self._finished = False
+            return True
+
     def close(self, timeout_s: float = 30.0) -> list[StreamAck]:
         """Wait for the stream to end (after :meth:`finish`); the answers."""
         self._thread.join(timeout=timeout_s)

@@ -30,15 +30,26 @@ a first version).
    motion. A riposte ready too late to stream, or none that executes, is not sent: the arm
    holds the parry, and the bout says so. The stream's watchdog halts the arm if the brain
    falls silent;
-6. **report**: detection time (scene clock), ``decision_latency_s`` (wall clock from the
+6. **re-plan** (parts 2 and 6): the riposte is planned on a thread of its own, and the bout
+   goes on watching. When the observations leave the prediction the chain was planned on
+   (a re-plan trigger, :class:`brain.predict.Update`) and the predictor has a new fit, a new
+   parry and riposte are planned from a point of the streamed chain not yet sent (the
+   stream's lead plus the budget ahead), and they replace the rest of it on the same
+   stream (:meth:`brain.client.TrajectoryStream.replace_after`): the arm never leaves the
+   motion it was sent, the new lead-in keeps the joints' speed limits (the Avatar checks
+   them again), and a new chain that cannot take over in time is not sent: the old one goes
+   on, without its riposte if that was still being planned. At most
+   :data:`MAX_SWITCHES` a bout; none after the planned parry;
+7. **report**: detection time (scene clock), ``decision_latency_s`` (wall clock from the
    detection frame's arrival to the first point of the chain sent on the stream, or to the
    moment the brain gave up), ``planning_s`` (the parry's stage) and ``riposte_s`` (the
    riposte's), the planned parry and hit against what happened, judged on the Avatar's
    contact events as ``brain run`` does (:func:`brain.run.judge`).
 
-Known limits, reported rather than hidden: the prediction is planned once per bout; a re-plan
-trigger during the bout is counted and reported, not yet acted on. The latency figures are
-``bench/bench_fence.py``'s (docs/anytime.md).
+Known limits, reported rather than hidden: a re-plan is the anytime planner's first verified
+parry on the new fit, and it starts only once the stream's points already sent have been
+played (about 0.2 s, plus the budget). The latency figures are ``bench/bench_fence.py``'s
+(docs/anytime.md).
 """
 
 from __future__ import annotations
@@ -92,6 +103,11 @@ FIRST_POINT_S = 0.01
 clock, s: sent at once, it is the first point of the chain streamed (the decision)."""
 OPEN_MARGIN_S = 0.03
 """A parry is streamed only if the stream can open this long before its start, s."""
+SWITCH_GAP_S = 0.02
+"""A chain switched to while another streams (a re-plan) starts this long after the point of
+the old one where it takes over, s: the lead-in to its first cell."""
+MAX_SWITCHES = 2
+"""At most this many switches to a new chain in a bout."""
 STALE_MARGIN_S = 0.02
 """The riposte is streamed only if its first point is still this far ahead of the stream's
 clock, s; later, the arm holds the parry (part 6: no stale plan)."""
@@ -184,6 +200,10 @@ class BoutReport:
     streamed: bool = False
     predicted_kind: str | None = None
     replan_triggers: int = 0
+    switches: int = 0
+    """Times the brain switched to a new chain while one streamed (re-plan triggers)."""
+    switched_at_s: list[float] = field(default_factory=list)
+    """Scene times of the frames on which it re-planned and switched, s."""
     planned_parry_s: float | None = None
     planned_hit_s: float | None = None
     parry_s: float | None = None
@@ -212,6 +232,10 @@ class BoutReport:
             out.append(f"  decision latency {latency} ({planning}budget "
                        f"{self.budget_s:.3f} s{riposte})"
                        + (": too late, no stale plan sent" if self.late else ""))
+        if self.switches:
+            when = ", ".join(f"{t:.3f}" for t in self.switched_at_s)
+            out.append(f"  re-planned while streaming: switched to a new chain at t = {when} s "
+                       f"({self.replan_triggers} re-plan triggers)")
         if self.planned_parry_s is not None:
             hit_at = ("none" if self.planned_hit_s is None
                       else f"{self.planned_hit_s:.3f} s")
@@ -289,6 +313,17 @@ class Bout:
         self.timeout_s = timeout_s
         self.planner = planner
         self.guard = guard
+        # the streamed chain's deadline (scene time) and the stream's t = 0 on its clock
+        self._deadline = self._origin = math.nan
+        # the chain streamed (None: none yet), and the riposte's stage on its thread: a
+        # switch to a new chain bumps the generation, and a riposte found for an older one
+        # is not streamed
+        self._lock = threading.Lock()
+        self._generation = 0
+        self._chain: ChainTrajectory | None = None
+        self._riposte: tuple[threading.Thread, threading.Event] | None = None
+        self._riposte_streamed = False
+        self._riposte_error: BaseException | None = None
         # told the bout's number once the arm is on guard and the telemetry is watched (an
         # opponent that starts the clock then is seen from its first frame)
         self.on_watch = on_watch
@@ -352,7 +387,6 @@ class Bout:
             # stands at the detection, whatever that is
             move_to(client, np.asarray(self.guard, dtype=float))
         since = max((e.seq for e in client.events()), default=0)
-        plan = None
         try:
             with TelemetryRecorder(client) as rec:
                 frames = _Frames(rec)
@@ -363,6 +397,7 @@ class Bout:
                 frames.restart()
                 horizon = self._horizon()  # the scene's, now that it runs
                 progress = (-1.0, time.monotonic())  # the last clock reading that moved on
+                pending = False  # a re-plan trigger since the chain was streamed
                 while True:
                     f = frames.next(timeout_s=IDLE_END_S)
                     if f is None or self._over(f, horizon):
@@ -380,11 +415,20 @@ class Bout:
                         continue
                     update = self.predictor.add(Observation.of(obs))
                     rep.replan_triggers += int(update.replan)
+                    pending |= update.replan and self._chain is not None
                     pred = update.prediction
-                    if rep.detected or pred is None or pred.blade is None:
+                    if pred is None or pred.blade is None:
                         continue
-                    plan = self._decide(robot, frames, f, pred, horizon)
+                    if not rep.detected:
+                        self._decide(robot, frames, f, pred, horizon)
+                    elif pending and rep.switches < MAX_SWITCHES:
+                        pending = False
+                        self._switch(robot, frames, f, pred, horizon)
         finally:
+            if self._riposte is not None:
+                self._riposte[0].join()
+                if self._riposte_error is not None:
+                    raise self._riposte_error
             if self.stream is not None:
                 self.stream.finish()
                 acks = self.stream.close()
@@ -400,6 +444,7 @@ class Bout:
         events = client.events(since=since)
         status = client.scene() if client.health().mode == "virtual" else None
         parry_times = status.parry_times_s if status is not None else None
+        plan = self._chain
         n_parries = 1 if plan is None else len(plan.parry_times_s)
         ok, parry, hit, problems = judge(events, n_parries, parry_times)
         rep.parry_s = None if parry is None else parry.t_s
@@ -413,9 +458,10 @@ class Bout:
     def _decide(self, robot: RobotInfo, frames: _Frames, f: Telemetry, pred: Prediction,
                 horizon: float) -> Any:
         """Detected at frame ``f``: plan for the deadline (detection + budget), stream the
-        parry as soon as it is chosen, then the riposte; the chain streamed (None: none).
-        The live page is told (:class:`BoutBoard`) once the parry is streamed (or refused),
-        and again once the riposte is."""
+        parry as soon as it is chosen, then the riposte, planned on a thread of its own
+        while the bout goes on watching (:meth:`_start_riposte`); the parry streamed (None:
+        none). The live page is told (:class:`BoutBoard`) once the parry is streamed (or
+        refused), and again once the riposte is."""
         chain = self._decide_and_stream(robot, frames, f, pred, horizon)
         if self.board is not None:
             rep = self.report
@@ -423,10 +469,11 @@ class Bout:
             deadline = rep.detection_t_s + rep.budget_s
             shown: dict[str, Any] = {"predicted_blade": self._prediction_shown(
                 pred, rep.detection_t_s)}
-            if chain is not None:
-                shown["chain"] = self._chain_shown(chain, deadline)
-            self._tell("streamed" if rep.streamed else "late" if rep.late else "detected",
-                       **shown)
+            with self._lock:  # the riposte's thread may have told its chain already
+                if self._chain is not None:
+                    shown["chain"] = self._chain_shown(self._chain, deadline)
+                self._tell("streamed" if rep.streamed else "late" if rep.late
+                           else "detected", **shown)
         return chain
 
     def _decide_and_stream(self, robot: RobotInfo, frames: _Frames, f: Telemetry,
@@ -455,6 +502,7 @@ class Bout:
                 assert self.stream is not None
                 self.stream.finish()
                 rep.planned_hit_s = deadline + recalled.hit_time_s
+                self._chain, self._riposte_streamed = recalled, True
                 return recalled
         t0 = time.monotonic()
         choice = self.planner.parry(scenario)
@@ -475,35 +523,158 @@ class Bout:
         if self.board is not None:  # the parry is under way: the page sees it now
             self._tell("streamed", predicted_blade=self._prediction_shown(pred, obs.t_s),
                        chain=self._chain_shown(first, deadline))
-        stream = self.stream
-        assert stream is not None
-        # stage 2, while the arm moves: the riposte from the chosen parry
+        self._start_riposte(choice, first, deadline, origin)
+        return first
+
+    def _start_riposte(self, choice: Any, first: ChainTrajectory, deadline: float,
+                       origin: float) -> None:
+        """Stage 2 on a thread of its own, while the arm moves and the bout goes on watching
+        (a re-plan may cancel it): :meth:`_stream_riposte`."""
+        with self._lock:
+            self._generation += 1
+            generation = self._generation
+            self._chain = first
+        cancel = threading.Event()
+        job = threading.Thread(
+            target=self._stream_riposte, name="riposte", daemon=True,
+            args=(choice, first, deadline, origin, generation, cancel))
+        self._riposte = (job, cancel)
+        job.start()
+
+    def _stop_riposte(self) -> bool:
+        """Cancel the riposte's stage if it runs and wait for it; whether its chain was
+        streamed already."""
+        with self._lock:
+            self._generation += 1  # whatever it finds now is not streamed
+        if self._riposte is None:
+            return True
+        job, cancel = self._riposte
+        cancel.set()
+        job.join()
+        self._riposte = None
+        return self._riposte_streamed
+
+    def _stream_riposte(self, choice: Any, first: ChainTrajectory, deadline: float,
+                        origin: float, generation: int, cancel: threading.Event) -> None:
+        """The riposte from the chosen parry (``first``, on the plan's clock, t = 0 at
+        ``deadline``; the stream's t = 0 at ``origin`` of it), streamed after the parry
+        unless a re-plan came meanwhile (``generation`` is no longer the bout's); the stream
+        is finished either way (a switch opens it again)."""
+        rep, stream = self.report, self.stream
+        assert stream is not None and stream.t_start is not None
+        self._riposte_streamed = False
         t1 = time.monotonic()
         # past this instant a riposte could not be streamed ahead of the stream's clock
         # (STALE_MARGIN_S before the parry's last point): the search stops there
-        assert stream.t_start is not None
         give_up_at = stream.t_start + float(first.t_s[-1]) - origin - STALE_MARGIN_S
-        plan = self.planner.riposte(choice, give_up_at=give_up_at)
-        rep.riposte_s = time.monotonic() - t1
-        chain = plan.trajectory
-        if chain is None:
-            rep.problems.append("no riposte executes after the chosen parry: the arm holds "
-                                "the parry")
+        try:
+            plan = self.planner.riposte(choice, give_up_at=give_up_at, cancel=cancel.is_set)
+        except BaseException as err:  # raised again on the bout's thread, once joined
+            self._riposte_error = err
             stream.finish()
-            return first
-        rest = chain.t_s > float(first.t_s[-1]) + 1e-12
-        points = _points(ChainTrajectory(chain.t_s[rest], chain.joints_rad[rest],
-                                         chain.hand_m[rest], chain.alpha_rad[rest],
-                                         chain.parry_times_s, chain.hit_time_s), origin)
-        if not points or points[0].t_s - stream.elapsed_s < STALE_MARGIN_S:
-            rep.problems.append("the riposte was ready too late to stream: the arm holds the "
-                                "parry")
+            return
+        with self._lock:
+            if generation != self._generation:
+                return  # a re-plan: the bout goes on from the new parry
+            rep.riposte_s = time.monotonic() - t1
+            chain = plan.trajectory
+            if chain is None:
+                rep.problems.append("no riposte executes after the chosen parry: the arm "
+                                    "holds the parry")
+                stream.finish()
+                return
+            rest = chain.t_s > float(first.t_s[-1]) + 1e-12
+            points = _points(ChainTrajectory(chain.t_s[rest], chain.joints_rad[rest],
+                                             chain.hand_m[rest], chain.alpha_rad[rest],
+                                             chain.parry_times_s, chain.hit_time_s), origin)
+            if not points or points[0].t_s - stream.elapsed_s < STALE_MARGIN_S:
+                rep.problems.append("the riposte was ready too late to stream: the arm holds "
+                                    "the parry")
+                stream.finish()
+                return
+            stream.push(points)
             stream.finish()
-            return first
-        stream.push(points)
-        stream.finish()
-        rep.planned_hit_s = deadline + chain.hit_time_s
-        return chain
+            self._riposte_streamed = True
+            self._chain = chain
+            rep.planned_hit_s = deadline + chain.hit_time_s
+            if self.board is not None:
+                self._tell("streamed", chain=self._chain_shown(chain, deadline))
+
+    def _switch(self, robot: RobotInfo, frames: _Frames, f: Telemetry, pred: Prediction,
+                horizon: float) -> None:
+        """The opponent left the prediction the streamed chain was planned on (a re-plan
+        trigger, part 2) and a new one is fitted: plan a new parry, and then a riposte, on
+        it, from where the streamed chain will have the arm when the new one can take over,
+        and switch to it there (part 6). When the switch cannot be made the chain streamed
+        goes on (without its riposte if that was still being planned), and the report says
+        why.
+
+        The take-over is a point of the streamed chain not sent yet, at least the stream's
+        lead plus the budget plus :data:`STALE_MARGIN_S` ahead of the stream's clock: the
+        points before it are played as they are; the new chain starts there, after a
+        lead-in of :data:`SWITCH_GAP_S` to its first cell within the joints' speed limits
+        (the Avatar checks them again)."""
+        rep, stream = self.report, self.stream
+        assert stream is not None and stream.t_start is not None
+        obs = f.opponent
+        assert obs is not None and pred.blade is not None
+        at = f"a re-plan trigger at t = {obs.t_s:.3f} s"
+        zero = self._origin + self._deadline  # the stream's t = 0 on the scene clock
+        now = frames.scene_now()
+        if rep.planned_parry_s is not None and now >= rep.planned_parry_s:
+            rep.problems.append(f"{at}, after the planned parry: not followed")
+            return
+        found = stream.switch_point(now - zero + stream.lead_s + rep.budget_s
+                                    + STALE_MARGIN_S)
+        if found is None:
+            rep.problems.append(f"{at}: the chain streamed ends before a new one could take "
+                                "over")
+            return
+        index, keep = found
+        assert keep.joints_rad is not None
+        j = keep.joints_rad
+        q_keep = (float(j[JOINT_NAMES[0]]), float(j[JOINT_NAMES[1]]), float(j[JOINT_NAMES[2]]))
+        deadline = zero + keep.t_s + SWITCH_GAP_S
+        riposte_kept = self._stop_riposte()
+        own = own_scenario_of(robot, horizon, self.speeds, self.lattice, q_keep)
+        scenario = predicted_scenario(pred, own, deadline)
+        self.predictor.commit(pred)
+        limits = [j.max_speed_rad_s for j in sorted(robot.joints, key=lambda j: j.index)]
+        t0 = time.monotonic()
+        choice = self.planner.parry(scenario)
+        first = choice.trajectory()
+        took = time.monotonic() - t0
+        lost = "" if riposte_kept else ", with no riposte"
+        if first is None:
+            rep.problems.append(f"{at}: no executable parry on the new prediction, the chain "
+                                f"streamed goes on{lost}")
+            stream.finish()
+            return
+        origin = zero - deadline
+        try:
+            sent = lead_in(first, scenario.limb_model(), q_keep, -SWITCH_GAP_S, limits)
+        except ValueError as err:
+            rep.problems.append(f"{at}: the new parry cannot take over in time ({err}), the "
+                                f"chain streamed goes on{lost}")
+            stream.finish()
+            return
+        points = _points(sent, origin)[1:]  # its first is the point kept
+        if not stream.replace_after(index, points):
+            rep.problems.append(f"{at}: the new parry was ready too late ({took:.3f} s), the "
+                                f"chain streamed goes on{lost}")
+            stream.finish()
+            return
+        rep.switches += 1
+        rep.switched_at_s.append(obs.t_s)
+        rep.source = "planner"
+        rep.predicted_kind = pred.blade.kind
+        rep.planned_parry_s = deadline + float(first.parry_times_s[0])
+        rep.planned_hit_s = None
+        self._deadline, self._origin = deadline, origin
+        if self.board is not None:
+            self._tell("streamed", predicted_blade=self._prediction_shown(pred, obs.t_s),
+                       chain=self._chain_shown(first, deadline))
+        self._start_riposte(choice, first, deadline, origin)
 
     def _recall(self, scenario: Scenario) -> ChainTrajectory | None:
         """The reflex: a whole chain recalled and checked on the bout's predicted scenario
@@ -563,6 +734,7 @@ class Bout:
             time.sleep(0.001)
         rep.decision_latency_s = (stream.first_sent or time.monotonic()) - detect_wall
         rep.streamed = stream.first_sent is not None
+        self._deadline, self._origin = deadline, origin
         return origin
 
     def _horizon(self) -> float:

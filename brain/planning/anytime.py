@@ -47,7 +47,7 @@ predicted scenario (on the same instant maps).
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from functools import partial
 from typing import Any
@@ -533,7 +533,8 @@ class AnytimePlanner:
         timings["total_s"] = time.perf_counter() - t_all
         return ParryChoice(ctx, m1, screen, index, leg, tried, rejected, timings, shallow)
 
-    def riposte(self, choice: ParryChoice, give_up_at: float | None = None) -> Plan:
+    def riposte(self, choice: ParryChoice, give_up_at: float | None = None,
+                cancel: Callable[[], bool] | None = None) -> Plan:
         """Stage 2: the chain through the chosen parry (:class:`Plan`, ``best`` −1 when no
         riposte executes or there was no parry). Its ``features`` and ``compound`` are over
         this one parry: eq 25's imminence and versatility are relative to the other cells of
@@ -543,13 +544,18 @@ class AnytimePlanner:
         ``give_up_at``: a ``time.monotonic()`` instant after which no more ripostes are tried
         (a rejection "deadline" says so): the live bout's, when the riposte could no longer
         be streamed before the parry's points run out. With :attr:`riposte_margin_m`, each
-        riposte must also hit :func:`retreated`'s body (check "margin")."""
+        riposte must also hit :func:`retreated`'s body (check "margin"). ``cancel``: once it
+        answers true, no more ripostes are tried either (the bout re-plans)."""
         t = time.perf_counter()
         attack: AttackLeg | None = None  # the chooser's attack_leg
         if self.riposte_margin_m > 0:
             attack = partial(attack_leg,
                              also_on=retreated(choice.context.scenario, self.riposte_margin_m))
-        stop = None if give_up_at is None else (lambda: time.monotonic() > give_up_at)
+        stop = None
+        if give_up_at is not None or cancel is not None:
+            def stop() -> bool:
+                return ((give_up_at is not None and time.monotonic() > give_up_at)
+                        or (cancel is not None and cancel()))
         ctx, m1 = choice.context, choice.m1
         timings = {f"parry_{k}": v for k, v in choice.timings.items()}
         rejected = list(choice.rejected)

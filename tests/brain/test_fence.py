@@ -8,6 +8,7 @@ import gc
 import threading
 import time
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import httpx
@@ -18,12 +19,14 @@ from brain.client import AvatarClient
 from brain.fence import GUARD_JOINTS, Bout, BoutBoard, BoutReport
 from brain.planning.result import ChainTrajectory
 from brain.predict import MIN_BLADE_FRAMES
+from protocol.messages import TrajectoryPoint
 from protocol.scenario import Scenario, load_scenario
 from protocol.settings import Settings
 from tests.conftest import CONFIG
 from tests.server.conftest import Avatar, run_avatar
 
 ATTACK_S = 0.6  # parry-riposte.yaml: the blade enters P
+SCENES = Path(__file__).resolve().parent / "scenes"
 
 
 @pytest.fixture
@@ -42,13 +45,15 @@ class Spy:
         self.seen.append(scenario)
         return self.inner.parry(scenario)
 
-    def riposte(self, choice: Any, give_up_at: float | None = None) -> Any:
-        return self.inner.riposte(choice, give_up_at=give_up_at)
+    def riposte(self, choice: Any, give_up_at: float | None = None,
+                cancel: Any = None) -> Any:
+        return self.inner.riposte(choice, give_up_at=give_up_at, cancel=cancel)
 
 
-def bout_against(avatar: Avatar, **options: Any) -> tuple[BoutReport, list[Scenario]]:
-    """One bout on a thread while the opponent (this test) loads parry-riposte withheld and
-    starts the clock; the report and the scenarios the planner was given."""
+def bout_against(avatar: Avatar, scene: Path = CONFIG / "scenarios" / "parry-riposte.yaml",
+                 **options: Any) -> tuple[BoutReport, list[Scenario]]:
+    """One bout on a thread while the opponent (this test) loads ``scene`` (parry-riposte)
+    withheld and starts the clock; the report and the scenarios the planner was given."""
     spy = Spy(options.pop("planner"))
     out: list[BoutReport] = []
     with AvatarClient(avatar) as client:
@@ -56,7 +61,7 @@ def bout_against(avatar: Avatar, **options: Any) -> tuple[BoutReport, list[Scena
         t = threading.Thread(target=lambda: out.append(bout.run()))
         t.start()
         time.sleep(0.5)  # the brain is watching
-        data = load_scenario(CONFIG / "scenarios" / "parry-riposte.yaml").model_dump(mode="json")
+        data = load_scenario(scene).model_dump(mode="json")
         data["horizon_s"] = 3.0
         with httpx.Client(base_url=avatar + "/v1", timeout=10) as c:
             assert c.put("/scene", json=data, params={"observe_only": "true"}).status_code == 200
@@ -86,7 +91,8 @@ class Still:
                 return traj
         return Choice()
 
-    def riposte(self, choice: Any, give_up_at: float | None = None) -> Any:
+    def riposte(self, choice: Any, give_up_at: float | None = None,
+                cancel: Any = None) -> Any:
         class NoChain:
             trajectory = None
         return NoChain()
@@ -235,6 +241,72 @@ def test_the_anytime_planner_fences_the_shipped_attack(avatar: Avatar) -> None:
           f"{rep.parry_s} hit {rep.hit_s}; {rep.problems}")
     assert rep.ok and rep.parry_s is not None and rep.hit_s is not None, rep
     assert rep.parry_s < rep.hit_s
+
+
+def _joint_points(q0: list[float], t0: float, n: int, wrist_step: float = 0.0
+                  ) -> list[TrajectoryPoint]:
+    """``n`` joint-space points every 10 ms after ``t0`` (s), from ``q0`` (shoulder, elbow,
+    wrist), the wrist turning ``wrist_step`` rad at each."""
+    return [TrajectoryPoint(t_s=t0 + 0.01 * (i + 1), joints_rad={
+        "shoulder": q0[0], "elbow": q0[1], "wrist": q0[2] + wrist_step * (i + 1)})
+        for i in range(n)]
+
+
+def test_a_stream_switches_to_new_points_only_where_it_has_not_sent_yet(
+        avatar: Avatar) -> None:
+    """:meth:`TrajectoryStream.replace_after`, the switch a re-plan makes: refused at a
+    point already sent (the arm has it), done at one still queued; the Avatar then plays the
+    new points, and the stream, open again, ends when finished."""
+    from brain.client import TrajectoryStream
+
+    with AvatarClient(avatar) as client:
+        q0 = [j.position_rad for j in client.joints()]
+        with TrajectoryStream(client, space="joint") as stream:
+            stream.push(_joint_points(q0, 0.0, 150))  # hold still for 1.5 s
+            stream.finish()
+            time.sleep(0.35)  # the points are sent about 0.2 s ahead: up to ~0.55 s
+            assert not stream.replace_after(3, _joint_points(q0, 0.04, 5))  # t = 0.04 s: sent
+            found = stream.switch_point(1.0)
+            assert found is not None
+            index, keep = found
+            assert keep.t_s == pytest.approx(1.0, abs=0.011)
+            with pytest.raises(ValueError, match=r"points\[0\]\.t_s"):
+                stream.replace_after(index, _joint_points(q0, 0.5, 5))
+            assert stream.replace_after(index, _joint_points(q0, keep.t_s, 20, 0.01))
+            stream.finish()
+        assert stream.error is None and stream.acks[-1].type == "done", stream.acks[-3:]
+        wrist = next(j for j in client.joints() if j.name == "wrist")
+        assert wrist.position_rad == pytest.approx(q0[2] + 0.2, abs=0.02)
+
+
+@pytest.mark.slow
+def test_an_attack_that_changes_course_is_re_planned_while_the_chain_streams(
+        avatar: Avatar) -> None:
+    """Issue 16 parts 2 and 6 on a scene the brain has never seen (``feint.yaml``: the
+    swing speeds up once under way): the observations leave the prediction, the brain plans
+    a new parry and riposte from where the streamed chain will have the arm, and switches to
+    them on the same stream; the Avatar takes every point (speeds and limits checked there
+    again) and the parry happens at the new plan's instant. (Without the switch the parry
+    planned on the first fit met the blade 127 ms before its planned instant, and no riposte
+    followed.)"""
+    from brain.fence import make_planner
+
+    with AvatarClient(avatar) as client:
+        planner = make_planner(client.robot(), (0.3, 2.0), (32, 32))
+    rep, seen = bout_against(avatar, SCENES / "feint.yaml", budget_s=0.4, planner=planner)
+    assert rep.detected and rep.streamed and not rep.late, rep
+    assert rep.replan_triggers >= 1 and rep.switches >= 1, rep
+    assert rep.switches == len(rep.switched_at_s) and len(seen) == 1 + rep.switches
+    # the new plans start from the streamed chain's own points, later than the first
+    assert all(s.start.joints_rad != seen[0].start.joints_rad for s in seen[1:])
+    assert not any("stream" in p for p in rep.problems), rep.problems
+    with httpx.Client(base_url=avatar + "/v1") as c:
+        trajs = c.get("/arm/trajectories").json()
+    assert [t["kind"] for t in trajs] == ["trajectory", "stream"]  # one stream, switched
+    assert trajs[-1]["state"] == "done", trajs[-1]
+    assert rep.parry_s is not None and rep.planned_parry_s is not None, rep.problems
+    assert abs(rep.parry_s - rep.planned_parry_s) < 0.06, rep
+    print("\n".join(rep.lines()))
 
 
 def test_the_bout_is_told_to_the_page_as_it_goes(avatar: Avatar) -> None:
