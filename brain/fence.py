@@ -39,7 +39,7 @@ a first version).
    motion it was sent, the new lead-in keeps the joints' speed limits (the Avatar checks
    them again), and a new chain that cannot take over in time is not sent: the old one goes
    on, without its riposte if that was still being planned. At most
-   :data:`MAX_SWITCHES` a bout; none after the planned parry;
+   :data:`MAX_SWITCHES` a bout; none that would take over after the planned parry;
 7. **report**: detection time (scene clock), ``decision_latency_s`` (wall clock from the
    detection frame's arrival to the first point of the chain sent on the stream, or to the
    moment the brain gave up), ``planning_s`` (the parry's stage) and ``riposte_s`` (the
@@ -631,6 +631,10 @@ class Bout:
                                 "over")
             return
         index, keep = found
+        if rep.planned_parry_s is not None and zero + keep.t_s >= rep.planned_parry_s:
+            rep.problems.append(f"{at}: a new chain could take over only after the planned "
+                                "parry: not followed")
+            return
         assert keep.joints_rad is not None
         j = keep.joints_rad
         q_keep = (float(j[JOINT_NAMES[0]]), float(j[JOINT_NAMES[1]]), float(j[JOINT_NAMES[2]]))
