@@ -77,13 +77,15 @@ class Still:
     planner."""
 
     delay_s = 0.0
+    hold_s = 0.5
+    parry_at_s = 0.3
 
     def parry(self, scenario: Scenario) -> Any:
         time.sleep(self.delay_s)
         q = np.asarray(scenario.start.joints_rad, dtype=float)
-        t = np.linspace(0.0, 0.5, 51)
+        t = np.linspace(0.0, self.hold_s, int(round(self.hold_s * 100)) + 1)
         traj = ChainTrajectory(t, np.repeat(q[None], len(t), 0), np.zeros((len(t), 2)),
-                               np.repeat(q[2], len(t)), (0.3,), float("nan"))
+                               np.repeat(q[2], len(t)), (self.parry_at_s,), float("nan"))
 
         class Choice:
             @staticmethod
@@ -179,7 +181,7 @@ def test_a_full_collection_during_the_bout_does_not_stall_the_stream(avatar: Ava
         collector.join()
     del heap
     assert rep.detected and rep.streamed, rep
-    assert not any("stream" in p for p in rep.problems), rep.problems
+    assert not any(p.startswith("the stream ") for p in rep.problems), rep.problems
     with httpx.Client(base_url=avatar + "/v1") as c:
         trajs = c.get("/arm/trajectories").json()
     assert trajs[-1]["kind"] == "stream" and trajs[-1]["state"] == "done", trajs[-1]
@@ -229,7 +231,7 @@ def test_the_anytime_planner_fences_the_shipped_attack(avatar: Avatar) -> None:
     assert rep.decision_latency_s is not None and rep.decision_latency_s < 0.6
     assert rep.riposte_s is not None and rep.planned_hit_s is not None, rep.problems
     assert rep.planned_parry_s is not None and rep.planned_parry_s < rep.planned_hit_s
-    assert not any("stream" in p for p in rep.problems), rep.problems
+    assert not any(p.startswith("the stream ") for p in rep.problems), rep.problems
     with httpx.Client(base_url=avatar + "/v1") as c:
         trajs = c.get("/arm/trajectories").json()
     assert [t["kind"] for t in trajs] == ["trajectory", "stream"]  # one stream: the chain
@@ -279,6 +281,32 @@ def test_a_stream_switches_to_new_points_only_where_it_has_not_sent_yet(
         assert wrist.position_rad == pytest.approx(q0[2] + 0.2, abs=0.02)
 
 
+def test_a_re_plan_ready_too_late_is_not_sent_and_the_chain_streamed_goes_on(
+        avatar: Avatar) -> None:
+    """Part 6 while re-planning: the feint's trigger comes, but the new parry takes longer
+    than its take-over point allows (this double: 1 s against a 0.4 s budget): nothing of it
+    is sent, the chain streamed is played to its end, and the bout says why."""
+
+    class LateSecond(Still):
+        hold_s, parry_at_s = 2.0, 1.5
+        calls = 0
+
+        def parry(self, scenario: Scenario) -> Any:
+            LateSecond.calls += 1
+            self.delay_s = 0.0 if LateSecond.calls == 1 else 1.0
+            return super().parry(scenario)
+
+    rep, seen = bout_against(avatar, SCENES / "feint.yaml", budget_s=0.4, planner=LateSecond())
+    assert rep.detected and rep.streamed and rep.replan_triggers >= 1, rep
+    assert len(seen) >= 2 and rep.switches == 0, rep
+    assert any("ready too late" in p for p in rep.problems), rep.problems
+    assert not any(p.startswith("the stream ") for p in rep.problems), rep.problems
+    with httpx.Client(base_url=avatar + "/v1") as c:
+        trajs = c.get("/arm/trajectories").json()
+    assert [t["kind"] for t in trajs] == ["trajectory", "stream"]
+    assert trajs[-1]["state"] == "done", trajs[-1]
+
+
 @pytest.mark.slow
 def test_an_attack_that_changes_course_is_re_planned_while_the_chain_streams(
         avatar: Avatar) -> None:
@@ -299,7 +327,7 @@ def test_an_attack_that_changes_course_is_re_planned_while_the_chain_streams(
     assert rep.switches == len(rep.switched_at_s) and len(seen) == 1 + rep.switches
     # the new plans start from the streamed chain's own points, later than the first
     assert all(s.start.joints_rad != seen[0].start.joints_rad for s in seen[1:])
-    assert not any("stream" in p for p in rep.problems), rep.problems
+    assert not any(p.startswith("the stream ") for p in rep.problems), rep.problems
     with httpx.Client(base_url=avatar + "/v1") as c:
         trajs = c.get("/arm/trajectories").json()
     assert [t["kind"] for t in trajs] == ["trajectory", "stream"]  # one stream, switched
