@@ -63,6 +63,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -86,6 +87,7 @@ from protocol.messages import (
     BladeSample,
     BoutAnnotation,
     BoutPhase,
+    ContactEvent,
     FoilSample,
     RobotInfo,
     Telemetry,
@@ -211,6 +213,8 @@ class BoutReport:
     lethality: float | None = None
     ok: bool = False
     problems: list[str] = field(default_factory=list)
+    figure: str | None = None
+    """The bout's figure (``--figures``), when written."""
 
     def lines(self) -> list[str]:
         out = [f"bout {self.bout}"]
@@ -247,6 +251,8 @@ class BoutReport:
         out += [f"  {p}" for p in self.problems]
         out.append("  outcome: " + ("the planned parry and riposte happened" if self.ok
                                      else "not as planned"))
+        if self.figure is not None:
+            out.append(f"  figure: {self.figure}")
         return out
 
     def as_dict(self) -> dict[str, Any]:
@@ -324,6 +330,11 @@ class Bout:
         self._riposte: tuple[threading.Thread, threading.Event] | None = None
         self._riposte_streamed = False
         self._riposte_error: BaseException | None = None
+        # for the bout's figure: each chain streamed (label, deadline, chain, prediction),
+        # the telemetry and the Avatar's contact events
+        self.plans: list[list[Any]] = []
+        self.frames: list[Telemetry] = []
+        self.events: list[ContactEvent] = []
         # told the bout's number once the arm is on guard and the telemetry is watched (an
         # opponent that starts the clock then is seen from its first frame)
         self.on_watch = on_watch
@@ -350,6 +361,16 @@ class Bout:
             parry_s=rep.parry_s, hit_s=rep.hit_s,
             ok=rep.ok if phase == "over" else None,
             problems=[p[:300] for p in rep.problems[:10]], **self._shown))
+
+    def figure(self, path: Path) -> Path:
+        """The bout as observed, planned and played (:func:`brain.plots.bout_figure`)."""
+        from brain.plots import bout_figure  # matplotlib: only when a figure is asked for
+
+        rep = self.report
+        title = (f"bout {rep.bout}: " + ("as planned" if rep.ok else "not as planned")
+                 + (f", {rep.switches} re-plan(s)" if rep.switches else ""))
+        return bout_figure(self.frames, [tuple(p) for p in self.plans], self.events,
+                           self.foil_m, path, title)
 
     def _chain_shown(self, chain: ChainTrajectory, deadline: float) -> list[FoilSample]:
         """The chain's hand and foil tip at up to :data:`MAX_BOUT_SAMPLES` instants, on the
@@ -389,6 +410,7 @@ class Bout:
         since = max((e.seq for e in client.events()), default=0)
         try:
             with TelemetryRecorder(client) as rec:
+                self.frames = rec.frames
                 frames = _Frames(rec)
                 if self.on_watch is not None:
                     self.on_watch(self.report.bout)
@@ -441,7 +463,7 @@ class Bout:
                     why = f" (point {last.index})" if last.index is not None else ""
                     rep.problems.append(f"the stream ended with {last.type}{why}: "
                                         f"{last.message or last.detail}")
-        events = client.events(since=since)
+        events = self.events = client.events(since=since)
         status = client.scene() if client.health().mode == "virtual" else None
         parry_times = status.parry_times_s if status is not None else None
         plan = self._chain
@@ -503,6 +525,7 @@ class Bout:
                 self.stream.finish()
                 rep.planned_hit_s = deadline + recalled.hit_time_s
                 self._chain, self._riposte_streamed = recalled, True
+                self.plans.append(["recalled", deadline, recalled, pred])
                 return recalled
         t0 = time.monotonic()
         choice = self.planner.parry(scenario)
@@ -520,6 +543,7 @@ class Bout:
         origin = self._send_first(frames, first, deadline, q_now, limb, limits, detect_wall)
         if origin is None:
             return None
+        self.plans.append(["planned at the detection", deadline, first, pred])
         if self.board is not None:  # the parry is under way: the page sees it now
             self._tell("streamed", predicted_blade=self._prediction_shown(pred, obs.t_s),
                        chain=self._chain_shown(first, deadline))
@@ -595,7 +619,7 @@ class Bout:
             stream.push(points)
             stream.finish()
             self._riposte_streamed = True
-            self._chain = chain
+            self._chain = self.plans[-1][2] = chain
             rep.planned_hit_s = deadline + chain.hit_time_s
             if self.board is not None:
                 self._tell("streamed", chain=self._chain_shown(chain, deadline))
@@ -620,26 +644,35 @@ class Bout:
         assert obs is not None and pred.blade is not None
         at = f"a re-plan trigger at t = {obs.t_s:.3f} s"
         zero = self._origin + self._deadline  # the stream's t = 0 on the scene clock
-        now = frames.scene_now()
-        if rep.planned_parry_s is not None and now >= rep.planned_parry_s:
+        if rep.planned_parry_s is not None and frames.scene_now() >= rep.planned_parry_s:
             rep.problems.append(f"{at}, after the planned parry: not followed")
             return
-        found = stream.switch_point(now - zero + stream.lead_s + rep.budget_s
-                                    + STALE_MARGIN_S)
-        if found is None:
-            rep.problems.append(f"{at}: the chain streamed ends before a new one could take "
-                                "over")
+        def take_over() -> tuple[int, TrajectoryPoint] | str:
+            found = stream.switch_point(frames.scene_now() - zero + stream.lead_s
+                                        + rep.budget_s + STALE_MARGIN_S)
+            if found is None:
+                return "the chain streamed ends before a new one could take over"
+            if rep.planned_parry_s is not None and zero + found[1].t_s >= rep.planned_parry_s:
+                return "a new chain could take over only after the planned parry"
+            return found
+
+        found = take_over()
+        if isinstance(found, str):  # the chain streamed goes on as it is, riposte included
+            rep.problems.append(f"{at}: {found}: not followed")
+            return
+        # the riposte planned on the old prediction is of no use now (and its thread would
+        # slow the new plan down); once it has stopped, the take-over point again
+        lost = "" if self._stop_riposte() else ", with no riposte"
+        found = take_over()
+        if isinstance(found, str):
+            rep.problems.append(f"{at}: {found}: the chain streamed goes on{lost}")
+            stream.finish()
             return
         index, keep = found
-        if rep.planned_parry_s is not None and zero + keep.t_s >= rep.planned_parry_s:
-            rep.problems.append(f"{at}: a new chain could take over only after the planned "
-                                "parry: not followed")
-            return
         assert keep.joints_rad is not None
         j = keep.joints_rad
         q_keep = (float(j[JOINT_NAMES[0]]), float(j[JOINT_NAMES[1]]), float(j[JOINT_NAMES[2]]))
         deadline = zero + keep.t_s + SWITCH_GAP_S
-        riposte_kept = self._stop_riposte()
         own = own_scenario_of(robot, horizon, self.speeds, self.lattice, q_keep)
         scenario = predicted_scenario(pred, own, deadline)
         self.predictor.commit(pred)
@@ -648,7 +681,6 @@ class Bout:
         choice = self.planner.parry(scenario)
         first = choice.trajectory()
         took = time.monotonic() - t0
-        lost = "" if riposte_kept else ", with no riposte"
         if first is None:
             rep.problems.append(f"{at}: no executable parry on the new prediction, the chain "
                                 f"streamed goes on{lost}")
@@ -675,6 +707,7 @@ class Bout:
         rep.planned_parry_s = deadline + float(first.parry_times_s[0])
         rep.planned_hit_s = None
         self._deadline, self._origin = deadline, origin
+        self.plans.append([f"re-planned at {obs.t_s:.2f} s", deadline, first, pred])
         if self.board is not None:
             self._tell("streamed", predicted_blade=self._prediction_shown(pred, obs.t_s),
                        chain=self._chain_shown(first, deadline))
@@ -884,6 +917,10 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--token", help="bearer token, when the Avatar asks for one")
     p.add_argument("--bouts", type=int, default=1, help="bouts in a row (default 1)")
     p.add_argument("--json", action="store_true", help="one JSON object per bout")
+    p.add_argument("--figures", metavar="DIR", default="out/fence",
+                   help="write each bout's figure to DIR/bout-N.png (default out/fence)")
+    p.add_argument("--no-figures", dest="figures", action="store_const", const=None,
+                   help="write no figures")
     p.add_argument("--budget-s", type=float, default=DEFAULT_BUDGET_S,
                    help="decision budget: the plan starts this long after the detection, or "
                    "not at all (default 0.25 s)")
@@ -950,7 +987,10 @@ def command(args: argparse.Namespace) -> int:
         stack.callback(board.close)
         options["board"] = board
         for i in range(args.bouts):
-            rep = Bout(client, i + 1, **options).run()
+            bout = Bout(client, i + 1, **options)
+            rep = bout.run()
+            if args.figures is not None:
+                rep.figure = str(bout.figure(Path(args.figures) / f"bout-{i + 1}.png"))
             reports.append(rep)
             if args.json:
                 print(json.dumps(rep.as_dict(), default=float), flush=True)

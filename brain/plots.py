@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import matplotlib
 
@@ -531,3 +531,83 @@ def network_states_figure(result: MapResult, occupancy: Occupancy | None, path: 
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+# ------------------------------------------------------------------------------ bout figure
+
+def bout_figure(frames: Sequence[Any], plans: Sequence[tuple[str, float, Any, Any]],
+                events: Sequence[Any], foil_m: float, path: Path, title: str = "") -> Path:
+    """One live bout (``brain fence``) as it was observed, planned and played: on the left
+    the plane P — the opponent's blade as observed (coloured by time), its body at the
+    detection, each chain's planned foil tip and its prediction of the blade at its planned
+    parry, the foil tip as the Avatar played it, and the contacts; on the right the foil
+    tip's x1 and x2 against the bout's clock, planned and played, with the detection, each
+    re-plan, the parry and the hit.
+
+    ``frames``: the telemetry (:class:`protocol.messages.Telemetry`); ``plans``: for each
+    chain streamed, ``(label, deadline s, chain, prediction)`` (a
+    :class:`brain.planning.result.ChainTrajectory` on its deadline's clock, a
+    :class:`brain.predict.Prediction`); ``events``: the Avatar's contact events."""
+    fig, (ax, tl) = plt.subplots(1, 2, figsize=(12, 5.2), gridspec_kw={"width_ratios": [1, 1.2]})
+    clock = [f.scene_t_s if f.scene_t_s is not None
+             else (f.opponent.t_s if f.opponent is not None else None) for f in frames]
+    seen = [(t, f) for t, f in zip(clock, frames, strict=True) if t is not None]
+    t_all = np.array([t for t, _ in seen]) if seen else np.zeros(0)
+    cmap = plt.get_cmap("viridis")
+    span = (float(t_all.min()), float(t_all.max())) if t_all.size else (0.0, 1.0)
+    last = -1.0
+    for t, f in seen:
+        blade = f.opponent.blade_m if f.opponent is not None else None
+        if blade is None or len(blade) < 2 or t - last < 0.1:
+            continue
+        last = t
+        b = np.asarray(blade)
+        c = cmap((t - span[0]) / max(span[1] - span[0], 1e-9))
+        ax.plot(b[:, 0], b[:, 1], color=c, lw=1.2, alpha=0.7)
+    if plans:
+        t_detect = plans[0][1]
+        body = next((f.opponent.body_m for t, f in seen
+                     if f.opponent is not None and f.opponent.body_m is not None
+                     and t >= t_detect - 0.3), None)
+        if body is not None:
+            x0, x1, y0, y1 = body
+            ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="0.4", ls="--",
+                                   label="body (observed)"))
+    tips = np.array([f.tip_m for _, f in seen]) if seen else np.zeros((0, 2))
+    if tips.size:
+        ax.plot(tips[:, 0], tips[:, 1], color="k", lw=1.6, label="foil tip, played")
+        tl.plot(t_all, tips[:, 0], color="k", lw=1.4, label="x1 played")
+        tl.plot(t_all, tips[:, 1], color="k", lw=1.4, ls="--", label="x2 played")
+    for i, (label, deadline, chain, pred) in enumerate(plans):
+        colour = f"C{i}"
+        tip = chain.hand_m + foil_m * np.stack([np.cos(chain.alpha_rad),
+                                                np.sin(chain.alpha_rad)], axis=-1)
+        ax.plot(tip[:, 0], tip[:, 1], color=colour, lw=1.2, label=f"foil tip, {label}")
+        times = deadline + chain.t_s
+        tl.plot(times, tip[:, 0], color=colour, lw=1.0)
+        tl.plot(times, tip[:, 1], color=colour, lw=1.0, ls="--")
+        if pred is not None and pred.blade is not None and len(chain.parry_times_s):
+            at = deadline + float(chain.parry_times_s[0])
+            b = pred.blade.at(at)
+            ax.plot(b[:, 0], b[:, 1], color=colour, ls=":", lw=2.0,
+                    label=f"blade predicted at {at:.2f} s")
+        tl.axvline(deadline, color=colour, ls=":", lw=0.8)
+    marks = {"defence": ("o", "parry"), "attack": ("*", "hit"), "hit": ("x", "touched")}
+    shown: set[str] = set()
+    for e in events:
+        marker, name = marks.get(e.kind, ("+", e.kind))
+        lab = None if name in shown else f"{name} ({e.link}, {e.object})"
+        shown.add(name)
+        ax.plot(*e.point_m, marker=marker, ms=10, color="crimson", ls="none", label=lab)
+        tl.axvline(e.t_s, color="crimson", lw=0.8)
+        tl.text(e.t_s, 1.0, f" {name}", transform=tl.get_xaxis_transform(), color="crimson",
+                va="top", fontsize=8, rotation=90)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x1, m (towards the opponent)")
+    ax.set_ylabel("x2, m")
+    ax.set_title(title or "the bout in the plane P")
+    ax.legend(fontsize=7, loc="lower left")
+    tl.set_xlabel("the bout's clock, s (dotted: each chain's deadline)")
+    tl.set_ylabel("foil tip, m (solid x1, dashed x2)")
+    tl.set_title("planned (colours) and played (black)")
+    return _save(fig, path)
