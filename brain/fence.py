@@ -81,7 +81,7 @@ from brain.planning.result import ChainTrajectory
 from brain.predict import Observation, Prediction, Predictor, predicted_scenario
 from brain.reflex import DEFAULT_REFLEX_K, DEFAULT_REFLEX_S, Reflex
 from brain.run import judge, move_to
-from protocol.kinematics import JOINT_NAMES
+from protocol.kinematics import JOINT_NAMES, Limb, forward
 from protocol.messages import (
     MAX_BOUT_SAMPLES,
     BladeSample,
@@ -343,7 +343,7 @@ class Bout:
         self.stream: TrajectoryStream | None = None
         # the live page's account of the bout (None: nobody is told)
         self.board = board
-        self.foil_m = 0.0
+        self.limb: Limb | None = None  # the Avatar's, once the bout runs
         self._shown: dict[str, Any] = {}
 
     def _tell(self, phase: BoutPhase, **shown: Any) -> None:
@@ -367,17 +367,19 @@ class Bout:
         from brain.plots import bout_figure  # matplotlib: only when a figure is asked for
 
         rep = self.report
+        assert self.limb is not None, "the bout has not run"
         title = (f"bout {rep.bout}: " + ("as planned" if rep.ok else "not as planned")
                  + (f", {rep.switches} re-plan(s)" if rep.switches else ""))
         return bout_figure(self.frames, [tuple(p) for p in self.plans], self.events,
-                           self.foil_m, path, title)
+                           self.limb, path, title)
 
     def _chain_shown(self, chain: ChainTrajectory, deadline: float) -> list[FoilSample]:
         """The chain's hand and foil tip at up to :data:`MAX_BOUT_SAMPLES` instants, on the
         scene clock (the chain's t = 0 is the deadline)."""
         idx = np.unique(np.linspace(0, len(chain.t_s) - 1, MAX_BOUT_SAMPLES).astype(int))
-        tips = chain.hand_m[idx] + self.foil_m * np.stack(
-            [np.cos(chain.alpha_rad[idx]), np.sin(chain.alpha_rad[idx])], axis=-1)
+        # the chain's alpha_rad is the wrist's joint angle, not the foil's direction
+        assert self.limb is not None
+        tips = forward(self.limb, chain.joints_rad[idx]).tip
         return [FoilSample(t_s=float(deadline + chain.t_s[i]),
                            hand_m=(float(chain.hand_m[i, 0]), float(chain.hand_m[i, 1])),
                            tip_m=(float(tip[0]), float(tip[1])))
@@ -395,7 +397,7 @@ class Bout:
 
     def run(self) -> BoutReport:
         robot = self.client.robot()  # once: the limb and limits do not change during a bout
-        self.foil_m = robot.limb.foil_m
+        self.limb = Limb(robot.limb.upper_arm_m, robot.limb.forearm_m, robot.limb.foil_m)
         if self.planner is None:
             self.planner = make_planner(robot, self.speeds, self.lattice)
         with steady_memory():

@@ -536,7 +536,7 @@ def network_states_figure(result: MapResult, occupancy: Occupancy | None, path: 
 # ------------------------------------------------------------------------------ bout figure
 
 def bout_figure(frames: Sequence[Any], plans: Sequence[tuple[str, float, Any, Any]],
-                events: Sequence[Any], foil_m: float, path: Path, title: str = "") -> Path:
+                events: Sequence[Any], limb: Limb, path: Path, title: str = "") -> Path:
     """One live bout (``brain fence``) as it was observed, planned and played: on the left
     the plane P — the opponent's blade as observed (coloured by time), its body at the
     detection, each chain's planned foil tip and its prediction of the blade at its planned
@@ -580,8 +580,7 @@ def bout_figure(frames: Sequence[Any], plans: Sequence[tuple[str, float, Any, An
         tl.plot(t_all, tips[:, 1], color="k", lw=1.4, ls="--", label="x2 played")
     for i, (label, deadline, chain, pred) in enumerate(plans):
         colour = f"C{i}"
-        tip = chain.hand_m + foil_m * np.stack([np.cos(chain.alpha_rad),
-                                                np.sin(chain.alpha_rad)], axis=-1)
+        tip = forward(limb, chain.joints_rad).tip
         ax.plot(tip[:, 0], tip[:, 1], color=colour, lw=1.2, label=f"foil tip, {label}")
         times = deadline + chain.t_s
         tl.plot(times, tip[:, 0], color=colour, lw=1.0)

@@ -20,6 +20,7 @@ from brain.client import AvatarClient
 from brain.fence import GUARD_JOINTS, Bout, BoutBoard, BoutReport
 from brain.planning.result import ChainTrajectory
 from brain.predict import MIN_BLADE_FRAMES
+from protocol.kinematics import forward
 from protocol.messages import TrajectoryPoint
 from protocol.scenario import Scenario, load_scenario
 from protocol.settings import Settings
@@ -355,7 +356,8 @@ def test_an_attack_that_changes_course_is_re_planned_while_the_chain_streams(
         pytest.xfail(f"the re-planned parry was not made at its instant: {rep.problems}")
 
 
-def test_the_bout_is_told_to_the_page_as_it_goes(avatar: Avatar) -> None:
+def test_the_bout_is_told_to_the_page_as_it_goes(avatar: Avatar,
+                                                  virtual_settings: Settings) -> None:
     """Issue 16 part 7: with a board, the Avatar's ``/v1/bout`` shows the bout the brain
     fences — watching while on guard, then the detection, the latency, the planned parry and
     the predicted blade from the detection on, and the outcome at the end — exactly the
@@ -402,6 +404,11 @@ def test_the_bout_is_told_to_the_page_as_it_goes(avatar: Avatar) -> None:
         assert np.hypot(*np.subtract(*p["blade_m"])) == pytest.approx(0.5, abs=1e-6)
     assert last["chain"] and last["chain"][0]["t_s"] == pytest.approx(
         rep.detection_t_s + 1.5)  # the chain's t = 0 is the deadline
+    # the still 'parry' holds the arm where it stood, on guard to within its tracking: its
+    # foil tip is the guard's, by the kinematics (the page once drew the wrist's joint angle
+    # as the foil's direction: 33 cm off)
+    guard = forward(virtual_settings.limb_model(), GUARD_JOINTS)
+    assert last["chain"][0]["tip_m"] == pytest.approx(guard.tip, abs=0.01)
 
 
 def test_a_board_that_cannot_post_never_stops_the_bout(avatar: Avatar,
