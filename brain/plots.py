@@ -564,15 +564,19 @@ def bout_figure(frames: Sequence[Any], plans: Sequence[tuple[str, float, Any, An
         b = np.asarray(blade)
         c = cmap((t - span[0]) / max(span[1] - span[0], 1e-9))
         ax.plot(b[:, 0], b[:, 1], color=c, lw=1.2, alpha=0.7)
-    if plans:
-        t_detect = plans[0][1]
-        body = next((f.opponent.body_m for t, f in seen
-                     if f.opponent is not None and f.opponent.body_m is not None
-                     and t >= t_detect - 0.3), None)
-        if body is not None:
-            x0, x1, y0, y1 = body
-            ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="0.4", ls="--",
-                                   label="body (observed)"))
+    # the body as observed when the blade first came (the detection is a frame or two later)
+    with_blade = [t for t, f in seen if f.opponent is not None and f.opponent.blade_m]
+    t_body = plans[0][1] - 0.3 if plans else (with_blade[0] if with_blade else span[0])
+    body = next((f.opponent.body_m for t, f in seen if f.opponent is not None
+                 and f.opponent.body_m is not None and t >= t_body), None)
+    if body is not None:
+        x0, x1, y0, y1 = body
+        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="0.4", ls="--",
+                               label="body (observed)"))
+    if events and seen:  # the arm as it was at the first contact
+        i = int(np.argmin(np.abs(t_all - events[0].t_s)))
+        q = [j.position_rad for j in seen[i][1].joints]
+        draw_limb(ax, limb, q, alpha=0.35, arm_colour="0.3", foil_colour="0.3")
     tips = np.array([f.tip_m for _, f in seen]) if seen else np.zeros((0, 2))
     if tips.size:
         ax.plot(tips[:, 0], tips[:, 1], color="k", lw=1.6, label="foil tip, played")
