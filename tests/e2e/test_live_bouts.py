@@ -51,8 +51,8 @@ def bouts() -> list[tuple[Any, dict[str, Any]]]:
     with _avatar_server() as url:
         brain = subprocess.Popen(
             [str(BIN / "brain"), "fence", "--avatar", url, "--bouts", str(BOUTS), "--json",
-             "--wait", "120"], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-            text=True)
+             "--wait", "120", "--no-figures"], cwd=REPO, stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE, text=True)
         reports: list[dict[str, Any]] = []
         err_lines: list[str] = []
         watching = threading.Semaphore(0)

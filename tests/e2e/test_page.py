@@ -193,17 +193,19 @@ def _to_page(box: dict[str, float], point: tuple[float, float]) -> tuple[float, 
 
 
 @pytest.fixture(scope="module")
-def person_bout(browser: Any) -> dict[str, Any]:
+def person_bout(browser: Any, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     """One bout, run once for the two tests below: `brain fence` on guard; on the page, "play
     the opponent" loads the puppet scene and starts the bout; the test presses on the blade's
     tip and drags it level at the subject at 0.2 m/s with the browser's own pointer (CDP
     input events, as Playwright's mouse sends them, stamped with the instant of each
     position), the page posting poses at 50 Hz. What the brain reported, the Avatar's contact
-    events and streams, and what the page showed at the bout's end."""
+    events and streams, and what the page showed at the bout's end (and the bout's figure)."""
+    figures = tmp_path_factory.mktemp("fence")
     with _avatar_server() as url:
         brain = subprocess.Popen(
             [str(BIN / "brain"), "fence", "--avatar", url, "--bouts", "1", "--json",
-             "--wait", "120", "--budget-s", str(FENCE_BUDGET_S)], cwd=REPO,
+             "--wait", "120", "--budget-s", str(FENCE_BUDGET_S), "--figures", str(figures)],
+            cwd=REPO,
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         err: list[str] = []
         watching = threading.Event()
@@ -305,6 +307,8 @@ def test_a_person_fences_the_brain_from_the_page(person_bout: dict[str, Any]) ->
         assert not rep["streamed"] and not person_bout["streams"] and rep["problems"], rep
     else:
         assert rep["streamed"] and person_bout["streams"], rep
+    # `brain fence` drew the bout (--figures)
+    assert rep["figure"].endswith("bout-1.png") and Path(rep["figure"]).stat().st_size > 20_000
 
 
 @pytest.mark.slow
