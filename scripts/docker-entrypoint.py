@@ -50,7 +50,7 @@ def brain_argv(args: Sequence[str], token: str | None) -> list[str]:
     out = list(args)
     given = any(a == "--token" or a.startswith("--token=") for a in out)
     if token and out[:1] in (["run"], ["fence"]) and not given:
-        out += ["--token", token]
+        out.append(f"--token={token}")  # one argument: a token may begin with "-"
     return out
 
 

@@ -122,13 +122,20 @@ def test_entrypoint_token_from_env_or_file(tmp_path: Path) -> None:
 def test_entrypoint_gives_the_token_to_the_commands_that_talk_to_the_avatar() -> None:
     ep = _entrypoint()
     run = ["run", "s.yaml", "--avatar", "http://127.0.0.1:1"]
-    assert ep.brain_argv(run, "tok") == [*run, "--token", "tok"]
+    assert ep.brain_argv(run, "tok") == [*run, "--token=tok"]
     assert ep.brain_argv(run, None) == run
     assert ep.brain_argv([*run, "--token", "mine"], "tok") == [*run, "--token", "mine"]
     assert ep.brain_argv([*run, "--token=mine"], "tok") == [*run, "--token=mine"]
     assert ep.brain_argv(["strategy", "s.yaml"], "tok") == ["strategy", "s.yaml"]
     fence = ["fence", "--avatar", "http://127.0.0.1:1"]
-    assert ep.brain_argv(fence, "tok") == [*fence, "--token", "tok"]
+    assert ep.brain_argv(fence, "tok") == [*fence, "--token=tok"]
+    # a token may begin with "-" (token_urlsafe does, 1 in 64): the brain still reads it as
+    # the token (as "--token", "-x…" it was an option, and compose's brain exited 2 in a CI
+    # run of 17 Dec 2026)
+    from brain.cli import build_parser
+
+    for argv in (run, fence):
+        assert build_parser().parse_args(ep.brain_argv(argv, "-Xy_z")).token == "-Xy_z"
 
 
 def test_entrypoint_bad_token_file_is_a_message(tmp_path: Path) -> None:
