@@ -109,7 +109,7 @@ SWITCH_GAP_S = 0.02
 """A chain switched to while another streams (a re-plan) starts this long after the point of
 the old one where it takes over, s: the lead-in to its first cell."""
 MAX_SWITCHES = 2
-"""At most this many switches to a new chain in a bout."""
+"""At most this many switches to a new chain in a bout, in at most twice as many tries."""
 STALE_MARGIN_S = 0.02
 """The riposte is streamed only if its first point is still this far ahead of the stream's
 clock, s; later, the arm holds the parry (part 6: no stale plan)."""
@@ -422,6 +422,7 @@ class Bout:
                 horizon = self._horizon()  # the scene's, now that it runs
                 progress = (-1.0, time.monotonic())  # the last clock reading that moved on
                 pending = False  # a re-plan trigger since the chain was streamed
+                tries = 0  # switches tried (each costs a parry's planning on this thread)
                 while True:
                     f = frames.next(timeout_s=IDLE_END_S)
                     if f is None or self._over(f, horizon):
@@ -445,8 +446,8 @@ class Bout:
                         continue
                     if not rep.detected:
                         self._decide(robot, frames, f, pred, horizon)
-                    elif pending and rep.switches < MAX_SWITCHES:
-                        pending = False
+                    elif pending and rep.switches < MAX_SWITCHES and tries < 2 * MAX_SWITCHES:
+                        pending, tries = False, tries + 1
                         self._switch(robot, frames, f, pred, horizon)
         finally:
             if self._riposte is not None:
