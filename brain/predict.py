@@ -52,7 +52,7 @@ at once and the body goes on as predicted.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
@@ -550,7 +550,7 @@ def read_recording(path: str | Path) -> list[Observation]:
     return out
 
 
-def detect_observed(observations: Sequence[Observation], noise_m: float = 0.0
+def detect_observed(observations: Iterable[Observation], noise_m: float = 0.0
                     ) -> tuple[Prediction, float, float] | None:
     """:func:`detect` on observations rather than a scene: fed in order to a fresh
     :class:`Predictor` until its first fit of the blade. ``(prediction, detection time,
@@ -573,10 +573,7 @@ def detect(scenario: Scenario, frame_s: float = 0.02, noise_m: float = 0.0,
     the sensor) until its first fit of the blade. ``(prediction, detection time s)``, or None
     when no blade is seen before ``until_s`` (default: the horizon)."""
     end = scenario.horizon_s if until_s is None else until_s
-    p = Predictor(noise_m=noise_m)
-    for i in range(int(math.floor(end / frame_s + 1e-9)) + 1):
-        t = round(i * frame_s, 9)
-        update = p.add(Observation.of_state(scene_at(scenario, t)))
-        if update.prediction is not None and update.prediction.blade is not None:
-            return update.prediction, t
-    return None
+    frames = (round(i * frame_s, 9) for i in range(int(math.floor(end / frame_s + 1e-9)) + 1))
+    got = detect_observed((Observation.of_state(scene_at(scenario, t)) for t in frames),
+                          noise_m)
+    return None if got is None else (got[0], got[1])
