@@ -22,11 +22,8 @@ The bouts run once (a module fixture); two tests read them:
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
-import threading
 import time
-from pathlib import Path
 from typing import Any
 
 import httpx
@@ -35,10 +32,10 @@ import pytest
 
 from brain.opponents import opponents
 from protocol.scenario import load_scenario
-from tests.conftest import CONFIG, REPO
+from tests.conftest import CONFIG
+from tests.e2e.fence_process import brain_fence
 from tests.e2e.test_end_to_end import _avatar_server
 
-BIN = Path(sys.executable).parent
 BOUTS = 20
 SEED = 16
 
@@ -48,46 +45,21 @@ def bouts() -> list[tuple[Any, dict[str, Any]]]:
     """The 20 bouts: (the opponent, the brain's JSON report of its bout)."""
     base = load_scenario(CONFIG / "scenarios" / "parry-riposte.yaml")
     drawn = opponents(BOUTS, SEED, base)
-    with _avatar_server() as url:
-        brain = subprocess.Popen(
-            [str(BIN / "brain"), "fence", "--avatar", url, "--bouts", str(BOUTS), "--json",
-             "--wait", "120", "--no-figures"], cwd=REPO, stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE, text=True)
-        reports: list[dict[str, Any]] = []
-        err_lines: list[str] = []
-        watching = threading.Semaphore(0)
-
-        def read_err() -> None:
-            assert brain.stderr is not None
-            for line in brain.stderr:
-                err_lines.append(line)
-                if "on guard, watching" in line:
-                    watching.release()
-
-        reader = threading.Thread(target=read_err, daemon=True)
-        reader.start()
-        try:
-            with httpx.Client(base_url=url + "/v1", timeout=30) as c:
-                assert brain.stdout is not None
-                for op in drawn:
-                    assert watching.acquire(timeout=180), "".join(err_lines[-20:])
-                    time.sleep(0.3)  # the recorder's first frames are in
-                    data = op.scenario.model_dump(mode="json")
-                    r = c.put("/scene", json=data, params={"observe_only": "true"})
-                    assert r.status_code == 200, r.text
-                    assert c.post("/scene/start").status_code == 200
-                    line = brain.stdout.readline()
-                    assert line, "".join(err_lines[-20:])
-                    reports.append(json.loads(line))
-            brain.wait(timeout=60)
-        finally:
-            if brain.poll() is None:
-                brain.kill()
-                brain.wait()
-            reader.join(timeout=5)
-            for f in (brain.stdout, brain.stderr):
-                if f is not None:
-                    f.close()
+    reports: list[dict[str, Any]] = []
+    with _avatar_server() as url, brain_fence(url, "--bouts", str(BOUTS), "--json", "--wait",
+                                              "120", "--no-figures") as brain, \
+            httpx.Client(base_url=url + "/v1", timeout=30) as c:
+        for op in drawn:
+            assert brain.wait_watching(180), brain.err_tail()
+            time.sleep(0.3)  # the recorder's first frames are in
+            data = op.scenario.model_dump(mode="json")
+            r = c.put("/scene", json=data, params={"observe_only": "true"})
+            assert r.status_code == 200, r.text
+            assert c.post("/scene/start").status_code == 200
+            line = brain.report_line()
+            assert line, brain.err_tail()
+            reports.append(json.loads(line))
+        brain.proc.wait(timeout=60)
     rows = [f"{op.family:10s} seed {op.seed:>10d}: {_outcome(op, rep)}; latency "
             f"{rep['decision_latency_s'] or float('nan'):.3f} s (parry stage "
             f"{rep['planning_s'] or float('nan'):.3f} s, riposte stage "

@@ -12,9 +12,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import subprocess
 import sys
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -26,7 +24,8 @@ import pytest
 
 from protocol.scenario import load_scenario
 from protocol.settings import Settings
-from tests.conftest import CONFIG, REPO
+from tests.conftest import CONFIG
+from tests.e2e.fence_process import brain_fence
 from tests.e2e.test_end_to_end import _avatar_server
 from tests.server.conftest import Avatar, run_avatar
 
@@ -158,7 +157,6 @@ def test_slider_moves_its_joint_and_stop_halts(browser: Any, avatar: Avatar) -> 
 
 # ------------------------------------------------------------------ a person plays the opponent
 
-BIN = Path(sys.executable).parent
 TIP = (0.45, 0.05)  # where the drag starts: the puppet blade's point (it is level, app.js)
 THRUST_M_S = 0.2
 """The drag: a level thrust at the subject's shoulder height + 5 cm, within the generator's
@@ -201,30 +199,15 @@ def person_bout(browser: Any, tmp_path_factory: pytest.TempPathFactory) -> dict[
     position), the page posting poses at 50 Hz. What the brain reported, the Avatar's contact
     events and streams, and what the page showed at the bout's end (and the bout's figure)."""
     figures = tmp_path_factory.mktemp("fence")
-    with _avatar_server() as url:
-        brain = subprocess.Popen(
-            [str(BIN / "brain"), "fence", "--avatar", url, "--bouts", "1", "--json",
-             "--wait", "120", "--budget-s", str(FENCE_BUDGET_S), "--figures", str(figures)],
-            cwd=REPO,
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        err: list[str] = []
-        watching = threading.Event()
-
-        def read_err() -> None:
-            assert brain.stderr is not None
-            for line in brain.stderr:
-                err.append(line)
-                if "on guard, watching" in line:
-                    watching.set()
-
-        reader = threading.Thread(target=read_err, daemon=True)
-        reader.start()
+    with _avatar_server() as url, brain_fence(
+            url, "--bouts", "1", "--json", "--wait", "120", "--budget-s", str(FENCE_BUDGET_S),
+            "--figures", str(figures)) as brain:
         # tall enough that the whole plane is in view, unscrolled
         page = browser.new_page(viewport={"width": 1280, "height": 1000})
         try:
             page.goto(url + "/")
             page.wait_for_selector("#link.on", timeout=15_000)
-            assert watching.wait(timeout=180), "".join(err[-20:])
+            assert brain.wait_watching(180), brain.err_tail()
             # the brain's board told the page it is on guard
             page.wait_for_function("document.getElementById('bout-phase').textContent"
                                    ".includes('watching')", timeout=10_000)
@@ -253,9 +236,8 @@ def person_bout(browser: Any, tmp_path_factory: pytest.TempPathFactory) -> dict[
                     # clock; faster, this loop would take the CPU the brain needs
                     time.sleep(0.03)
                 mouse("mouseReleased", (TIP[0] - THRUST_M_S * t, TIP[1]), 0, time.time())
-                assert brain.stdout is not None
-                line = brain.stdout.readline()  # the bout ends at the puppet scene's horizon
-                assert line, "".join(err[-20:])
+                line = brain.report_line()  # the bout ends at the puppet scene's horizon
+                assert line, brain.err_tail()
                 rep = json.loads(line)
                 events = c.get("/events").json()
                 # how many of the page's poses came too late for the Avatar's jitter buffer
@@ -274,16 +256,9 @@ def person_bout(browser: Any, tmp_path_factory: pytest.TempPathFactory) -> dict[
                 ("latency", "#latency"), ("phase", "#bout-phase"),
                 ("predicted", "#bout-predicted"))}
             shown["defences"] = page.locator("#events .ev-defence").count()
-            brain.wait(timeout=30)
+            brain.proc.wait(timeout=30)
         finally:
             page.close()
-            if brain.poll() is None:
-                brain.kill()
-                brain.wait()
-            reader.join(timeout=5)
-            for f in (brain.stdout, brain.stderr):
-                if f is not None:
-                    f.close()
     return {"report": rep, "events": events, "streams": streams, "shown": shown,
             "load": os.getloadavg()[0]}
 
