@@ -26,9 +26,11 @@ Figures are wall-clock medians of repeated runs on this machine.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
+import sqlite3
 import statistics
 import tempfile
 import time
@@ -97,7 +99,9 @@ def _database(n: int) -> None:
             read = _median_s(mem.descriptor_table, 3)
             names, table = mem.descriptor_table()
             assert table.shape == (n, len(DESCRIPTOR_NAMES))
-            with_json = _median_s(lambda: [json.loads(r[0]) for r in mem._db.execute(
+        # the baseline: the same rows' JSON, parsed, on a connection of the bench's own
+        with contextlib.closing(sqlite3.connect(f"file:{db}?mode=ro", uri=True)) as raw:
+            with_json = _median_s(lambda: [json.loads(r[0]) for r in raw.execute(
                 "SELECT descriptor_json FROM situations ORDER BY id").fetchall()], 3)
         size = db.stat().st_size
         print(f"memory n = {n:,}: written {n / write:,.0f} situations/s (one transaction "
