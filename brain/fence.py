@@ -481,13 +481,13 @@ class Bout:
         return rep
 
     def _decide(self, robot: RobotInfo, frames: _Frames, f: Telemetry, pred: Prediction,
-                horizon: float) -> Any:
+                horizon: float) -> None:
         """Detected at frame ``f``: plan for the deadline (detection + budget), stream the
         parry as soon as it is chosen, then the riposte, planned on a thread of its own
-        while the bout goes on watching (:meth:`_start_riposte`); the parry streamed (None:
-        none). The live page is told (:class:`BoutBoard`) once the parry is streamed (or
-        refused), and again once the riposte is."""
-        chain = self._decide_and_stream(robot, frames, f, pred, horizon)
+        while the bout goes on watching (:meth:`_start_riposte`); the chain streamed is
+        :attr:`_chain` (None: none). The live page is told (:class:`BoutBoard`) once the
+        parry is streamed (or refused), and again once the riposte is."""
+        self._decide_and_stream(robot, frames, f, pred, horizon)
         if self.board is not None:
             rep = self.report
             assert rep.detection_t_s is not None
@@ -499,11 +499,10 @@ class Bout:
                     shown["chain"] = self._chain_shown(self._chain, deadline)
                 self._tell("streamed" if rep.streamed else "late" if rep.late
                            else "detected", **shown)
-        return chain
 
     def _decide_and_stream(self, robot: RobotInfo, frames: _Frames, f: Telemetry,
-                           pred: Prediction, horizon: float) -> Any:
-        """:meth:`_decide`'s work; the chain streamed (None: none)."""
+                           pred: Prediction, horizon: float) -> None:
+        """:meth:`_decide`'s work."""
         rep = self.report
         obs = f.opponent
         assert obs is not None and pred.blade is not None
@@ -523,13 +522,13 @@ class Bout:
                 rep.planned_parry_s = deadline + float(recalled.parry_times_s[0])
                 if self._send_first(frames, recalled, deadline, q_now, limb, limits,
                                     detect_wall) is None:
-                    return None
+                    return
                 assert self.stream is not None
                 self.stream.finish()
                 rep.planned_hit_s = deadline + recalled.hit_time_s
                 self._chain, self._riposte_streamed = recalled, True
                 self.plans.append(["recalled", deadline, recalled, pred])
-                return recalled
+                return
         t0 = time.monotonic()
         choice = self.planner.parry(scenario)
         rep.planning_s = time.monotonic() - t0
@@ -537,7 +536,7 @@ class Bout:
         if first is None:
             rep.problems.append("no executable parry on the prediction")
             rep.decision_latency_s = time.monotonic() - detect_wall
-            return None
+            return
         if getattr(choice, "shallow", False):  # a ParryChoice's (a planner is duck-typed)
             rep.problems.append(
                 f"the parry only grazes the blade: none of the {choice.tried} tried met it at "
@@ -545,13 +544,12 @@ class Bout:
         rep.planned_parry_s = deadline + float(first.parry_times_s[0])
         origin = self._send_first(frames, first, deadline, q_now, limb, limits, detect_wall)
         if origin is None:
-            return None
+            return
         self.plans.append(["planned at the detection", deadline, first, pred])
         if self.board is not None:  # the parry is under way: the page sees it now
             self._tell("streamed", predicted_blade=self._prediction_shown(pred, obs.t_s),
                        chain=self._chain_shown(first, deadline))
         self._start_riposte(choice, first, deadline, origin)
-        return first
 
     def _start_riposte(self, choice: Any, first: ChainTrajectory, deadline: float,
                        origin: float) -> None:
