@@ -763,6 +763,11 @@ class Bout:
             rep.late = True
             rep.problems.append(f"the parry cannot start in time: {err}")
             rep.decision_latency_s = time.monotonic() - detect_wall
+            # the stream opened (it took the time) and carries nothing: end it now, not at
+            # the bout's end, so that the Avatar's record of it is an empty stream, ended
+            self.stream = None
+            stream.finish()
+            stream.close()
             return None
         # the lead-in's first point is where the arm stands, FIRST_POINT_S into the stream:
         # sent at once (the arm holds there until the deadline, then goes to λ0 and on)

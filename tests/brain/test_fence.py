@@ -135,6 +135,46 @@ def test_a_late_decision_sends_nothing_and_says_so(avatar: Avatar) -> None:
     assert blade.motion.pivot_m == pytest.approx((0.62, 0.15), abs=1e-6)
 
 
+def test_a_stream_that_opens_too_late_is_ended_empty_at_once(
+        avatar: Avatar, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The decision in time, but the stream's opening past the deadline (a loaded machine:
+    seen in the person's bout, the stream opened 43 ms after the check): nothing is sent,
+    the bout says why, and the stream it opened is ended at once, empty, not left open to
+    the bout's end (before: the Avatar's record showed a stream open through the bout)."""
+    from brain import fence
+
+    opened: list[float] = []
+    enter = fence.TrajectoryStream.__enter__
+
+    def slow_enter(self: Any) -> Any:
+        time.sleep(0.4)  # the stream's start comes past the deadline (budget 0.2 s)
+        opened.append(time.monotonic())
+        return enter(self)
+
+    ended: list[float] = []
+    finish = fence.TrajectoryStream.finish
+
+    def timed_finish(self: Any) -> None:
+        ended.append(time.monotonic())
+        finish(self)
+
+    monkeypatch.setattr(fence.TrajectoryStream, "__enter__", slow_enter)
+    monkeypatch.setattr(fence.TrajectoryStream, "finish", timed_finish)
+    rep, _ = bout_against(avatar, budget_s=0.2, planner=Still())
+    bout_over = time.monotonic()
+    # ended when found late, ~0.4 s after it was asked to open; the bout went on for seconds
+    assert len(opened) == 1 and len(ended) == 1
+    assert ended[0] - opened[0] < 1.0 and bout_over - ended[0] > 1.0
+    assert rep.detected and rep.late and not rep.streamed and not rep.ok, rep
+    assert any(p.startswith("the parry cannot start in time") for p in rep.problems), rep
+    assert not [p for p in rep.problems if p.startswith("the stream ")], rep
+    with httpx.Client(base_url=avatar + "/v1") as c:
+        trajs = c.get("/arm/trajectories").json()
+    streams = [t for t in trajs if t["kind"] == "stream"]
+    assert [t["n_points"] for t in streams] == [0], trajs
+    assert streams[0]["state"] != "running", streams
+
+
 def test_a_timely_parry_is_streamed_at_once_and_moves_at_its_deadline(avatar: Avatar) -> None:
     """The parry is streamed as soon as it is chosen (the old first version waited for the
     deadline to send anything: its test asserted a latency of the whole budget); the plan's

@@ -242,8 +242,10 @@ def person_bout(browser: Any, tmp_path_factory: pytest.TempPathFactory) -> dict[
                 events = c.get("/events").json()
                 # how many of the page's poses came too late for the Avatar's jitter buffer
                 late = c.put("/scene/puppet", json={"blade_m": None}).json()["late"]
+                # the streams that carried a point (a bout found late once its stream is
+                # open ends it empty: nothing sent)
                 streams = [t["id"] for t in c.get("/arm/trajectories").json()
-                           if t["kind"] == "stream"]
+                           if t["kind"] == "stream" and t["n_points"] > 0]
             print(f"\nperson's bout: {rep}\nevents: {events}\nposes late for the buffer: "
                   f"{late}", file=sys.stderr)
             assert rep["detected"], rep
