@@ -36,8 +36,13 @@ COPY --from=deps /opt/venv /opt/venv
 COPY --from=app /app /app
 COPY config /app/config
 COPY scripts/docker-entrypoint.py /app/docker-entrypoint.py
+COPY scripts/warm_kernels.py /app/warm_kernels.py
 WORKDIR /app
 USER avatar
+# the brain's numba kernels compiled once, here, into the user's cache (~/.cache/numba; /app
+# is not the user's to write): every container then plans at once, not after 1-2 min of
+# compilation (the cache is for this machine's CPU; on another, numba compiles again)
+RUN python /app/warm_kernels.py
 EXPOSE 8000
 # the Avatar answers /v1/health on its port ($AVATAR_PORT, 8000 by default); the brain's
 # container (same image) turns this off in docker-compose.yml

@@ -11,9 +11,10 @@
 Each plan runs once, warm (a small plan first compiles the kernels). ``BENCH_STRATEGY_SAMPLE``
 evaluates only that many cells of D1 in part 1 (default: all of them).
 
-The plans run on the default maps (:data:`brain.planning.DEFAULT_MAPS`, the instant test);
-each part then runs the same plan on the swept, refined maps
-(:data:`brain.planning.OFFLINE_MAPS`, ``--occupancy swept``) for the ratio.
+The plans run on the instant test on the hulls (:data:`brain.planning.INSTANT_MAPS`, the live
+planner's maps, ``--occupancy instant``: the speed figures and the eager comparison); each part
+then runs the same plan on the default maps, swept and refined
+(:data:`brain.planning.DEFAULT_MAPS` = :data:`brain.planning.OFFLINE_MAPS`), for the ratio.
 """
 
 from __future__ import annotations
@@ -24,12 +25,13 @@ from dataclasses import asdict
 
 from brain.chains import beam_chains
 from brain.lattice import Lattice
-from brain.planning import OFFLINE_MAPS
+from brain.planning import INSTANT_MAPS, OFFLINE_MAPS
 from brain.strategy import parry_riposte
 from protocol.scenario import load_scenario
 
 LIMITS = (6.0, 6.0, 8.0)  # config/virtual.toml
 TARGET_S = 1.0
+INSTANT = asdict(INSTANT_MAPS)
 
 
 def _stages(timings: dict[str, float]) -> str:
@@ -53,10 +55,10 @@ def main() -> None:
     for workers in (1, cores) if cores > 1 else (1,):
         t = time.perf_counter()
         res = parry_riposte(scenario, workers=workers, sample=sample,
-                            joint_speed_limits=LIMITS)
+                            joint_speed_limits=LIMITS, **INSTANT)
         wall = time.perf_counter() - t
         runs[workers] = (res, wall)
-        print(f"parry-riposte r = K = 32, {workers} thread(s): |D1| = {len(res.d1)}, "
+        print(f"parry-riposte r = K = 32, instant maps, {workers} thread(s): |D1| = {len(res.d1)}, "
               f"{res.timings['per_second_map_s'] * 1e3:.1f} ms per second-order map "
               f"(wall / maps), {res.reaction_occupancies} reaction occupancies; "
               f"total {wall:.2f} s ({_stages(res.timings)})")
@@ -73,12 +75,12 @@ def main() -> None:
     # the eager path (the occupancy of the whole lattice, then the maps), same plan
     t = time.perf_counter()
     eager = parry_riposte(scenario, workers=best_workers, sample=sample,
-                          joint_speed_limits=LIMITS, labels="eager")
+                          joint_speed_limits=LIMITS, labels="eager", **INSTANT)
     wall = time.perf_counter() - t
     same = (eager.best == runs[best_workers][0].best
             and (eager.d1 == runs[best_workers][0].d1).all())
     print(f"eager labels, {best_workers} thread(s): total {wall:.2f} s "
-          f"({_stages(eager.timings)}); the default (labels \"auto\") is {wall / total:.2f}x "
+          f"({_stages(eager.timings)}); labels \"auto\" are {wall / total:.2f}x "
           "faster; "
           f"same D1 and choice: {bool(same)}")
     chosen = runs[best_workers][0]
@@ -89,20 +91,21 @@ def main() -> None:
     swept = parry_riposte(scenario, workers=best_workers, sample=sample,
                           joint_speed_limits=LIMITS, **asdict(OFFLINE_MAPS))
     wall = time.perf_counter() - t
-    print(f"swept, refined maps (OFFLINE_MAPS), {best_workers} thread(s): |D1| = "
+    print(f"the default maps, swept and refined (OFFLINE_MAPS), {best_workers} thread(s): |D1| = "
           f"{len(swept.d1)}, total {wall:.2f} s ({_stages(swept.timings)}), {wall / total:.2f}x "
-          "the default; " + (f"parry {tuple(int(v) for v in swept.d1[swept.best])} "
+          "the instant maps; " + (f"parry {tuple(int(v) for v in swept.d1[swept.best])} "
                               f"F = {swept.compound[swept.best]:.3f}" if swept.best >= 0
                               else "no chain"))
 
     renewed = load_scenario("config/scenarios/renewed-attack.yaml")
-    for name, options in (("default maps", {}), ("swept, refined maps", asdict(OFFLINE_MAPS))):
+    for name, options in (("instant maps", INSTANT),
+                          ("the default maps, swept and refined", asdict(OFFLINE_MAPS))):
         t = time.perf_counter()
-        plan = beam_chains(renewed, 3, beam=2, sample=24, joint_speed_limits=LIMITS, **options)
+        plan = beam_chains(renewed, 3, beam=2, sample=60, joint_speed_limits=LIMITS, **options)
         wall = time.perf_counter() - t
         d1 = plan.first
         assert d1 is not None
-        print(f"renewed-attack, 3 motifs, beam 2, 24 cells of D1, {name}: {wall:.2f} s in all "
+        print(f"renewed-attack, 3 motifs, beam 2, 60 cells of D1, {name}: {wall:.2f} s in all "
               f"(D1 {d1.timings['total_s']:.2f} s: {_stages(d1.timings)}; beam "
               f"{plan.timings['beam_s']:.2f} s, {plan.maps} re-planned maps; choice "
               f"{plan.timings['choice_s']:.2f} s); {len(plan.prefixes)} chains, "

@@ -193,11 +193,12 @@ def _add_solver_option(p: argparse.ArgumentParser) -> None:
 
 def _add_occupancy_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--occupancy", choices=("swept", "instant"), default=None,
-                   help="how the maps test the scene: instant (the default: each cell at its "
-                   "arrival, on its hull; may tunnel where an object outruns the wave) or "
-                   "swept (fast solver: each cell over the time the front crosses it, the "
-                   "attack and defence cells refined, speed refusals outside the riposte "
-                   "budget, brain.planning.OFFLINE_MAPS; slower, docs/occupancy.md)")
+                   help="how the maps test the scene: swept (the default with the fast "
+                   "solver: each cell over the time the front crosses it, the attack and "
+                   "defence cells refined, speed refusals outside the riposte budget, "
+                   "parries deep within 40 ms of their touch, brain.planning.OFFLINE_MAPS) or "
+                   "instant (each cell at its arrival, on its hull; faster, may tunnel where "
+                   "an object outruns the wave; the network's only test; docs/occupancy.md)")
 
 
 def _add_strategy_options(p: argparse.ArgumentParser) -> None:

@@ -42,7 +42,7 @@ import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -55,11 +55,19 @@ from brain.contact import physical_tolerance
 from brain.lattice import ATTACK, DEFENCE
 from brain.memory import SemanticMemory, SituationRecord
 from brain.opponents import FAMILIES, Family, Ranges, generate
+from brain.planning.context import INSTANT_MAPS, MapOptions
 from brain.predict import Prediction
 from protocol.errors import SettingsError
 from protocol.kinematics import forward
 from protocol.messages import ChainTrajectoryMsg
 from protocol.scenario import Scenario, load_scenario, scene_at
+
+FAMILY_MAPS: MapOptions = INSTANT_MAPS
+"""The maps of the memory at scale (its situations learned, and the full planning its recall
+is checked against): the instant test on the hulls, whatever the offline default. Learning a
+family is thousands of plans; the swept, refined maps cost 1.6–5× a plan
+(docs/occupancy.md), and the figures of the memory at scale (docs/memory.md) were measured on
+these."""
 
 DESCRIPTOR_NAMES = ("t_enter_s", "hand_x_m", "hand_y_m", "tip_x_m", "tip_y_m",
                     "hand_vx_m_s", "hand_vy_m_s", "omega_rad_s", "body_front_m",
@@ -360,7 +368,7 @@ def _learn_one(scenario_json: dict[str, Any], sample: int | None,
     from brain.learning import learn_situation
 
     return learn_situation(scenario, sample=sample, joint_speed_limits=limits, workers=1,
-                           descriptor=describe(scenario).tolist())
+                           descriptor=describe(scenario).tolist(), **asdict(FAMILY_MAPS))
 
 
 class _Engine:
@@ -762,7 +770,8 @@ def evaluate_recall(mem: SemanticMemory, family: SituationFamily, seeds: Sequenc
         rec = recall_similar(mem, sc, combo, k)
         recall_s = time.perf_counter() - t
         t = time.perf_counter()
-        ctx = PlanningContext.compile(sc, None, joint_speed_limits=limits)
+        ctx = PlanningContext.compile(sc, None, joint_speed_limits=limits,
+                                      **asdict(FAMILY_MAPS))
         ev = evaluate_d1(ctx, sample=sample, workers=1)
         chain = chain_for(ev, combo)
         full_s = time.perf_counter() - t

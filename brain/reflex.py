@@ -162,7 +162,8 @@ def learn_predicted(scenario: Scenario, *, lattice: Lattice | None = None,
                            count_speed_refusals=False,  # as live_planner's riposte search
                            # a touch, not the live parry's depth: by fitness on the hulls the
                            # chooser finds no parry that deep within its tries (docs/memory.md)
-                           parry_depth=LIVE_MAPS.parry_depth)
+                           parry_depth=LIVE_MAPS.parry_depth,
+                           parry_crisp_s=LIVE_MAPS.parry_crisp_s)
 
 
 @dataclass

@@ -477,7 +477,8 @@ class AnytimePlanner:
                                        labels="lazy", window=LIVE_MAPS.window,
                                        refine_depth=LIVE_MAPS.refine_depth,
                                        count_speed_refusals=self.count_speed_refusals,
-                                       parry_depth=self.parry_depth)
+                                       parry_depth=self.parry_depth,
+                                       parry_crisp_s=LIVE_MAPS.parry_crisp_s)
 
     def first_map(self, ctx: PlanningContext) -> MapResult:
         """M1, looking :attr:`parry_horizon_s` ahead (None: the context's whole span). The

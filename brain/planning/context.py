@@ -78,12 +78,15 @@ class MapOptions:
             would have spent it.
         parry_depth: the fraction of the contact distance at which every parry must also
             meet the blade (:attr:`PlanningContext.parry_depth`; 1, a touch is enough).
+        parry_crisp_s: the longest a parry asked for a depth may take from its first touch
+            to that depth, s (:attr:`PlanningContext.parry_crisp_s`; None, no bound).
     """
 
     window: float | None
     refine_depth: int
     count_speed_refusals: bool
     parry_depth: float = 1.0
+    parry_crisp_s: float | None = None
 
 
 DEEP_PARRY = 0.5
@@ -95,35 +98,43 @@ and the arm, a few mm off its plan, misses it: the swept maps' advance-riposte p
 "How deep the parries meet the blade")."""
 
 
+CRISP_PARRY_S = 0.04
+"""How soon after its first touch a parry of the offline maps must reach :data:`DEEP_PARRY`,
+s. Where the held foil stands a few mm off its plan (the arm's steady error), the contact
+moves by that offset over the relative speed of foil and blade; the depth's margin is half
+the contact distance (4.5 mm), so a parry deep within 40 ms of its first touch is made
+within ~40 ms of its planned instant. Without it, renewed-attack's first parry was met by a
+blade creeping onto the foil (first touch 1.067 s, half depth 1.159 s) and PyBullet saw it
+at 1.140 s (docs/occupancy.md, "The offline default")."""
+
+
 OFFLINE_MAPS = MapOptions(window=None, refine_depth=1, count_speed_refusals=False,
-                          parry_depth=DEEP_PARRY)
-"""The right maps (issue 14 A and B): the swept test (no tunnelling), the frozen cells refined
-one level (the attack and defence boxes really touch), the speed refusals outside the riposte
-budget; together they give renewed-attack's three-motif chain back; and parries that meet the
-blade at :data:`DEEP_PARRY` of the contact distance (the refined boxes really touch, so the
-chooser by fitness finds them; on the hulls of :data:`INSTANT_MAPS` it did not). **Opt-in,
-not the default** (``--occupancy swept`` of ``brain strategy``, ``run``, ``memory learn``).
-Made the default without the depth, the end-to-end advance-riposte parry (a graze) did not
-happen in PyBullet; with it, that run parries and hits, but renewed-attack's first parry,
-met by a creeping blade, happens 73 ms after its planned first touch; and the test suite
-grows past its time budget (docs/occupancy.md, "The offline default, tried"). Where a
-solver or labelling cannot take an option it falls back, stated by
-:func:`resolve_map_options`."""
+                          parry_depth=DEEP_PARRY, parry_crisp_s=CRISP_PARRY_S)
+"""The right maps (issue 14 A and B), and the offline default (:data:`DEFAULT_MAPS`): the
+swept test (no tunnelling), the frozen cells refined one level (the attack and defence boxes
+really touch), the speed refusals outside the riposte budget (together they give
+renewed-attack's three-motif chain back), and parries that meet the blade at
+:data:`DEEP_PARRY` of the contact distance within :data:`CRISP_PARRY_S` of their first touch
+(a graze, or a blade creeping onto the foil, was made in PyBullet late or not at all).
+Slower than :data:`INSTANT_MAPS` (parry-riposte's two-step ~1.6×, renewed-attack's beam ~5×);
+``--occupancy instant`` of ``brain strategy``, ``run``, ``memory learn`` asks for those.
+Where a solver or labelling cannot take an option it falls back, stated by
+:func:`resolve_map_options` (docs/occupancy.md, "The offline default")."""
 
 INSTANT_MAPS = MapOptions(window=0.0, refine_depth=0, count_speed_refusals=True,
-                          parry_depth=1.0)
+                          parry_depth=1.0, parry_crisp_s=None)
 """Each cell tested at its arrival instant, on its hull; every riposte refusal counted; a
 parry that touches the blade is enough (on the hulls, most of D1's fittest cells never make
 contact at all, and the chooser by fitness ran out of tries before a deep one: on a predicted
 parry-riposte at r = K = 32, 105 of the first 120 never touched, docs/anytime.md): the
-maps of :data:`DEFAULT_MAPS` and of the live anytime planner (:mod:`brain.planning.anytime`,
-250 ms to decide). They may tunnel where an object outruns the wave and over-inflate the
+maps of the live anytime planner (:mod:`brain.planning.anytime`, 250 ms to decide) and of
+the memory at scale (:data:`brain.families.FAMILY_MAPS`), the offline default before 17 Dec
+2026. They may tunnel where an object outruns the wave and over-inflate the
 attack and defence cells at the edge of reach (issue 14 A, B)."""
 
-DEFAULT_MAPS = INSTANT_MAPS
+DEFAULT_MAPS = OFFLINE_MAPS
 """The maps the planner's entry points use unless told otherwise (:data:`DEFAULT`): the one
-place to switch the offline default, e.g. to :data:`OFFLINE_MAPS` once the failures measured
-with it are understood (docs/occupancy.md, "The offline default, tried")."""
+place that holds the offline default (docs/occupancy.md, "The offline default")."""
 
 
 class Preset(enum.Enum):
@@ -133,8 +144,8 @@ class Preset(enum.Enum):
 
 
 DEFAULT: Final = Preset.DEFAULT
-"""The default of ``window``, ``refine_depth``, ``count_speed_refusals`` and ``parry_depth``
-in the planner's
+"""The default of ``window``, ``refine_depth``, ``count_speed_refusals``, ``parry_depth`` and
+``parry_crisp_s`` in the planner's
 entry points: :data:`DEFAULT_MAPS`' value, as :func:`resolve_map_options` applies it."""
 
 
@@ -142,30 +153,37 @@ def resolve_map_options(solver: str, labels: str,
                         window: float | None | Preset = DEFAULT,
                         refine_depth: int | Preset = DEFAULT,
                         count_speed_refusals: bool | Preset = DEFAULT,
-                        parry_depth: float | Preset = DEFAULT) -> MapOptions:
+                        parry_depth: float | Preset = DEFAULT,
+                        parry_crisp_s: float | None | Preset = DEFAULT) -> MapOptions:
     """The options a plan's maps run with: each given one as given, each left at
-    :data:`DEFAULT` from :data:`DEFAULT_MAPS`, except where the solver or the labelling
-    cannot take it (then the instant value, never an error for a default): the network
-    (``solver="wave"``) has no swept test merged and no refinement, so its default is
-    window 0, depth 0; the refinement is of lazy scenes, so ``labels="eager"`` defaults to
-    depth 0."""
+    :data:`DEFAULT` from :data:`DEFAULT_MAPS`, or from :data:`INSTANT_MAPS` where the solver
+    or the labelling cannot take the default whole (never an error for a default): the
+    network (``solver="wave"``) has no swept test merged and no refinement, and the
+    refinement is of lazy scenes (``labels="eager"``). The default's parts go together — a
+    deep parry is found by fitness on refined boxes, not on the hulls (docs/anytime.md) — so
+    such a plan takes the instant maps for all of them."""
+    base = DEFAULT_MAPS if solver == "fast" and labels != "eager" else INSTANT_MAPS
     if window is DEFAULT:
-        window = DEFAULT_MAPS.window if solver == "fast" else 0.0
+        window = base.window
     if refine_depth is DEFAULT:
-        refine_depth = (DEFAULT_MAPS.refine_depth if solver == "fast" and labels != "eager"
-                        else 0)
+        refine_depth = base.refine_depth
     if count_speed_refusals is DEFAULT:
-        count_speed_refusals = DEFAULT_MAPS.count_speed_refusals
+        count_speed_refusals = base.count_speed_refusals
     if parry_depth is DEFAULT:
-        parry_depth = DEFAULT_MAPS.parry_depth
+        parry_depth = base.parry_depth
+    if parry_crisp_s is DEFAULT:
+        parry_crisp_s = base.parry_crisp_s
     assert not isinstance(window, Preset) and not isinstance(refine_depth, Preset)
     assert not isinstance(count_speed_refusals, Preset) and not isinstance(parry_depth, Preset)
-    return MapOptions(window, int(refine_depth), bool(count_speed_refusals), float(parry_depth))
+    assert not isinstance(parry_crisp_s, Preset)
+    return MapOptions(window, int(refine_depth), bool(count_speed_refusals), float(parry_depth),
+                      None if parry_crisp_s is None else float(parry_crisp_s))
 
 
-def astuple_options(o: MapOptions) -> tuple[float | None, int, bool, float]:
-    """``(window, refine_depth, count_speed_refusals, parry_depth)`` of ``o``."""
-    return o.window, o.refine_depth, o.count_speed_refusals, o.parry_depth
+def astuple_options(o: MapOptions) -> tuple[float | None, int, bool, float, float | None]:
+    """``(window, refine_depth, count_speed_refusals, parry_depth, parry_crisp_s)`` of
+    ``o``."""
+    return o.window, o.refine_depth, o.count_speed_refusals, o.parry_depth, o.parry_crisp_s
 
 
 SceneLabels = Occupancy | LazyScene
@@ -425,6 +443,12 @@ class PlanningContext:
     (check "depth"). By default :data:`DEFAULT_MAPS`' (1 on the instant hulls,
     :data:`DEEP_PARRY` with the swept maps); the live planner asks for
     :data:`brain.planning.anytime.LIVE_PARRY_DEPTH` (docs/anytime.md)."""
+    parry_crisp_s: float | None = None
+    """With a :attr:`parry_depth` below 1, the longest a parry may take from its first touch
+    to that depth, s (check "crisp"): a blade that creeps onto the foil makes the contact late
+    by the arm's offset over their slow relative speed. None: no bound (the live planner,
+    whose screen does not know it: docs/occupancy.md); :data:`OFFLINE_MAPS`
+    :data:`CRISP_PARRY_S`."""
 
     @classmethod
     def compile(cls, scenario: Scenario, lattice: Lattice | None = None, *,
@@ -436,11 +460,13 @@ class PlanningContext:
                 refine_depth: int | Preset = DEFAULT,
                 count_speed_refusals: bool | Preset = DEFAULT,
                 parry_hold_s: float | None = None,
-                parry_depth: float | Preset = DEFAULT) -> PlanningContext:
+                parry_depth: float | Preset = DEFAULT,
+                parry_crisp_s: float | None | Preset = DEFAULT) -> PlanningContext:
         """The context of ``scenario`` on ``lattice`` (default: the scenario's r and K).
         ``labels``: "auto" (the default with the fast solver), "lazy" or "eager" (the
         network's only choice), see :data:`LABELS`; ``window``, ``refine_depth``,
-        ``count_speed_refusals``, ``parry_hold_s``, ``parry_depth``: the attributes, by default
+        ``count_speed_refusals``, ``parry_hold_s``, ``parry_depth``, ``parry_crisp_s``: the
+        attributes, by default
         :data:`DEFAULT_MAPS` (the instant test, :data:`INSTANT_MAPS`), as
         :func:`resolve_map_options` applies them to the solver and labels;
         :data:`OFFLINE_MAPS` the swept, refined maps."""
@@ -452,12 +478,16 @@ class PlanningContext:
             labels = "auto" if solver == "fast" else "eager"
         if labels not in LABELS:
             raise ValueError(f"labels: {labels!r} is not one of {', '.join(LABELS)}")
-        window, refine_depth, count_speed_refusals, parry_depth = astuple_options(
-            resolve_map_options(solver, labels, window, refine_depth, count_speed_refusals,
-                                parry_depth))
+        window, refine_depth, count_speed_refusals, parry_depth, parry_crisp_s = (
+            astuple_options(resolve_map_options(solver, labels, window, refine_depth,
+                                                count_speed_refusals, parry_depth,
+                                                parry_crisp_s)))
         if not 0.0 < parry_depth <= 1.0:
             raise ValueError(f"parry_depth: {parry_depth!r} is not in (0, 1] (a fraction of "
                              "the contact distance)")
+        if parry_crisp_s is not None and not parry_crisp_s >= 0.0:
+            raise ValueError(f"parry_crisp_s: {parry_crisp_s!r} is not a duration ≥ 0 s "
+                             "(or None: no bound)")
         if solver != "fast" and (window is None or window != 0):
             raise ValueError(f"window: {window!r}: the swept occupancy test is the fast "
                              "solver's (the network's is not merged, docs/occupancy.md)")
@@ -491,14 +521,14 @@ class PlanningContext:
                    refine_depth=int(refine_depth),
                    count_speed_refusals=bool(count_speed_refusals),
                    parry_hold_s=None if parry_hold_s is None else float(parry_hold_s),
-                   parry_depth=float(parry_depth))
+                   parry_depth=float(parry_depth), parry_crisp_s=parry_crisp_s)
 
     @property
     def options(self) -> MapOptions:
         """The context's :class:`MapOptions` (window, refine_depth, count_speed_refusals,
-        parry_depth)."""
+        parry_depth, parry_crisp_s)."""
         return MapOptions(self.window, self.refine_depth, self.count_speed_refusals,
-                          self.parry_depth)
+                          self.parry_depth, self.parry_crisp_s)
 
     def map_from(self, cell: Cell, occ: SceneLabels, t0: float,
                  span_s: float | None = None) -> MapResult:

@@ -39,6 +39,8 @@ CHECKS = {
     "speed": "a joint would exceed its speed limit",
     "after": "the parry touches something after its contact",
     "depth": "the parry only grazes the blade (not made at the context's parry depth)",
+    "crisp": "the blade creeps onto the foil (the parry's depth comes too long after its "
+             "first touch)",
     "hold": "the parry does not hold at its cell",
     "map": "not a defence cell of its map",
     "margin": "the attack misses the body standing further back (the live riposte's margin)",
@@ -187,6 +189,12 @@ def make_leg(ctx: PlanningContext, m: MapResult, cell: Cell, occ: SceneLabels, i
                              f"{CHECKS['depth']}: the blade passes further than "
                              f"{ctx.parry_depth:.2f} of the contact distance from the limb")
         deep_s = deep.first_contact_s
+        crisp = ctx.parry_crisp_s
+        if crisp is not None and deep_s - last_contact > crisp + 1e-9:
+            return Rejection(stage, cell, "crisp",
+                             f"{CHECKS['crisp']}: {ctx.parry_depth:.2f} of the contact distance "
+                             f"{(deep_s - last_contact) * 1e3:.0f} ms after the first touch, "
+                             f"more than {crisp * 1e3:.0f} ms")
     if also_on is not None and intended == ATTACK:
         other = verify(traj, also_on, limb, parry_time=parry_time, intended=intended)
         if not (other.ok and other.intended_made) or other.first_contact_s is None:

@@ -20,7 +20,8 @@ def summary(plan: Plan) -> dict[str, Any]:
         "occupancy": {"window": "swept" if plan.context.window is None else
                       plan.context.window, "refine_depth": plan.context.refine_depth,
                       "count_speed_refusals": plan.context.count_speed_refusals,
-                      "parry_depth": plan.context.parry_depth},
+                      "parry_depth": plan.context.parry_depth,
+                      "parry_crisp_s": plan.context.parry_crisp_s},
         "steps": plan.steps,
         "chain": plan.chosen(),
         "rejected": [str(r) for r in plan.rejected],
@@ -52,13 +53,15 @@ def summary(plan: Plan) -> dict[str, Any]:
 
 def occupancy_words(o: dict[str, Any]) -> str:
     """The maps' occupancy test of a summary in words, e.g. "swept occupancy, refined 1,
-    parries 0.5 deep" (the parry depth said when a parry must meet the blade deeper than a
-    touch)."""
+    parries 0.5 deep within 40 ms" (the parry depth said when a parry must meet the blade
+    deeper than a touch, and how soon after its first touch where that is bounded)."""
     test = ("swept occupancy" if o["window"] == "swept" else
             "instant occupancy" if o["window"] == 0 else f"occupancy ±{o['window']:g} s")
     depth = o.get("parry_depth", 1.0)
+    crisp = o.get("parry_crisp_s")
+    within = "" if crisp is None else f" within {crisp * 1e3:.0f} ms"
     return (test + (f", refined {o['refine_depth']}" if o["refine_depth"] else "")
-            + (f", parries {depth:g} deep" if depth < 1.0 else ""))
+            + (f", parries {depth:g} deep{within}" if depth < 1.0 else ""))
 
 
 def lines(s: dict[str, Any]) -> list[str]:

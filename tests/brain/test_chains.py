@@ -69,8 +69,10 @@ def renewed() -> Scenario:
 
 @pytest.mark.slow
 def test_parry_the_renewed_attack_then_riposte(renewed: Scenario) -> None:
-    result = beam_chains(renewed, 3, beam=2, sample=24, joint_speed_limits=LIMITS)
-    assert result.first is not None and len(result.first.d1) == 24
+    # 60 of D1's cells: on the default maps, 24 hold no first parry that is deep within
+    # CRISP_PARRY_S of its touch (the creeping blade, docs/occupancy.md)
+    result = beam_chains(renewed, 3, beam=2, sample=60, joint_speed_limits=LIMITS)
+    assert result.first is not None and len(result.first.d1) == 60
     # the beam: two prefixes of one parry, each extended by at most two defence pieces
     assert 1 <= len(result.prefixes) <= 4 and all(len(p) == 2 for p in result.prefixes)
     assert result.maps >= len(result.prefixes)

@@ -13,6 +13,7 @@ import sqlite3
 import subprocess
 import sys
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +22,7 @@ import pytest
 from brain.families import (
     DESCRIPTOR_NAMES,
     DESCRIPTOR_SCALES,
+    FAMILY_MAPS,
     FIT_SPAN_S,
     FamilyError,
     SituationFamily,
@@ -170,8 +172,9 @@ def learned(tmp_path_factory: pytest.TempPathFactory) -> tuple[Scenario, Path, C
     fam = load_family(SHIPPED)
     sc = situation(fam, 5)
     sc = sc.model_copy(update={"lattice": sc.lattice.model_copy(update={"r": 16, "k": 16})})
+    # on the family's maps, as learn_family learns it (whatever the offline default)
     record = learn_situation(sc, joint_speed_limits=LIMITS, workers=1,
-                             descriptor=describe(sc).tolist())
+                             descriptor=describe(sc).tolist(), **asdict(FAMILY_MAPS))
     assert record.chains, "the fixture's situation must have chains to recall"
     db = tmp_path_factory.mktemp("families") / "m.db"
     with SemanticMemory(db) as mem:

@@ -414,16 +414,17 @@ def test_the_children_geometry_kept_is_the_one_computed() -> None:
     assert store.cells <= len(geo.cells)
 
 
-# ------------------------------- the planner's swept, refined maps (OFFLINE_MAPS, opt-in)
+# ------------------------------- the planner's swept, refined maps (OFFLINE_MAPS, the default)
 
 
 @pytest.mark.slow
 def test_the_swept_refined_plan_does_not_tunnel_through_the_fast_blade() -> None:
-    """The planner's first map with :data:`OFFLINE_MAPS` (``--occupancy swept``) on the fast
-    blade at r = K = 12, against the brute-force reference: reached set, effective objects
-    and blade contacts within one cell of the reference's both ways (measured 1.4 % / 0 %,
-    2.3 % / 0 %, 2.4 % / 0 %). The default maps (:data:`DEFAULT_MAPS`, the instant test on
-    the hulls) reach ~24 % of their cells beyond the reference's (measured 185 of 763)."""
+    """The planner's first map with :data:`OFFLINE_MAPS` (the default, ``--occupancy
+    swept``) on the fast blade at r = K = 12, against the brute-force reference: reached set,
+    effective objects and blade contacts within one cell of the reference's both ways
+    (measured 1.4 % / 0 %, 2.3 % / 0 %, 2.4 % / 0 %). The instant test on the hulls
+    (:data:`INSTANT_MAPS`, the live planner's) reaches ~24 % of its cells beyond the
+    reference's (measured 185 of 763)."""
     from dataclasses import asdict
 
     from brain.planning import DEFAULT_MAPS, INSTANT_MAPS, OFFLINE_MAPS
@@ -440,9 +441,9 @@ def test_the_swept_refined_plan_does_not_tunnel_through_the_fast_blade() -> None
     ref_blade = ref.reached & np.isin(ref.label, [DEFENCE, HIT])
     assert _rel(blade, ref_blade) <= 0.05 and _rel(ref_blade, blade) <= 0.05
     assert ctx.options == OFFLINE_MAPS and m.info["refine_rounds"] >= 1
-    default = PlanningContext.compile(s, lat)
-    assert default.options == DEFAULT_MAPS == INSTANT_MAPS
-    assert _rel(default.first_map().reached, ref.reached) > 0.1  # the default still tunnels
+    assert PlanningContext.compile(s, lat).options == DEFAULT_MAPS == OFFLINE_MAPS
+    instant = PlanningContext.compile(s, lat, **asdict(INSTANT_MAPS))
+    assert _rel(instant.first_map().reached, ref.reached) > 0.1  # the instant test tunnels
 
 
 def test_the_swept_refined_direct_attack_touches_at_the_edge_of_reach() -> None:
@@ -450,10 +451,10 @@ def test_the_swept_refined_direct_attack_touches_at_the_edge_of_reach() -> None:
     attack cells have a configuration of their box (11×11×11 samples, exact distances) within
     5 mm of the body (measured 88 %; 66 of 75 cells), no reached free cell of 400 sampled has
     one that touches it (7×7×7, exact), and the attack chosen executes and is one of those
-    cells. The default maps (the instant test on the hulls): 34 % (35 of 102 cells)."""
+    cells. The instant test on the hulls (:data:`INSTANT_MAPS`): 34 % (35 of 102 cells)."""
     from dataclasses import asdict
 
-    from brain.planning import OFFLINE_MAPS
+    from brain.planning import INSTANT_MAPS, OFFLINE_MAPS
 
     s = load_scenario(SCENES / "edge-of-reach.yaml")
     lat = Lattice(s.limb_model(), 12, 12)
@@ -468,7 +469,7 @@ def test_the_swept_refined_direct_attack_touches_at_the_edge_of_reach() -> None:
     assert not flags[:, ATTACK].any()
     assert plan.best == 0 and plan.attack is not None and plan.attack[0] in cells
     assert plan.legs[-1].verification.intended_made
-    hull = plan_chain(s, 1, lattice=lat).m1
+    hull = plan_chain(s, 1, lattice=lat, **asdict(INSTANT_MAPS)).m1
     cells = [tuple(int(v) for v in c) for c in np.argwhere(hull.attack)]
     assert float(box_flags(lat, cells, None, body, 0.005)[:, ATTACK].mean()) < 0.5
 

@@ -326,7 +326,7 @@ def test_the_cli_options_reach_the_library(tmp_path: object, capsys: pytest.Capt
     assert got["solver"] == "wave" and got["steps"] == 1
     # the network has no swept test: its maps are the instant ones
     assert got["occupancy"] == {"window": 0.0, "refine_depth": 0, "count_speed_refusals": True,
-                                "parry_depth": 1.0}
+                                "parry_depth": 1.0, "parry_crisp_s": None}
     db = str(out / "memory.db")
     assert main(["memory", "learn", SCENARIO, "--r", "16", "--k", "16", "--sample", "12",
                  "--db", db, "--json"]) == 0
@@ -341,10 +341,10 @@ def test_the_cli_options_reach_the_library(tmp_path: object, capsys: pytest.Capt
 
 
 def test_the_occupancy_option_reaches_the_maps(capsys: pytest.CaptureFixture[str]) -> None:
-    """``--occupancy``: by default and with ``instant`` the instant test on the hulls
-    (:data:`brain.planning.DEFAULT_MAPS`, :data:`brain.planning.INSTANT_MAPS`), with
-    ``swept`` the swept, refined maps (:data:`brain.planning.OFFLINE_MAPS`), said in the
-    report; ``swept`` with the network is refused in one line, before any map."""
+    """``--occupancy``: by default and with ``swept`` the swept, refined maps
+    (:data:`brain.planning.DEFAULT_MAPS`, :data:`brain.planning.OFFLINE_MAPS`), with
+    ``instant`` the instant test on the hulls (:data:`brain.planning.INSTANT_MAPS`), said in
+    the report; ``swept`` with the network is refused in one line, before any map."""
     import json
 
     from brain.planning import DEFAULT_MAPS, INSTANT_MAPS, OFFLINE_MAPS
@@ -353,14 +353,13 @@ def test_the_occupancy_option_reaches_the_maps(capsys: pytest.CaptureFixture[str
     size = ["--steps", "1", "--r", "8", "--k", "8"]
     want = {"swept": dataclasses.asdict(OFFLINE_MAPS) | {"window": "swept"},
             "instant": dataclasses.asdict(INSTANT_MAPS)}
-    assert DEFAULT_MAPS == INSTANT_MAPS
-    for flag, words in ((None, "instant occupancy)"),
-                        ("swept", "swept occupancy, refined 1, parries 0.5 deep)"),
-                        ("instant", "instant occupancy)")):
+    assert DEFAULT_MAPS == OFFLINE_MAPS
+    swept = "swept occupancy, refined 1, parries 0.5 deep within 40 ms)"
+    for flag, words in ((None, swept), ("swept", swept), ("instant", "instant occupancy)")):
         extra = [] if flag is None else ["--occupancy", flag]
         assert main(["strategy", edge, *size, *extra, "--json"]) in (0, 1)
         got = json.loads(capsys.readouterr().out)
-        assert got["occupancy"] == want[flag or "instant"], flag
+        assert got["occupancy"] == want[flag or "swept"], flag
         assert main(["strategy", edge, *size, *extra]) in (0, 1)
         assert words in capsys.readouterr().out, flag
     assert main(["strategy", edge, *size, "--solver", "wave", "--occupancy", "swept"]) == 2

@@ -93,6 +93,9 @@ def test_live_chains_hold_the_parry_as_the_live_parry_does(live_db: Path) -> Non
     LIVE_PARRY_HOLD_S) goes on that long after its contact before the riposte may start; the
     offline legs for 10 ms. The same cells, the same contacts: the learned chain's parry and
     the 30 earliest cells of D1 of the shipped attack's live situation (r = K = 16)."""
+    from dataclasses import asdict
+
+    from brain.planning.anytime import LIVE_MAPS
     from brain.planning.chooser import extend, root
     from brain.planning.context import PlanningContext
 
@@ -103,8 +106,9 @@ def test_live_chains_hold_the_parry_as_the_live_parry_does(live_db: Path) -> Non
     parry = tuple(chain.motifs[0]["cell"])
     ends = {}
     for hold in (None, LIVE_PARRY_HOLD_S):
+        # the live situation's maps, as the reflex learns them (whatever the offline default)
         ctx = PlanningContext.compile(live.scenario, joint_speed_limits=LIMITS,
-                                      parry_hold_s=hold)
+                                      parry_hold_s=hold, **asdict(LIVE_MAPS))
         m1 = ctx.first_map()
         start = root(ctx, m1)
         cells = [tuple(int(v) for v in c) for c in np.argwhere(m1.defence)]

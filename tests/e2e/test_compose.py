@@ -91,6 +91,9 @@ def test_dockerfile_public_base_wheelhouse_non_root_healthcheck() -> None:
     assert users and users[-1] not in ("root", "0") and not users[-1].startswith("0:")
     assert any(ln.startswith("HEALTHCHECK") for ln in lines)
     assert any(ln.startswith("ENTRYPOINT") and "docker-entrypoint.py" in ln for ln in lines)
+    # the kernels are compiled at build time by the user the containers run as (its cache)
+    last_user = max(i for i, ln in enumerate(lines) if ln.startswith("USER "))
+    assert any(ln == "RUN python /app/warm_kernels.py" for ln in lines[last_user:])
 
 
 def test_dockerignore_sends_the_wheelhouse_and_the_sources_only() -> None:
@@ -98,7 +101,7 @@ def test_dockerignore_sends_the_wheelhouse_and_the_sources_only() -> None:
              if ln and not ln.startswith("#")]
     assert rules[0] == "*"
     for needed in ("build/wheels", "pyproject.toml", "README.md", "protocol", "server", "brain",
-                   "config", "scripts/docker-entrypoint.py"):
+                   "config", "scripts/docker-entrypoint.py", "scripts/warm_kernels.py"):
         assert "!" + needed in rules, needed
 
 
