@@ -415,19 +415,19 @@ class PlanningContext:
     timings: dict[str, float] = field(default_factory=dict)
     window: float | None = 0.0
     """The fast solver's occupancy test for every map (``compute_map(window=)``): None, the
-    swept test over a cell's crossing time (no tunnelling; :data:`OFFLINE_MAPS`); 0 the
-    instant test (:meth:`compile`'s default, :data:`INSTANT_MAPS`)."""
+    swept test over a cell's crossing time (no tunnelling; :data:`OFFLINE_MAPS`, the default
+    of :meth:`compile`); 0 the instant test (:data:`INSTANT_MAPS`)."""
     refine_depth: int = 0
     """Levels of subdivision of the frozen attack and defence cells in the maps computed one
     at a time on lazy scenes (M1, the re-planned ones: ``compute_map(refine_depth=)``); the
-    evaluation of D1's second-order maps keeps the hulls. 0: off (:meth:`compile`'s default);
+    evaluation of D1's second-order maps keeps the hulls. 0: off (:data:`INSTANT_MAPS`);
     :data:`OFFLINE_MAPS` 1 (docs/occupancy.md)."""
     count_speed_refusals: bool = True
     """Whether a riposte refused for a joint's speed counts against ``max_tries``
-    (:meth:`compile`'s default True; :data:`OFFLINE_MAPS` False). False: only the other refusals
-    do, so that the many cells of A at the straight arm, cheap to refuse, do not use up the
-    tries before an executable riposte (renewed-attack on refined swept maps: the first at
-    rank 65, docs/occupancy.md); at most every cell of A is then tried."""
+    (:data:`INSTANT_MAPS` True; :data:`OFFLINE_MAPS`, the default, False). False: only the
+    other refusals do, so that the many cells of A at the straight arm, cheap to refuse, do
+    not use up the tries before an executable riposte (renewed-attack on refined swept maps:
+    the first at rank 65, docs/occupancy.md); at most every cell of A is then tried."""
     parry_hold_s: float | None = None
     """How long every parry leg of the chooser holds after its contact before the next leg,
     s, held still past the follow-through's end if need be (None: the offline
@@ -467,9 +467,9 @@ class PlanningContext:
         network's only choice), see :data:`LABELS`; ``window``, ``refine_depth``,
         ``count_speed_refusals``, ``parry_hold_s``, ``parry_depth``, ``parry_crisp_s``: the
         attributes, by default
-        :data:`DEFAULT_MAPS` (the instant test, :data:`INSTANT_MAPS`), as
+        :data:`DEFAULT_MAPS` (the swept, refined maps, :data:`OFFLINE_MAPS`), as
         :func:`resolve_map_options` applies them to the solver and labels;
-        :data:`OFFLINE_MAPS` the swept, refined maps."""
+        :data:`INSTANT_MAPS` the instant test on the hulls."""
         import time
 
         if solver not in SOLVERS:

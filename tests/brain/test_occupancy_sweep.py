@@ -505,3 +505,36 @@ def test_the_swept_maps_parry_the_advance_deep_enough_to_be_made() -> None:
     assert made[1.0] == [True, False, False]  # the graze
     assert made[DEEP_PARRY] == [True, True, True]
     assert OFFLINE_MAPS.parry_depth == DEEP_PARRY < 1.0
+
+
+@pytest.mark.slow
+def test_a_parry_met_by_a_creeping_blade_is_refused_on_the_default_maps() -> None:
+    """Renewed-attack's parry (56, 16, 6) on the default maps (the shipped lattice): the blade
+    creeps onto the foil — first touch at ~1.067 s, half the contact distance only ~90 ms
+    later — and PyBullet made that contact 73 ms after its planned instant. Without the crisp
+    bound the leg is made, with its depth that late (replayed here in continuous time); with
+    :data:`~brain.planning.context.CRISP_PARRY_S` it is refused, check "crisp", saying by how
+    much (~10 s: the first map)."""
+    from dataclasses import replace
+
+    from brain.contact import physical_tolerance
+    from brain.planning.context import CRISP_PARRY_S, DEEP_PARRY, DEFAULT_MAPS
+    from brain.planning.legs import Leg, Rejection, parry_leg
+    from brain.trajectory import verify
+
+    s = load_scenario(CONFIG / "scenarios" / "renewed-attack.yaml")
+    ctx = PlanningContext.compile(s, joint_speed_limits=(6.0, 6.0, 8.0))
+    assert ctx.parry_crisp_s == DEFAULT_MAPS.parry_crisp_s == CRISP_PARRY_S
+    m1 = ctx.first_map()
+    cell = (56, 16, 6)
+    assert m1.defence[cell]
+    loose = parry_leg(replace(ctx, parry_crisp_s=None), m1, cell, ctx.occ1, ())
+    assert isinstance(loose, Leg), loose
+    touch = loose.verification.first_contact_s
+    deep = verify(loose.trajectory, s, ctx.limb, intended=DEFENCE,
+                  tol=DEEP_PARRY * physical_tolerance())
+    assert touch is not None and deep.intended_made and deep.first_contact_s is not None
+    assert deep.first_contact_s - touch > CRISP_PARRY_S
+    got = parry_leg(ctx, m1, cell, ctx.occ1, ())
+    assert isinstance(got, Rejection) and got.check == "crisp", got
+    assert f"{(deep.first_contact_s - touch) * 1e3:.0f} ms after the first touch" in got.detail
