@@ -19,7 +19,7 @@ demo: $(STAMP)
 test: $(STAMP)
 	@scripts/ensure-chromium.sh
 	@scripts/ensure-docker.sh
-	$(PY) -m pytest
+	$(PY) -m pytest --durations=25
 
 # BENCH_PYPOT=1 make bench also installs pypot (its own venv, cached) for bench_pypot's column
 bench: $(STAMP)
