@@ -175,7 +175,12 @@ def _figure6a(sc: Any, lat: Any, res: Any, out: Path, motivation: str, require: 
         rep["error"] = (f"no motif of D1 ({len(res.d1)} motifs) with a riposte has the "
                         f"attributes {require}")
         return rep
-    plan = rechoose(res, parse_motivation(motivation), require)
+    # every motif of the query may be tried: the figure is the best chain of the query that
+    # executes, not the best within the planner's budget of tries. On the swept maps (the
+    # default) many of the fittest parries are defence cells over their window whose parry
+    # never meets the blade: on dangerous-ripostes (IL, imm=1,let=1,ver=1) none of the 40
+    # best executed; the one chosen was about the 100th
+    plan = rechoose(res, parse_motivation(motivation), require, max_tries=max(with_attrs, 1))
     if plan.trajectory is None or plan.best < 0:
         tried = min(with_attrs, plan.max_tries)
         rep["error"] = (f"none of the {tried} best by eq 25 ({rep['motivation']}) of the "

@@ -42,14 +42,16 @@ __all__ = [
 ]
 
 
-def rechoose(result: Plan, motivation: Motivation, require: str = "") -> Plan:
+def rechoose(result: Plan, motivation: Motivation, require: str = "",
+             max_tries: int | None = None) -> Plan:
     """The same evaluation of D1 with the chain chosen for another motivation (eq 25's
     weights change; the maps and the features do not), among the motifs whose attributes
-    include every letter of ``require``."""
+    include every letter of ``require``; ``max_tries`` parries at most (default: the plan's
+    own budget)."""
     if result.evaluation is None:
         raise ValueError("rechoose: a direct attack has no D1 to choose from")
     return choose_two_step(result.evaluation, motivation, require=require,
-                           max_tries=result.max_tries)
+                           max_tries=result.max_tries if max_tries is None else max_tries)
 
 
 def features_at_maximum(result: Plan) -> dict[str, Cell]:

@@ -83,7 +83,7 @@ def check_chain_options(steps: int, beam: int = DEFAULT_BEAM) -> None:
 def root(ctx: PlanningContext, m1: MapResult) -> Prefix:
     """The empty prefix: M1 on the first occupancy."""
     return Prefix((), (), [], ctx.parries, m1, ctx.occ1, attack_times(m1),
-                  attack_lethality(m1, ctx.occ1))
+                  attack_lethality(m1, ctx.occ1, ctx.label_window))
 
 
 def extend(ctx: PlanningContext, parent: Prefix, cell: Cell) -> Prefix | Rejection:
@@ -113,7 +113,7 @@ def extend_with(ctx: PlanningContext, parent: Prefix, cell: Cell, leg: Leg,
     return Prefix(parent.cells + (cell,),
                   parent.planned + (parent.m.t0 + float(parent.m.arrival[cell]),),
                   parent.legs + [leg], parries, m, occ, attack_times(m),
-                  attack_lethality(m, occ))
+                  attack_lethality(m, occ, ctx.label_window))
 
 
 def riposte_order(m2: MapResult, lethality: NDArray[np.float64], motivation: Motivation

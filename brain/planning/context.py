@@ -26,7 +26,7 @@ from typing import Final
 import numpy as np
 from numpy.typing import NDArray
 
-from brain.gcm import MapResult, compute_map, scenario_start, start_cell_of
+from brain.gcm import MapResult, compute_map, fast, scenario_start, spacing, start_cell_of
 from brain.handspace import occupancy
 from brain.handspace.occupancy import LazyScene, lazy_scene
 from brain.lattice import Lattice, Occupancy
@@ -522,6 +522,16 @@ class PlanningContext:
                    count_speed_refusals=bool(count_speed_refusals),
                    parry_hold_s=None if parry_hold_s is None else float(parry_hold_s),
                    parry_depth=float(parry_depth), parry_crisp_s=parry_crisp_s)
+
+    @property
+    def label_window(self) -> float:
+        """The half-width, s, over which this context's maps labelled each cell: 0 for the
+        instant test, the crossing half-time of a cell for the swept one (``window`` None;
+        ``brain.gcm.fast.crossing_half_time``): where a cell's attack lethality is read
+        (:func:`brain.planning.evaluation.lethality_at`)."""
+        if self.window is not None:
+            return float(self.window)
+        return fast.crossing_half_time(*spacing(self.lattice, self.scenario.speeds))
 
     @property
     def options(self) -> MapOptions:

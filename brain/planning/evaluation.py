@@ -47,26 +47,68 @@ def _interval_values(offsets: NDArray[np.int64], t_start: NDArray[np.float64],
     return out
 
 
-def attack_lethality(m: MapResult, occ: SceneLabels) -> NDArray[np.float64]:
+def attack_lethality(m: MapResult, occ: SceneLabels, window: float = 0.0
+                     ) -> NDArray[np.float64]:
     """L(λ2) (eq 23's operator) of every attack cell of a map, in the order of
-    ``np.flatnonzero(m.attack)``: the lethality of the occupancy interval the cell was met in."""
+    ``np.flatnonzero(m.attack)``: the lethality of the occupancy interval the cell was met in
+    (``window``: the half-width of the map's swept test, s, :func:`label_window`)."""
     flat = np.flatnonzero(m.attack.ravel())
-    return lethality_at(occ, flat, m.t0 + m.arrival.ravel()[flat].astype(np.float64))
+    return lethality_at(occ, flat, m.t0 + m.arrival.ravel()[flat].astype(np.float64), window)
 
 
-def lethality_at(occ: SceneLabels, flat: NDArray[np.intp], times: NDArray[np.float64]
-                 ) -> NDArray[np.float64]:
+def label_window(lattice: Lattice, speeds: SpeedsLike, window: float | None) -> float:
+    """The half-width, s, over which a map with the occupancy test ``window`` labelled its
+    cells (``compute_map(window=)``): 0 for the instant test, the cell's crossing half-time
+    for the swept one (None)."""
+    if window is not None:
+        return float(window)
+    return fast.crossing_half_time(*spacing(lattice, speeds))
+
+
+WINDOW_STEPS = 8
+"""Times tried on each side of a cell's arrival within its window, for its lethality
+(:func:`lethality_at`); the windows are ~30 ms and the scene's samples ~10 ms apart."""
+
+
+def lethality_at(occ: SceneLabels, flat: NDArray[np.intp], times: NDArray[np.float64],
+                 window: float = 0.0) -> NDArray[np.float64]:
     """The lethality of the occupancy interval that flat cell ``flat[i]`` is in at scene time
-    ``times[i]`` (0 where none); of a lazy scene, the same value labelled on demand."""
+    ``times[i]`` (0 where none); of a lazy scene, the same value labelled on demand.
+
+    With ``window`` > 0 (a swept map, which labelled the cell attack if it was occupied
+    anywhere in ``[t − window, t + window]``), a cell in no attack interval at ``t`` itself
+    takes that of the attack interval nearest to ``t`` within its window: before, such
+    cells had L = 0 (3 of the 258 attack cells of parry-riposte's swept M1; in the D1 of
+    dangerous-ripostes, L on 11 motifs instead of 169), and the demo's riposte planned "lethality
+    0.00" hit at 0.84."""
+    out = _lethality_now(occ, flat, times)
+    if window > 0.0 and flat.size:
+        miss = np.flatnonzero(np.isnan(out))
+        for k in range(1, WINDOW_STEPS + 1):
+            if miss.size == 0:
+                break
+            d = window * k / WINDOW_STEPS
+            for shift in (-d, d):
+                if miss.size == 0:
+                    break
+                got = _lethality_now(occ, flat[miss], times[miss] + shift)
+                hit = np.isfinite(got)
+                out[miss[hit]] = got[hit]
+                miss = miss[~hit]
+    return np.nan_to_num(out, nan=0.0)
+
+
+def _lethality_now(occ: SceneLabels, flat: NDArray[np.intp], times: NDArray[np.float64]
+                   ) -> NDArray[np.float64]:
+    """:func:`lethality_at` at the instants themselves, NaN where no attack interval holds."""
+    if flat.size == 0:
+        return np.zeros(0)
     if isinstance(occ, LazyScene):
-        if flat.size == 0:
-            return np.zeros(0)
-        return np.nan_to_num(occ.lethality_at(flat.astype(np.int64), times), nan=0.0)
-    if occ.lethality.size == 0 or flat.size == 0:
-        return np.zeros(len(flat))
-    values = _interval_values(occ.offsets, occ.t_start, occ.t_end, occ.lethality,
-                              flat.astype(np.int64), times)
-    return np.nan_to_num(values, nan=0.0)
+        return occ.lethality_at(flat.astype(np.int64), times)
+    if occ.lethality.size == 0:
+        return np.full(len(flat), np.nan)
+    return _interval_values(occ.offsets, occ.t_start, occ.t_end, occ.lethality,
+                            flat.astype(np.int64), np.ascontiguousarray(times))
 
 
 def attack_times(m: MapResult) -> NDArray[np.float64]:
@@ -97,7 +139,8 @@ def second_map_features(lat: Lattice, occ: SceneLabels, speeds: SpeedsLike, cell
     reached = np.isfinite(g)
     flat = np.flatnonzero((lab == ATTACK) & reached)
     n_defences = int(np.count_nonzero((lab == DEFENCE) & reached))
-    return g[flat], lethality_at(occ, flat, t0 + g[flat]), n_defences
+    return (g[flat], lethality_at(occ, flat, t0 + g[flat], label_window(lat, speeds, window)),
+            n_defences)
 
 
 @dataclass

@@ -538,3 +538,34 @@ def test_a_parry_met_by_a_creeping_blade_is_refused_on_the_default_maps() -> Non
     got = parry_leg(ctx, m1, cell, ctx.occ1, ())
     assert isinstance(got, Rejection) and got.check == "crisp", got
     assert f"{(deep.first_contact_s - touch) * 1e3:.0f} ms after the first touch" in got.detail
+
+
+def test_swept_attack_cells_take_the_lethality_met_within_their_window() -> None:
+    """A swept map labels a cell attack if the body holds it anywhere within ``[t − w, t + w]``
+    of its arrival t; its lethality (eq 23's operator) must be read there too. Before, it was
+    read at t alone, and the cells the body held only elsewhere in the window had L = 0 (3 of
+    the 258 attack cells of parry-riposte's M1; the demo's riposte was planned "lethality
+    0.00" and hit at 0.84). Against a scan of each such window at 1 ms: the value given is one
+    the body has in the window; the cells held at t keep their instant value."""
+    from brain.planning.evaluation import attack_lethality, lethality_at
+
+    s = load_scenario(CONFIG / "scenarios" / "parry-riposte.yaml")
+    ctx = PlanningContext.compile(s)
+    w = ctx.label_window
+    assert ctx.window is None and w > 0.01
+    m1 = ctx.first_map()
+    flat = np.flatnonzero(m1.attack.ravel())
+    t = m1.t0 + m1.arrival.ravel()[flat].astype(np.float64)
+    now = lethality_at(ctx.occ1, flat, t)
+    got = attack_lethality(m1, ctx.occ1, w)
+    elsewhere = np.flatnonzero(now == 0.0)
+    assert elsewhere.size >= 1  # the cells the fix is about (3 measured)
+    assert (got > 0).all()
+    held = now > 0
+    assert np.array_equal(got[held], now[held])
+    scan = np.arange(-w, w + 1e-12, 0.001)
+    for i in elsewhere:
+        seen = lethality_at(ctx.occ1, np.full(len(scan), flat[i]), t[i] + scan)
+        seen = seen[seen > 0]
+        assert seen.size, i
+        assert seen.min() - 1e-12 <= got[i] <= seen.max() + 1e-12
