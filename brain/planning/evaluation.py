@@ -78,9 +78,9 @@ def lethality_at(occ: SceneLabels, flat: NDArray[np.intp], times: NDArray[np.flo
     With ``window`` > 0 (a swept map, which labelled the cell attack if it was occupied
     anywhere in ``[t − window, t + window]``), a cell in no attack interval at ``t`` itself
     takes that of the attack interval nearest to ``t`` within its window: before, such
-    cells had L = 0 (3 of the 258 attack cells of parry-riposte's swept M1; in the D1 of
-    dangerous-ripostes, L on 11 motifs instead of 169), and the demo's riposte planned "lethality
-    0.00" hit at 0.84."""
+    cells had L = 0 (3 of the 258 attack cells of parry-riposte's swept M1; over the D1 of
+    dangerous-ripostes, 4 motifs IL and 7 ILV, against 78 and 120 with the window), and the
+    demo's riposte, planned "lethality 0.00", hit at 0.84."""
     out = _lethality_now(occ, flat, times)
     if window > 0.0 and flat.size:
         miss = np.flatnonzero(np.isnan(out))
