@@ -26,7 +26,15 @@ from typing import Final
 import numpy as np
 from numpy.typing import NDArray
 
-from brain.gcm import MapResult, compute_map, fast, scenario_start, spacing, start_cell_of
+from brain.gcm import (
+    MapResult,
+    SpeedsLike,
+    compute_map,
+    fast,
+    scenario_start,
+    spacing,
+    start_cell_of,
+)
 from brain.handspace import occupancy
 from brain.handspace.occupancy import LazyScene, lazy_scene
 from brain.lattice import Lattice, Occupancy
@@ -184,6 +192,15 @@ def astuple_options(o: MapOptions) -> tuple[float | None, int, bool, float, floa
     """``(window, refine_depth, count_speed_refusals, parry_depth, parry_crisp_s)`` of
     ``o``."""
     return o.window, o.refine_depth, o.count_speed_refusals, o.parry_depth, o.parry_crisp_s
+
+
+def label_window(lattice: Lattice, speeds: SpeedsLike, window: float | None) -> float:
+    """The half-width, s, over which a map with the occupancy test ``window`` labelled its
+    cells (``compute_map(window=)``): 0 for the instant test, the cell's crossing half-time
+    for the swept one (None)."""
+    if window is not None:
+        return float(window)
+    return fast.crossing_half_time(*spacing(lattice, speeds))
 
 
 SceneLabels = Occupancy | LazyScene
@@ -529,9 +546,7 @@ class PlanningContext:
         instant test, the crossing half-time of a cell for the swept one (``window`` None;
         ``brain.gcm.fast.crossing_half_time``): where a cell's attack lethality is read
         (:func:`brain.planning.evaluation.lethality_at`)."""
-        if self.window is not None:
-            return float(self.window)
-        return fast.crossing_half_time(*spacing(self.lattice, self.scenario.speeds))
+        return label_window(self.lattice, self.scenario.speeds, self.window)
 
     @property
     def options(self) -> MapOptions:

@@ -27,7 +27,7 @@ from brain.fitness import ATTRIBUTE_THRESHOLD, Fitness, Motivation, fitness
 from brain.gcm import MapResult, SpeedsLike, compute_map, fast, spacing
 from brain.handspace.occupancy import LazyScene
 from brain.lattice import ATTACK, DEFENCE, Lattice
-from brain.planning.context import Cell, PlanningContext, SceneLabels
+from brain.planning.context import Cell, PlanningContext, SceneLabels, label_window
 
 log = logging.getLogger(__name__)
 
@@ -51,18 +51,10 @@ def attack_lethality(m: MapResult, occ: SceneLabels, window: float = 0.0
                      ) -> NDArray[np.float64]:
     """L(λ2) (eq 23's operator) of every attack cell of a map, in the order of
     ``np.flatnonzero(m.attack)``: the lethality of the occupancy interval the cell was met in
-    (``window``: the half-width of the map's swept test, s, :func:`label_window`)."""
+    (``window``: the half-width of the map's swept test, s,
+    :func:`brain.planning.context.label_window`)."""
     flat = np.flatnonzero(m.attack.ravel())
     return lethality_at(occ, flat, m.t0 + m.arrival.ravel()[flat].astype(np.float64), window)
-
-
-def label_window(lattice: Lattice, speeds: SpeedsLike, window: float | None) -> float:
-    """The half-width, s, over which a map with the occupancy test ``window`` labelled its
-    cells (``compute_map(window=)``): 0 for the instant test, the cell's crossing half-time
-    for the swept one (None)."""
-    if window is not None:
-        return float(window)
-    return fast.crossing_half_time(*spacing(lattice, speeds))
 
 
 WINDOW_STEPS = 8
