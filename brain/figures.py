@@ -186,6 +186,7 @@ def _figure6a(sc: Any, lat: Any, res: Any, out: Path, motivation: str, require: 
         rep["error"] = (f"none of the {tried} best by eq 25 ({rep['motivation']}) of the "
                         f"{with_attrs} motifs with the attributes {require or '(any)'} and a "
                         "riposte executes")
+        rep["why_none"] = plan.why_none()  # one line per check, with counts (as brain strategy)
         return rep
     tr = plan.trajectory
     parry = tr.parry_times_s
@@ -268,4 +269,6 @@ def run(args: argparse.Namespace) -> int:
     failed = [rep for rep in reports if rep.get("error")]
     for rep in failed:
         print(f"brain: error: Figure {rep['figure']}: {rep['error']}", file=sys.stderr)
+        for why in rep.get("why_none", []):
+            print(f"  {why}", file=sys.stderr)
     return 1 if failed else 0

@@ -78,6 +78,20 @@ def test_figure_6a_is_chosen_through_its_attributes(tmp_path: object,
     none = _figure6a(sc, lat, res, out, "opening", "IL")
     assert none["chain"] is None and not (out / "fig6a-chain.png").exists()
     assert none["error"] == "no motif of D1 (12 motifs) with a riposte has the attributes IL"
+    # no parry of the query executes: the report says why, one line per check with its count
+    # (as `brain strategy` does), not only that none did
+    monkeypatch.undo()
+    from brain.planning import chooser
+    from brain.planning.legs import CHECKS, Rejection
+    ev.legs.clear()
+    ev.choices.clear()
+    monkeypatch.setattr(chooser, "extend", lambda ctx, parent, cell: Rejection(
+        "parry", cell, "contact", "patched: no parry meets the blade"))
+    failed = _figure6a(sc, lat, res, out, "opening", "IL")
+    n = rep["candidates"]
+    assert failed["chain"] is None and failed["error"].startswith(f"none of the {n} best")
+    assert failed["why_none"][-1] == f"{n} × parry: {CHECKS['contact']}"
+    assert failed["why_none"][0].startswith("12 cells in D1, ")
 
 
 def test_brain_figures_refuses_a_bad_attribute_query(capsys: pytest.CaptureFixture[str]
