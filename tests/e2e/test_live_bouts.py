@@ -133,7 +133,8 @@ def test_twenty_unseen_opponents_are_fenced_safely(
                    "parryable bouts on 16 Dec 2026 (load 2.5: 7 late, nothing sent; load 5-8: "
                    "14 late), 1 of 15 with the live parry's depth (load 1.8-3: 6 late, every "
                    "parry streamed in time made), 2 of 15 on 17 Dec (load ~1: 3 late, 9 "
-                   "parried with no riposte found); on the true scripts in-process "
+                   "parried with no riposte found), 3 of 15 on a quiet machine (0 late, all "
+                   "15 parried); on the true scripts in-process "
                    "(bench.fence_outcomes) 3 of 15: "
                    "6 bodies out of the foil's reach, 5 with every riposte refused at its "
                    "edge (docs/anytime.md)")
