@@ -212,8 +212,16 @@ def person_bout(browser: Any, tmp_path_factory: pytest.TempPathFactory) -> dict[
             page.wait_for_function("document.getElementById('bout-phase').textContent"
                                    ".includes('watching')", timeout=10_000)
             page.click("#fence")
-            page.wait_for_function("document.getElementById('puppet-status').textContent"
-                                   ".includes('you are the opponent')", timeout=10_000)
+            try:
+                page.wait_for_function("document.getElementById('puppet-status').textContent"
+                                       ".includes('you are the opponent')", timeout=10_000)
+            except Exception as err:  # Playwright's TimeoutError: say what the page said
+                if type(err).__name__ != "TimeoutError":
+                    raise
+                said = {k: page.locator(k).inner_text() for k in (
+                    "#puppet-status", "#command-status", "#bout-phase", "#bout-problems")}
+                raise AssertionError("the page did not say 'you are the opponent' within 10 s "
+                                     f"of the click: {said}; {brain.err_tail()}") from None
             time.sleep(1.0)  # the page's null poses teach the Avatar its clock
             box = _drawing_area(page)
             assert box["y"] >= 0 and box["y"] + box["height"] <= 1000, box  # all of it in view
@@ -290,7 +298,8 @@ def test_a_person_fences_the_brain_from_the_page(person_bout: dict[str, Any]) ->
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=False, reason="issue 16 part 7 not met reliably: on 16 Dec 2026 the "
-                   "drag was parried before any touch in 2 of 14 runs (loads 3.4 and 5.0); in "
+                   "drag was parried before any touch in 2 of 14 runs (loads 3.4 and 5.0; on "
+                   "17 Dec on a quiet machine in 39 of 45); in "
                    "the others (loads 2.9-10, the machine shared with two other sessions) 3 "
                    "late (nothing sent), 4 with no parry (3 streamed in time that missed, 1 "
                    "not recorded in detail), 3 parries after the rising forearm met the "
