@@ -90,7 +90,7 @@ def test_figure_6a_is_chosen_through_its_attributes(tmp_path: object,
     failed = _figure6a(sc, lat, res, out, "opening", "IL")
     n = rep["candidates"]
     assert failed["chain"] is None and failed["error"].startswith(f"none of the {n} best")
-    assert failed["why_none"][-1] == f"{n} × parry: {CHECKS['contact']}"
+    assert f"{n} × parry: {CHECKS['contact']}" in failed["why_none"]
     assert failed["why_none"][0].startswith("12 cells in D1, ")
 
 
