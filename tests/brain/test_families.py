@@ -253,9 +253,13 @@ def _cli(*args: str, **kw: object) -> subprocess.CompletedProcess[str]:
 def test_learn_family_on_processes_resumes_after_a_kill(tmp_path: Path) -> None:
     fam = _family(tmp_path, GOOD)
     db = tmp_path / "m.db"
-    # a learner killed (with its workers) once it has committed something
+    # a learner killed (with its workers) once it has committed something. Many of these
+    # situations plan in tens of ms once the worker is warm (they finish in bursts), so n is
+    # large enough that the kill always lands before the last one: with n = 4 a quiet machine
+    # committed all four between two looks (CI of 17 Dec 2026)
+    n = 24
     proc = subprocess.Popen([str(BIN / "brain"), "memory", "learn-family", str(fam),
-                             "--n", "4", "--workers", "1", "--sample", "2", "--db", str(db)],
+                             "--n", str(n), "--workers", "1", "--sample", "2", "--db", str(db)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
     deadline = time.monotonic() + 300
@@ -270,26 +274,27 @@ def test_learn_family_on_processes_resumes_after_a_kill(tmp_path: Path) -> None:
                 except sqlite3.OperationalError:
                     pass
             assert time.monotonic() < deadline, "the learner committed nothing"
-            time.sleep(0.2)
+            time.sleep(0.02)
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
     with SemanticMemory(db, readonly=True) as mem:
         before = [s["name"] for s in mem.situations()]
-    assert 1 <= len(before) < 4
-    again = _cli("memory", "learn-family", str(fam), "--n", "4", "--sample", "2", "--db",
+    print("committed before the kill:", len(before), "of", n)
+    assert 1 <= len(before) < n
+    again = _cli("memory", "learn-family", str(fam), "--n", str(n), "--sample", "2", "--db",
                  str(db))
     assert again.returncode == 2 and "pass --resume" in again.stderr, again.stderr
     assert "Traceback" not in again.stderr
-    done = _cli("memory", "learn-family", str(fam), "--n", "4", "--workers", "2", "--sample",
+    done = _cli("memory", "learn-family", str(fam), "--n", str(n), "--workers", "2", "--sample",
                 "2", "--db", str(db), "--resume", "--json")
     assert done.returncode == 0, done.stderr
     summary = json.loads(done.stdout)
-    assert summary["resumed"] == len(before) and summary["learned"] == 4 - len(before)
+    assert summary["resumed"] == len(before) and summary["learned"] == n - len(before)
     with SemanticMemory(db, readonly=True) as mem:
         names = [s["name"] for s in mem.situations()]
-        assert sorted(names) == [f"small/{i:05d}" for i in range(4)]
-        assert len(mem.descriptors()) == 4
+        assert sorted(names) == [f"small/{i:05d}" for i in range(n)]
+        assert len(mem.descriptors()) == n
 
 
 @pytest.mark.slow
