@@ -101,11 +101,12 @@ def main() -> None:
     for name, options in (("instant maps", INSTANT),
                           ("the default maps, swept and refined", asdict(OFFLINE_MAPS))):
         t = time.perf_counter()
-        plan = beam_chains(renewed, 3, beam=2, sample=60, joint_speed_limits=LIMITS, **options)
+        plan = beam_chains(renewed, 3, beam=2, joint_speed_limits=LIMITS, **options)
         wall = time.perf_counter() - t
         d1 = plan.first
         assert d1 is not None
-        print(f"renewed-attack, 3 motifs, beam 2, 60 cells of D1, {name}: {wall:.2f} s in all "
+        print(f"renewed-attack, 3 motifs, beam 2, all {len(d1.d1)} cells of D1, {name}: "
+              f"{wall:.2f} s in all "
               f"(D1 {d1.timings['total_s']:.2f} s: {_stages(d1.timings)}; beam "
               f"{plan.timings['beam_s']:.2f} s, {plan.maps} re-planned maps; choice "
               f"{plan.timings['choice_s']:.2f} s); {len(plan.prefixes)} chains, "

@@ -196,9 +196,15 @@ def _add_occupancy_option(p: argparse.ArgumentParser) -> None:
                    help="how the maps test the scene: swept (the default with the fast "
                    "solver: each cell over the time the front crosses it, the attack and "
                    "defence cells refined, speed refusals outside the riposte budget, "
-                   "parries deep within 40 ms of their touch, brain.planning.OFFLINE_MAPS) or "
-                   "instant (each cell at its arrival, on its hull; faster, may tunnel where "
-                   "an object outruns the wave; the network's only test; docs/occupancy.md)")
+                   "parries deep within 40 ms of their touch, the second-order update, "
+                   "brain.planning.OFFLINE_MAPS) or instant (each cell at its arrival, on its "
+                   "hull, first order; faster, may tunnel where an object outruns the wave; "
+                   "the network's only test; docs/occupancy.md)")
+    p.add_argument("--order", type=int, choices=(1, 2), default=None,
+                   help="the fast solver's upwind update in every map: 2 (the default with "
+                   "--occupancy swept: detours around objects as long as they are) or 1 "
+                   "(instant's: ~30-45%% faster per march, detours ~3%% too long; "
+                   "docs/solvers.md)")
 
 
 def _add_strategy_options(p: argparse.ArgumentParser) -> None:

@@ -30,27 +30,35 @@ def _progress_bar(total_hint: str) -> Any:
 
 
 def map_options(args: argparse.Namespace) -> dict[str, Any]:
-    """The keyword arguments of ``--occupancy`` for the planner: none for the default
-    (:data:`brain.planning.DEFAULT_MAPS`, as the solver takes them),
+    """The keyword arguments of ``--occupancy`` and ``--order`` for the planner: none for the
+    default (:data:`brain.planning.DEFAULT_MAPS`, as the solver takes them),
     :data:`brain.planning.OFFLINE_MAPS`' for ``swept``, :data:`brain.planning.INSTANT_MAPS`'
-    for ``instant``.
+    for ``instant``; ``--order`` replaces the preset's order.
 
     Raises:
-        ValueError: ``--occupancy swept`` with the network, which has no swept test.
+        ValueError: ``--occupancy swept`` or ``--order 2`` with the network, which has
+            neither the swept test nor an order.
     """
     from dataclasses import asdict
 
     from brain.planning import INSTANT_MAPS, OFFLINE_MAPS
 
+    out: dict[str, Any] = {}
     if args.occupancy == "instant":
-        return asdict(INSTANT_MAPS)
+        out = asdict(INSTANT_MAPS)
     if args.occupancy == "swept":
         if args.solver != "fast":
             raise ValueError(f"--occupancy: swept: the swept test and the refinement are the "
                              f"fast solver's; --solver {args.solver} tests each cell at its "
                              "arrival instant (--occupancy instant)")
-        return asdict(OFFLINE_MAPS)
-    return {}
+        out = asdict(OFFLINE_MAPS)
+    order = getattr(args, "order", None)
+    if order is not None:
+        if order != 1 and args.solver != "fast":
+            raise ValueError(f"--order: {order}: the second-order update is the fast "
+                             f"solver's; --solver {args.solver} has no order")
+        out["order"] = order
+    return out
 
 
 def _plan(args: argparse.Namespace, scenario: Any,

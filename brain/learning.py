@@ -43,7 +43,8 @@ def learn_situation(scenario: Scenario, lattice: Lattice | None = None, *,
                     refine_depth: int | Preset = DEFAULT,
                     count_speed_refusals: bool | Preset = DEFAULT,
                     parry_depth: float | Preset = DEFAULT,
-                    parry_crisp_s: float | None | Preset = DEFAULT) -> SituationRecord:
+                    parry_crisp_s: float | None | Preset = DEFAULT,
+                    order: int | Preset = DEFAULT) -> SituationRecord:
     """What the memory keeps of ``scenario`` (the module's docstring); ``workers`` threads
     for the second-order maps (default: all cores), ``descriptor`` the situation's place
     among situations (:func:`brain.families.describe`), stored with it; ``parry_hold_s``
@@ -54,7 +55,7 @@ def learn_situation(scenario: Scenario, lattice: Lattice | None = None, *,
     :data:`brain.planning.anytime.PARRY_HORIZON_S`); ``attack`` how a riposte becomes a leg
     (:func:`brain.planning.chooser.first_executable`'s; None: the offline planner's);
     ``window``, ``refine_depth``, ``count_speed_refusals``, ``parry_depth``,
-    ``parry_crisp_s``: the maps' options, by default
+    ``parry_crisp_s``, ``order``: the maps' options, by default
     :data:`brain.planning.DEFAULT_MAPS` (the swept, refined maps; ``INSTANT_MAPS`` for the
     instant test on the hulls)."""
     ctx = PlanningContext.compile(scenario, lattice, solver=solver,
@@ -62,7 +63,8 @@ def learn_situation(scenario: Scenario, lattice: Lattice | None = None, *,
                                   parry_hold_s=parry_hold_s, window=window,
                                   refine_depth=refine_depth,
                                   count_speed_refusals=count_speed_refusals,
-                                  parry_depth=parry_depth, parry_crisp_s=parry_crisp_s)
+                                  parry_depth=parry_depth, parry_crisp_s=parry_crisp_s,
+                                  order=order)
     m1 = ctx.map_from(ctx.start, ctx.occ1, ctx.t0, parry_horizon_s)
     ev = evaluate_d1(ctx, m1, sample=sample, workers=workers, progress=progress)
     maps = [MapRecord("M1", ev.m1.start, 0.0, ev.m1.summary())]

@@ -163,7 +163,7 @@ def learn_predicted(scenario: Scenario, *, lattice: Lattice | None = None,
                            # a touch, not the live parry's depth: by fitness on the hulls the
                            # chooser finds no parry that deep within its tries (docs/memory.md)
                            parry_depth=LIVE_MAPS.parry_depth,
-                           parry_crisp_s=LIVE_MAPS.parry_crisp_s)
+                           parry_crisp_s=LIVE_MAPS.parry_crisp_s, order=LIVE_MAPS.order)
 
 
 @dataclass

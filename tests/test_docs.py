@@ -76,7 +76,7 @@ COVERED: dict[str, tuple[str, ...]] = {
     "--out out/": (f"{E2E}::test_brain_plans_and_the_avatar_parries_then_hits",),
     ".venv/bin/brain run config/scenarios/advance-riposte.yaml --avatar http://127.0.0.1:8000": (
         f"{E2E}::test_the_brain_advances_through_the_parry_and_the_riposte_hits",),
-    ".venv/bin/brain run config/scenarios/renewed-attack.yaml --steps 3 --beam 2 --sample 60 "
+    ".venv/bin/brain run config/scenarios/renewed-attack.yaml --steps 3 --beam 2 "
     "--avatar http://127.0.0.1:8000": (
         "tests/e2e/test_chain_on_avatar.py::test_two_parries_then_the_riposte_happen_on_the_avatar",
     ),
@@ -88,8 +88,8 @@ COVERED: dict[str, tuple[str, ...]] = {
         "tests/brain/test_fitness.py::test_parse_motivation"),
     ".venv/bin/brain strategy config/scenarios/static-target.yaml --steps 1": (
         "tests/brain/test_cli_strategy.py::test_strategy_direct_attack",),
-    ".venv/bin/brain strategy config/scenarios/renewed-attack.yaml --steps 3 --beam 2 "
-    "--sample 60": ("tests/brain/test_chains.py",
+    ".venv/bin/brain strategy config/scenarios/renewed-attack.yaml --steps 3 --beam 2": (
+        "tests/brain/test_chains.py",
                     "tests/e2e/test_chain_on_avatar.py::"
                     "test_two_parries_then_the_riposte_happen_on_the_avatar"),
     ".venv/bin/brain memory learn config/scenarios/parry-riposte.yaml --db out/memory.db": (

@@ -116,6 +116,7 @@ def plan_two_step(
     count_speed_refusals: bool | Preset = DEFAULT,
     parry_depth: float | Preset = DEFAULT,
     parry_crisp_s: float | None | Preset = DEFAULT,
+    order: int | Preset = DEFAULT,
 ) -> Plan:
     """The two-step parry–riposte over D1 (section 3.3) from a scenario.
 
@@ -158,9 +159,12 @@ def plan_two_step(
         parry_crisp_s: with a depth, the longest a parry may take from its first touch to
             it, s (:attr:`brain.planning.context.PlanningContext.parry_crisp_s`; None: no
             bound).
+        order: the fast solver's upwind update in every map, 1 or 2
+            (:attr:`brain.planning.context.PlanningContext.order`).
 
     The maps' options default to :data:`brain.planning.context.DEFAULT_MAPS` (the swept,
-    refined maps, ``OFFLINE_MAPS``: no tunnelling, boxes that touch, deep parries;
+    refined maps, ``OFFLINE_MAPS``: no tunnelling, boxes that touch, deep parries, the
+    second-order update;
     :func:`brain.planning.context.resolve_map_options`); pass
     :data:`brain.planning.context.INSTANT_MAPS`' values for the instant test on the hulls
     (faster; it may tunnel and over-inflate: docs/occupancy.md).
@@ -171,7 +175,8 @@ def plan_two_step(
                                   parry_bin_s=parry_bin_s, labels=labels, window=window,
                                   refine_depth=refine_depth,
                                   count_speed_refusals=count_speed_refusals,
-                                  parry_depth=parry_depth, parry_crisp_s=parry_crisp_s)
+                                  parry_depth=parry_depth, parry_crisp_s=parry_crisp_s,
+                                  order=order)
     ev = evaluate_d1(ctx, sample=sample, seed=seed, whole_chain=whole_chain,
                      threshold=threshold, workers=workers, progress=progress)
     plan = choose_two_step(ev, motivation, require=require,
@@ -202,13 +207,15 @@ def plan_chain(
     count_speed_refusals: bool | Preset = DEFAULT,
     parry_depth: float | Preset = DEFAULT,
     parry_crisp_s: float | None | Preset = DEFAULT,
+    order: int | Preset = DEFAULT,
 ) -> Plan:
     """The best executable chain of ``steps`` motifs (1 to :data:`MAX_STEPS`): a direct
     attack, the two-step strategy (:func:`plan_two_step`), or the beam over D1.
 
     ``require`` applies to the two-step choice (the attributes of its parry); ``beam`` is the
     beam's width for 3 and 4 motifs; the other arguments (``labels``, ``window``,
-    ``refine_depth``, ``count_speed_refusals``, ``parry_depth``, ``parry_crisp_s`` too) are
+    ``refine_depth``, ``count_speed_refusals``, ``parry_depth``, ``parry_crisp_s``, ``order``
+    too) are
     :func:`plan_two_step`'s.
     """
     check_chain_options(steps, beam)
@@ -222,13 +229,15 @@ def plan_chain(
                              joint_speed_limits=joint_speed_limits, require=require,
                              labels=labels, window=window, refine_depth=refine_depth,
                              count_speed_refusals=count_speed_refusals,
-                             parry_depth=parry_depth, parry_crisp_s=parry_crisp_s)
+                             parry_depth=parry_depth, parry_crisp_s=parry_crisp_s,
+                                  order=order)
     t = time.perf_counter()
     ctx = PlanningContext.compile(scenario, lattice, solver=solver,
                                   joint_speed_limits=joint_speed_limits, labels=labels,
                                   window=window, refine_depth=refine_depth,
                                   count_speed_refusals=count_speed_refusals,
-                                  parry_depth=parry_depth, parry_crisp_s=parry_crisp_s)
+                                  parry_depth=parry_depth, parry_crisp_s=parry_crisp_s,
+                                  order=order)
     if steps == 1:
         plan = direct_attack(ctx, motivation, threshold=threshold, max_tries=max_tries)
     else:

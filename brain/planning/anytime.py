@@ -478,7 +478,8 @@ class AnytimePlanner:
                                        refine_depth=LIVE_MAPS.refine_depth,
                                        count_speed_refusals=self.count_speed_refusals,
                                        parry_depth=self.parry_depth,
-                                       parry_crisp_s=LIVE_MAPS.parry_crisp_s)
+                                       parry_crisp_s=LIVE_MAPS.parry_crisp_s,
+                                       order=LIVE_MAPS.order)
 
     def first_map(self, ctx: PlanningContext) -> MapResult:
         """M1, looking :attr:`parry_horizon_s` ahead (None: the context's whole span). The
@@ -489,7 +490,7 @@ class AnytimePlanner:
                                                                     self.parry_horizon_s)
         return compute_map(ctx.lattice, ctx.occ1, ctx.scenario.speeds, ctx.start, t0=ctx.t0,
                            horizon=ctx.t0 + span, solver=ctx.solver, window=ctx.window,
-                           refine_depth=ctx.refine_depth)
+                           refine_depth=ctx.refine_depth, order=ctx.order)
 
     def parry(self, scenario: Scenario) -> ParryChoice:
         """Stage 1 (the module's docstring)."""

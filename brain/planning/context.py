@@ -88,6 +88,9 @@ class MapOptions:
             meet the blade (:attr:`PlanningContext.parry_depth`; 1, a touch is enough).
         parry_crisp_s: the longest a parry asked for a depth may take from its first touch
             to that depth, s (:attr:`PlanningContext.parry_crisp_s`; None, no bound).
+        order: the fast solver's upwind update (``compute_map(order=)``): 1, first order;
+            2, second order (the detours around objects ~0.7 % too long where first order
+            makes them ~3 %, for ~30–45 % more time per march: docs/solvers.md).
     """
 
     window: float | None
@@ -95,6 +98,7 @@ class MapOptions:
     count_speed_refusals: bool
     parry_depth: float = 1.0
     parry_crisp_s: float | None = None
+    order: int = 1
 
 
 DEEP_PARRY = 0.5
@@ -117,21 +121,23 @@ at 1.140 s (docs/occupancy.md, "The offline default")."""
 
 
 OFFLINE_MAPS = MapOptions(window=None, refine_depth=1, count_speed_refusals=False,
-                          parry_depth=DEEP_PARRY, parry_crisp_s=CRISP_PARRY_S)
-"""The right maps (issue 14 A and B), and the offline default (:data:`DEFAULT_MAPS`): the
+                          parry_depth=DEEP_PARRY, parry_crisp_s=CRISP_PARRY_S, order=2)
+"""The right maps (issue 14 A, B and C), and the offline default (:data:`DEFAULT_MAPS`): the
 swept test (no tunnelling), the frozen cells refined one level (the attack and defence boxes
 really touch), the speed refusals outside the riposte budget (together they give
-renewed-attack's three-motif chain back), and parries that meet the blade at
+renewed-attack's three-motif chain back), parries that meet the blade at
 :data:`DEEP_PARRY` of the contact distance within :data:`CRISP_PARRY_S` of their first touch
-(a graze, or a blade creeping onto the foil, was made in PyBullet late or not at all).
+(a graze, or a blade creeping onto the foil, was made in PyBullet late or not at all), and
+the second-order update (detours around objects as long as they are, not ~3 % longer).
 Slower than :data:`INSTANT_MAPS` (parry-riposte's two-step ~1.6×, renewed-attack's beam ~5×);
 ``--occupancy instant`` of ``brain strategy``, ``run``, ``memory learn`` asks for those.
 Where a solver or labelling cannot take an option it falls back, stated by
 :func:`resolve_map_options` (docs/occupancy.md, "The offline default")."""
 
 INSTANT_MAPS = MapOptions(window=0.0, refine_depth=0, count_speed_refusals=True,
-                          parry_depth=1.0, parry_crisp_s=None)
-"""Each cell tested at its arrival instant, on its hull; every riposte refusal counted; a
+                          parry_depth=1.0, parry_crisp_s=None, order=1)
+"""Each cell tested at its arrival instant, on its hull, by the first-order update; every
+riposte refusal counted; a
 parry that touches the blade is enough (on the hulls, most of D1's fittest cells never make
 contact at all, and the chooser by fitness ran out of tries before a deep one: on a predicted
 parry-riposte at r = K = 32, 105 of the first 120 never touched, docs/anytime.md): the
@@ -152,9 +158,9 @@ class Preset(enum.Enum):
 
 
 DEFAULT: Final = Preset.DEFAULT
-"""The default of ``window``, ``refine_depth``, ``count_speed_refusals``, ``parry_depth`` and
-``parry_crisp_s`` in the planner's
-entry points: :data:`DEFAULT_MAPS`' value, as :func:`resolve_map_options` applies it."""
+"""The default of ``window``, ``refine_depth``, ``count_speed_refusals``, ``parry_depth``,
+``parry_crisp_s`` and ``order`` in the planner's entry points: :data:`DEFAULT_MAPS`' value,
+as :func:`resolve_map_options` applies it."""
 
 
 def resolve_map_options(solver: str, labels: str,
@@ -162,7 +168,8 @@ def resolve_map_options(solver: str, labels: str,
                         refine_depth: int | Preset = DEFAULT,
                         count_speed_refusals: bool | Preset = DEFAULT,
                         parry_depth: float | Preset = DEFAULT,
-                        parry_crisp_s: float | None | Preset = DEFAULT) -> MapOptions:
+                        parry_crisp_s: float | None | Preset = DEFAULT,
+                        order: int | Preset = DEFAULT) -> MapOptions:
     """The options a plan's maps run with: each given one as given, each left at
     :data:`DEFAULT` from :data:`DEFAULT_MAPS`, or from :data:`INSTANT_MAPS` where the solver
     or the labelling cannot take the default whole (never an error for a default): the
@@ -181,17 +188,21 @@ def resolve_map_options(solver: str, labels: str,
         parry_depth = base.parry_depth
     if parry_crisp_s is DEFAULT:
         parry_crisp_s = base.parry_crisp_s
+    if order is DEFAULT:
+        order = base.order
     assert not isinstance(window, Preset) and not isinstance(refine_depth, Preset)
     assert not isinstance(count_speed_refusals, Preset) and not isinstance(parry_depth, Preset)
-    assert not isinstance(parry_crisp_s, Preset)
+    assert not isinstance(parry_crisp_s, Preset) and not isinstance(order, Preset)
     return MapOptions(window, int(refine_depth), bool(count_speed_refusals), float(parry_depth),
-                      None if parry_crisp_s is None else float(parry_crisp_s))
+                      None if parry_crisp_s is None else float(parry_crisp_s), int(order))
 
 
-def astuple_options(o: MapOptions) -> tuple[float | None, int, bool, float, float | None]:
-    """``(window, refine_depth, count_speed_refusals, parry_depth, parry_crisp_s)`` of
+def astuple_options(o: MapOptions
+                    ) -> tuple[float | None, int, bool, float, float | None, int]:
+    """``(window, refine_depth, count_speed_refusals, parry_depth, parry_crisp_s, order)`` of
     ``o``."""
-    return o.window, o.refine_depth, o.count_speed_refusals, o.parry_depth, o.parry_crisp_s
+    return (o.window, o.refine_depth, o.count_speed_refusals, o.parry_depth, o.parry_crisp_s,
+            o.order)
 
 
 def label_window(lattice: Lattice, speeds: SpeedsLike, window: float | None) -> float:
@@ -466,6 +477,10 @@ class PlanningContext:
     by the arm's offset over their slow relative speed. None: no bound (the live planner,
     whose screen does not know it: docs/occupancy.md); :data:`OFFLINE_MAPS`
     :data:`CRISP_PARRY_S`."""
+    order: int = 1
+    """The fast solver's upwind update for every map, the second-order maps of D1's
+    evaluation included (``compute_map(order=)``): 1 (:data:`INSTANT_MAPS`, the live
+    planner's) or 2 (:data:`OFFLINE_MAPS`, the default of :meth:`compile`)."""
 
     @classmethod
     def compile(cls, scenario: Scenario, lattice: Lattice | None = None, *,
@@ -478,12 +493,13 @@ class PlanningContext:
                 count_speed_refusals: bool | Preset = DEFAULT,
                 parry_hold_s: float | None = None,
                 parry_depth: float | Preset = DEFAULT,
-                parry_crisp_s: float | None | Preset = DEFAULT) -> PlanningContext:
+                parry_crisp_s: float | None | Preset = DEFAULT,
+                order: int | Preset = DEFAULT) -> PlanningContext:
         """The context of ``scenario`` on ``lattice`` (default: the scenario's r and K).
         ``labels``: "auto" (the default with the fast solver), "lazy" or "eager" (the
         network's only choice), see :data:`LABELS`; ``window``, ``refine_depth``,
-        ``count_speed_refusals``, ``parry_hold_s``, ``parry_depth``, ``parry_crisp_s``: the
-        attributes, by default
+        ``count_speed_refusals``, ``parry_hold_s``, ``parry_depth``, ``parry_crisp_s``,
+        ``order``: the attributes, by default
         :data:`DEFAULT_MAPS` (the swept, refined maps, :data:`OFFLINE_MAPS`), as
         :func:`resolve_map_options` applies them to the solver and labels;
         :data:`INSTANT_MAPS` the instant test on the hulls."""
@@ -495,10 +511,15 @@ class PlanningContext:
             labels = "auto" if solver == "fast" else "eager"
         if labels not in LABELS:
             raise ValueError(f"labels: {labels!r} is not one of {', '.join(LABELS)}")
-        window, refine_depth, count_speed_refusals, parry_depth, parry_crisp_s = (
+        window, refine_depth, count_speed_refusals, parry_depth, parry_crisp_s, order = (
             astuple_options(resolve_map_options(solver, labels, window, refine_depth,
                                                 count_speed_refusals, parry_depth,
-                                                parry_crisp_s)))
+                                                parry_crisp_s, order)))
+        if order not in (1, 2):
+            raise ValueError(f"order: {order!r} is not 1 or 2 (the upwind update's order)")
+        if order != 1 and solver != "fast":
+            raise ValueError(f"order: {order}: the second-order update is the fast solver's; "
+                             f"the {solver!r} solver has no order")
         if not 0.0 < parry_depth <= 1.0:
             raise ValueError(f"parry_depth: {parry_depth!r} is not in (0, 1] (a fraction of "
                              "the contact distance)")
@@ -538,7 +559,8 @@ class PlanningContext:
                    refine_depth=int(refine_depth),
                    count_speed_refusals=bool(count_speed_refusals),
                    parry_hold_s=None if parry_hold_s is None else float(parry_hold_s),
-                   parry_depth=float(parry_depth), parry_crisp_s=parry_crisp_s)
+                   parry_depth=float(parry_depth), parry_crisp_s=parry_crisp_s,
+                   order=int(order))
 
     @property
     def label_window(self) -> float:
@@ -551,20 +573,21 @@ class PlanningContext:
     @property
     def options(self) -> MapOptions:
         """The context's :class:`MapOptions` (window, refine_depth, count_speed_refusals,
-        parry_depth, parry_crisp_s)."""
+        parry_depth, parry_crisp_s, order)."""
         return MapOptions(self.window, self.refine_depth, self.count_speed_refusals,
-                          self.parry_depth, self.parry_crisp_s)
+                          self.parry_depth, self.parry_crisp_s, self.order)
 
     def map_from(self, cell: Cell, occ: SceneLabels, t0: float,
                  span_s: float | None = None) -> MapResult:
         """The map from ``cell`` at scene time ``t0`` on ``occ``, ``span_s`` ahead (default:
         the context's; a shorter one is the same map where it reaches, sooner done)."""
         span = self.span_s if span_s is None else min(span_s, self.span_s)
+        if self.solver != "fast":
+            return compute_map(self.lattice, occ, self.scenario.speeds, cell, t0=t0,
+                               horizon=t0 + span, solver=self.solver)
         return compute_map(self.lattice, occ, self.scenario.speeds, cell, t0=t0,
-                           horizon=t0 + span, solver=self.solver,
-                           **({"window": self.window,
-                               "refine_depth": self.refine_depth if isinstance(occ, LazyScene)
-                               else 0} if self.solver == "fast" else {}))
+                           horizon=t0 + span, window=self.window, order=self.order,
+                           refine_depth=self.refine_depth if isinstance(occ, LazyScene) else 0)
 
     def first_map(self) -> MapResult:
         """M1: the map from λ0 at ``t0``."""

@@ -110,23 +110,23 @@ def attack_times(m: MapResult) -> NDArray[np.float64]:
 
 def second_map_features(lat: Lattice, occ: SceneLabels, speeds: SpeedsLike, cell: Cell,
                         t0: float, horizon: float, solver: str = "fast",
-                        window: float | None = 0.0
+                        window: float | None = 0.0, order: int = 1
                         ) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
     """What eqs 22–24 need of a second-order map: ``(G over A (s since t0), L over A, |D|)``,
     A in the order of ``np.flatnonzero``. With the fast solver the march is run alone (no
     pieces, no map object): the same numbers as :func:`brain.gcm.compute_map` gives
-    (``window``: its swept occupancy test)."""
+    (``window``: its swept occupancy test; ``order``: its upwind update)."""
     if solver != "fast":
         m = compute_map(lat, occ, speeds, cell, t0=t0, horizon=horizon, solver=solver)
         return attack_times(m), attack_lethality(m, occ), int(m.defence.sum())
     h_hand, h_alpha = spacing(lat, speeds)
     if isinstance(occ, LazyScene):
         g, lab, _ = fast.march(lat.feasible, h_hand, h_alpha, cell, t0=t0, t_max=horizon - t0,
-                               scene=occ, window=window)
+                               scene=occ, window=window, order=order)
     else:
         g, lab, _ = fast.march(lat.feasible, h_hand, h_alpha, cell, t0=t0, t_max=horizon - t0,
                                occupancy=(occ.offsets, occ.t_start, occ.t_end, occ.label),
-                               window=window)
+                               window=window, order=order)
     g, lab = g.ravel(), lab.ravel()
     reached = np.isfinite(g)
     flat = np.flatnonzero((lab == ATTACK) & reached)
@@ -249,7 +249,7 @@ def evaluate_d1(ctx: PlanningContext, m1: MapResult | None = None, *,
         tp = float(t1[i])
         occ = after_earlier[tp] if ctx.parries else reactions.at(tp)[0]
         return second_map_features(lat, occ, speeds, cell, tp, tp + span, solver,
-                                   ctx.window)
+                                   ctx.window, ctx.order)
 
     t = time.perf_counter()
     n = len(d1)

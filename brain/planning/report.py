@@ -21,7 +21,8 @@ def summary(plan: Plan) -> dict[str, Any]:
                       plan.context.window, "refine_depth": plan.context.refine_depth,
                       "count_speed_refusals": plan.context.count_speed_refusals,
                       "parry_depth": plan.context.parry_depth,
-                      "parry_crisp_s": plan.context.parry_crisp_s},
+                      "parry_crisp_s": plan.context.parry_crisp_s,
+                      "order": plan.context.order},
         "steps": plan.steps,
         "chain": plan.chosen(),
         "rejected": [str(r) for r in plan.rejected],
@@ -53,15 +54,17 @@ def summary(plan: Plan) -> dict[str, Any]:
 
 def occupancy_words(o: dict[str, Any]) -> str:
     """The maps' occupancy test of a summary in words, e.g. "swept occupancy, refined 1,
-    parries 0.5 deep within 40 ms" (the parry depth said when a parry must meet the blade
-    deeper than a touch, and how soon after its first touch where that is bounded)."""
+    parries 0.5 deep within 40 ms, second order" (the parry depth said when a parry must meet
+    the blade deeper than a touch, how soon after its first touch where that is bounded, and
+    the upwind update where it is not the first order)."""
     test = ("swept occupancy" if o["window"] == "swept" else
             "instant occupancy" if o["window"] == 0 else f"occupancy ±{o['window']:g} s")
     depth = o.get("parry_depth", 1.0)
     crisp = o.get("parry_crisp_s")
     within = "" if crisp is None else f" within {crisp * 1e3:.0f} ms"
     return (test + (f", refined {o['refine_depth']}" if o["refine_depth"] else "")
-            + (f", parries {depth:g} deep{within}" if depth < 1.0 else ""))
+            + (f", parries {depth:g} deep{within}" if depth < 1.0 else "")
+            + (", second order" if o.get("order", 1) == 2 else ""))
 
 
 def lines(s: dict[str, Any]) -> list[str]:

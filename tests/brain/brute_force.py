@@ -9,7 +9,8 @@ segment/rectangle distances.
 * :func:`box_flags` — which contacts some configuration of each cell's Voronoi box makes with
   the scene at one instant (a grid over the box, exact distances, a contact distance ``tol``);
 * :func:`reference_map` — Dijkstra over the lattice whose edges are straight moves between
-  cell centres (the 26 neighbours), each taking its exact metric time, and each *replayed*:
+  cell centres (the 26 neighbours, or with ``stencil=2`` the 98 primitive moves of at most
+  two cells along each axis), each taking its exact metric time, and each *replayed*:
   the limb is sampled along the move, in time, against the scene at each sample's time. A cell
   whose earliest move into it touches an object is an effective object with the label of the
   first contact along that move and does not propagate; the others are free and propagate.
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import heapq
 import itertools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -159,13 +161,17 @@ class ReferenceMap:
 
 def reference_map(scenario: Scenario, lattice: Lattice, start: tuple[int, int, int], *,
                   t0: float = 0.0, horizon: float | None = None, parry_time: Parries = None,
-                  tol: float = REFERENCE_TOL_M, dt_fast: float = 5e-4, dt_slow: float = 2e-3
-                  ) -> ReferenceMap:
+                  tol: float = REFERENCE_TOL_M, dt_fast: float = 5e-4, dt_slow: float = 2e-3,
+                  stencil: int = 1) -> ReferenceMap:
     """Time-ordered Dijkstra with exact metric steps and replayed moves (module docstring).
 
     A move lasting d s is sampled every ``dt_fast`` s while the blade is in the plane during it,
     else every ``dt_slow`` s, at the sample's own scene time. λ0 is the subject at t0: never
-    an effective object."""
+    an effective object. ``stencil``: the longest move along each axis, cells. With 1 (the 26
+    neighbours) a path of straight moves between neighbours is up to ~8 % longer than the
+    metric's geodesic (22.5° off a lattice direction), later than the second-order solver
+    everywhere off those directions; with 2 (moves such as (2, 1, 0), the primitive offsets
+    of {-2 … 2}³: 98) ~2.5 % at most (13.3° off), ~4× the moves to replay."""
     end = scenario.horizon_s if horizon is None else float(horizon)
     h_hand = lattice.cell_m / scenario.speeds.hand_m_s
     h_alpha = lattice.alpha_step / scenario.speeds.wrist_rad_s
@@ -176,7 +182,9 @@ def reference_map(scenario: Scenario, lattice: Lattice, start: tuple[int, int, i
     arrival = np.full(shape, np.inf)
     edge_label = np.zeros(shape, np.uint8)
     done = np.zeros(shape, bool)
-    offs = np.array([o for o in itertools.product((-1, 0, 1), repeat=3) if any(o)])
+    span = range(-stencil, stencil + 1)
+    offs = np.array([o for o in itertools.product(span, repeat=3)
+                     if any(o) and math.gcd(*(abs(v) for v in o)) == 1])
     dur = np.sqrt((np.hypot(offs[:, 0], offs[:, 1]) * h_hand) ** 2 + (offs[:, 2] * h_alpha) ** 2)
     arrival[start] = 0.0
     heap: list[tuple[float, tuple[int, int, int]]] = [(0.0, start)]

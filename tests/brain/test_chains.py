@@ -17,17 +17,20 @@ from tests.conftest import CONFIG
 LIMITS = (6.0, 6.0, 8.0)  # config/virtual.toml
 
 
-def replay(plan: JointTrajectory, scenario: Scenario) -> list[tuple[float, int]]:
+def replay(plan: JointTrajectory, scenario: Scenario, thick: bool = True
+           ) -> list[tuple[float, int]]:
     """Where the joined trajectory's contacts begin, on the scene after the parries that have
-    happened: ``(t, label)`` each time a contact begins. Parries are checked with
-    the bodies' thickness (as planned), the hit on the bare lines."""
+    happened: ``(t, label)`` each time a contact begins. Parries are checked with the bodies'
+    thickness (as planned), and so is everything after them with ``thick`` (what the planner's
+    verification asks: nothing unintended before the intended contact); without, everything
+    after the last parry's 50 ms is checked on the bare lines (where the hit is timed)."""
     pts = forward(scenario.limb_model(), plan.joints_rad).points()
     last = plan.parry_times_s[-1] if plan.parry_times_s else -1.0
     out: list[tuple[float, int]] = []
     before = FREE
     for i, t in enumerate(plan.t_s):
         parries = [p for p in plan.parry_times_s if t > p]
-        tol = physical_tolerance() if t <= last + 0.05 else 0.0
+        tol = physical_tolerance() if thick or t <= last + 0.05 else 0.0
         label, _ = classify(pts[i], scene_at(scenario, float(t), parries), tol)
         if int(label) not in (FREE, before):
             out.append((float(t), int(label)))
@@ -43,7 +46,14 @@ def check_executable(result: ChainPlan, scenario: Scenario, n_parries: int) -> N
     assert [c[1] for c in contacts] == [DEFENCE] * n_parries + [ATTACK], contacts
     for (t, _), p in zip(contacts, plan.parry_times_s, strict=False):
         assert t == pytest.approx(p, abs=1e-9)
-    assert contacts[-1][0] == pytest.approx(plan.hit_time_s, abs=2e-3)
+    # the hit, on the bare lines: the first touch of the body once the parries' 50 ms are
+    # past (the foil's side may come within its thickness of the body sooner: measured on
+    # the four-motif chain, 30 ms after its last parry and 115 ms before the hit)
+    last = plan.parry_times_s[-1] if plan.parry_times_s else -1.0
+    hits = [t for t, label in replay(plan, scenario, thick=False)
+            if label == ATTACK and t > last + 0.05]
+    assert hits and hits[0] == pytest.approx(plan.hit_time_s, abs=2e-3), hits
+    assert contacts[-1][0] <= plan.hit_time_s + 2e-3
     for leg in result.legs:
         assert (joint_speeds(leg.trajectory) <= LIMITS).all()
     assert plan.t_s[0] == 0.0 and (np.diff(plan.t_s) > 0).all()
@@ -69,10 +79,11 @@ def renewed() -> Scenario:
 
 @pytest.mark.slow
 def test_parry_the_renewed_attack_then_riposte(renewed: Scenario) -> None:
-    # 60 of D1's cells: on the default maps, 24 hold no first parry that is deep within
-    # CRISP_PARRY_S of its touch (the creeping blade, docs/occupancy.md)
-    result = beam_chains(renewed, 3, beam=2, sample=60, joint_speed_limits=LIMITS)
-    assert result.first is not None and len(result.first.d1) == 60
+    # the whole of D1: samples of 60 cells (with either order) and of 100 find no chain
+    # about as often as one (the deep, crisp first parries of the creeping blade are few,
+    # docs/occupancy.md)
+    result = beam_chains(renewed, 3, beam=2, joint_speed_limits=LIMITS)
+    assert result.first is not None and len(result.first.d1) > 300
     # the beam: two prefixes of one parry, each extended by at most two defence pieces
     assert 1 <= len(result.prefixes) <= 4 and all(len(p) == 2 for p in result.prefixes)
     assert result.maps >= len(result.prefixes)

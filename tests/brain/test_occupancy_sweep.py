@@ -190,7 +190,7 @@ def test_compute_map_takes_the_swept_window_on_both_label_paths() -> None:
     # the planner's maps: M1 of the context and the features of a second-order map
     for window, g in ((None, g_swept), (0.0, g_inst)):
         # the window alone (the offline default would also refine M1's frozen cells)
-        ctx = PlanningContext.compile(s, lat, window=window, refine_depth=0)
+        ctx = PlanningContext.compile(s, lat, window=window, refine_depth=0, order=1)
         np.testing.assert_array_equal(ctx.first_map().reached, np.isfinite(g))
         m = gcm.compute_map(lat, lazy, s.speeds, start, window=window)
         times, _, n_def = second_map_features(lat, lazy, s.speeds, start, 0.0, s.horizon_s,
@@ -420,11 +420,15 @@ def test_the_children_geometry_kept_is_the_one_computed() -> None:
 @pytest.mark.slow
 def test_the_swept_refined_plan_does_not_tunnel_through_the_fast_blade() -> None:
     """The planner's first map with :data:`OFFLINE_MAPS` (the default, ``--occupancy
-    swept``) on the fast blade at r = K = 12, against the brute-force reference: reached set,
-    effective objects and blade contacts within one cell of the reference's both ways
-    (measured 1.4 % / 0 %, 2.3 % / 0 %, 2.4 % / 0 %). The instant test on the hulls
-    (:data:`INSTANT_MAPS`, the live planner's) reaches ~24 % of its cells beyond the
-    reference's (measured 185 of 763)."""
+    swept``, second order) on the fast blade at r = K = 12, against the brute-force
+    references. No tunnelling: nothing reached more than a cell beyond the reference whose
+    paths are nearest the geodesics (``stencil=2``, measured 0 of 380 cells), and none of
+    the cells reached beyond the 26-neighbour reference (~8 % slower paths: measured 2.4 %)
+    is beyond that one. Against the 26-neighbour reference both ways: reached set (2.4 % /
+    0 %), effective objects and blade contacts (2.3 % / 0 %, 2.4 % / 0 %). The instant test on
+    the hulls (:data:`INSTANT_MAPS`, the live planner's) reaches ~24 % of its cells beyond the
+    reference's (measured 185 of 763). (The nearer reference reaches 574 cells: the swept test
+    is conservative, docs/occupancy.md.)"""
     from dataclasses import asdict
 
     from brain.planning import DEFAULT_MAPS, INSTANT_MAPS, OFFLINE_MAPS
@@ -432,9 +436,14 @@ def test_the_swept_refined_plan_does_not_tunnel_through_the_fast_blade() -> None
     s = load_scenario(SCENES / "fast-sweep.yaml")
     lat = Lattice(s.limb_model(), 12, 12)
     ctx = PlanningContext.compile(s, lat, **asdict(OFFLINE_MAPS))
+    assert ctx.order == 2
     m = ctx.first_map()
     ref = reference_map(s, lat, ctx.start)
-    assert _rel(m.reached, ref.reached) <= 0.02 and _rel(ref.reached, m.reached) <= 0.02
+    near = reference_map(s, lat, ctx.start, stencil=2)
+    assert _rel(m.reached, near.reached) <= 0.02 and _rel(ref.reached, m.reached) <= 0.02
+    beyond = m.reached & ~dilate(ref.reached)
+    assert beyond.sum() <= 0.03 * m.reached.sum()
+    assert not (beyond & ~dilate(near.reached)).any()
     omega, ref_omega = m.reached & (m.label != FREE), ref.reached & (ref.label != FREE)
     assert _rel(omega, ref_omega) <= 0.05 and _rel(ref_omega, omega) <= 0.05
     blade = m.reached & np.isin(m.label, [DEFENCE, HIT])

@@ -242,6 +242,54 @@ def test_the_solver_reaches_every_map() -> None:
         plan_chain(scenario, 1, lattice=lat, solver="bogus")
 
 
+def test_the_order_reaches_every_offline_map_and_the_live_maps_keep_the_first() -> None:
+    """Issue 14 C: the offline maps (the default) march the second-order update — M1, the
+    re-planned maps and D1's second-order maps alike — and the instant maps of the live
+    planner and the memory at scale the first order; a wrong order is refused by name."""
+    from brain.families import FAMILY_MAPS
+    from brain.gcm import compute_map
+    from brain.planning import (
+        INSTANT_MAPS,
+        OFFLINE_MAPS,
+        PlanningContext,
+        evaluate_d1,
+        second_map_features,
+    )
+    from brain.planning.anytime import LIVE_MAPS
+
+    scenario = load_scenario(SCENARIO)
+    lat = Lattice(scenario.limb_model(), 12, 12)
+    assert (OFFLINE_MAPS.order, INSTANT_MAPS.order) == (2, 1)
+    assert LIVE_MAPS.order == FAMILY_MAPS.order == 1
+    ctx = PlanningContext.compile(scenario, lat)
+    assert ctx.order == 2 and ctx.options == OFFLINE_MAPS
+    m1 = ctx.first_map()
+    same = dict(t0=ctx.t0, horizon=ctx.t0 + ctx.span_s, window=None, refine_depth=1)
+    for order in (2, 1):
+        ref = compute_map(lat, ctx.occ1, scenario.speeds, ctx.start, order=order, **same)
+        assert np.array_equal(m1.arrival, ref.arrival, equal_nan=True) == (order == 2), order
+    ev = evaluate_d1(ctx, m1, sample=4)
+    differ = 0
+    for i in range(len(ev.d1)):
+        tp = float(ev.parry_times[i])
+        occ = ctx.reactions.at(tp)[0]
+        first, second = (second_map_features(lat, occ, scenario.speeds, ev.cell(i), tp,
+                                             tp + ctx.span_s, "fast", ctx.window, order)
+                         for order in (1, 2))
+        assert (ev.features.n_attacks[i], ev.n_defences[i]) == (len(second[0]), second[2])
+        differ += (len(first[0]) != len(second[0])
+                   or not np.array_equal(first[0], second[0]))
+    assert len(ev.d1) == 4 and differ  # the two orders are told apart
+    live = PlanningContext.compile(scenario, lat, **dataclasses.asdict(INSTANT_MAPS))
+    assert live.order == 1 and live.options == INSTANT_MAPS
+    # the network has no order: its default is the first; asked for the second, refused
+    assert PlanningContext.compile(scenario, lat, solver="wave").order == 1
+    with pytest.raises(ValueError, match="order: 2: the second-order update is the fast"):
+        PlanningContext.compile(scenario, lat, solver="wave", order=2)
+    with pytest.raises(ValueError, match="order: 3 is not 1 or 2"):
+        PlanningContext.compile(scenario, lat, order=3)
+
+
 # --------------------------------------------------------------------- the limb, resolved once
 
 
@@ -300,7 +348,7 @@ def test_a_context_after_a_parry_evaluates_d1_on_the_scene_after_both() -> None:
         occ = occupancy(scenario, lat, parry_time=(1.07, tp), t_from=tp + REACTION_START_S,
                         horizon=tp + scenario.horizon_s)
         g, _, _ = second_map_features(lat, occ, scenario.speeds, ev.cell(i), tp,
-                                      tp + scenario.horizon_s, "fast", ctx.window)
+                                      tp + scenario.horizon_s, "fast", ctx.window, ctx.order)
         assert ev.features.n_attacks[i] == len(g)
 
 
@@ -324,9 +372,9 @@ def test_the_cli_options_reach_the_library(tmp_path: object, capsys: pytest.Capt
                  "--json"]) in (0, 1)
     got = json.loads(capsys.readouterr().out)
     assert got["solver"] == "wave" and got["steps"] == 1
-    # the network has no swept test: its maps are the instant ones
+    # the network has no swept test and no order: its maps are the instant ones
     assert got["occupancy"] == {"window": 0.0, "refine_depth": 0, "count_speed_refusals": True,
-                                "parry_depth": 1.0, "parry_crisp_s": None}
+                                "parry_depth": 1.0, "parry_crisp_s": None, "order": 1}
     db = str(out / "memory.db")
     assert main(["memory", "learn", SCENARIO, "--r", "16", "--k", "16", "--sample", "12",
                  "--db", db, "--json"]) == 0
@@ -354,7 +402,7 @@ def test_the_occupancy_option_reaches_the_maps(capsys: pytest.CaptureFixture[str
     want = {"swept": dataclasses.asdict(OFFLINE_MAPS) | {"window": "swept"},
             "instant": dataclasses.asdict(INSTANT_MAPS)}
     assert DEFAULT_MAPS == OFFLINE_MAPS
-    swept = "swept occupancy, refined 1, parries 0.5 deep within 40 ms)"
+    swept = "swept occupancy, refined 1, parries 0.5 deep within 40 ms, second order)"
     for flag, words in ((None, swept), ("swept", swept), ("instant", "instant occupancy)")):
         extra = [] if flag is None else ["--occupancy", flag]
         assert main(["strategy", edge, *size, *extra, "--json"]) in (0, 1)
@@ -365,4 +413,14 @@ def test_the_occupancy_option_reaches_the_maps(capsys: pytest.CaptureFixture[str
     assert main(["strategy", edge, *size, "--solver", "wave", "--occupancy", "swept"]) == 2
     err = capsys.readouterr().err
     assert "--occupancy: swept: the swept test and the refinement are the fast solver's" in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    # --order replaces the preset's: the swept maps on the first order, said in words
+    assert main(["strategy", edge, *size, "--order", "1", "--json"]) in (0, 1)
+    got = json.loads(capsys.readouterr().out)
+    assert got["occupancy"] == want["swept"] | {"order": 1}
+    assert main(["strategy", edge, *size, "--order", "1"]) in (0, 1)
+    assert "parries 0.5 deep within 40 ms)" in capsys.readouterr().out
+    assert main(["strategy", edge, *size, "--solver", "wave", "--order", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "--order: 2: the second-order update is the fast solver's" in err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1

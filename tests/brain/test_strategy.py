@@ -79,8 +79,10 @@ def test_chosen_chain_parries_first_hits_second_touches_nothing_else(
     assert contacts[1][0] == pytest.approx(plan.hit_time_s, abs=2e-3)
     for leg in result.legs:
         assert (joint_speeds(leg.trajectory) <= LIMITS).all()
-    # one continuous motion: no step faster than the joints allow
-    step = np.abs(np.diff(plan.joints_rad, axis=0)).max(axis=0) / np.diff(plan.t_s).min()
+    # one continuous motion: no step faster than the joints allow (each step's own Δq/Δt:
+    # where the legs meet, samples may lie 0.5 ms apart, so the largest step of the whole
+    # chain over its shortest interval is no speed of the arm)
+    step = (np.abs(np.diff(plan.joints_rad, axis=0)) / np.diff(plan.t_s)[:, None]).max(axis=0)
     assert (step <= np.array(LIMITS) * 1.001).all(), step
     assert plan.t_s[0] == 0.0 and (np.diff(plan.t_s) > 0).all()
 

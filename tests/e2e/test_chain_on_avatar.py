@@ -15,8 +15,8 @@ from tests.e2e.test_end_to_end import _avatar_server, _brain_run
 @pytest.mark.slow
 def test_two_parries_then_the_riposte_happen_on_the_avatar(tmp_path: Path) -> None:
     with _avatar_server() as url:
-        brain = _brain_run("renewed-attack.yaml", url, tmp_path, "--steps", "3", "--beam", "2",
-                           "--sample", "60")
+        # the whole of D1: samples of 60 or 100 cells find no chain about as often as one
+        brain = _brain_run("renewed-attack.yaml", url, tmp_path, "--steps", "3", "--beam", "2")
         assert brain.returncode == 0, brain.stdout + brain.stderr
         assert "the planned 2 parries and riposte happened in the simulation" in brain.stdout
         scene = httpx.get(url + "/v1/scene", timeout=5).json()
