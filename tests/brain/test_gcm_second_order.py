@@ -230,3 +230,45 @@ def test_fast_solver_against_scikit_fmm_on_the_project_lattice_with_an_obstacle(
 def test_order_is_validated() -> None:
     with pytest.raises(ValueError, match="order"):
         fast.march(np.ones((4, 4, 4), bool), H_HAND, H_ALPHA, (1, 1, 1), order=3)
+
+
+def test_the_offline_planners_first_map_detours_around_the_body_as_scikit_fmm() -> None:
+    """Issue 14 C on the planner's own map: static-target at r = K = 24 with the default
+    (offline) maps, the body frozen as effective objects in the way. scikit-fmm (second
+    order) on the lattice without the map's effective objects reaches the same cells, and the
+    map's arrivals behind the body (the straight move blocked) are within 1 % of it: measured
+    median −0.61 % (p5 −1.27 %, p95 −0.29 %); the same maps on the first order +2.76 %
+    (p95 +3.84 %)."""
+    from dataclasses import asdict
+
+    from brain.lattice import FREE
+    from brain.planning import OFFLINE_MAPS, PlanningContext
+    from protocol.scenario import load_scenario
+    from tests.conftest import CONFIG
+
+    scenario = load_scenario(CONFIG / "scenarios" / "static-target.yaml")
+    lat = Lattice(scenario.limb_model(), 24, 24)
+    hh, ha = gcm.spacing(lat, scenario.speeds)
+    medians = {}
+    for order in (2, 1):
+        ctx = PlanningContext.compile(scenario, lat, **(asdict(OFFLINE_MAPS) | {"order": order}))
+        m = ctx.first_map()
+        assert ctx.order == order and (order == 2) == (ctx.options == OFFLINE_MAPS)
+        objects = m.reached & (m.label != FREE)
+        medium = lat.feasible & ~objects
+        sk = _scikit_fmm(medium, ctx.start, hh, ha)
+        free = m.reached & (m.label == FREE)
+        np.testing.assert_array_equal(free, np.isfinite(sk))  # the same cells, both ways
+        far = free & (exact(medium.shape, ctx.start, hh, ha) > 5 * max(hh, ha))
+        empty = (np.zeros(medium.size + 1, np.int64), np.zeros(0), np.zeros(0),
+                 np.zeros(0, np.uint8))
+        detour = np.zeros(medium.shape, bool)
+        for c in np.argwhere(far):
+            if not fast.line_of_sight(medium, *ctx.start, *c, 0.0, 0.0, *empty):
+                detour[tuple(c)] = True
+        assert objects.sum() > 100 and detour.sum() > 5000
+        rel = m.arrival[detour] / sk[detour] - 1
+        medians[order] = float(np.median(rel))
+        if order == 2:
+            assert np.percentile(rel, 5) > -0.02 and np.percentile(rel, 95) < 0.01
+    assert abs(medians[2]) < 0.01 and medians[1] > 0.02, medians
