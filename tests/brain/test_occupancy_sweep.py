@@ -17,7 +17,7 @@ from brain.lattice import ATTACK, BLOCK, DEFENCE, FREE, HIT, Lattice
 from brain.planning import plan_chain
 from brain.planning.context import PlanningContext
 from brain.planning.evaluation import second_map_features
-from protocol.scenario import load_scenario, scene_relative_to_shoulder
+from protocol.scenario import Scenario, load_scenario, scene_relative_to_shoulder
 from tests.brain import naive_gcm as naive
 from tests.brain.brute_force import box_flags, dilate, reference_map
 from tests.conftest import CONFIG
@@ -481,6 +481,71 @@ def test_the_swept_refined_direct_attack_touches_at_the_edge_of_reach() -> None:
     hull = plan_chain(s, 1, lattice=lat, **asdict(INSTANT_MAPS)).m1
     cells = [tuple(int(v) for v in c) for c in np.argwhere(hull.attack)]
     assert float(box_flags(lat, cells, None, body, 0.005)[:, ATTACK].mean()) < 0.5
+
+
+def _touches_within(scenario: Scenario, lat: Lattice, cell: tuple[int, int, int], t: float,
+                    window: float, tol: float, n: int = 11) -> bool:
+    """Whether some configuration of ``cell``'s box (``n``² × ``n`` samples) comes within
+    ``tol`` of the blade's foil-side contact at some instant of ``[t − window, t + window]``
+    (9 instants; the instant alone for window 0)."""
+    for dt in (np.linspace(-window, window, 9) if window > 0 else [0.0]):
+        blade = scene_relative_to_shoulder(scenario, t + dt).blade
+        if blade is not None and box_flags(lat, [cell], np.asarray(blade), None, tol,
+                                           n, n)[0, DEFENCE]:
+            return True
+    return False
+
+
+def test_a_rising_blade_is_parried_on_the_default_maps_with_boxes_that_touch() -> None:
+    """tests/brain/scenes/rising-blade.yaml (new: the blade rises from below into the arm's
+    reach, where the shipped attacks come down), at its r = K = 32 with the default maps:
+    ≥ 85 % of M1's defence cells have a configuration of their box within 5 mm of the blade
+    within their window (brute force, 11×11×11 samples; measured 92 %, 69 of 75), against
+    75 % on the instant hulls (61 of 81); no reached free cell of 300 sampled has one that
+    touches it at its arrival (7×7×7, exact); and the parry chosen is made during the rise,
+    its box touching the blade, then the riposte hits (the chain replayed in continuous time)."""
+    from dataclasses import asdict
+
+    from brain.contact import classify, physical_tolerance
+    from brain.planning import INSTANT_MAPS
+    from protocol.kinematics import forward
+    from protocol.scenario import scene_at
+
+    s = load_scenario(SCENES / "rising-blade.yaml")
+    plan = plan_chain(s, 2, joint_speed_limits=(6.0, 6.0, 8.0))
+    m, lat, w = plan.m1, plan.lattice, plan.context.label_window
+    assert w > 0 and plan.context.order == 2
+    cells = [tuple(int(v) for v in c) for c in np.argwhere(m.defence)]
+    touch = [_touches_within(s, lat, c, m.t0 + float(m.arrival[c]), w, 0.005) for c in cells]
+    assert len(cells) > 30 and np.mean(touch) >= 0.85, (len(cells), np.mean(touch))
+    free = np.argwhere(m.reached & (m.label == FREE))
+    pick = free[np.random.default_rng(0).choice(len(free), 300, replace=False)]
+    assert not any(_touches_within(s, lat, tuple(int(v) for v in c),
+                                   m.t0 + float(m.arrival[tuple(c)]), 0.0, 0.0, 7)
+                   for c in pick)
+    hull = plan_chain(s, 2, joint_speed_limits=(6.0, 6.0, 8.0), **asdict(INSTANT_MAPS)).m1
+    hull_cells = [tuple(int(v) for v in c) for c in np.argwhere(hull.defence)]
+    hull_touch = [_touches_within(s, lat, c, float(hull.arrival[c]), 0.0, 0.005)
+                  for c in hull_cells]
+    assert np.mean(hull_touch) < np.mean(touch)
+    # the chain: a parry during the rise (the blade enters at 0.3 s), then the hit
+    assert plan.best >= 0 and plan.trajectory is not None, plan.why_none()
+    tr = plan.trajectory
+    assert tr.parry_time_s > 0.6
+    parry = tuple(int(v) for v in plan.evaluation.d1[plan.best])
+    assert _touches_within(s, lat, parry, float(plan.evaluation.parry_times[plan.best]), w,
+                           0.005)
+    pts = forward(s.limb_model(), tr.joints_rad).points()
+    seen = []
+    for i, t in enumerate(tr.t_s):
+        after = [tr.parry_time_s] if t > tr.parry_time_s else []
+        tol = physical_tolerance() if t <= tr.parry_time_s + 0.05 else 0.0
+        label = int(classify(pts[i], scene_at(s, float(t), after), tol)[0])
+        if label != FREE and (not seen or seen[-1][1] != label):
+            seen.append((float(t), label))
+    assert [label for _, label in seen][:2] == [DEFENCE, ATTACK], seen
+    assert seen[0][0] == pytest.approx(tr.parry_time_s, abs=1e-9)
+    assert seen[1][0] == pytest.approx(tr.hit_time_s, abs=2e-3)
 
 
 @pytest.mark.slow
