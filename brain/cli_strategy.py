@@ -387,10 +387,12 @@ def _recall_recording(args: argparse.Namespace, db: str, wanted: str) -> int:
                            "deadline_s": seen.deadline_s, "recalled": got.situation,
                            "distance": got.distance, "fitness_learned": got.fitness,
                            "tried": got.tried}
-    if got.check is not None and got.ok:
+    check = got.check
+    if (check is not None and got.ok and check.parry_s is not None
+            and check.hit_s is not None):
         # on the recording's clock: the chain starts at the deadline, held check.delay_s
-        out.update(delay_s=got.check.delay_s, parry_s=seen.deadline_s + got.check.parry_s,
-                   hit_s=seen.deadline_s + got.check.hit_s)
+        out.update(delay_s=check.delay_s, parry_s=seen.deadline_s + check.parry_s,
+                   hit_s=seen.deadline_s + check.hit_s)
     if got.trajectory is not None and args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(got.trajectory.model_dump_json())

@@ -720,7 +720,7 @@ class RecallEvaluation:
         both = [t for t in self.trials if t.recall_ok and t.full_ok]
         ratios = [t.recalled_fitness / t.full_fitness for t in both  # type: ignore[operator]
                   if t.full_fitness]
-        later = [t.recall_hit_s - t.full_hit_s for t in both  # type: ignore[operator]
+        later = [t.recall_hit_s - t.full_hit_s for t in both
                  if t.recall_hit_s is not None and t.full_hit_s is not None]
         rec_s = [t.recall_s for t in self.trials]
         full_s = [t.full_s for t in self.trials]

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numba import njit
@@ -658,6 +658,8 @@ def march(medium: NDArray[np.bool_], h_hand: float, h_alpha: float,
         raise ValueError(f"window: {window} s must be a finite time ≥ 0")
     if order not in (1, 2):
         raise ValueError(f"order: {order!r} must be 1 (first-order upwind) or 2 (second-order)")
+    old: tuple[NDArray[Any], ...]
+    ov: tuple[NDArray[Any], ...]
     if refuted is None:
         old = (_NO_T, _NO_T, np.zeros(0, np.uint8))
     else:

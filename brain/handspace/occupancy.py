@@ -385,8 +385,9 @@ class _RowStore:
         s = self.slot[rows]
         keep = self.keep[s]
         parts = [np.ascontiguousarray(self.arrays[name][s][keep]) for name in _GEOMETRY_ARRAYS]
-        n = len(parts[0])
-        return CellGeometry(np.arange(n, dtype=np.int64), *parts, cell_m, alpha_step), keep
+        points, corners, offsets, axes, aabb, hand, alpha = parts
+        return CellGeometry(np.arange(len(points), dtype=np.int64), points, corners, offsets,
+                            axes, aabb, hand, alpha, cell_m, alpha_step), keep
 
 
 class ChildGeometry:
