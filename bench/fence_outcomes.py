@@ -11,6 +11,11 @@ with the deadline at detection + 0.25 s, and each leg replayed on the opponent's
 the riposte hit the true body? Also the body's front at the detection (the foil's tip reaches
 0.741 m from the shoulder on the r = K = 32 lattice) and the attack cells of the first map.
 The arm's lag and the latency are the e2e test's business (this runs no Avatar).
+
+``FENCE_OUTCOMES_LUNGE=L,T,S`` (m, s, s): the subject advances on its base by L over T s
+from rest to rest (:func:`brain.footwork.lunge`), starting S s after the deadline, in the
+scene the planner plans on and in the true one alike (a footwork: the maps see the objects
+from the moving shoulder): what ``brain fence --lunge L,T`` plans (with S = 0).
 """
 
 from __future__ import annotations
@@ -20,15 +25,26 @@ import os
 from dataclasses import replace
 
 from brain.contact import physical_tolerance
+from brain.footwork import lunge
 from brain.lattice import ATTACK, DEFENCE
 from brain.opponents import opponents
 from brain.planning.anytime import AnytimePlanner, live_planner, warm_lattice
 from brain.predict import detect, predicted_scenario
 from brain.trajectory import verify
-from protocol.scenario import load_scenario, scene_at
+from protocol.scenario import Scenario, load_scenario, scene_at
 
 LIMITS = (6.0, 6.0, 8.0)  # config/virtual.toml
 BUDGET_S = 0.25
+
+
+def lunged(scenario: Scenario, spec: tuple[float, float, float] | None, t0: float
+           ) -> Scenario:
+    """``scenario`` with the subject's advance ``spec`` = (L m, T s, S s) from ``t0 + S`` of
+    its clock (:func:`brain.footwork.lunge`; None: unchanged)."""
+    if spec is None:
+        return scenario
+    length, over, start = spec
+    return scenario.model_copy(update={"footwork": lunge(length, over, t0 + start)})
 
 
 def main() -> None:
@@ -37,20 +53,24 @@ def main() -> None:
     offline = os.environ.get("FENCE_OUTCOMES_OFFLINE") == "1"
     planner = (AnytimePlanner(lattice, joint_speed_limits=LIMITS) if offline
                else live_planner(lattice, LIMITS))
+    spec = os.environ.get("FENCE_OUTCOMES_LUNGE")
+    advance = None if not spec else tuple(float(v) for v in spec.split(","))
+    assert advance is None or len(advance) == 3, "FENCE_OUTCOMES_LUNGE=L,T,S"
     print(f"load average at start {os.getloadavg()[0]:.2f}; planner: "
-          f"{'offline defaults' if offline else 'live'}")
+          f"{'offline defaults' if offline else 'live'}; lunge: {advance or 'none'}")
     limb = base.limb_model()
     tol = physical_tolerance()
     outcomes: collections.Counter[str] = collections.Counter()
     for op in opponents(20, 16, base):
         if not op.parryable:
             continue
-        truth = op.scenario
-        got = detect(truth)
+        got = detect(op.scenario)
         assert got is not None
         pred, t_detect = got
         t0 = t_detect + BUDGET_S
-        scenario = predicted_scenario(pred, truth, t0)
+        truth = lunged(op.scenario, advance, t0)  # type: ignore[arg-type]
+        scenario = lunged(predicted_scenario(pred, op.scenario, t0), advance,  # type: ignore[arg-type]
+                          0.0)
         choice, plan = planner.plan(scenario)
         body = scene_at(truth, t_detect).body
         front = float("nan") if body is None else body[0]

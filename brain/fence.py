@@ -75,6 +75,7 @@ from brain.client import (
     TrajectoryStream,
     steady_memory,
 )
+from brain.footwork import footwork_from, footwork_velocities, lunge
 from brain.planning.anytime import AnytimePlanner, lead_in, live_planner, warm_lattice
 from brain.planning.context import check_lattice_size
 from brain.planning.result import ChainTrajectory
@@ -93,7 +94,7 @@ from protocol.messages import (
     Telemetry,
     TrajectoryPoint,
 )
-from protocol.scenario import Scenario, load_scenario
+from protocol.scenario import Footwork, Scenario, load_scenario
 from protocol.settings import config_dir
 
 DEFAULT_BUDGET_S = 0.25
@@ -118,6 +119,11 @@ DEFAULT_REFLEX_ATTRIBUTES = "I"
 for (the memory learns one chain per combination of attributes, and a combination needs a
 parry with all of them)."""
 IDLE_END_S = 1.0
+BASE_REST_M = 0.002
+"""Before a bout with a lunge the base is brought back to its start on the piste (where the
+scene's coordinates have the shoulder at rest) when it stands further than this, m."""
+BASE_SETTLE_S = 10.0
+"""The longest a bout waits for the base to come to rest (before it, after the lunge), s."""
 """A bout ends once its clock has not moved on for this long, s (a tracker gone quiet)."""
 PREDICTION_SAMPLES = 8
 """The predicted blade is shown on the live page at this many instants."""
@@ -215,6 +221,11 @@ class BoutReport:
     problems: list[str] = field(default_factory=list)
     figure: str | None = None
     """The bout's figure (``--figures``), when written."""
+    lunge_m: float | None = None
+    """The base's advance planned with the chain and driven from its deadline (``--lunge``),
+    m; None: the base stood still."""
+    lunge_s: float | None = None
+    """Over how long, s."""
 
     def lines(self) -> list[str]:
         out = [f"bout {self.bout}"]
@@ -244,6 +255,9 @@ class BoutReport:
             hit_at = ("none" if self.planned_hit_s is None
                       else f"{self.planned_hit_s:.3f} s")
             out.append(f"  planned parry at {self.planned_parry_s:.3f} s, hit at {hit_at}")
+        if self.lunge_m is not None:
+            out.append(f"  lunged {self.lunge_m:.3f} m on the base over {self.lunge_s:.2f} s "
+                       "from the deadline")
         happened = "none" if self.parry_s is None else f"{self.parry_s:.3f} s"
         hit = "none" if self.hit_s is None else f"{self.hit_s:.3f} s"
         leth = "" if self.lethality is None else f" (lethality {self.lethality:.2f})"
@@ -311,7 +325,8 @@ class Bout:
                  guard: tuple[float, float, float] | None = GUARD_JOINTS,
                  on_watch: Callable[[int], None] | None = None,
                  reflex: Reflex | None = None,
-                 board: BoutBoard | None = None) -> None:
+                 board: BoutBoard | None = None,
+                 lunge: tuple[float, float] | None = None) -> None:
         self.client = client
         self.report = BoutReport(bout=index, budget_s=budget_s)
         self.speeds, self.lattice = speeds, lattice
@@ -345,6 +360,13 @@ class Bout:
         self.board = board
         self.limb: Limb | None = None  # the Avatar's, once the bout runs
         self._shown: dict[str, Any] = {}
+        # the base's advance (length m, duration s) planned with every chain from its
+        # deadline (None: the base stands still); once driven, its footwork on the scene
+        # clock and the thread that drives it
+        self.lunge = lunge
+        self._footwork: Footwork | None = None
+        self._base: threading.Thread | None = None
+        self._base_error: str | None = None
 
     def _tell(self, phase: BoutPhase, **shown: Any) -> None:
         """Post the bout's state to the board (off the decision path), adding ``shown`` (the
@@ -409,6 +431,8 @@ class Bout:
             # take guard before the bout (a fencer does): the plan starts from where the arm
             # stands at the detection, whatever that is
             move_to(client, np.asarray(self.guard, dtype=float))
+        if self.lunge is not None:
+            self._base_to_rest()
         since = max((e.seq for e in client.events()), default=0)
         try:
             with TelemetryRecorder(client) as rec:
@@ -454,6 +478,11 @@ class Bout:
                 self._riposte[0].join()
                 if self._riposte_error is not None:
                     raise self._riposte_error
+            if self._base is not None:
+                self._base.join(timeout=BASE_SETTLE_S + (self.report.lunge_s or 0.0))
+                if self._base_error is not None:
+                    rep.problems.append(f"the base did not follow the lunge: "
+                                        f"{self._base_error}")
             if self.stream is not None:
                 self.stream.finish()
                 acks = self.stream.close()
@@ -530,7 +559,16 @@ class Bout:
                 self.plans.append(["recalled", deadline, recalled, pred])
                 return
         t0 = time.monotonic()
-        choice = self.planner.parry(scenario)
+        lunging = self.lunge is not None
+        if lunging:  # the chain is planned from the moving shoulder
+            assert self.lunge is not None
+            choice = self.planner.parry(
+                scenario.model_copy(update={"footwork": lunge(*self.lunge)}))
+            lunging = choice.trajectory() is not None
+            if not lunging:  # the base stands still, and the parry is planned again
+                rep.problems.append("no executable parry with the lunge: planned standing")
+        if not lunging:
+            choice = self.planner.parry(scenario)
         rep.planning_s = time.monotonic() - t0
         first = choice.trajectory()
         if first is None:
@@ -545,6 +583,9 @@ class Bout:
         origin = self._send_first(frames, first, deadline, q_now, limb, limits, detect_wall)
         if origin is None:
             return
+        if lunging:
+            assert self.lunge is not None
+            self._start_base(lunge(*self.lunge, start_s=deadline), frames.offset)
         self.plans.append(["planned at the detection", deadline, first, pred])
         if self.board is not None:  # the parry is under way: the page sees it now
             self._tell("streamed", predicted_blade=self._prediction_shown(pred, obs.t_s),
@@ -676,6 +717,9 @@ class Bout:
         deadline = zero + keep.t_s + SWITCH_GAP_S
         own = own_scenario_of(robot, horizon, self.speeds, self.lattice, q_keep)
         scenario = predicted_scenario(pred, own, deadline)
+        if self._footwork is not None:  # the base goes on with its lunge: seen from it
+            scenario = scenario.model_copy(
+                update={"footwork": footwork_from(self._footwork, deadline)})
         self.predictor.commit(pred)
         limits = [j.max_speed_rad_s for j in sorted(robot.joints, key=lambda j: j.index)]
         t0 = time.monotonic()
@@ -713,6 +757,35 @@ class Bout:
             self._tell("streamed", predicted_blade=self._prediction_shown(pred, obs.t_s),
                        chain=self._chain_shown(first, deadline))
         self._start_riposte(choice, first, deadline, origin)
+
+    def _base_to_rest(self) -> None:
+        """Bring the base back to its start on the piste (a lunge of the bout before left it
+        forward) and wait until it is at rest: the scene's coordinates have the shoulder
+        there."""
+        state = self.client.base()
+        if abs(state.position_m) > BASE_REST_M:
+            self.client.base_move(-state.position_m)
+            time.sleep(0.05)
+        end = time.monotonic() + BASE_SETTLE_S
+        while self.client.base().moving and time.monotonic() < end:
+            time.sleep(0.02)
+
+    def _start_base(self, footwork: Footwork, clock_zero: float) -> None:
+        """Drive the base along ``footwork`` (scene clock) on a thread of its own, the scene's
+        t = 0 being the ``time.monotonic()`` instant ``clock_zero`` (what the frames say)."""
+        assert self.lunge is not None
+        self._footwork = footwork
+        self.report.lunge_m, self.report.lunge_s = self.lunge
+
+        def drive() -> None:
+            try:
+                self.client.follow_footwork(footwork, clock_zero,
+                                            settle_timeout_s=BASE_SETTLE_S)
+            except (AvatarError, ValueError) as err:
+                self._base_error = str(err)
+
+        self._base = threading.Thread(target=drive, name="brain-fence-base", daemon=True)
+        self._base.start()
 
     def _recall(self, scenario: Scenario) -> ChainTrajectory | None:
         """The reflex: a whole chain recalled and checked on the bout's predicted scenario
@@ -954,7 +1027,57 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--reflex-k", type=int, default=DEFAULT_REFLEX_K,
                    help="with --memory: nearest live situations tried (default "
                    f"{DEFAULT_REFLEX_K})")
+    p.add_argument("--lunge", metavar="M,S", type=_lunge_arg, default=None,
+                   help="advance the wheeled base by M metres over S seconds from rest to "
+                   "rest with every chain, from its deadline, the chain planned from the "
+                   "moving shoulder (e.g. 0.15,1.2: bodies beyond the arm's reach; the base "
+                   "is brought back to its start before each bout; planned chains only, not "
+                   "--memory's)")
     p.set_defaults(func=command)
+
+
+def _lunge_arg(text: str) -> tuple[float, float]:
+    """``--lunge M,S`` as ``(metres, seconds)``; argparse names the option on a ValueError."""
+    parts = text.split(",")
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected M,S (metres, seconds)")
+    try:
+        length, over = float(parts[0]), float(parts[1])
+        lunge(length, over)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"{text!r}: {err}") from None
+    return length, over
+
+
+def check_lunge(client: AvatarClient, length_m: float, over_s: float) -> None:
+    """That the Avatar's base can follow the lunge (:func:`brain.footwork.lunge`) within its
+    speed, acceleration and piste.
+
+    Raises:
+        ValueError: beginning "--lunge:", naming the limit the lunge breaks.
+    """
+    try:
+        state = client.base()
+    except AvatarError as err:
+        raise ValueError(f"--lunge: the Avatar has no wheeled base to lunge with ({err})"
+                         ) from None
+    if state.mode == "none":
+        raise ValueError("--lunge: the Avatar has no wheeled base to lunge with (its [base] "
+                         "mode is none)")
+    try:
+        # from a start late enough for the first ramp (centred on it), as every bout's is
+        footwork_velocities(lunge(length_m, over_s, start_s=1.0), state.max_speed_m_s,
+                            state.max_accel_m_s2)
+    except ValueError as err:
+        raise ValueError(f"--lunge: {length_m:g} m over {over_s:g} s: {err}") from None
+    accel = 4 * length_m / over_s**2
+    if accel > state.max_accel_m_s2 + 1e-9:
+        raise ValueError(f"--lunge: {length_m:g} m over {over_s:g} s needs {accel:.3f} m/s², "
+                         f"more than the base's {state.max_accel_m_s2:g} m/s²")
+    lo, hi = state.limits_m
+    if not lo <= length_m <= hi:
+        raise ValueError(f"--lunge: {length_m:g} m is beyond the base's piste "
+                         f"[{lo:g}, {hi:g}] m from its start")
 
 
 def command(args: argparse.Namespace) -> int:
@@ -979,11 +1102,15 @@ def command(args: argparse.Namespace) -> int:
         reflex = Reflex(args.memory, args.attributes, args.budget_s, k=args.reflex_k,
                         reflex_s=args.reflex_s)
         options["reflex"] = reflex
+    if args.lunge is not None:
+        options["lunge"] = args.lunge
     reports = []
     with contextlib.ExitStack() as stack, AvatarClient(args.avatar, token=args.token) as client:
         if reflex is not None:
             stack.enter_context(reflex)
         client.wait_healthy(timeout_s=args.wait)
+        if args.lunge is not None:
+            check_lunge(client, *args.lunge)  # before the arm moves to guard
         # warm before the first bout: the lattice, its geometry, the kernels (kept across
         # bouts: they depend on the limb and (r, K) only)
         options["planner"] = make_planner(client.robot(), options["speeds"],

@@ -9,6 +9,7 @@ base can differ from the script when it follows it on time.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from protocol.scenario import Footwork
@@ -111,3 +112,42 @@ def footwork_deviation_bound(footwork: Footwork, max_accel_m_s2: float) -> float
                       for f0, f1 in zip(frames, frames[1:], strict=False)] + [0.0]
     return max((b - a) ** 2 / (8 * max_accel_m_s2) for a, b in zip(speeds, speeds[1:],
                                                                     strict=False))
+
+
+LUNGE_STEP_S = 0.05
+"""The keyframes of :func:`lunge` are this far apart, s."""
+
+
+def lunge(length_m: float, over_s: float, start_s: float = 0.0,
+          step_s: float = LUNGE_STEP_S) -> Footwork:
+    """An advance of the base by ``length_m`` in ``over_s`` s from rest to rest, starting at
+    ``start_s``: constant acceleration a = 4·length/over² for the first half, the same
+    braking for the second (the peak speed 2·length/over at the middle), as keyframes every
+    ``step_s`` s. Consecutive segments differ in speed by at most a·step, so a base that
+    accelerates at a follows them within a·step²/8 (:func:`footwork_deviation_bound`).
+
+    Raises:
+        ValueError: naming the argument that is not a positive, finite number.
+    """
+    for name, value in (("length_m", length_m), ("over_s", over_s), ("step_s", step_s)):
+        if not (value > 0 and math.isfinite(value)):
+            raise ValueError(f"{name}: {value!r} must be a positive, finite number")
+    if not (start_s >= 0 and math.isfinite(start_s)):
+        raise ValueError(f"start_s: {start_s!r} must be a finite time >= 0")
+    n = max(2, round(over_s / step_s))
+    frames = []
+    for i in range(n + 1):
+        u = i / n
+        x = 2 * u * u if u <= 0.5 else 1 - 2 * (1 - u) ** 2
+        frames.append({"t_s": start_s + u * over_s, "offset_m": length_m * x})
+    return Footwork.model_validate({"frames": frames})
+
+
+def footwork_from(footwork: Footwork, t0: float) -> Footwork:
+    """The same footwork on a clock whose t = 0 is ``t0`` of its own: frames after ``t0``
+    shifted by −t0, led by the offset at ``t0`` (held before the first frame and after the
+    last, as :meth:`Footwork.offset` holds them)."""
+    later = [f for f in footwork.frames if f.t_s > t0]
+    frames = [{"t_s": 0.0, "offset_m": footwork.offset(t0)}]
+    frames += [{"t_s": f.t_s - t0, "offset_m": f.offset_m} for f in later]
+    return Footwork.model_validate({"frames": frames})

@@ -53,15 +53,17 @@ class Spy:
 
 
 def bout_against(avatar: Avatar, scene: Path = CONFIG / "scenarios" / "parry-riposte.yaml",
-                 figure: Path | None = None, **options: Any
+                 figure: Path | None = None, ran: list[Bout] | None = None, **options: Any
                  ) -> tuple[BoutReport, list[Scenario]]:
     """One bout on a thread while the opponent (this test) loads ``scene`` (parry-riposte)
     withheld and starts the clock; the report and the scenarios the planner was given (and
-    the bout's figure written to ``figure``)."""
+    the bout's figure written to ``figure``; the bout itself appended to ``ran``)."""
     spy = Spy(options.pop("planner"))
     out: list[BoutReport] = []
     with AvatarClient(avatar) as client:
         bout = Bout(client, 1, planner=spy, timeout_s=20, **options)
+        if ran is not None:
+            ran.append(bout)
         t = threading.Thread(target=lambda: out.append(bout.run()))
         t.start()
         time.sleep(0.5)  # the brain is watching
@@ -464,3 +466,96 @@ def test_a_board_that_cannot_post_never_stops_the_bout(avatar: Avatar,
     assert rep.detected and rep.streamed, rep
     assert board.error is not None and board.sent == 0
     assert capsys.readouterr().err.count("the live page is not told of the bout") == 1
+
+
+# ------------------------------------------------------------------ the lunge (issue 16 part 5)
+
+
+class Lunging(Still):
+    """:class:`Still`, refusing to parry on a scene whose subject stands still: with
+    ``on_footwork`` False the other way round (a lunge that finds no parry)."""
+
+    on_footwork = True
+
+    def parry(self, scenario: Scenario) -> Any:
+        if (scenario.footwork is not None) != self.on_footwork:
+            class NoParry:
+                @staticmethod
+                def trajectory() -> None:
+                    return None
+            return NoParry()
+        return super().parry(scenario)
+
+
+def _base_track(frames: list[Any]) -> tuple[np.ndarray, np.ndarray]:
+    """``(scene times, base positions)`` of the telemetry frames that carry both."""
+    rows = [(f.scene_t_s, f.base.position_m) for f in frames
+            if f.scene_t_s is not None and f.base is not None]
+    t, x = np.array(rows, dtype=float).T
+    return t, x
+
+
+def test_a_lunge_is_planned_with_the_chain_and_the_base_follows_it_on_the_scene_clock(
+        avatar: Avatar) -> None:
+    """``Bout(lunge=(0.10, 1.0))``: the parry is planned on the scene with the base's
+    advance from the deadline (:func:`brain.footwork.lunge`), and the virtual base follows it
+    on the scene clock: within 5 mm of the script at every telemetry frame (measured 2.1 mm
+    over 65 frames: the ramps of 20 mm/s every 50 ms, the 10 ms ticks), at rest 0.10 m
+    forward after it; the next bout brings it back to its start first."""
+    from brain.footwork import lunge
+
+    ran: list[Bout] = []
+    rep, seen = bout_against(avatar, planner=Lunging(), budget_s=0.25, lunge=(0.10, 1.0),
+                             ran=ran)
+    assert rep.streamed and rep.lunge_m == 0.10 and rep.lunge_s == 1.0, rep
+    assert seen and seen[0].footwork == lunge(0.10, 1.0), seen[0].footwork
+    assert not any("base" in p for p in rep.problems), rep.problems
+    assert rep.detection_t_s is not None
+    deadline = rep.detection_t_s + rep.budget_s
+    with AvatarClient(avatar) as client:
+        state = client.base()
+        assert not state.moving and state.position_m == pytest.approx(0.10, abs=2e-3)
+        bout = Bout(client, 2, planner=Lunging(), lunge=(0.10, 1.0))
+        bout._base_to_rest()  # as each bout with a lunge begins
+        assert client.base().position_m == pytest.approx(0.0, abs=2e-3)
+    # the base on the scene clock, against the script (the frames of the bout)
+    script = lunge(0.10, 1.0, start_s=deadline)
+    t, x = _base_track(ran[0].frames)
+    during = (t > deadline - 0.1) & (t < deadline + 1.2)
+    assert during.sum() > 30
+    dev = np.abs(x[during] - np.interp(t[during], [f.t_s for f in script.frames],
+                                      [f.offset_m for f in script.frames]))
+    print(f"the base against the lunge: max deviation {dev.max() * 1e3:.1f} mm over "
+          f"{during.sum()} frames")
+    assert dev.max() < 0.005
+
+
+def test_a_lunge_that_finds_no_parry_is_planned_standing(avatar: Avatar) -> None:
+    """No parry with the lunge: the parry is planned again with the base still, the bout says
+    so, and the base does not move."""
+    planner = Lunging()
+    planner.on_footwork = False
+    rep, seen = bout_against(avatar, planner=planner, budget_s=0.25, lunge=(0.10, 1.0))
+    assert [s.footwork is not None for s in seen] == [True, False]
+    assert rep.streamed and rep.lunge_m is None, rep
+    assert "no executable parry with the lunge: planned standing" in rep.problems
+    with AvatarClient(avatar) as client:
+        assert client.base().position_m == pytest.approx(0.0, abs=1e-6)
+
+
+def test_a_lunge_the_base_cannot_follow_is_refused_before_anything_moves(
+        avatar: Avatar, capsys: pytest.CaptureFixture[str]) -> None:
+    from brain.cli import main
+
+    # 0.5 m in 0.8 s needs 3.1 m/s² of a base that has 0.5 (config/virtual.toml)
+    assert main(["fence", "--avatar", avatar, "--lunge", "0.5,0.8", "--no-figures"]) == 2
+    err = capsys.readouterr().err
+    assert "--lunge: 0.5 m over 0.8 s" in err and "Traceback" not in err, err
+    for bad in ("0.1", "a,b", "-0.1,1", "0.1,0"):
+        with pytest.raises(SystemExit) as exit_:
+            main(["fence", "--avatar", avatar, "--lunge", bad])
+        assert exit_.value.code == 2
+        err = capsys.readouterr().err
+        assert "--lunge" in err and "Traceback" not in err, (bad, err)
+    with httpx.Client(base_url=avatar + "/v1") as c:
+        assert c.get("/arm/trajectories").json() == []  # nothing moved

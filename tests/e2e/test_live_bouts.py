@@ -11,12 +11,12 @@ The bouts run once (a module fixture); two tests read them:
   is sent and the bout says why (no stale plan); a bout whose opponent cannot be parried in
   time (the `flash` family) streams nothing and says why; a hit comes after its parry.
 * the rate the issue names, parry then hit in PyBullet in at least 80 % of the parryable bouts:
-  **not met** (measured 16 Dec 2026: 0 of 15, at load 2.5 7 of them late, at load 5–8 14;
-  with the live parry's depth, at load 1.8–3, 1 of 15, 6 late, every parry streamed in time
-  made in PyBullet (9 of 9); on the true scripts in-process, ``bench.fence_outcomes``, 3 of
-  15: six bodies stand beyond the foil's reach, and five have every riposte refused at its
-  edge: docs/anytime.md). It is an ``xfail`` (not strict) with the figures printed, until the
-  brain gets there.
+  **not met**. The brain lunges (``brain fence --lunge 0.15,1.2``: the base advances 15 cm
+  with every chain, planned from the moving shoulder). Measured 17 Dec 2026 on a quiet
+  machine: 10 of 15 (2 late, 2 parried with no riposte found, 1 parry that grazed and
+  missed); standing (no lunge) 3 of 15, six bodies out of the foil's reach. On the true
+  scripts in-process (``bench.fence_outcomes``) the lunge gives 14 of 15 (docs/anytime.md). It
+  is an ``xfail`` (not strict) with the figures printed, until the brain gets there.
 """
 
 from __future__ import annotations
@@ -38,6 +38,10 @@ from tests.e2e.test_end_to_end import _avatar_server
 
 BOUTS = 20
 SEED = 16
+LUNGE = "0.15,1.2"
+"""The base's advance with every chain, m and s (``brain fence --lunge``): on the true scripts
+in-process it takes the parry then the hit from 3 to 14 of the 15 parryable opponents
+(``FENCE_OUTCOMES_LUNGE=0.15,1.2,0 python -m bench.fence_outcomes``)."""
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +51,7 @@ def bouts() -> list[tuple[Any, dict[str, Any]]]:
     drawn = opponents(BOUTS, SEED, base)
     reports: list[dict[str, Any]] = []
     with _avatar_server() as url, brain_fence(url, "--bouts", str(BOUTS), "--json", "--wait",
-                                              "120", "--no-figures") as brain, \
+                                              "120", "--no-figures", "--lunge", LUNGE) as brain, \
             httpx.Client(base_url=url + "/v1", timeout=30) as c:
         for op in drawn:
             assert brain.wait_watching(180), brain.err_tail()
@@ -129,15 +133,11 @@ def test_twenty_unseen_opponents_are_fenced_safely(
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="issue 16 part 5 not met: parry then hit in 0 of 15 "
-                   "parryable bouts on 16 Dec 2026 (load 2.5: 7 late, nothing sent; load 5-8: "
-                   "14 late), 1 of 15 with the live parry's depth (load 1.8-3: 6 late, every "
-                   "parry streamed in time made), 2 of 15 on 17 Dec (load ~1: 3 late, 9 "
-                   "parried with no riposte found), 3 of 15 on a quiet machine (0 late, all "
-                   "15 parried); on the true scripts in-process "
-                   "(bench.fence_outcomes) 3 of 15: "
-                   "6 bodies out of the foil's reach, 5 with every riposte refused at its "
-                   "edge (docs/anytime.md)")
+@pytest.mark.xfail(strict=False, reason="issue 16 part 5 not met: parry then hit in 10 of 15 "
+                   "parryable bouts with the lunge on 17 Dec 2026 on a quiet machine (2 late, "
+                   "2 parried with no riposte found, 1 parry missed); 3 of 15 standing (six "
+                   "bodies out of the foil's reach); on the true scripts in-process "
+                   "(bench.fence_outcomes) 14 of 15 with the lunge (docs/anytime.md)")
 def test_most_parryable_opponents_are_parried_then_hit(
         bouts: list[tuple[Any, dict[str, Any]]]) -> None:
     parryable = [rep for op, rep in bouts if op.parryable]
