@@ -565,6 +565,14 @@ class Bout:
             choice = self.planner.parry(
                 scenario.model_copy(update={"footwork": lunge(*self.lunge)}))
             lunging = choice.trajectory() is not None
+            if not lunging and frames.scene_now() > deadline - OPEN_MARGIN_S:
+                # no time left to plan standing: nothing is sent (part 6)
+                rep.late = True
+                rep.planning_s = time.monotonic() - t0
+                rep.problems.append(f"no executable parry with the lunge "
+                                    f"({rep.planning_s:.3f} s): too late to plan standing")
+                rep.decision_latency_s = time.monotonic() - detect_wall
+                return
             if not lunging:  # the base stands still, and the parry is planned again
                 rep.problems.append("no executable parry with the lunge: planned standing")
         if not lunging:

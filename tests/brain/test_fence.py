@@ -479,6 +479,8 @@ class Lunging(Still):
 
     def parry(self, scenario: Scenario) -> Any:
         if (scenario.footwork is not None) != self.on_footwork:
+            time.sleep(self.delay_s)
+
             class NoParry:
                 @staticmethod
                 def trajectory() -> None:
@@ -541,6 +543,18 @@ def test_a_lunge_that_finds_no_parry_is_planned_standing(avatar: Avatar) -> None
     assert "no executable parry with the lunge: planned standing" in rep.problems
     with AvatarClient(avatar) as client:
         assert client.base().position_m == pytest.approx(0.0, abs=1e-6)
+
+
+def test_a_lunge_that_finds_no_parry_by_the_deadline_sends_nothing(avatar: Avatar) -> None:
+    """No parry with the lunge, and the deadline has passed: nothing is planned standing,
+    nothing is sent, the bout is late and says why."""
+    planner = Lunging()
+    planner.on_footwork = False
+    planner.delay_s = 0.3  # each parry stage: past the 0.25 s budget
+    rep, seen = bout_against(avatar, planner=planner, budget_s=0.25, lunge=(0.10, 1.0))
+    assert [s.footwork is not None for s in seen] == [True]
+    assert rep.late and not rep.streamed and rep.lunge_m is None, rep
+    assert any("too late to plan standing" in p for p in rep.problems), rep.problems
 
 
 def test_a_lunge_the_base_cannot_follow_is_refused_before_anything_moves(

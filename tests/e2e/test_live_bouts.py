@@ -122,7 +122,11 @@ def test_twenty_unseen_opponents_are_fenced_safely(
         if not op.parryable:
             assert not rep["streamed"] and rep["problems"], where
             continue
-        assert rep["detected"] and rep["planned_parry_s"] is not None, where
+        # a parry is planned, unless the lunge's found none and left no time to plan one
+        # standing (then nothing is sent)
+        assert rep["detected"], where
+        assert rep["planned_parry_s"] is not None or any(
+            "too late to plan standing" in p for p in rep["problems"]), where
         assert rep["decision_latency_s"] is not None and rep["decision_latency_s"] < 1.0, where
         if rep["late"]:  # past its deadline: nothing sent, and the bout says why
             assert not rep["streamed"] and rep["problems"], where
