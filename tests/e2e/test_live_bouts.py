@@ -13,8 +13,8 @@ The bouts run once (a module fixture); two tests read them:
 * the rate the issue names, parry then hit in PyBullet in at least 80 % of the parryable bouts:
   **not met**. The brain lunges (``brain fence --lunge 0.15,1.2``: the base advances 15 cm
   with every chain, planned from the moving shoulder). Measured 17 Dec 2026 on a quiet
-  machine: 10 of 15 (2 late, 2 parried with no riposte found, 1 parry that grazed and
-  missed); standing (no lunge) 3 of 15, six bodies out of the foil's reach. On the true
+  machine, three runs: 10, 9 and 10 of 15 (2–3 late, 2–3 parried with no riposte found, 1
+  parry that grazed and missed); standing (no lunge) 3 of 15, six bodies out of the foil's reach. On the true
   scripts in-process (``bench.fence_outcomes``) the lunge gives 14 of 15 (docs/anytime.md). It
   is an ``xfail`` (not strict) with the figures printed, until the brain gets there.
 """
@@ -137,9 +137,9 @@ def test_twenty_unseen_opponents_are_fenced_safely(
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="issue 16 part 5 not met: parry then hit in 10 of 15 "
-                   "parryable bouts with the lunge on 17 Dec 2026 on a quiet machine (2 late, "
-                   "2 parried with no riposte found, 1 parry missed); 3 of 15 standing (six "
+@pytest.mark.xfail(strict=False, reason="issue 16 part 5 not met: parry then hit in 9-10 of 15 "
+                   "parryable bouts with the lunge on 17 Dec 2026 on a quiet machine, three "
+                   "runs (2-3 late, 2-3 parried with no riposte found); 3 of 15 standing (six "
                    "bodies out of the foil's reach); on the true scripts in-process "
                    "(bench.fence_outcomes) 14 of 15 with the lunge (docs/anytime.md)")
 def test_most_parryable_opponents_are_parried_then_hit(
