@@ -119,12 +119,12 @@ DEFAULT_REFLEX_ATTRIBUTES = "I"
 for (the memory learns one chain per combination of attributes, and a combination needs a
 parry with all of them)."""
 IDLE_END_S = 1.0
+"""A bout ends once its clock has not moved on for this long, s (a tracker gone quiet)."""
 BASE_REST_M = 0.002
 """Before a bout with a lunge the base is brought back to its start on the piste (where the
 scene's coordinates have the shoulder at rest) when it stands further than this, m."""
 BASE_SETTLE_S = 10.0
 """The longest a bout waits for the base to come to rest (before it, after the lunge), s."""
-"""A bout ends once its clock has not moved on for this long, s (a tracker gone quiet)."""
 PREDICTION_SAMPLES = 8
 """The predicted blade is shown on the live page at this many instants."""
 PREDICTION_SHOWN_S = 1.0

@@ -235,3 +235,31 @@ def test_advance_riposte_the_advance_brings_the_body_into_reach() -> None:
                                       err_msg=f"t = {t}")
     assert (labels_at(s, lat, 2.5, 1.2) == ATTACK).any()
     assert not (labels_at(static, lat, 2.5, 1.2) == ATTACK).any()
+
+
+def test_the_lunge_goes_from_rest_to_rest_within_its_acceleration() -> None:
+    """``brain.footwork.lunge``: the analytic rest-to-rest profile at its keyframes, the
+    speed changes between segments never more than a·step (a = 4·L/T²), a base with that
+    acceleration following it within a·step²/8, and ``footwork_from`` the same motion on a
+    later clock."""
+    from brain.footwork import footwork_deviation_bound, footwork_from, lunge
+
+    fw = lunge(0.15, 1.2, start_s=0.7)
+    t = np.array([f.t_s for f in fw.frames])
+    x = np.array([f.offset_m for f in fw.frames])
+    u = (t - 0.7) / 1.2
+    np.testing.assert_allclose(x, 0.15 * np.where(u <= 0.5, 2 * u**2, 1 - 2 * (1 - u)**2),
+                               atol=1e-12)
+    assert x[0] == 0.0 and x[-1] == pytest.approx(0.15) and t[-1] == pytest.approx(1.9)
+    v = np.concatenate([[0.0], np.diff(x) / np.diff(t), [0.0]])
+    a = 4 * 0.15 / 1.2**2
+    assert np.abs(np.diff(v)).max() <= a * 0.05 * (1 + 1e-9)
+    assert v.max() == pytest.approx(2 * 0.15 / 1.2, rel=0.05)
+    assert footwork_deviation_bound(fw, a) <= a * 0.05**2 / 8 * (1 + 1e-9)
+    later = footwork_from(fw, 1.0)
+    for s in np.linspace(0.0, 1.5, 31):
+        assert later.offset(s) == pytest.approx(fw.offset(1.0 + s), abs=1e-12)
+    assert footwork_from(fw, 5.0).frames[0].offset_m == pytest.approx(0.15)
+    for bad in ((0.0, 1.0), (0.1, -1.0), (float("nan"), 1.0), (0.1, float("inf"))):
+        with pytest.raises(ValueError, match="must be a positive, finite number"):
+            lunge(*bad)

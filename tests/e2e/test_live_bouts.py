@@ -14,9 +14,10 @@ The bouts run once (a module fixture); two tests read them:
   **not met**. The brain lunges (``brain fence --lunge 0.15,1.2``: the base advances 15 cm
   with every chain, planned from the moving shoulder). Measured 17 Dec 2026 on a quiet
   machine, three runs: 10, 9 and 10 of 15 (2–3 late, 2–3 parried with no riposte found, 1
-  parry that grazed and missed); standing (no lunge) 3 of 15, six bodies out of the foil's reach. On the true
-  scripts in-process (``bench.fence_outcomes``) the lunge gives 14 of 15 (docs/anytime.md). It
-  is an ``xfail`` (not strict) with the figures printed, until the brain gets there.
+  parry that grazed and missed); standing (no lunge) 3 of 15, six bodies out of the foil's
+  reach. On the true scripts in-process (``bench.fence_outcomes``) the lunge gives 14 of 15
+  (docs/anytime.md). It is an ``xfail`` (not strict) with the figures printed, until the
+  brain gets there.
 """
 
 from __future__ import annotations
