@@ -15,7 +15,7 @@ The arm's lag and the latency are the e2e test's business (this runs no Avatar).
 ``FENCE_OUTCOMES_LUNGE=L,T,S`` (m, s, s): the subject advances on its base by L over T s
 from rest to rest (:func:`brain.footwork.lunge`), starting S s after the deadline, in the
 scene the planner plans on and in the true one alike (a footwork: the maps see the objects
-from the moving shoulder): what ``brain fence --lunge L,T`` plans (with S = 0).
+from the moving shoulder): what ``brain fence --lunge L,T,S`` plans.
 """
 
 from __future__ import annotations

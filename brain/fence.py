@@ -226,6 +226,8 @@ class BoutReport:
     m; None: the base stood still."""
     lunge_s: float | None = None
     """Over how long, s."""
+    lunge_delay_s: float | None = None
+    """How long after the deadline it started, s."""
 
     def lines(self) -> list[str]:
         out = [f"bout {self.bout}"]
@@ -256,8 +258,8 @@ class BoutReport:
                       else f"{self.planned_hit_s:.3f} s")
             out.append(f"  planned parry at {self.planned_parry_s:.3f} s, hit at {hit_at}")
         if self.lunge_m is not None:
-            out.append(f"  lunged {self.lunge_m:.3f} m on the base over {self.lunge_s:.2f} s "
-                       "from the deadline")
+            out.append(f"  lunged {self.lunge_m:.3f} m on the base over {self.lunge_s:.2f} s, "
+                       f"from {self.lunge_delay_s:.2f} s after the deadline")
         happened = "none" if self.parry_s is None else f"{self.parry_s:.3f} s"
         hit = "none" if self.hit_s is None else f"{self.hit_s:.3f} s"
         leth = "" if self.lethality is None else f" (lethality {self.lethality:.2f})"
@@ -326,7 +328,7 @@ class Bout:
                  on_watch: Callable[[int], None] | None = None,
                  reflex: Reflex | None = None,
                  board: BoutBoard | None = None,
-                 lunge: tuple[float, float] | None = None) -> None:
+                 lunge: tuple[float, ...] | None = None) -> None:
         self.client = client
         self.report = BoutReport(bout=index, budget_s=budget_s)
         self.speeds, self.lattice = speeds, lattice
@@ -360,10 +362,11 @@ class Bout:
         self.board = board
         self.limb: Limb | None = None  # the Avatar's, once the bout runs
         self._shown: dict[str, Any] = {}
-        # the base's advance (length m, duration s) planned with every chain from its
-        # deadline (None: the base stands still); once driven, its footwork on the scene
-        # clock and the thread that drives it
-        self.lunge = lunge
+        # the base's advance (length m, duration s, delay s after the deadline; the delay 0
+        # when not given) planned with every chain (None: the base stands still); once
+        # driven, its footwork on the scene clock and the thread that drives it
+        self.lunge = None if lunge is None else (
+            float(lunge[0]), float(lunge[1]), float(lunge[2]) if len(lunge) > 2 else 0.0)
         self._footwork: Footwork | None = None
         self._base: threading.Thread | None = None
         self._base_error: str | None = None
@@ -563,7 +566,7 @@ class Bout:
         if lunging:  # the chain is planned from the moving shoulder
             assert self.lunge is not None
             choice = self.planner.parry(
-                scenario.model_copy(update={"footwork": lunge(*self.lunge)}))
+                scenario.model_copy(update={"footwork": self._lunge_at(0.0)}))
             lunging = choice.trajectory() is not None
             if not lunging and frames.scene_now() > deadline - OPEN_MARGIN_S:
                 # no time left to plan standing: nothing is sent (part 6)
@@ -593,7 +596,7 @@ class Bout:
             return
         if lunging:
             assert self.lunge is not None
-            self._start_base(lunge(*self.lunge, start_s=deadline), frames.offset)
+            self._start_base(self._lunge_at(deadline), frames.offset)
         self.plans.append(["planned at the detection", deadline, first, pred])
         if self.board is not None:  # the parry is under way: the page sees it now
             self._tell("streamed", predicted_blade=self._prediction_shown(pred, obs.t_s),
@@ -766,6 +769,13 @@ class Bout:
                        chain=self._chain_shown(first, deadline))
         self._start_riposte(choice, first, deadline, origin)
 
+    def _lunge_at(self, deadline: float) -> Footwork:
+        """The lunge of a chain whose deadline is ``deadline`` on the clock wanted (0: the
+        plan's own)."""
+        assert self.lunge is not None
+        length, over, delay = self.lunge
+        return lunge(length, over, start_s=deadline + delay)
+
     def _base_to_rest(self) -> None:
         """Bring the base back to its start on the piste (a lunge of the bout before left it
         forward) and wait until it is at rest: the scene's coordinates have the shoulder
@@ -783,7 +793,8 @@ class Bout:
         t = 0 being the ``time.monotonic()`` instant ``clock_zero`` (what the frames say)."""
         assert self.lunge is not None
         self._footwork = footwork
-        self.report.lunge_m, self.report.lunge_s = self.lunge
+        rep = self.report
+        rep.lunge_m, rep.lunge_s, rep.lunge_delay_s = self.lunge
 
         def drive() -> None:
             try:
@@ -1035,26 +1046,29 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--reflex-k", type=int, default=DEFAULT_REFLEX_K,
                    help="with --memory: nearest live situations tried (default "
                    f"{DEFAULT_REFLEX_K})")
-    p.add_argument("--lunge", metavar="M,S", type=_lunge_arg, default=None,
+    p.add_argument("--lunge", metavar="M,S[,D]", type=_lunge_arg, default=None,
                    help="advance the wheeled base by M metres over S seconds from rest to "
-                   "rest with every chain, from its deadline, the chain planned from the "
-                   "moving shoulder (e.g. 0.15,1.2: bodies beyond the arm's reach; the base "
-                   "is brought back to its start before each bout; planned chains only, not "
-                   "--memory's)")
+                   "rest with every chain, from D seconds after its deadline (default 0), "
+                   "the chain planned from the moving shoulder (e.g. 0.15,1.2,0.2: bodies "
+                   "beyond the arm's reach; the base is brought back to its start before "
+                   "each bout; planned chains only, not --memory's)")
     p.set_defaults(func=command)
 
 
-def _lunge_arg(text: str) -> tuple[float, float]:
-    """``--lunge M,S`` as ``(metres, seconds)``; argparse names the option on a ValueError."""
+def _lunge_arg(text: str) -> tuple[float, float, float]:
+    """``--lunge M,S[,D]`` as ``(metres, seconds, delay)``; argparse names the option on an
+    error."""
     parts = text.split(",")
-    if len(parts) != 2:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected M,S (metres, seconds)")
+    if len(parts) not in (2, 3):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected M,S or M,S,D (metres, seconds, "
+                                         "seconds after the deadline)")
     try:
         length, over = float(parts[0]), float(parts[1])
-        lunge(length, over)
+        delay = float(parts[2]) if len(parts) == 3 else 0.0
+        lunge(length, over, start_s=delay)
     except ValueError as err:
         raise argparse.ArgumentTypeError(f"{text!r}: {err}") from None
-    return length, over
+    return length, over, delay
 
 
 def check_lunge(client: AvatarClient, length_m: float, over_s: float) -> None:
@@ -1118,7 +1132,7 @@ def command(args: argparse.Namespace) -> int:
             stack.enter_context(reflex)
         client.wait_healthy(timeout_s=args.wait)
         if args.lunge is not None:
-            check_lunge(client, *args.lunge)  # before the arm moves to guard
+            check_lunge(client, *args.lunge[:2])  # before the arm moves to guard
         # warm before the first bout: the lattice, its geometry, the kernels (kept across
         # bouts: they depend on the limb and (r, K) only)
         options["planner"] = make_planner(client.robot(), options["speeds"],

@@ -510,6 +510,7 @@ def test_a_lunge_is_planned_with_the_chain_and_the_base_follows_it_on_the_scene_
     rep, seen = bout_against(avatar, planner=Lunging(), budget_s=0.25, lunge=(0.10, 1.0),
                              ran=ran)
     assert rep.streamed and rep.lunge_m == 0.10 and rep.lunge_s == 1.0, rep
+    assert rep.lunge_delay_s == 0.0
     assert seen and seen[0].footwork == lunge(0.10, 1.0), seen[0].footwork
     assert not any("base" in p for p in rep.problems), rep.problems
     assert rep.detection_t_s is not None
@@ -565,7 +566,7 @@ def test_a_lunge_the_base_cannot_follow_is_refused_before_anything_moves(
     assert main(["fence", "--avatar", avatar, "--lunge", "0.5,0.8", "--no-figures"]) == 2
     err = capsys.readouterr().err
     assert "--lunge: 0.5 m over 0.8 s" in err and "Traceback" not in err, err
-    for bad in ("0.1", "a,b", "-0.1,1", "0.1,0"):
+    for bad in ("0.1", "a,b", "-0.1,1", "0.1,0", "0.1,1,-0.2", "0.1,1,0,0"):
         with pytest.raises(SystemExit) as exit_:
             main(["fence", "--avatar", avatar, "--lunge", bad])
         assert exit_.value.code == 2
