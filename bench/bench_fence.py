@@ -23,7 +23,8 @@ parry but no riposte (each takes seconds), with the fitness (eq 25, "opening") t
 loses against it, both read from the exhaustive evaluation of D1 (on the live planner's maps,
 :data:`brain.planning.anytime.LIVE_MAPS`, not the offline default: the same first map and D1).
 ``BENCH_FENCE_PARRY_HORIZON`` sets the anytime first map's horizon (s, or "none"; default
-:data:`brain.planning.anytime.PARRY_HORIZON_S`).
+:data:`brain.planning.anytime.PARRY_HORIZON_S`). ``BENCH_FENCE_LUNGE=M,S,D`` plans every
+situation with the base's lunge of ``brain fence --lunge M,S,D`` (the moving shoulder's scene).
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from dataclasses import asdict
 import numpy as np
 
 from brain.fitness import PRESETS
+from brain.footwork import lunge
 from brain.opponents import opponents
 from brain.planning import plan_two_step
 from brain.planning.anytime import LIVE_MAPS, lead_in, live_planner, warm_lattice
@@ -48,6 +50,10 @@ FRAME_S = 0.02  # the telemetry's 50 Hz
 STREAM_LEAD_S = 0.2  # brain.client.TrajectoryStream's default: points go this far ahead
 SHIPPED = ("parry-riposte", "renewed-attack")
 
+
+_LUNGE_ENV = os.environ.get("BENCH_FENCE_LUNGE")  # M,S,D: as brain fence --lunge M,S,D
+LUNGE = None if not _LUNGE_ENV else tuple(float(v) for v in _LUNGE_ENV.split(","))
+assert LUNGE is None or len(LUNGE) == 3, "BENCH_FENCE_LUNGE=M,S,D"
 
 def _situations(n: int) -> list[tuple[str, Scenario]]:
     base = load_scenario("config/scenarios/parry-riposte.yaml")
@@ -83,7 +89,11 @@ def predicted_at_detection(seen: list[Observation], truth: Scenario
     start = time.perf_counter()
     pred = predictor.add(obs).prediction
     assert pred is not None and pred.blade is not None
-    return start, predicted_scenario(pred, truth, obs.t + BUDGET_S)
+    scenario = predicted_scenario(pred, truth, obs.t + BUDGET_S)
+    if LUNGE is not None:  # brain fence --lunge M,S,D: planned from the moving shoulder
+        scenario = scenario.model_copy(update={"footwork": lunge(LUNGE[0], LUNGE[1],
+                                                                 start_s=LUNGE[2])})
+    return start, scenario
 
 
 def main() -> None:
@@ -99,7 +109,8 @@ def main() -> None:
     planner = live_planner(lattice, LIMITS)  # as brain fence builds it
     if horizon_env:  # "none": the bout's whole horizon, as the offline first map
         planner.parry_horizon_s = None if horizon_env == "none" else float(horizon_env)
-    print(f"first map's horizon: {planner.parry_horizon_s or 'the bout'}")
+    print(f"first map's horizon: {planner.parry_horizon_s or 'the bout'}; lunge: "
+          f"{LUNGE or 'none'}")
     warm_geometry = time.perf_counter() - t
     t = time.perf_counter()
     planner.plan(situations[0][1])  # the kernels, compiled or loaded from the cache

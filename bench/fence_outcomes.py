@@ -54,8 +54,11 @@ def main() -> None:
     planner = (AnytimePlanner(lattice, joint_speed_limits=LIMITS) if offline
                else live_planner(lattice, LIMITS))
     spec = os.environ.get("FENCE_OUTCOMES_LUNGE")
-    advance = None if not spec else tuple(float(v) for v in spec.split(","))
-    assert advance is None or len(advance) == 3, "FENCE_OUTCOMES_LUNGE=L,T,S"
+    advance: tuple[float, float, float] | None = None
+    if spec:
+        values = [float(v) for v in spec.split(",")]
+        assert len(values) == 3, "FENCE_OUTCOMES_LUNGE=L,T,S"
+        advance = (values[0], values[1], values[2])
     print(f"load average at start {os.getloadavg()[0]:.2f}; planner: "
           f"{'offline defaults' if offline else 'live'}; lunge: {advance or 'none'}")
     limb = base.limb_model()
@@ -68,9 +71,8 @@ def main() -> None:
         assert got is not None
         pred, t_detect = got
         t0 = t_detect + BUDGET_S
-        truth = lunged(op.scenario, advance, t0)  # type: ignore[arg-type]
-        scenario = lunged(predicted_scenario(pred, op.scenario, t0), advance,  # type: ignore[arg-type]
-                          0.0)
+        truth = lunged(op.scenario, advance, t0)
+        scenario = lunged(predicted_scenario(pred, op.scenario, t0), advance, 0.0)
         choice, plan = planner.plan(scenario)
         body = scene_at(truth, t_detect).body
         front = float("nan") if body is None else body[0]

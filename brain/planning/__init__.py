@@ -215,8 +215,7 @@ def plan_chain(
     ``require`` applies to the two-step choice (the attributes of its parry); ``beam`` is the
     beam's width for 3 and 4 motifs; the other arguments (``labels``, ``window``,
     ``refine_depth``, ``count_speed_refusals``, ``parry_depth``, ``parry_crisp_s``, ``order``
-    too) are
-    :func:`plan_two_step`'s.
+    too) are :func:`plan_two_step`'s.
     """
     check_chain_options(steps, beam)
     if require and steps != 2:
@@ -230,7 +229,7 @@ def plan_chain(
                              labels=labels, window=window, refine_depth=refine_depth,
                              count_speed_refusals=count_speed_refusals,
                              parry_depth=parry_depth, parry_crisp_s=parry_crisp_s,
-                                  order=order)
+                             order=order)
     t = time.perf_counter()
     ctx = PlanningContext.compile(scenario, lattice, solver=solver,
                                   joint_speed_limits=joint_speed_limits, labels=labels,
