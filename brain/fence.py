@@ -111,6 +111,10 @@ SWITCH_GAP_S = 0.02
 the old one where it takes over, s: the lead-in to its first cell."""
 MAX_SWITCHES = 2
 """At most this many switches to a new chain in a bout, in at most twice as many tries."""
+PARRY_RESERVE_S = 0.02
+"""The parry's search gives up this long before the stream must open (:data:`OPEN_MARGIN_S`
+before the deadline), s: time for the one leg of a graze taken when no deeper parry was found
+(a leg's verification, ~10–20 ms)."""
 STALE_MARGIN_S = 0.02
 """The riposte is streamed only if its first point is still this far ahead of the stream's
 clock, s; later, the arm holds the parry (part 6: no stale plan)."""
@@ -562,11 +566,18 @@ class Bout:
                 self.plans.append(["recalled", deadline, recalled, pred])
                 return
         t0 = time.monotonic()
+        # the wall-clock instant past which the parry could no longer be streamed in time. A
+        # lunging search has the whole of it: one that held time back for a standing search
+        # (80 ms) was cut short on a parry it finds in ~0.2 s, and the bout then parried
+        # standing, out of reach for its riposte (measured over the 20 bouts of
+        # tests/e2e/test_live_bouts.py)
+        give_up = t0 + (deadline - OPEN_MARGIN_S - PARRY_RESERVE_S - frames.scene_now())
         lunging = self.lunge is not None
         if lunging:  # the chain is planned from the moving shoulder
             assert self.lunge is not None
             choice = self.planner.parry(
-                scenario.model_copy(update={"footwork": self._lunge_at(0.0)}))
+                scenario.model_copy(update={"footwork": self._lunge_at(0.0)}),
+                give_up_at=give_up)
             lunging = choice.trajectory() is not None
             if not lunging and frames.scene_now() > deadline - OPEN_MARGIN_S:
                 # no time left to plan standing: nothing is sent (part 6)
@@ -579,7 +590,7 @@ class Bout:
             if not lunging:  # the base stands still, and the parry is planned again
                 rep.problems.append("no executable parry with the lunge: planned standing")
         if not lunging:
-            choice = self.planner.parry(scenario)
+            choice = self.planner.parry(scenario, give_up_at=give_up)
         rep.planning_s = time.monotonic() - t0
         first = choice.trajectory()
         if first is None:
@@ -734,7 +745,8 @@ class Bout:
         self.predictor.commit(pred)
         limits = [j.max_speed_rad_s for j in sorted(robot.joints, key=lambda j: j.index)]
         t0 = time.monotonic()
-        choice = self.planner.parry(scenario)
+        # the new chain must be streamed before its take-over point (a budget ahead) is played
+        choice = self.planner.parry(scenario, give_up_at=t0 + rep.budget_s - PARRY_RESERVE_S)
         first = choice.trajectory()
         took = time.monotonic() - t0
         if first is None:

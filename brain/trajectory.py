@@ -15,8 +15,8 @@
 
 :func:`verify` then replays the limb every millisecond against the scene
 (``protocol.scenario.scene_relative_to_shoulder`` — the script's scene as the shoulder sees it,
-which with footwork moves — and ``brain.contact.classify_series``, :func:`brain.contact.classify`
-vectorised over the samples, with no tolerance): no contact may
+which with footwork moves — and :func:`brain.contact_kernels.classify_series_compiled`,
+:func:`brain.contact.classify` over the samples, compiled, with no tolerance): no contact may
 come before the intended one, and every joint must stay within its limits.
 """
 
@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from brain.contact import classify_series
+from brain.contact_kernels import classify_series_compiled
 from brain.gcm import MapResult, SpeedsLike
 from brain.gcm.fast import occupied_label
 from brain.handspace.occupancy import LazyScene
@@ -301,7 +301,7 @@ def verify(trajectory: Trajectory, scenario: Scenario, limb: object = None, *,
         hi = min(lo + VERIFY_CHUNK, len(times))
         # the limb is the shoulder's: the scene as the shoulder sees it (the footwork's)
         scenes = scene_series(scenario, trajectory.t0 + times[lo:hi], parry_time)
-        labels, _ = classify_series(pts[lo:hi], scenes, tol)
+        labels, _ = classify_series_compiled(pts[lo:hi], scenes, tol)
         hits = np.flatnonzero(labels != FREE)
         if hits.size:
             i = lo + int(hits[0])

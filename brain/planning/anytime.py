@@ -64,6 +64,7 @@ from brain.contact import (
     point_segment_distance,
     segment_distance,
 )
+from brain.contact_kernels import point_segment_pair, segment_segment_pair
 from brain.fitness import ATTRIBUTE_THRESHOLD, PRESETS, Motivation
 from brain.gcm import MapResult, compute_map
 from brain.handspace.occupancy import cell_geometry
@@ -201,34 +202,6 @@ def _held_inputs(ctx: PlanningContext, d1: NDArray[np.int64], arrival: NDArray[n
 
 
 @kernel
-def _point_segment(px: float, py: float, ax: float, ay: float, bx: float, by: float
-                   ) -> float:  # pragma: no cover - compiled
-    # brain.contact.point_segment_distance, one pair (the same arithmetic)
-    abx, aby = bx - ax, by - ay
-    denom = abx * abx + aby * aby
-    u = ((px - ax) * abx + (py - ay) * aby) / denom if denom > 0 else 0.0
-    u = min(max(u, 0.0), 1.0)
-    dx, dy = px - (ax + u * abx), py - (ay + u * aby)
-    return np.sqrt(dx * dx + dy * dy)
-
-
-@kernel
-def _segment_segment(p0x: float, p0y: float, p1x: float, p1y: float, q0x: float, q0y: float,
-                     q1x: float, q1y: float) -> float:  # pragma: no cover - compiled
-    # brain.contact.segment_distance, one pair
-    d1 = (q1x - q0x) * (p0y - q0y) - (q1y - q0y) * (p0x - q0x)
-    d2 = (q1x - q0x) * (p1y - q0y) - (q1y - q0y) * (p1x - q0x)
-    d3 = (p1x - p0x) * (q0y - p0y) - (p1y - p0y) * (q0x - p0x)
-    d4 = (p1x - p0x) * (q1y - p0y) - (p1y - p0y) * (q1x - p0x)
-    if d1 * d2 <= 0 and d3 * d4 <= 0 and not (d1 == 0 and d2 == 0):
-        return 0.0
-    return min(_point_segment(p0x, p0y, q0x, q0y, q1x, q1y),
-               _point_segment(p1x, p1y, q0x, q0y, q1x, q1y),
-               _point_segment(q0x, q0y, p0x, p0y, p1x, p1y),
-               _point_segment(q1x, q1y, p0x, p0y, p1x, p1y))
-
-
-@kernel
 def _held_kernel(start: NDArray[np.float64], end: NDArray[np.float64],
                  blade: NDArray[np.float64], present: NDArray[np.bool_],
                  tol: NDArray[np.float64], m: int, foil_first: int
@@ -244,10 +217,10 @@ def _held_kernel(start: NDArray[np.float64], end: NDArray[np.float64],
             arm = False
             for q in range(n_pieces):
                 if blade.shape[1] == 1:
-                    d = _point_segment(blade[s, 0, 0], blade[s, 0, 1], start[c, q, 0],
+                    d = point_segment_pair(blade[s, 0, 0], blade[s, 0, 1], start[c, q, 0],
                                        start[c, q, 1], end[c, q, 0], end[c, q, 1])
                 else:
-                    d = _segment_segment(start[c, q, 0], start[c, q, 1], end[c, q, 0],
+                    d = segment_segment_pair(start[c, q, 0], start[c, q, 1], end[c, q, 0],
                                          end[c, q, 1], blade[s, 0, 0], blade[s, 0, 1],
                                          blade[s, 1, 0], blade[s, 1, 1])
                 if d <= tol[q]:
@@ -492,8 +465,13 @@ class AnytimePlanner:
                            horizon=ctx.t0 + span, solver=ctx.solver, window=ctx.window,
                            refine_depth=ctx.refine_depth, order=ctx.order)
 
-    def parry(self, scenario: Scenario) -> ParryChoice:
-        """Stage 1 (the module's docstring)."""
+    def parry(self, scenario: Scenario, give_up_at: float | None = None) -> ParryChoice:
+        """Stage 1 (the module's docstring).
+
+        ``give_up_at``: a ``time.monotonic()`` instant after which no more parries are tried
+        (a rejection "deadline" says so; a graze found before is still taken): the live
+        bout's, so that a search finding nothing ends while a parry could still be streamed
+        (measured before it: 0.84 s once, lunging, against the bout's 0.25 s)."""
         t_all = t = time.perf_counter()
         ctx = self.context(scenario)
         timings = {"compile_s": time.perf_counter() - t}
@@ -507,6 +485,10 @@ class AnytimePlanner:
         rejected: list[Rejection] = []
         index, leg, tried, grazing = -1, None, 0, -1
         for i in screen.order[:self.max_tries]:
+            if give_up_at is not None and time.monotonic() > give_up_at:
+                rejected.append(Rejection("parry 1", ctx.start, "deadline",
+                                          f"the search ran out of time after {tried} tried"))
+                break
             tried += 1
             got = parry_leg(ctx, m1, screen.cell(int(i)), ctx.occ1, ctx.parries, "parry 1",
                             self.parry_hold_s)

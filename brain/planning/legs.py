@@ -17,7 +17,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from brain.contact import classify_series, physical_tolerance
+from brain.contact import physical_tolerance
+from brain.contact_kernels import classify_series_compiled
 from brain.gcm import MapResult
 from brain.lattice import ATTACK, DEFENCE, FREE, LABEL_NAMES, Lattice
 from brain.planning.context import Cell, PlanningContext, SceneLabels
@@ -44,8 +45,8 @@ CHECKS = {
     "hold": "the parry does not hold at its cell",
     "map": "not a defence cell of its map",
     "margin": "the attack misses the body standing further back (the live riposte's margin)",
-    "deadline": "the search ran out of time (the live riposte must be streamed before the "
-                "parry's points run out)",
+    "deadline": "the search ran out of time (the live parry must be streamed by its deadline, "
+                "the riposte before the parry's points run out)",
     "no-riposte": "no riposte (attack) of its map passes the checks",
     "nothing-to-parry": "nothing to parry after it",
 }
@@ -88,8 +89,12 @@ class Leg:
         return self.trajectory.t0 + float(self.trajectory.times[-1])
 
 
-def follow_through(traj: Trajectory, intended: int, lattice: Lattice) -> Trajectory:
-    """The leg extended by its follow-through (:data:`FOLLOW_THROUGH_S`), sampled as the leg."""
+def follow_through(traj: Trajectory, intended: int, lattice: Lattice,
+                   limits: NDArray[np.float64] | None = None) -> Trajectory:
+    """The leg extended by its follow-through (:data:`FOLLOW_THROUGH_S`), sampled as the leg.
+
+    An attack carries on at the leg's last velocity while the limb stays feasible and, given
+    joint speed ``limits`` (rad/s), while no joint would exceed them: then it holds."""
     dt = float(traj.times[1] - traj.times[0]) if len(traj.times) > 1 else 0.001
     n = int(round(FOLLOW_THROUGH_S[intended] / dt))
     hand = np.repeat(traj.hand[-1:], n, axis=0)
@@ -104,6 +109,14 @@ def follow_through(traj: Trajectory, intended: int, lattice: Lattice) -> Traject
         alpha = traj.alpha[-1] + steps[:, 0] * va
         ok = feasible(lattice.limb, hand, alpha)
         stop = int(np.argmin(ok)) if not ok.all() else n
+        if limits is not None and stop:
+            # near the edge of reach a steady hand needs ever faster joints (measured: a
+            # riposte's shoulder at 22 rad/s, refused for it after three verifications)
+            q = inverse(lattice.limb, hand[:stop], alpha[:stop], check_limits=False,
+                        field="follow-through")
+            rate = np.abs(np.diff(np.vstack([traj.joints[-1:], q]), axis=0)) / dt
+            fast = (rate > limits).any(axis=1)
+            stop = int(np.argmax(fast)) if fast.any() else stop
         hand, alpha = hand[:stop], alpha[:stop]
         hold = n - stop
         hand = np.concatenate([hand, np.repeat((hand[-1:] if stop else traj.hand[-1:]), hold,
@@ -168,11 +181,28 @@ def make_leg(ctx: PlanningContext, m: MapResult, cell: Cell, occ: SceneLabels, i
         traj = extract(m, cell, scenario.speeds, occupancy=occ)
     except ValueError as err:
         return Rejection(stage, cell, "extract", str(err))
-    traj = follow_through(traj, intended, lattice)
+    # the leg keeps its extraction whole (it is cut no sooner than its arrival, below): a joint
+    # too fast there is too fast in the leg, and is refused before the costly verification
+    # (the same refusal, measured ~25 ms each on a riposte near the edge of reach)
+    too_fast = _too_fast(ctx, traj, stage, cell)
+    if too_fast is not None:
+        return too_fast
+    traj = follow_through(traj, intended, lattice, ctx.limits)
     check = verify(traj, scenario, limb, parry_time=parry_time, intended=intended,
                    tol=physical_tolerance())
     if not check.ok:
         return Rejection(stage, cell, "verify", check.reason)
+    after = AFTER_CONTACT_S[intended] if after_contact_s is None else after_contact_s
+    if intended == ATTACK and check.intended_made and check.first_contact_s is not None:
+        # the cut below comes no sooner than this (the bare lines touch no sooner than the
+        # thick ones): a joint too fast up to it is refused before the second verification.
+        # Measured: a riposte near the edge of reach follows through fast, and most of the
+        # ripostes of such a bout (74 of 85) were refused for speed after three verifications
+        too_fast = _too_fast(ctx, truncated(traj, max(traj.arrival_s,
+                                                      check.first_contact_s + after)),
+                             stage, cell)
+        if too_fast is not None:
+            return too_fast
     if intended == ATTACK and check.intended_made:
         # the hit itself is timed on the bare lines: the foil is a cylinder with a flat end, so
         # its tip touches the body no later than the line does (and possibly not before)
@@ -201,7 +231,6 @@ def make_leg(ctx: PlanningContext, m: MapResult, cell: Cell, occ: SceneLabels, i
             return Rejection(stage, cell, "margin", CHECKS["margin"])
         last_contact = max(last_contact, other.first_contact_s)
     # never before the cell is reached: the next leg starts there
-    after = AFTER_CONTACT_S[intended] if after_contact_s is None else after_contact_s
     # held from its first touch, and never cut before its deep contact: the streamed motion
     # must reach that too
     t_cut = max(traj.arrival_s, last_contact + after, deep_s)
@@ -213,15 +242,26 @@ def make_leg(ctx: PlanningContext, m: MapResult, cell: Cell, occ: SceneLabels, i
         # the cut (its chain on the shipped attack was tuned and tested with it).
         traj = held(traj, t_cut)
     traj = truncated(traj, t_cut)
-    if ctx.limits is not None:
-        speeds = joint_speeds(traj)
-        fast = speeds > ctx.limits
-        if fast.any():
-            j = int(np.argmax(fast))
-            return Rejection(stage, cell, "speed",
-                             f"the {JOINT_NAMES[j]} would need {speeds[j]:.2f} rad/s, above its "
-                             f"limit {ctx.limits[j]:.2f} rad/s")
+    too_fast = _too_fast(ctx, traj, stage, cell)
+    if too_fast is not None:
+        return too_fast
     return Leg(traj, check, parries)
+
+
+def _too_fast(ctx: PlanningContext, traj: Trajectory, stage: str, cell: Cell
+              ) -> Rejection | None:
+    """The refusal "speed" of a leg one of whose joints exceeds the context's limits along
+    ``traj`` (None: within them, or no limits)."""
+    if ctx.limits is None:
+        return None
+    speeds = joint_speeds(traj)
+    fast = speeds > ctx.limits
+    if not fast.any():
+        return None
+    j = int(np.argmax(fast))
+    return Rejection(stage, cell, "speed",
+                     f"the {JOINT_NAMES[j]} would need {speeds[j]:.2f} rad/s, above its "
+                     f"limit {ctx.limits[j]:.2f} rad/s")
 
 
 def touches_after(traj: Trajectory, scenario: Scenario, lattice: Lattice, t_from: float,
@@ -235,7 +275,7 @@ def touches_after(traj: Trajectory, scenario: Scenario, lattice: Lattice, t_from
     if later.size == 0:
         return None
     scenes = scene_series(scenario, times[later], parries)
-    labels, _ = classify_series(pts[later], scenes, physical_tolerance())
+    labels, _ = classify_series_compiled(pts[later], scenes, physical_tolerance())
     touched = np.flatnonzero(labels != FREE)
     if touched.size:
         i = int(touched[0])

@@ -35,10 +35,10 @@ from brain.planning.anytime import (
     warm_lattice,
 )
 from brain.planning.context import PlanningContext
-from brain.planning.legs import Rejection, joint_speeds, parry_leg
+from brain.planning.legs import Rejection, follow_through, joint_speeds, parry_leg
 from brain.predict import detect, predicted_scenario
-from brain.trajectory import verify
-from protocol.kinematics import check_joint_limits
+from brain.trajectory import SAMPLE_DT, Trajectory, verify
+from protocol.kinematics import check_joint_limits, inverse
 from protocol.scenario import Scenario, load_scenario, scene_series
 from tests.conftest import CONFIG
 
@@ -371,6 +371,21 @@ def test_the_live_riposte_gives_up_at_its_deadline() -> None:
     assert any("ran out of time" in line for line in plan.why_none())
 
 
+def test_the_live_parry_gives_up_at_its_deadline() -> None:
+    """A parry search asked to stop before it starts tries nothing and says why (the bout
+    passes the instant past which a parry could no longer be streamed in time); given time,
+    the same search finds its parry."""
+    scenario = _situation("parry-riposte")[0]
+    planner = _planner()
+    late = planner.parry(scenario, give_up_at=time.monotonic() - 1.0)
+    assert late.leg is None and late.trajectory() is None and late.tried == 0
+    assert [r.check for r in late.rejected] == ["deadline"], late.rejected
+    assert "ran out of time after 0 tried" in late.rejected[0].detail
+    timely = planner.parry(scenario, give_up_at=time.monotonic() + 60.0)
+    assert timely.leg is not None and timely.tried >= 1
+    assert all(r.check != "deadline" for r in timely.rejected)
+
+
 def test_the_live_planner_does_not_count_speed_refusals() -> None:
     live = live_planner(_planner().lattice, LIMITS)
     assert live.riposte_margin_m == LIVE_RIPOSTE_MARGIN_M > 0
@@ -384,15 +399,46 @@ def test_the_live_planner_does_not_count_speed_refusals() -> None:
     assert "refine_rounds" not in live.first_map(ctx).info
 
 
+def test_an_attack_follows_through_no_faster_than_its_joints_allow() -> None:
+    """An attack that ends 6 mm short of full reach, its hand moving straight out at 0.1 m/s
+    (its joints within the limits): carried on at that velocity, the follow-through comes to
+    the singular stretched arm, where the shoulder and elbow must turn ever faster (10.7 and
+    21.4 rad/s, against 6). Given the limits it holds at the last sample within them instead
+    (before the fix: ~25 ms of verifications per riposte of a far body, then refused for
+    speed)."""
+    limb = _base().limb_model()
+    lattice = warm_lattice(limb, 12, 12)
+    n, reach = 40, limb.reach_max - 0.006
+    out = np.array([np.cos(0.3), np.sin(0.3)])
+    hand = (reach - 0.1 * SAMPLE_DT * np.arange(n)[::-1])[:, None] * out
+    alpha = np.zeros(n)
+    times = SAMPLE_DT * np.arange(n)
+    leg = Trajectory(times, hand, alpha, inverse(limb, hand, alpha), 0.0, (0, 0, 0), ATTACK,
+                     float(times[-1]), float(times[-1]), np.zeros((1, 3), np.int64),
+                     np.zeros(1))
+    limits = np.array(LIMITS)
+    assert (joint_speeds(leg) <= limits).all()
+    free = follow_through(leg, ATTACK, lattice)
+    assert (joint_speeds(free) > limits).any()  # the singular arm: what the limits prevent
+    kept = follow_through(leg, ATTACK, lattice, limits)
+    assert (joint_speeds(kept) <= limits + 1e-9).all(), joint_speeds(kept)
+    assert len(kept.times) == len(free.times)  # the same follow-through's duration
+    reached = np.linalg.norm(kept.hand, axis=1)
+    assert reached[-1] > reach + 1e-4  # it still presses on, and then holds
+    assert (np.diff(reached) >= -1e-12).all()
+    assert np.allclose(kept.hand[-5:], kept.hand[-1])
+
+
 @pytest.mark.slow
 def test_the_live_riposte_hits_the_true_opponent_where_the_offline_one_missed() -> None:
-    """``arc-above`` seed 641660357, one of the 20 opponents of tests/e2e/test_live_bouts.py,
+    """``arc-above`` seed 1156579489, one of the 20 opponents of tests/e2e/test_live_bouts.py,
     at r = K = 32: the prediction's body stops at the parry, the true one (its script, never
-    seen) had come 1 cm less far in and steps back after it. The offline legs' riposte,
-    planned on the prediction, misses the true body (replayed on its script, the foil's tip
-    never touches it: the defect); the live planner's, which must also hit the body further
-    back (``retreated``), hits it (~20 s)."""
-    truth = generate("arc-above", 641660357, _base()).scenario
+    seen) steps back after it. The offline legs' riposte, planned on the prediction, misses
+    the true body (replayed on its script, the foil's tip never touches it: the defect); the
+    live planner's, which must also hit the body further back (``retreated``), hits it
+    (~20 s). (Seed 641660357 showed it until the attack's follow-through kept the joints'
+    speed limits: its offline riposte now hits too.)"""
+    truth = generate("arc-above", 1156579489, _base()).scenario
     got = detect(truth)
     assert got is not None
     t0 = got[1] + BUDGET_S

@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 from brain.contact import (
+    N_PIECES,
+    _as_series,
     classify,
     classify_hulls,
     classify_series,
@@ -14,6 +16,7 @@ from brain.contact import (
     segment_distance,
     segment_rect_distance,
 )
+from brain.contact_kernels import classify_series_compiled
 from brain.lattice import ATTACK, BLOCK, DEFENCE, FREE, HIT
 from protocol.kinematics import Limb, forward
 from protocol.scenario import SceneState
@@ -102,11 +105,11 @@ def test_hull_classes_agree_with_the_exact_distances() -> None:
         assert not (grown & (classify(pts, sc, tol=0.02 * np.sqrt(2) + 1e-12)[0] == FREE)).any()
 
 
-@pytest.mark.parametrize("blade", [None, "point", "segment"])
-def test_a_series_of_scenes_is_classified_as_one_by_one(blade: str | None) -> None:
-    rng = np.random.default_rng(7)
-    n = 200
-    # limbs all over the workspace, against objects that move from sample to sample
+def _random_scenes(blade: str | None, n: int, seed: int) -> tuple[np.ndarray,
+                                                                  list[SceneState]]:
+    """``n`` limbs all over the workspace, against objects that move from sample to sample
+    (the blade out of the plane in some, no body in others)."""
+    rng = np.random.default_rng(seed)
     q = np.stack([rng.uniform(-2.5, 1.0, n), rng.uniform(0.0, 2.6, n),
                   rng.uniform(-1.5, 1.5, n)], axis=-1)
     pts = forward(Limb(0.15, 0.15, 0.45), q).points()
@@ -124,6 +127,13 @@ def test_a_series_of_scenes_is_classified_as_one_by_one(blade: str | None) -> No
             obstacles=[("point", np.array([[0.1, 0.3]]) + shift),
                        ("segment", np.array([[0.0, -0.3], [0.3, -0.25]]) - shift),
                        ("rect", np.array([[0.2, 0.4], [0.3, 0.5]]) + shift)]))
+    return pts, scenes
+
+
+@pytest.mark.parametrize("blade", [None, "point", "segment"])
+def test_a_series_of_scenes_is_classified_as_one_by_one(blade: str | None) -> None:
+    n = 200
+    pts, scenes = _random_scenes(blade, n, 7)
     for tol in (0.0, physical_tolerance()):
         labels, heights = classify_series(pts, scenes, tol)
         for i in range(n):
@@ -131,3 +141,29 @@ def test_a_series_of_scenes_is_classified_as_one_by_one(blade: str | None) -> No
             assert labels[i] == lab, (i, tol)
             np.testing.assert_equal(heights[i], h)
         assert len(set(labels.tolist())) >= 3  # the case exercises several classes
+
+
+@pytest.mark.parametrize("blade", [None, "point", "segment"])
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_the_compiled_series_is_the_numpy_one(blade: str | None, seed: int) -> None:
+    """:func:`brain.contact_kernels.classify_series_compiled` against its reference,
+    :func:`classify_series`, both ways on the same random scenes: every label and height
+    equal, at no tolerance, at the physical one, at tolerances drawn per piece, and at a
+    tolerance that puts many samples within a millimetre of the contact distance."""
+    n = 600
+    pts, scenes = _random_scenes(blade, n, seed)
+    series = _as_series(scenes)
+    rng = np.random.default_rng(seed)
+    tols = [0.0, physical_tolerance(), rng.uniform(0.0, 0.05, N_PIECES), 0.1]
+    seen: set[int] = set()
+    for tol in tols:
+        want, want_h = classify_series(pts, series, tol)
+        got, got_h = classify_series_compiled(pts, series, tol)
+        np.testing.assert_array_equal(got, want, err_msg=f"tol {tol}")
+        np.testing.assert_array_equal(got_h, want_h, err_msg=f"tol {tol}")
+        seen |= set(want.tolist())
+    assert {FREE, BLOCK, ATTACK} <= seen  # the case exercises the classes
+    if blade is not None:
+        assert {DEFENCE, HIT} <= seen
+    with pytest.raises(ValueError, match="points"):
+        classify_series_compiled(pts[:-1], series)

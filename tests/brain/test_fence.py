@@ -42,10 +42,13 @@ class Spy:
 
     def __init__(self, inner: Any) -> None:
         self.inner, self.seen = inner, []
+        self.give_ups: list[tuple[float, float | None]] = []
+        """(when each parry search began, the instant it was to give up at), monotonic."""
 
-    def parry(self, scenario: Scenario) -> Any:
+    def parry(self, scenario: Scenario, give_up_at: float | None = None) -> Any:
         self.seen.append(scenario)
-        return self.inner.parry(scenario)
+        self.give_ups.append((time.monotonic(), give_up_at))
+        return self.inner.parry(scenario, give_up_at=give_up_at)
 
     def riposte(self, choice: Any, give_up_at: float | None = None,
                 cancel: Any = None) -> Any:
@@ -58,6 +61,14 @@ def bout_against(avatar: Avatar, scene: Path = CONFIG / "scenarios" / "parry-rip
     """One bout on a thread while the opponent (this test) loads ``scene`` (parry-riposte)
     withheld and starts the clock; the report and the scenarios the planner was given (and
     the bout's figure written to ``figure``; the bout itself appended to ``ran``)."""
+    rep, seen, _ = _bout_spied(avatar, scene, figure, ran, **options)
+    return rep, seen
+
+
+def _bout_spied(avatar: Avatar, scene: Path = CONFIG / "scenarios" / "parry-riposte.yaml",
+                figure: Path | None = None, ran: list[Bout] | None = None, **options: Any
+                ) -> tuple[BoutReport, list[Scenario], Spy]:
+    """:func:`bout_against`, and the spy on its planner."""
     spy = Spy(options.pop("planner"))
     out: list[BoutReport] = []
     with AvatarClient(avatar) as client:
@@ -76,7 +87,7 @@ def bout_against(avatar: Avatar, scene: Path = CONFIG / "scenarios" / "parry-rip
     assert out, "the bout did not end"
     if figure is not None:
         bout.figure(figure)
-    return out[0], spy.seen
+    return out[0], spy.seen, spy
 
 
 class Still:
@@ -88,7 +99,7 @@ class Still:
     hold_s = 0.5
     parry_at_s = 0.3
 
-    def parry(self, scenario: Scenario) -> Any:
+    def parry(self, scenario: Scenario, give_up_at: float | None = None) -> Any:
         time.sleep(self.delay_s)
         q = np.asarray(scenario.start.joints_rad, dtype=float)
         t = np.linspace(0.0, self.hold_s, int(round(self.hold_s * 100)) + 1)
@@ -339,7 +350,7 @@ def test_a_re_plan_ready_too_late_is_not_sent_and_the_chain_streamed_goes_on(
         hold_s, parry_at_s = 2.0, 1.5
         calls = 0
 
-        def parry(self, scenario: Scenario) -> Any:
+        def parry(self, scenario: Scenario, give_up_at: float | None = None) -> Any:
             LateSecond.calls += 1
             self.delay_s = 0.0 if LateSecond.calls == 1 else 1.0
             return super().parry(scenario)
@@ -477,7 +488,7 @@ class Lunging(Still):
 
     on_footwork = True
 
-    def parry(self, scenario: Scenario) -> Any:
+    def parry(self, scenario: Scenario, give_up_at: float | None = None) -> Any:
         if (scenario.footwork is not None) != self.on_footwork:
             time.sleep(self.delay_s)
 
@@ -535,11 +546,21 @@ def test_a_lunge_is_planned_with_the_chain_and_the_base_follows_it_on_the_scene_
 
 def test_a_lunge_that_finds_no_parry_is_planned_standing(avatar: Avatar) -> None:
     """No parry with the lunge: the parry is planned again with the base still, the bout says
-    so, and the base does not move."""
+    so, and the base does not move. Both searches are bounded: they give up while the parry
+    could still be streamed by the deadline (before the bound, a search finding nothing took
+    0.84 s of the bout's 0.25)."""
+    from brain.fence import OPEN_MARGIN_S, PARRY_RESERVE_S
+
     planner = Lunging()
     planner.on_footwork = False
-    rep, seen = bout_against(avatar, planner=planner, budget_s=0.25, lunge=(0.10, 1.0))
+    rep, seen, spy = _bout_spied(avatar, planner=planner, budget_s=0.25, lunge=(0.10, 1.0))
     assert [s.footwork is not None for s in seen] == [True, False]
+    (began, lunging), (_, standing) = spy.give_ups
+    assert lunging is not None and standing is not None
+    assert standing == lunging  # the same instant: the standing search only if time is left
+    # from the search's start: no later than the budget less the margins (the detection
+    # frame came some ms before), and some time was left
+    assert began < lunging <= began + 0.25 - OPEN_MARGIN_S - PARRY_RESERVE_S
     assert rep.streamed and rep.lunge_m is None, rep
     assert "no executable parry with the lunge: planned standing" in rep.problems
     with AvatarClient(avatar) as client:

@@ -304,7 +304,7 @@ class NoPlanner:
 
     asked = 0
 
-    def parry(self, scenario: Scenario) -> Any:
+    def parry(self, scenario: Scenario, give_up_at: float | None = None) -> Any:
         NoPlanner.asked += 1
 
         class NoParry:

@@ -10,18 +10,20 @@ The bouts run once (a module fixture); two tests read them:
   and gets a parry planned, streamed when it is ready by its deadline, and otherwise nothing
   is sent and the bout says why (no stale plan); a bout whose opponent cannot be parried in
   time (the `flash` family) streams nothing and says why; a hit comes after its parry.
-* the rate the issue names, parry then hit in PyBullet in at least 80 % of the parryable bouts:
-  **not met**. The brain lunges (``brain fence --lunge 0.15,1.2,0.2``: the base advances 15 cm
+* the rate the issue names, parry then hit in PyBullet in at least 80 % of the parryable bouts
+  (12 of 15). The brain lunges (``brain fence --lunge 0.15,1.2,0.2``: the base advances 15 cm
   with every chain, planned from the moving shoulder). Measured 17 Dec 2026 on a quiet
-  machine: 11 of 15 in two runs (1 late, 2 parried with no riposte found, 1 grazing parry
-  missed); lunging from the deadline itself 10, 9 and 10; standing (no lunge) 3 of 15, six
-  bodies out of the foil's reach (docs/anytime.md). It is an ``xfail`` (not strict) with the
-  figures printed, until the brain gets there.
+  machine: 14 of 15 in two runs (the 15th a thrust whose parry only grazes, missed in
+  PyBullet), since the attack's follow-through keeps the joints' speed limits and the legs
+  are verified by a compiled kernel; before those, 11 of 15 (1 late, 2 parried with no
+  riposte found in time, 1 grazing parry missed); standing (no lunge) 3 of 15, six bodies
+  out of the foil's reach (docs/anytime.md).
 """
 
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from typing import Any
@@ -38,12 +40,12 @@ from tests.e2e.test_end_to_end import _avatar_server
 
 BOUTS = 20
 SEED = 16
-LUNGE = "0.15,1.2,0.2"
+LUNGE = os.environ.get("LIVE_BOUTS_LUNGE", "0.15,1.2,0.2")
 """The base's advance with every chain: 0.15 m over 1.2 s, from 0.2 s after the deadline
 (``brain fence --lunge``). On the true scripts in-process it takes the parry then the hit from
-3 to 13 of the 15 parryable opponents (14 from the deadline itself, but then the parry stage
-is slower on the moving scene and one thrust has no parry;
-``FENCE_OUTCOMES_LUNGE=0.15,1.2,0.2 python -m bench.fence_outcomes``)."""
+3 to 15 of the 15 parryable opponents
+(``FENCE_OUTCOMES_LUNGE=0.15,1.2,0.2 python -m bench.fence_outcomes``). ``LIVE_BOUTS_LUNGE``
+replaces it (the measurements of docs/anytime.md)."""
 
 
 @pytest.fixture(scope="module")
@@ -139,12 +141,6 @@ def test_twenty_unseen_opponents_are_fenced_safely(
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="issue 16 part 5 not met: parry then hit in 11 of 15 "
-                   "parryable bouts with the lunge from 0.2 s after the deadline, two runs on "
-                   "17 Dec 2026 on a quiet machine (1 late, 2 parried with no riposte found, 1 "
-                   "grazing parry missed); 3 of 15 standing (six bodies out of the foil's "
-                   "reach); on the true scripts in-process (bench.fence_outcomes) 13 of 15 "
-                   "(docs/anytime.md)")
 def test_most_parryable_opponents_are_parried_then_hit(
         bouts: list[tuple[Any, dict[str, Any]]]) -> None:
     parryable = [rep for op, rep in bouts if op.parryable]
