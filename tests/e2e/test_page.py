@@ -164,12 +164,14 @@ thrusts (brain/opponents.py: 0.15–0.5 m/s). At the shoulder's height (y = 0) t
 rising to the parry, met the blade first in one run of three (the predicted speed 15 % low);
 5 cm higher, the anytime planner's parry meets the true blade for a predicted speed 15 % off
 either way (checked in-process); unparried, the blade passes 1.6 cm over the shoulder."""
-FENCE_BUDGET_S = 0.8
-"""The brain's decision budget in this test, s. The issue's 250 ms is bench_fence's to
-measure (docs/anytime.md); this test is about the path from a person's pointer to a parry in
-PyBullet, and it runs a browser, the Avatar and the brain on a shared two-core machine: at a
-0.4 s budget the parry stage took 0.42–0.81 s at a load of 4–6 (16 Dec 2026) and the bout was
-late (nothing sent, as it must be). 0.8 s still leaves the parry before the thrust's touch."""
+FENCE_BUDGET_S = float(os.environ.get("PAGE_FENCE_BUDGET_S", "0.25"))
+"""The brain's decision budget in this test, s: the issue's 250 ms (``PAGE_FENCE_BUDGET_S``
+replaces it). Until 17 Dec 2026 it was 0.8 s: at 0.4 s the parry stage took 0.42–0.81 s at a
+load of 4–6 (16 Dec) and the bout was late. Since the legs are verified by a compiled kernel
+the parry stage takes 0.08–0.13 s here (load 2–3, the browser, the Avatar and the brain on two
+cores). The longer budget also kept a re-plan from taking over before the parry (its take-over
+point is a budget ahead of the stream). Measured on a quiet machine, 17 Dec 2026: the drag
+parried before any touch in 20 of 20 runs at 0.25 s, 19 of 20 at 0.8 s."""
 
 
 def _drawing_area(page: Any) -> dict[str, float]:
@@ -297,13 +299,10 @@ def test_a_person_fences_the_brain_from_the_page(person_bout: dict[str, Any]) ->
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="issue 16 part 7 not met reliably: on 16 Dec 2026 the "
-                   "drag was parried before any touch in 2 of 14 runs (loads 3.4 and 5.0; on "
-                   "17 Dec on a quiet machine in 39 of 45); in "
-                   "the others (loads 2.9-10, the machine shared with two other sessions) 3 "
-                   "late (nothing sent), 4 with no parry (3 streamed in time that missed, 1 "
-                   "not recorded in detail), 3 parries after the rising forearm met the "
-                   "blade, 2 not recorded "
+@pytest.mark.xfail(strict=False, reason="issue 16 part 7, not yet strict: on a quiet machine "
+                   "on 17 Dec 2026 the drag was parried before any touch in 20 of 20 runs at "
+                   "the 0.25 s budget (19 of 20 at 0.8 s; 39 of 45 that morning, before the "
+                   "compiled verification); under load on 16 Dec in 2 of 14 "
                    "(docs/live-fencing.md)")
 def test_the_persons_drag_is_parried(person_bout: dict[str, Any]) -> None:
     """The outcome, in PyBullet: the brain's parry (the foil on the blade, while its stream
