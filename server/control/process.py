@@ -8,7 +8,8 @@ no fork of a threaded server) with a GIL of their own, and the web side holds a
 :class:`ProcessController`, which has the routes' interface of
 :class:`server.controller.Controller`:
 
-* **state out** — after every tick, and after every command before its answer, the child sends
+* **state out** — after every tick, and after every command before its answer (a goal's
+  answer carries the joints moving instead, the one thing a goal changes), the child sends
   a :class:`View` (the tick's snapshot, the supervisor's flags, the tick's period, the base,
   the scene's opponent, the new contact events) down one pipe. The web side keeps the last one:
   reads (joints, telemetry, health) never reach the child, so a flood of them costs the loop
@@ -30,6 +31,7 @@ from __future__ import annotations
 import asyncio
 import concurrent.futures
 import contextlib
+import dataclasses
 import fcntl
 import functools
 import gc
@@ -270,6 +272,17 @@ class _ChildServer:
             self._send(("view", view))
             self._send(("answer", req_id, ok, value if ok else _Refusal.of(value)))
 
+    def answer_move(self, req_id: int, move: JointMove) -> None:
+        """A goal's answer, with the one thing a goal changes of the view: the joints moving
+        (the web side patches its last view with it, so a read after the answer sees the
+        joint moving). No whole view: its build, pickling and unpickling were about a third of
+        a goal's round trip (0.15 of 0.43 ms measured), and the next tick's view follows
+        within 10 ms."""
+        with self.send_lock:
+            with self.c.loop.api():
+                moving = frozenset(self.c.motion.moving_joints())
+            self._send(("moved", req_id, move, moving))
+
     # -- in
 
     def _stream_listener(self, traj: Any) -> None:
@@ -346,6 +359,8 @@ class _ChildServer:
                 continue
             if isinstance(result, concurrent.futures.Future):
                 result.add_done_callback(functools.partial(self._answer_future, req_id))
+            elif method == "move_joint":
+                self.answer_move(req_id, result)
             else:
                 self.answer(req_id, True, result)
 
@@ -551,6 +566,14 @@ class ProcessController:
                         future.set_result(value)
                     else:
                         future.set_exception(value.exception())
+            elif kind == "moved":  # a goal's answer (_ChildServer.answer_move)
+                _, req_id, move, moving = message
+                with self._lock:
+                    if self._view is not None:
+                        self._view = dataclasses.replace(self._view, moving=moving)
+                    future = self._waiting.pop(req_id, None)
+                if future is not None:
+                    future.set_result(move)
             elif kind == "finished":
                 self._finished(message[1], message[2])
             elif kind == "ready":

@@ -118,6 +118,31 @@ def test_the_process_behaves_as_the_thread(body: Callable[[Avatar], None], kind:
         body(url)
 
 
+def test_a_read_after_a_goals_answer_sees_the_joint_moving(virtual_settings: Settings) -> None:
+    """A goal's answer carries the joints moving, not a whole view (the one thing a goal
+    changes of it; ``_ChildServer.answer_move``): a read right after each answer says the
+    joint moves, towards the goal the answer gave, and once the motion is over the next
+    ticks' views say it no longer does (the patch does not stick)."""
+    with process_avatar("virtual", virtual_settings) as url, \
+            httpx.Client(base_url=url + "/v1") as c:
+        for i in range(40):
+            target = 0.3 if i % 2 else -0.3
+            r = c.put("/joints/wrist", json={"position_rad": target, "duration_s": 1.0})
+            assert r.status_code == 202, r.text
+            assert r.json()["target_rad"] == pytest.approx(target)
+            got = c.get("/joints/wrist").json()
+            assert got["moving"], (i, got)
+            others = {j["name"]: j["moving"] for j in c.get("/joints").json()}
+            assert others == {"shoulder": False, "elbow": False, "wrist": True}, (i, others)
+        r = c.put("/joints/wrist", json={"position_rad": 0.0, "duration_s": 0.1})
+        assert r.status_code == 202, r.text
+        end = time.monotonic() + 3.0
+        while c.get("/joints/wrist").json()["moving"] and time.monotonic() < end:
+            time.sleep(0.02)
+        final = c.get("/joints/wrist").json()
+        assert not final["moving"] and final["position_rad"] == pytest.approx(0.0, abs=0.02)
+
+
 def test_bad_input_is_refused_with_4xx(virtual_settings: Settings) -> None:
     """Every case of tests/server/test_validation.py, on one server (none changes its state)."""
     settings = with_avatar(virtual_settings, control_process=True, realtime=False)
