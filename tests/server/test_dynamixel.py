@@ -219,12 +219,39 @@ def test_protocol1_reads_mx_by_bulk_read_and_ax_singly(dxl_bus: DynamixelBus,
         n = len(dxl_emulator.stats.instructions)
         dxl_bus.read_state()
         seen = dxl_emulator.stats.instructions[n:]
-        # the last: the read-back of one servo's command registers, each in turn
-        read_back = [(INST_READ, ids[cycle % 3])]
         if dxl_emulator.protocol == 1.0:
-            assert seen == [(INST_BULK_READ, 0xFE), (INST_READ, WRIST)] + read_back
-        else:
-            assert seen == [(INST_SYNC_READ, 0xFE)] + read_back
+            # the read-back of one servo's command registers, each in turn, comes in the same
+            # packet as its telemetry (the registers run on from 24 to 43): no round trip of
+            # its own
+            assert seen == [(INST_BULK_READ, 0xFE), (INST_READ, WRIST)]
+        else:  # the last: the read-back, a read of its own (Sync Read: one block for all)
+            assert seen == [(INST_SYNC_READ, 0xFE), (INST_READ, ids[cycle % 3])]
+
+
+@pytest.mark.parametrize(("servo", "name"), [(ELBOW, "elbow"), (WRIST, "wrist")])
+def test_the_command_registers_are_checked_with_the_telemetry(
+        dxl_bus: DynamixelBus, dxl_emulator: DxlBusEmulator, servo: int, name: str) -> None:
+    """A goal register changed behind the bus's back (a servo power-cycled or overwritten) is
+    found on the cycle that checks that servo: on protocol 1.0 though no read of the command
+    registers goes out on its own (they come with the telemetry, for the elbow in the Bulk
+    Read and for the wrist, an AX, in its single read); on 2.0 by the read-back's own read."""
+    for joint in dxl_bus.joint_names:
+        dxl_bus.set_torque(joint, True)
+    dxl_bus.write_goals({"shoulder": 0.2, "elbow": 1.5, "wrist": 0.2})
+    settle(dxl_bus)
+    goal = dxl_emulator.servos[servo].table.goal_position
+    dxl_emulator.poke(servo, goal.address, goal.size,
+                      dxl_emulator.register(servo, goal.address, goal.size) + 40)
+    found = None
+    for _ in range(3):  # each servo in turn
+        n = len(dxl_emulator.stats.instructions)
+        found = dxl_bus.read_state()[name].fault
+        reads = dxl_emulator.stats.instructions[n:]
+        if dxl_emulator.protocol == 1.0:  # (then the halt that the fault sets off)
+            assert reads[:2] == [(INST_BULK_READ, 0xFE), (INST_READ, WRIST)], reads
+        if found:
+            break
+    assert found and "goal position reads" in found, found
 
 
 # --- faults ----------------------------------------------------------------------------------

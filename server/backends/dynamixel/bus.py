@@ -213,6 +213,9 @@ class _Reading:
     data: list[int] | None
     error: int = 0
     problem: str | None = None
+    command: list[int] | None = None
+    """The servo's command registers, from its torque enable on, when they were read in the
+    same packet as the telemetry (:meth:`DynamixelBus._command_span`); None: not read."""
 
 
 class DynamixelBus:
@@ -389,8 +392,46 @@ class DynamixelBus:
             if j.name in readings and readings[j.name].data is not None:
                 continue
             tries = 1 if j.fault is not None else 1 + self.bus.retries
-            readings[j.name] = self._single_read(j, j.table.telemetry, tries)
+            reg = self._read_register(j)
+            readings[j.name] = self._split(j, reg, self._single_read(j, reg, tries))
         return readings
+
+    def _command_span(self, j: _Joint) -> Register | None:
+        """The block from the servo's torque enable to the end of its telemetry, when its
+        command registers (:meth:`_read_back`'s) and its telemetry are one run of registers:
+        protocol 1.0 (24–35, then 36–43). Read in the telemetry's place on the cycle that
+        checks the servo, it saves the read-back's own round trip on the bus, whose tail on a
+        loaded kernel is the tty layer's (docs/controller.md). None elsewhere (protocol 2.0's
+        Sync Read takes one block for every servo)."""
+        if self.bus.protocol != 1.0:
+            return None
+        t = j.table
+        start = t.torque_enable.address
+        end = max(t.goal_block.address + t.goal_block.size,
+                  TORQUE_LIMIT_1.address + TORQUE_LIMIT_1.size)
+        tele = t.telemetry
+        if not start < end <= tele.address:
+            return None
+        return Register(start, tele.address + tele.size - start)
+
+    def _read_register(self, j: _Joint) -> Register:
+        """What this cycle reads of servo ``j``: its telemetry, or its command registers and
+        its telemetry at once on the cycle that checks it (:meth:`_command_span`)."""
+        if j.fault is None and self._checks_now(j):
+            span = self._command_span(j)
+            if span is not None:
+                return span
+        return j.table.telemetry
+
+    @staticmethod
+    def _split(j: _Joint, reg: Register, r: _Reading) -> _Reading:
+        """A reading of ``reg`` as its telemetry and, when ``reg`` began before it, the
+        command registers read with it."""
+        tele = j.table.telemetry
+        if r.data is None or reg == tele:
+            return r
+        cut = tele.address - reg.address
+        return _Reading(r.data[cut:], r.error, r.problem, command=r.data[:cut])
 
     def _group_read(self, joints: list[_Joint]) -> dict[str, _Reading]:
         """One group instruction, then each status packet in turn; stops at the first
@@ -408,7 +449,8 @@ class DynamixelBus:
         else:
             bulk = sdk.GroupBulkRead(port, self._ph)
             for j in joints:
-                bulk.addParam(j.servo.id, j.table.telemetry.address, j.table.telemetry.size)
+                reg = self._read_register(j)
+                bulk.addParam(j.servo.id, reg.address, reg.size)
             bulk.makeParam()
             # GroupBulkRead.txPacket passes one argument too many on 1.0 (TypeError)
             result = self._ph.bulkReadTx(port, bulk.param, 3 * len(bulk.data_dict))
@@ -416,11 +458,11 @@ class DynamixelBus:
         if result != sdk.COMM_SUCCESS:
             return out
         for j in joints:
-            size = j.table.telemetry.size
-            data, result, error = self._ph.readRx(port, j.servo.id, size)
-            if result != sdk.COMM_SUCCESS or len(data) != size:
+            reg = j.table.telemetry if self.bus.protocol == 2.0 else self._read_register(j)
+            data, result, error = self._ph.readRx(port, j.servo.id, reg.size)
+            if result != sdk.COMM_SUCCESS or len(data) != reg.size:
                 break
-            out[j.name] = _Reading(list(data), error)
+            out[j.name] = self._split(j, reg, _Reading(list(data), error))
         self._reset_busy()
         return out
 
@@ -461,7 +503,7 @@ class DynamixelBus:
                     fault = j.lost
                 elif j.fault is None and self._checks_now(j):
                     # (a servo recovering now is re-held below; it is checked from next turn)
-                    fault = self._read_back(j)
+                    fault = self._read_back(j, r.command)
                 else:
                     fault = None
             if fault is not None and j.fault is None:
@@ -477,14 +519,18 @@ class DynamixelBus:
     def _checks_now(self, j: _Joint) -> bool:
         return list(self._joints).index(j.name) == self._check_next
 
-    def _read_back(self, j: _Joint) -> str | None:
-        """Read the servo's command registers and compare them with what was written; on a
+    def _read_back(self, j: _Joint, command: list[int] | None = None) -> str | None:
+        """Read the servo's command registers (``command``: as read with its telemetry this
+        cycle, from its torque enable on) and compare them with what was written; on a
         difference latch the fault (:attr:`_Joint.lost`) and return it."""
         t = j.table
         start = t.torque_enable.address
         end = max(t.goal_block.address + t.goal_block.size,
                   (TORQUE_LIMIT_1.address + TORQUE_LIMIT_1.size) if t.protocol == 1.0 else 0)
-        r = self._single_read(j, Register(start, end - start), 1 + self.bus.retries)
+        if command is not None and len(command) >= end - start:
+            r = _Reading(command)
+        else:
+            r = self._single_read(j, Register(start, end - start), 1 + self.bus.retries)
         if r.data is None:
             return None  # not answering: the next cycle's telemetry says so
 
