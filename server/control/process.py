@@ -18,7 +18,9 @@ no fork of a threaded server) with a GIL of their own, and the web side holds a
 * **commands in** — a command (goal, trajectory, stream point, stop, torque, scene) is a
   request on the pipe, answered by the child's server thread under the loop's lock, as the
   threaded controller answers it; a refusal comes back as the same domain exception, so the
-  same 4xx;
+  same 4xx. A goal awaited by a route is answered down a second pipe that the event loop
+  reads itself (``loop.add_reader``): no thread to wake between the answer and the route; its
+  sequence number among the views keeps a read after it seeing the joint moving;
 * **faults** — a child that dies (killed, crashed) closes the pipe: the web side marks the loop
   stopped, every command and stream gets 503 with the reason, health says ``fault``; a web side
   that dies closes it too, and the child halts the arm (the backend's close: goals := present
@@ -117,6 +119,7 @@ class View:
     scene_loaded: bool
     observation: OpponentObservation | None
     events: tuple[ContactEvent, ...]  # the events since the last view
+    seq: int = 0  # the child's count of what it sent (views and goals' answers), in order
 
 
 @dataclass(frozen=True)
@@ -205,8 +208,11 @@ class _ChildServer:
     loop thread (``on_tick``) and from its own; one lock orders what goes down the pipe."""
 
     def __init__(self, conn: multiprocessing.connection.Connection,
-                 controller: Controller) -> None:
+                 controller: Controller,
+                 fast: multiprocessing.connection.Connection | None = None) -> None:
         self.conn = conn
+        self.fast = fast  # the goals' answers awaited by the web side's event loop
+        self.seq = 0  # under the send lock: the order of views and goals' answers
         self.c = controller
         self.send_lock = threading.Lock()
         self.periods: list[float] = []
@@ -246,12 +252,13 @@ class _ChildServer:
         if events:
             self.event_seq = events[-1].seq
         self.last_view = time.monotonic()
+        self.seq += 1
         return View(snapshot=snap, moving=moving, active_id=active, estopped=estopped,
                     faults=faults, loop_error=error, t_s=t_s, step=step, periods_s=periods,
                     base=base, has_scene=scene is not None,
                     scene_loaded=scene is not None and scene.loaded(),
                     observation=scene.observation() if scene is not None else None,
-                    events=events)
+                    events=events, seq=self.seq)
 
     def publish(self) -> None:
         with self.send_lock:
@@ -272,16 +279,28 @@ class _ChildServer:
             self._send(("view", view))
             self._send(("answer", req_id, ok, value if ok else _Refusal.of(value)))
 
-    def answer_move(self, req_id: int, move: JointMove) -> None:
+    def answer_move(self, req_id: int, move: JointMove, fast: bool = False) -> None:
         """A goal's answer, with the one thing a goal changes of the view: the joints moving
         (the web side patches its last view with it, so a read after the answer sees the
         joint moving). No whole view: its build, pickling and unpickling were about a third of
         a goal's round trip (0.15 of 0.43 ms measured), and the next tick's view follows
-        within 10 ms."""
+        within 10 ms. ``fast``: on the pipe the web side's event loop reads (a goal it
+        awaits); its place among the views is its sequence number."""
         with self.send_lock:
             with self.c.loop.api():
                 moving = frozenset(self.c.motion.moving_joints())
-            self._send(("moved", req_id, move, moving))
+            self.seq += 1
+            message = ("moved", req_id, move, moving, self.seq)
+            if fast and self.fast is not None:
+                self._send_fast(message)
+            else:
+                self._send(message)
+
+    def _send_fast(self, message: tuple[Any, ...]) -> None:
+        """Down the fast pipe (send lock held; the ends of streams stay on the other)."""
+        assert self.fast is not None
+        with contextlib.suppress(OSError, EOFError, ValueError):
+            self.fast.send(message)
 
     # -- in
 
@@ -324,6 +343,8 @@ class _ChildServer:
             return getattr(c, method)(held, *args[1:])
         if method == "call":
             return c.call(args[0])
+        if method == "move_joint_fast":  # answered on the fast pipe (serve)
+            return c.move_joint(*args)
         if method not in _COMMANDS:
             raise RuntimeError(f"no such command: {method}")
         return getattr(c, method)(*args)
@@ -359,8 +380,8 @@ class _ChildServer:
                 continue
             if isinstance(result, concurrent.futures.Future):
                 result.add_done_callback(functools.partial(self._answer_future, req_id))
-            elif method == "move_joint":
-                self.answer_move(req_id, result)
+            elif method in ("move_joint", "move_joint_fast"):
+                self.answer_move(req_id, result, fast=method == "move_joint_fast")
             else:
                 self.answer(req_id, True, result)
 
@@ -381,7 +402,8 @@ _COMMANDS = frozenset({
 
 
 def _child(conn: multiprocessing.connection.Connection, settings: Settings,
-           backend_factory: Callable[[Settings], Backend]) -> None:
+           backend_factory: Callable[[Settings], Backend],
+           fast: multiprocessing.connection.Connection | None = None) -> None:
     """The control process: the loop (a thread), and this thread answering the web side."""
     sys.setswitchinterval(CHILD_SWITCH_INTERVAL_S)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
@@ -399,7 +421,7 @@ def _child(conn: multiprocessing.connection.Connection, settings: Settings,
     # what start-up made (modules, PyBullet's world, the settings) is never garbage: out of the
     # collector's sight, a full collection scans only what came since, not the whole heap
     gc.freeze()
-    server = _ChildServer(conn, controller)
+    server = _ChildServer(conn, controller, fast)
     controller.loop.on_tick = server.on_tick
     try:
         server.publish()  # the first view before "ready": reads work from the start
@@ -412,9 +434,21 @@ def _child(conn: multiprocessing.connection.Connection, settings: Settings,
         for probe in server.arrivals.values():
             probe.close()
         conn.close()
+        if fast is not None:
+            fast.close()
 
 
 # ------------------------------------------------------------------ the web side
+
+
+def _settle(future: asyncio.Future[Any], value: Any, error: BaseException | None) -> None:
+    """Answer an awaited goal (on its loop's thread), unless it was given up (a timeout)."""
+    if future.done():
+        return
+    if error is None:
+        future.set_result(value)
+    else:
+        future.set_exception(error)
 
 
 class _SceneView:
@@ -469,6 +503,11 @@ class ProcessController:
         self._periods: deque[float] = deque(maxlen=LOOP_STATS_TICKS)
         self._events: deque[ContactEvent] = deque(maxlen=KEEP_EVENTS)
         self._waiting: dict[int, concurrent.futures.Future[Any]] = {}
+        # goals awaited on the event loop, answered down the fast pipe that it reads itself
+        self._awaiting: dict[int, asyncio.Future[Any]] = {}
+        self._fast: multiprocessing.connection.Connection | None = None
+        self._fast_loop: asyncio.AbstractEventLoop | None = None
+        self._patch: tuple[int, frozenset[str]] | None = None  # (seq, moving) of a goal
         self._ids = itertools.count(1)
         self._streams: dict[str, StreamHandle] = {}
         self._ready = threading.Event()
@@ -490,11 +529,14 @@ class ProcessController:
                                f"{self._factory!r} is not")
         ctx = multiprocessing.get_context("spawn")  # no fork of a threaded server
         parent, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_child, args=(child, self.settings, self._factory),
+        fast_in, fast_out = ctx.Pipe(duplex=False)
+        self._proc = ctx.Process(target=_child,
+                                 args=(child, self.settings, self._factory, fast_out),
                                  name="avatar-control", daemon=True)
         self._proc.start()
         child.close()
-        self._conn = parent
+        fast_out.close()
+        self._conn, self._fast = parent, fast_in
         self._reader = threading.Thread(target=self._read, name="avatar-control-pipe",
                                         daemon=True)
         self._reader.start()
@@ -525,6 +567,7 @@ class ProcessController:
                 proc.join(timeout=5)
         if self._conn is not None:
             self._conn.close()
+        self._unlisten_fast()
         if self._reader is not None:
             self._reader.join(timeout=5)
         if self._watcher is not None:
@@ -559,21 +602,12 @@ class ProcessController:
                 self._take(message[1])
             elif kind == "answer":
                 _, req_id, ok, value = message
-                with self._lock:
-                    future = self._waiting.pop(req_id, None)
-                if future is not None:
-                    if ok:
-                        future.set_result(value)
-                    else:
-                        future.set_exception(value.exception())
+                if ok:
+                    self._resolve(req_id, value)
+                else:
+                    self._resolve(req_id, None, value.exception())
             elif kind == "moved":  # a goal's answer (_ChildServer.answer_move)
-                _, req_id, move, moving = message
-                with self._lock:
-                    if self._view is not None:
-                        self._view = dataclasses.replace(self._view, moving=moving)
-                    future = self._waiting.pop(req_id, None)
-                if future is not None:
-                    future.set_result(move)
+                self._moved(message, on_loop=False)
             elif kind == "finished":
                 self._finished(message[1], message[2])
             elif kind == "ready":
@@ -585,9 +619,89 @@ class ProcessController:
 
     def _take(self, view: View) -> None:
         with self._lock:
+            patch = self._patch
+            if patch is not None:
+                if patch[0] > view.seq:  # a goal answered after this view was made
+                    view = dataclasses.replace(view, moving=patch[1])
+                else:
+                    self._patch = None
             self._view = view
             self._periods.extend(view.periods_s)
             self._events.extend(view.events)
+
+    def _moved(self, message: tuple[Any, ...], on_loop: bool) -> None:
+        """A goal's answer (:meth:`_ChildServer.answer_move`): the view patched with the
+        joints moving, then the goal answered. From either pipe: the sequence number puts it
+        among the views (a view made before it, read after it, keeps its ``moving``)."""
+        _, req_id, move, moving, seq = message
+        with self._lock:
+            if self._view is not None and self._view.seq < seq:
+                self._view = dataclasses.replace(self._view, moving=moving)
+            if self._patch is None or self._patch[0] < seq:
+                self._patch = (seq, moving)
+        self._resolve(req_id, move, on_loop=on_loop)
+
+    def _resolve(self, req_id: int, value: Any, error: BaseException | None = None,
+                 on_loop: bool = False) -> None:
+        """Answer request ``req_id``, waited for on a thread or awaited on the event loop
+        (``on_loop``: this runs on that loop's thread)."""
+        with self._lock:
+            future = self._waiting.pop(req_id, None)
+            awaited = self._awaiting.pop(req_id, None) if future is None else None
+        if future is not None:
+            if error is None:
+                future.set_result(value)
+            else:
+                future.set_exception(error)
+        elif awaited is not None:
+            if on_loop:
+                _settle(awaited, value, error)
+            else:
+                with contextlib.suppress(RuntimeError):  # the loop has closed
+                    awaited.get_loop().call_soon_threadsafe(_settle, awaited, value, error)
+
+    def _listen_fast(self, loop: asyncio.AbstractEventLoop) -> bool:
+        """Read the fast pipe on ``loop`` (from its first awaited goal on); whether it is
+        (another loop than the first: no, its goals take the other pipe)."""
+        if self._fast_loop is loop:
+            return True
+        if self._fast_loop is not None or self._fast is None or self._dead is not None:
+            return False
+        loop.add_reader(self._fast.fileno(), self._read_fast)
+        self._fast_loop = loop
+        return True
+
+    def _read_fast(self) -> None:
+        """The event loop's reader of the fast pipe: every goal's answer waiting in it."""
+        conn = self._fast
+        try:
+            while conn is not None and conn.poll():
+                self._moved(conn.recv(), on_loop=True)
+        except (EOFError, OSError):  # the child has gone: the reader thread says why
+            self._unlisten_fast()
+
+    def _unlisten_fast(self) -> None:
+        """Stop reading the fast pipe and close it, on its loop's thread."""
+        loop, conn = self._fast_loop, self._fast
+        self._fast_loop = None
+        if conn is None:
+            return
+
+        def close() -> None:
+            if loop is not None and not loop.is_closed():
+                with contextlib.suppress(ValueError, OSError):
+                    loop.remove_reader(conn.fileno())
+            conn.close()
+
+        try:
+            here = asyncio.get_running_loop()
+        except RuntimeError:
+            here = None
+        if loop is None or here is loop or loop.is_closed():
+            close()
+        else:
+            with contextlib.suppress(RuntimeError):
+                loop.call_soon_threadsafe(close)
 
     def _finished(self, traj_id: str, status: TrajectoryStatus) -> None:
         with self._lock:
@@ -612,10 +726,15 @@ class ProcessController:
         with self._lock:
             self._dead = reason
             waiting, self._waiting = self._waiting, {}
+            awaiting, self._awaiting = self._awaiting, {}
             streams, self._streams = self._streams, {}
         self._ready.set()
         for future in waiting.values():
             future.set_exception(LoopStopped(reason))
+        for awaited in awaiting.values():
+            with contextlib.suppress(RuntimeError):
+                awaited.get_loop().call_soon_threadsafe(_settle, awaited, None,
+                                                        LoopStopped(reason))
         for handle in streams.values():
             handle.last = handle.last.model_copy(update={"state": "failed", "reason": reason})
             handle.ended = True
@@ -764,14 +883,38 @@ class ProcessController:
         goals: 220-820 /s with the loop blocked, docs/benchmarks.md). The same answer, the
         same refusals, the same timeout as :meth:`move_joint`."""
         joint_index(name)
-        future = self._request("move_joint", name, position, duration, speed)
+        loop = asyncio.get_running_loop()
+        if not self._listen_fast(loop):
+            future = self._request("move_joint", name, position, duration, speed)
+            try:
+                move: JointMove = await asyncio.wait_for(asyncio.wrap_future(future),
+                                                         ANSWER_TIMEOUT_S)
+            except TimeoutError:
+                raise LoopStopped(f"the control process did not answer within "
+                                  f"{ANSWER_TIMEOUT_S:g} s") from None
+            return move
+        # the answer comes down the fast pipe, read by this loop itself (_read_fast): no
+        # thread in between to wake (a refusal comes down the other, as any command's)
+        awaited: asyncio.Future[JointMove] = loop.create_future()
+        req_id = next(self._ids)
+        with self._lock:
+            if self._dead is not None:
+                raise LoopStopped(self._dead)
+            self._awaiting[req_id] = awaited
         try:
-            move: JointMove = await asyncio.wait_for(asyncio.wrap_future(future),
-                                                     ANSWER_TIMEOUT_S)
-        except TimeoutError:
-            raise LoopStopped(f"the control process did not answer within "
-                              f"{ANSWER_TIMEOUT_S:g} s") from None
-        return move
+            try:
+                self._post(("call", req_id, "move_joint_fast",
+                            (name, position, duration, speed)))
+            except (OSError, ValueError) as err:
+                raise LoopStopped(f"the control process cannot be reached: {err}") from None
+            try:  # the goal's refusals (a limit, a stop, a fault) come out of here as they are
+                return await asyncio.wait_for(awaited, ANSWER_TIMEOUT_S)
+            except TimeoutError:
+                raise LoopStopped(f"the control process did not answer within "
+                                  f"{ANSWER_TIMEOUT_S:g} s") from None
+        finally:
+            with self._lock:
+                self._awaiting.pop(req_id, None)
 
     def set_torque(self, name: str, enabled: bool) -> concurrent.futures.Future[None]:
         joint_index(name)

@@ -139,6 +139,8 @@ def test_a_read_after_a_goals_answer_sees_the_joint_moving(virtual_settings: Set
         end = time.monotonic() + 3.0
         while c.get("/joints/wrist").json()["moving"] and time.monotonic() < end:
             time.sleep(0.02)
+        assert not c.get("/joints/wrist").json()["moving"]
+        time.sleep(0.3)  # the simulated joint settles behind its setpoint
         final = c.get("/joints/wrist").json()
         assert not final["moving"] and final["position_rad"] == pytest.approx(0.0, abs=0.02)
 
