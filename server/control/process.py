@@ -683,7 +683,7 @@ class ProcessController:
     def _unlisten_fast(self) -> None:
         """Stop reading the fast pipe and close it, on its loop's thread."""
         loop, conn = self._fast_loop, self._fast
-        self._fast_loop = None
+        self._fast_loop, self._fast = None, None  # later goals take the other pipe
         if conn is None:
             return
 
