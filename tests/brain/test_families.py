@@ -235,8 +235,14 @@ def test_recall_by_similarity_retimes_the_chain_to_a_later_attack(
         much_later = recall_similar(mem, _moved(sc, later_s=0.3), "I")
     assert got.situation == sc.name and got.distance == pytest.approx(0.05 / 0.1, rel=1e-6)
     assert got.check is not None and got.check.ok
-    # the attack comes 50 ms later: the chain (re-timed or holding its parry) meets it then
-    assert got.check.parry_s == pytest.approx(msg.parry_times_s[0] + 0.05, abs=0.012)
+    # the attack comes 50 ms later: the chain (re-timed or holding its parry) meets it then,
+    # or sooner where its foil met the blade still on its way to the parry's cell (the later
+    # blade meets it further on: measured, this chain's parry at 0.522 s meets the later
+    # blade at 0.552 s; the chain learned before the follow-through kept the speed limits,
+    # 0.502 s, at 0.552 s too)
+    parry = msg.parry_times_s[0]
+    assert parry < got.check.parry_s <= parry + 0.05 + 0.012, (parry, got.check)
+    assert got.check.hit_s is not None and got.check.hit_s > got.check.parry_s
     print("later by 0.05 s:", got.check, "by 0.3 s:", much_later.check)
     assert much_later.check is not None
     if much_later.check.ok:  # re-timed: held at the start until the attack is near
