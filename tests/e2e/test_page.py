@@ -171,7 +171,8 @@ load of 4–6 (16 Dec) and the bout was late. Since the legs are verified by a c
 the parry stage takes 0.08–0.13 s here (load 2–3, the browser, the Avatar and the brain on two
 cores). The longer budget also kept a re-plan from taking over before the parry (its take-over
 point is a budget ahead of the stream). Measured on a quiet machine, 17 Dec 2026: the drag
-parried before any touch in 20 of 20 runs at 0.25 s, 19 of 20 at 0.8 s."""
+parried before any touch in 43 of 45 runs at 0.25 s (20 of 20, then 23 of 25), 19 of 20 at
+0.8 s."""
 
 
 def _drawing_area(page: Any) -> dict[str, float]:
@@ -300,7 +301,7 @@ def test_a_person_fences_the_brain_from_the_page(person_bout: dict[str, Any]) ->
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=False, reason="issue 16 part 7, not yet strict: on a quiet machine "
-                   "on 17 Dec 2026 the drag was parried before any touch in 20 of 20 runs at "
+                   "on 17 Dec 2026 the drag was parried before any touch in 43 of 45 runs at "
                    "the 0.25 s budget (19 of 20 at 0.8 s; 39 of 45 that morning, before the "
                    "compiled verification); under load on 16 Dec in 2 of 14 "
                    "(docs/live-fencing.md)")
