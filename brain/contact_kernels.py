@@ -25,7 +25,7 @@ _POINT, _SEGMENT, _RECT = 0, 1, 2
 
 @kernel
 def point_segment_pair(px: float, py: float, ax: float, ay: float, bx: float, by: float
-                   ) -> float:  # pragma: no cover - compiled
+                       ) -> float:  # pragma: no cover - compiled
     # brain.contact.point_segment_distance, one pair (the same arithmetic)
     abx, aby = bx - ax, by - ay
     denom = abx * abx + aby * aby
@@ -36,8 +36,9 @@ def point_segment_pair(px: float, py: float, ax: float, ay: float, bx: float, by
 
 
 @kernel
-def segment_segment_pair(p0x: float, p0y: float, p1x: float, p1y: float, q0x: float, q0y: float,
-                     q1x: float, q1y: float) -> float:  # pragma: no cover - compiled
+def segment_segment_pair(p0x: float, p0y: float, p1x: float, p1y: float, q0x: float,
+                         q0y: float, q1x: float, q1y: float
+                         ) -> float:  # pragma: no cover - compiled
     # brain.contact.segment_distance, one pair
     d1 = (q1x - q0x) * (p0y - q0y) - (q1y - q0y) * (p0x - q0x)
     d2 = (q1x - q0x) * (p1y - q0y) - (q1y - q0y) * (p1x - q0x)
@@ -49,6 +50,19 @@ def segment_segment_pair(p0x: float, p0y: float, p1x: float, p1y: float, q0x: fl
                point_segment_pair(p1x, p1y, q0x, q0y, q1x, q1y),
                point_segment_pair(q0x, q0y, p0x, p0y, p1x, p1y),
                point_segment_pair(q1x, q1y, p0x, p0y, p1x, p1y))
+
+
+@kernel
+def blade_piece_distance(blade: NDArray[np.float64], s: int, start: NDArray[np.float64],
+                         end: NDArray[np.float64], c: int, q: int
+                         ) -> float:  # pragma: no cover - compiled
+    """The distance from the blade at instant ``s`` (``(n, m, 2)``: a point, m = 1, or a
+    segment) to piece ``q`` of limb ``c`` (``start``/``end``: ``(limbs, pieces, 2)``)."""
+    if blade.shape[1] == 1:
+        return point_segment_pair(blade[s, 0, 0], blade[s, 0, 1], start[c, q, 0],
+                                  start[c, q, 1], end[c, q, 0], end[c, q, 1])
+    return segment_segment_pair(start[c, q, 0], start[c, q, 1], end[c, q, 0], end[c, q, 1],
+                                blade[s, 0, 0], blade[s, 0, 1], blade[s, 1, 0], blade[s, 1, 1])
 
 
 @kernel
@@ -103,14 +117,7 @@ def _classify_kernel(start: NDArray[np.float64], end: NDArray[np.float64],
         hit = defence = attack = block = False
         if blade.shape[0] > 0 and present[i]:
             for q in range(n_pieces):
-                if blade.shape[1] == 1:
-                    d = point_segment_pair(blade[i, 0, 0], blade[i, 0, 1], start[i, q, 0],
-                                       start[i, q, 1], end[i, q, 0], end[i, q, 1])
-                else:
-                    d = segment_segment_pair(start[i, q, 0], start[i, q, 1], end[i, q, 0],
-                                         end[i, q, 1], blade[i, 0, 0], blade[i, 0, 1],
-                                         blade[i, 1, 0], blade[i, 1, 1])
-                if d <= tol[q]:
+                if blade_piece_distance(blade, i, start, end, i, q) <= tol[q]:
                     if q >= foil_first:
                         defence = True
                     else:
@@ -133,10 +140,10 @@ def _classify_kernel(start: NDArray[np.float64], end: NDArray[np.float64],
             for q in range(n_pieces):
                 if kinds[j] == 0:
                     d = point_segment_pair(o[0], o[1], start[i, q, 0], start[i, q, 1],
-                                       end[i, q, 0], end[i, q, 1])
+                                           end[i, q, 0], end[i, q, 1])
                 elif kinds[j] == 1:
                     d = segment_segment_pair(start[i, q, 0], start[i, q, 1], end[i, q, 0],
-                                         end[i, q, 1], o[0], o[1], o[2], o[3])
+                                             end[i, q, 1], o[0], o[1], o[2], o[3])
                 else:
                     d = _segment_rect(start[i, q, 0], start[i, q, 1], end[i, q, 0],
                                       end[i, q, 1], o[0], o[1], o[2], o[3])

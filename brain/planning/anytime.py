@@ -64,7 +64,7 @@ from brain.contact import (
     point_segment_distance,
     segment_distance,
 )
-from brain.contact_kernels import point_segment_pair, segment_segment_pair
+from brain.contact_kernels import blade_piece_distance
 from brain.fitness import ATTRIBUTE_THRESHOLD, PRESETS, Motivation
 from brain.gcm import MapResult, compute_map
 from brain.handspace.occupancy import cell_geometry
@@ -216,14 +216,7 @@ def _held_kernel(start: NDArray[np.float64], end: NDArray[np.float64],
             foil = False
             arm = False
             for q in range(n_pieces):
-                if blade.shape[1] == 1:
-                    d = point_segment_pair(blade[s, 0, 0], blade[s, 0, 1], start[c, q, 0],
-                                       start[c, q, 1], end[c, q, 0], end[c, q, 1])
-                else:
-                    d = segment_segment_pair(start[c, q, 0], start[c, q, 1], end[c, q, 0],
-                                         end[c, q, 1], blade[s, 0, 0], blade[s, 0, 1],
-                                         blade[s, 1, 0], blade[s, 1, 1])
-                if d <= tol[q]:
+                if blade_piece_distance(blade, s, start, end, c, q) <= tol[q]:
                     if q >= foil_first:
                         foil = True
                     else:
