@@ -311,7 +311,10 @@ async function postPose() {
   puppet.sentStamp = stamp;  // sent or refused, this pose is done with
   try {
     const st = await request("PUT", "scene/puppet", { blade_m: out ? null : puppetBlade(), t_s: stamp / 1000 });
-    puppetStatus(st.parried ? "parried! let go, and attack again" : out ? "blade out of the plane" : "attacking");
+    // out of P the instruction stays (the first null pose comes 20 ms after the start: it used
+    // to replace "you are the opponent" before a person, or a test, could read it)
+    puppetStatus(st.parried ? "parried! let go, and attack again"
+      : out ? "you are the opponent: drag the blade (it is out of the plane)" : "attacking");
   } catch (err) { puppetStatus(err.message); }
   puppet.busy = false;
 }

@@ -155,6 +155,26 @@ def test_slider_moves_its_joint_and_stop_halts(browser: Any, avatar: Avatar) -> 
     page.close()
 
 
+
+def test_play_the_opponent_keeps_its_instruction(browser: Any, avatar: Avatar) -> None:
+    """After "play the opponent" the page says what to do, and keeps saying it while the blade
+    is out of the plane. The page's first null pose, 20 ms after the start, used to replace it
+    with "blade out of the plane": a person hardly saw it, and the person's bout below missed
+    it now and then (its fixture waits for it: 3 setup errors in about 100 runs)."""
+    page = browser.new_page()
+    page.goto(avatar + "/")
+    page.wait_for_selector("#link.on", timeout=15_000)
+    page.click("#fence")
+    page.wait_for_function("document.getElementById('puppet-status').textContent"
+                           ".includes('you are the opponent')", timeout=10_000)
+    with httpx.Client(base_url=avatar + "/v1", timeout=10) as c:
+        # a few of the page's null poses have come (POSE_PERIOD_MS, HEARTBEAT_TICKS in app.js)
+        time.sleep(0.6)
+        scene = c.get("/scene").json()
+    assert "you are the opponent" in page.locator("#puppet-status").inner_text()
+    assert scene["puppet"] is True, scene
+    page.close()
+
 # ------------------------------------------------------------------ a person plays the opponent
 
 TIP = (0.45, 0.05)  # where the drag starts: the puppet blade's point (it is level, app.js)
