@@ -192,7 +192,7 @@ the parry stage takes 0.08–0.13 s here (load 2–3, the browser, the Avatar an
 cores). The longer budget also kept a re-plan from taking over before the parry (its take-over
 point is a budget ahead of the stream). Measured on a quiet machine, 17 Dec 2026: the drag
 parried before any touch in 43 of 45 runs at 0.25 s (20 of 20, then 23 of 25), 19 of 20 at
-0.8 s."""
+0.8 s; that evening in 54 of 54 at 0.25 s (load 1.5–4.1), and the outcome test became strict."""
 
 
 def _drawing_area(page: Any) -> dict[str, float]:
@@ -320,15 +320,11 @@ def test_a_person_fences_the_brain_from_the_page(person_bout: dict[str, Any]) ->
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="issue 16 part 7, not yet strict: on a quiet machine "
-                   "on 17 Dec 2026 the drag was parried before any touch in 43 of 45 runs at "
-                   "the 0.25 s budget (19 of 20 at 0.8 s; 39 of 45 that morning, before the "
-                   "compiled verification); under load on 16 Dec in 2 of 14 "
-                   "(docs/live-fencing.md)")
 def test_the_persons_drag_is_parried(person_bout: dict[str, Any]) -> None:
     """The outcome, in PyBullet: the brain's parry (the foil on the blade, while its stream
     moved the arm, not a blade run into a foil held still), before any touch on the subject;
-    the figures printed."""
+    the figures printed. Strict since 17 Dec 2026: 54 of 54 runs parried, quiet machine
+    (docs/live-fencing.md); an xfail before, at 43 of 45."""
     rep, events = person_bout["report"], person_bout["events"]
     print(f"\nload {person_bout['load']:.1f}; the person's bout: {rep}", file=sys.stderr)
     assert rep["streamed"] and not rep["late"], rep
