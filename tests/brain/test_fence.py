@@ -376,8 +376,8 @@ def test_an_attack_that_changes_course_is_re_planned_while_the_chain_streams(
     checked there again) and plays the one stream to its end. Strict: the re-plan, the one
     stream, every trigger accounted for, the figure. The outcome — a switch, and the parry
     at the new plan's instant (without re-planning it met the blade 126 ms early in 6 of 6
-    bouts) — is measured: under load the new parry may not be ready in time, and the bout
-    says so; then the test is an expected failure, with the report."""
+    bouts) — is strict too since 17 Dec 2026: it held in 15 of 15 runs in a row on a quiet
+    machine, and in every CI run before (it was an expected failure when it did not)."""
     from brain.fence import make_planner
 
     with AvatarClient(avatar) as client:
@@ -386,8 +386,7 @@ def test_an_attack_that_changes_course_is_re_planned_while_the_chain_streams(
     rep, seen = bout_against(avatar, SCENES / "feint.yaml", png, budget_s=0.4, planner=planner)
     print("\n".join(rep.lines()))
     assert rep.detected, rep
-    if not rep.streamed:
-        pytest.xfail(f"the first parry was not streamed in time (a loaded machine): {rep}")
+    assert rep.streamed, rep
     assert rep.replan_triggers >= 1, rep
     assert rep.switches == len(rep.switched_at_s) and rep.switches <= 2
     followed = [p for p in rep.problems if p.startswith("a re-plan trigger")]
@@ -403,10 +402,9 @@ def test_an_attack_that_changes_course_is_re_planned_while_the_chain_streams(
     # the bout's figure: observed, planned (each chain) and played
     image = matplotlib.image.imread(png)
     assert image.shape[0] > 400 and image.shape[1] > 900 and image.std() > 0.05
-    made = (rep.switches >= 1 and rep.parry_s is not None and rep.planned_parry_s is not None
-            and abs(rep.parry_s - rep.planned_parry_s) < 0.06)
-    if not made:
-        pytest.xfail(f"the re-planned parry was not made at its instant: {rep.problems}")
+    # the re-planned parry made at its instant
+    assert rep.switches >= 1 and rep.parry_s is not None and rep.planned_parry_s is not None, rep
+    assert abs(rep.parry_s - rep.planned_parry_s) < 0.06, rep
 
 
 def test_the_bout_is_told_to_the_page_as_it_goes(avatar: Avatar,
