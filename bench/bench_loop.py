@@ -22,6 +22,11 @@ In each mode, three phases:
   is closed), the 10 telemetry clients and the stream; beside the stream's outcome the
   largest gap between its acknowledgements (how late the server got to its points).
 
+In robot mode each design is measured twice (``--tty-workers default,fifo``): with the
+kernel's tty workers as they are, and at ``SCHED_FIFO`` (``server.control.tty_workers``: the
+servos' bytes pass through them). Where the system refuses it, that run says so and measures
+them as they are.
+
 Figures: the control period's p50 / p99 / max over the phase's ticks (``GET /v1/health?ticks=N``,
 the server's own wall-clock tick periods, over the ticks from the clients' start to the
 load's end), and per telemetry client the frames dropped (expected at 100 Hz over the time it
@@ -55,6 +60,7 @@ from bench import _load
 from bench._timing import without_base
 from bench.bench_server import _serve
 from server.control.loop import SCHED_ENV
+from server.control.tty_workers import DEFAULT_PRIORITY, realtime_tty_workers
 
 REPO = Path(__file__).resolve().parents[1]
 SERVER = [str(Path(sys.executable).parent / "avatar-server"), "--log-level", "warning"]
@@ -410,7 +416,7 @@ def _environ(name: str, value: str | None) -> Iterator[None]:
 
 
 def run_mode(mode: str, seconds: float, folder: Path, flood: bool = False,
-             design: str = "thread") -> None:
+             design: str = "thread", tty_workers: str = "default") -> None:
     source = "virtual.toml" if mode == "virtual" else "poppy-torso.toml"
     kind, _, policy = design.partition("+")
     where = ("the loop in a process of its own (avatar.control_process = true)"
@@ -423,6 +429,8 @@ def run_mode(mode: str, seconds: float, folder: Path, flood: bool = False,
         else:
             port, granted = stack.enter_context(_emulator_process())
             where += f"; the servo emulator in a process of its own, {granted}"
+            where += "; " + stack.enter_context(realtime_tty_workers(
+                DEFAULT_PRIORITY if tty_workers == "fifo" else None))
             settings = _settings(folder, REPO / "config" / "poppy-torso.toml", port, design)
         print(f"{mode} mode (config/{source}, telemetry {TELEMETRY_HZ} Hz), {where}, "
               f"load average {os.getloadavg()[0]:.2f}:")
@@ -450,6 +458,10 @@ def main(argv: list[str] | None = None) -> None:
                    "(avatar.control_process = true), each measured in the same run; a suffix "
                    f"+fifo, +nice or +default sets {SCHED_ENV} for the server (the loop's "
                    "scheduling: docs/controller.md)")
+    p.add_argument("--tty-workers", default="default,fifo",
+                   help="robot mode, comma-separated: default (the kernel's tty workers as "
+                   "they are), fifo (at SCHED_FIFO while measured: server.control.tty_workers; "
+                   "needs root), each measured in the same run")
     p.add_argument("--flood", action="store_true",
                    help="add the phase of issue 18 item 9: a read flood and a ping flood")
     p.add_argument("--clients", metavar="URL", help=argparse.SUPPRESS)
@@ -470,7 +482,10 @@ def main(argv: list[str] | None = None) -> None:
     with tempfile.TemporaryDirectory(prefix="bench-loop-") as tmp:
         for mode in args.modes.split(","):
             for design in args.designs.split(","):
-                run_mode(mode.strip(), args.seconds, Path(tmp), args.flood, design.strip())
+                for tty in (args.tty_workers.split(",") if mode.strip() == "robot"
+                            else ["default"]):
+                    run_mode(mode.strip(), args.seconds, Path(tmp), args.flood, design.strip(),
+                             tty.strip())
 
 
 if __name__ == "__main__":

@@ -84,11 +84,13 @@ def test_bench_pypot_skips_without_its_venv(tmp_path: Path, monkeypatch: pytest.
 def test_bench_loop_prints_its_figures(capsys: pytest.CaptureFixture[str]) -> None:
     # both designs in the same run (issue 17): the loop a thread, and a process of its own;
     # robot mode only, for time (virtual mode: the flood test below, and tests/server)
-    bench_loop.main(["--seconds", "1", "--modes", "robot"])
+    # (the kernel's tty workers as they are, for time; the bench measures both by default)
+    bench_loop.main(["--seconds", "1", "--modes", "robot", "--tty-workers", "default"])
     out = capsys.readouterr().out
     assert out.count("robot mode (config/poppy-torso.toml") == 2
     assert out.count("the loop a thread of the web server") == 1
     assert out.count("the loop in a process of its own") == 1
+    assert out.count("the kernel's workers at their default priority") == 2
     assert out.count("control period over") == 6  # idle + two loaded phases, two designs
     assert out.count("telemetry, 10 clients at 100 Hz") == 4
     assert len(re.findall(r"trajectory stream: \d+ points", out)) == 2

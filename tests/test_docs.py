@@ -109,6 +109,10 @@ COVERED: dict[str, tuple[str, ...]] = {
     ".venv/bin/python -m pytest -s tests/server/test_fuzz.py tests/server/test_load.py "
     "tests/server/test_streams.py -k \"schema or load or killed\"": (
         "tests/server/test_fuzz.py", "tests/server/test_load.py", "tests/server/test_streams.py"),
+    # docs/robot-mode.md: the kernel's tty workers at SCHED_FIFO (runs until stopped)
+    "sudo .venv/bin/python -m server.control.tty_workers --priority 12": (
+        "tests/server/test_tty_workers.py::"
+        "test_the_command_raises_them_for_its_time_and_puts_them_back",),
     # docs/load.md (issue 18 item 9)
     ".venv/bin/pytest tests/server/test_read_load.py -s -p no:cacheprovider": (
         "tests/server/test_read_load.py",),
