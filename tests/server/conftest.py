@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import functools
+import gc
 import json
 import threading
 import time
@@ -49,7 +50,17 @@ def dxl_settings_for(protocol: float, port: str = "/dev/null", **bus: Any) -> Se
 
 
 def emulator_for(settings: Settings) -> DxlBusEmulator:
-    """An emulator with the settings' servos, each at its joint's home position."""
+    """An emulator with the settings' servos, each at its joint's home position.
+
+    The emulator is a thread of this test process, and servos answer in their own time. A full
+    collection of this process's heap holds the GIL for 20–86 ms (measured with a
+    ``gc.callbacks`` probe, the file ``tests/server/test_control_process.py`` run alone), past
+    the bus's timeout of 2 × 25 ms: the servo "did not answer", its joint faulted, and a
+    command right after got 503 (two runs in five). So what the process holds now is
+    collected once and frozen (:func:`gc.freeze`): later collections scan only what came
+    since."""
+    gc.collect()
+    gc.freeze()
     assert settings.bus is not None
     servos, ticks = {}, {}
     for (_, j), home in zip(settings.joints.items(), settings.home(), strict=True):
