@@ -45,6 +45,7 @@ import contextlib
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -282,9 +283,11 @@ def _phase(url: str, seconds: float, name: str, reads: int, goals: int,
 def _settings(folder: Path, source: Path, port: str | None, design: str = "thread") -> Path:
     text = source.read_text(encoding="utf-8")
     text = text.replace("telemetry_rate_hz = 50", f"telemetry_rate_hz = {TELEMETRY_HZ}")
-    if design.split("+")[0] == "process":
-        assert "\n[avatar]\n" in text
-        text = text.replace("\n[avatar]\n", "\n[avatar]\ncontrol_process = true\n", 1)
+    # the design asked for, whatever the file says (config/poppy-torso.toml ships the process)
+    text = re.sub(r"(?m)^control_process = .*\n", "", text)
+    assert "\n[avatar]\n" in text
+    process = "true" if design.split("+")[0] == "process" else "false"
+    text = text.replace("\n[avatar]\n", f"\n[avatar]\ncontrol_process = {process}\n", 1)
     if port is not None:
         text = text.replace('port = "/dev/ttyUSB0"', f'port = "{port}"')
         text = without_base(text)  # the arm's loop alone

@@ -8,9 +8,12 @@ process, beside the HTTP and WebSocket clients. A pty has no baud-rate timing: b
 kernel speed, so the figures measure software (server, SDK, driver, emulator, kernel), not the
 wire.
 
-* Loop rate: with ``realtime = true`` (100 Hz asked) the tick period while idle and during a
-  trajectory, from ``GET /v1/health?ticks=N``; with ``realtime = false`` the ticks per second
-  of the loop running flat out during a trajectory — the most the bus cycle allows.
+* Loop rate: at the file's 100 Hz the tick period while idle and during a trajectory, from
+  ``GET /v1/health?ticks=N``; and the ticks per second during a trajectory with
+  :data:`FLAT_OUT_HZ` asked — the most the bus cycle allows. (Robot mode refuses
+  ``realtime = false``, the loop flat out, which this measured until 16 Dec 2026: since then
+  ``make bench`` stopped here with "avatar-server did not start".)
+* The loop is what the file ships: ``avatar.control_process = true`` since 17 Dec 2026.
 * Latency: ``PUT /v1/joints/shoulder`` sent → the first ``/v1/ws/telemetry`` frame (50 Hz)
   whose shoulder velocity is in the commanded direction. Baseline: the same measurement
   against ``config/virtual.toml`` (PyBullet) in the same run.
@@ -44,15 +47,20 @@ LONG = {"space": "joint", "points": [
     {"t_s": 60.0, "joints_rad": {"shoulder": 0.9, "elbow": 1.2, "wrist": -0.3}}]}
 
 
-def _settings_file(folder: Path, protocol: float, port: str, realtime: bool) -> Path:
+FLAT_OUT_HZ = 2000
+"""The control rate asked to see the most the bus cycle allows (the settings' highest)."""
+
+
+def _settings_file(folder: Path, protocol: float, port: str, flat_out: bool) -> Path:
     text = (REPO / "config" / "poppy-torso.toml").read_text(encoding="utf-8")
     text = without_base(text.replace('port = "/dev/ttyUSB0"', f'port = "{port}"'))
     if protocol == 2.0:
         text = text.replace("protocol = 1.0", "protocol = 2.0")
         text = text.replace('"MX-28"', '"XM430-W350"').replace('"AX-12"', '"XM430-W350"')
-    if not realtime:
-        text = text.replace("realtime = true", "realtime = false")
-    path = folder / f"robot-{protocol}-{'rt' if realtime else 'flat'}.toml"
+    if flat_out:
+        assert "control_rate_hz = 100\n" in text
+        text = text.replace("control_rate_hz = 100\n", f"control_rate_hz = {FLAT_OUT_HZ}\n")
+    path = folder / f"robot-{protocol}-{'flat' if flat_out else 'rt'}.toml"
     path.write_text(text, encoding="utf-8")
     return path
 
@@ -135,18 +143,18 @@ def main() -> None:
             models = "MX-28, MX-28, AX-12" if protocol == 1.0 else "3 x XM430-W350"
             print(f"protocol {protocol} ({models}), 1 Mbps setting, 100 Hz control asked:")
             with emulator_for(dxl_settings_for(protocol)) as emu:
-                rt = _settings_file(Path(tmp), protocol, emu.port, realtime=True)
+                rt = _settings_file(Path(tmp), protocol, emu.port, flat_out=False)
                 with _serve([*SERVER, "--settings", str(rt)], "/v1/health") as url:
                     loop = _loop_realtime(url)
                     lat = _latency(url)
-                flat = _settings_file(Path(tmp), protocol, emu.port, realtime=False)
+                flat = _settings_file(Path(tmp), protocol, emu.port, flat_out=True)
                 with _serve([*SERVER, "--settings", str(flat)], "/v1/health") as url:
                     rate = _loop_flat_out(url)
             for phase, (p50, p99) in loop.items():
                 print(f"  tick period, real time, {phase:10s}: p50 {p50:6.2f} ms, "
                       f"p99 {p99:6.2f} ms (target 10 ms)")
-            print(f"  loop flat out (realtime = false), during a trajectory: {rate:6.0f} "
-                  "ticks/s")
+            print(f"  loop flat out ({FLAT_OUT_HZ:.0f} Hz asked), during a trajectory: "
+                  f"{rate:6.0f} ticks/s")
             print(f"  command-to-telemetry: {_ms(lat)}")
             ok = [x for x in lat if x == x]
             if ok and base_ok:

@@ -41,6 +41,10 @@ def dxl_settings_for(protocol: float, port: str = "/dev/null", **bus: Any) -> Se
     data = tomllib.loads((CONFIG / "poppy-torso.toml").read_text(encoding="utf-8"))
     data["bus"].update(port=port, protocol=protocol, timeout_ms=TEST_TIMEOUT_MS, retries=1)
     data["bus"].update(bus)
+    # the loop a thread of this process: the tests' backends may be closures, and they reach
+    # into the controller (tests/server/test_control_process.py runs their bodies over the
+    # control process, and tests/server/test_cli.py the file as shipped)
+    data["avatar"]["control_process"] = False
     # no wheeled base unless a test adds one (tests/server/test_base_pioneer.py)
     data.pop("base", None)
     if protocol == 2.0:
