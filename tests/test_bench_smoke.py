@@ -98,6 +98,24 @@ def test_bench_loop_prints_its_figures(capsys: pytest.CaptureFixture[str]) -> No
 
 
 @pytest.mark.slow
+def test_bench_robot_mode_prints_its_figures(capsys: pytest.CaptureFixture[str],
+                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every server it starts starts: robot mode refused the settings it wrote for the loop
+    flat out (``realtime = false``) from 16 Dec 2026, and ``make bench`` stopped there ("did
+    not start") until this test was written."""
+    from bench import bench_robot_mode
+
+    monkeypatch.setattr(bench_robot_mode, "PHASE_S", 0.5)
+    monkeypatch.setattr(bench_robot_mode, "LATENCY_TRIALS", 3)
+    bench_robot_mode.main()
+    out = capsys.readouterr().out
+    assert out.count("tick period, real time") == 4, out
+    assert len(re.findall(r"loop flat out \(2000 Hz asked\), during a trajectory: +\d+ "
+                          r"ticks/s", out)) == 2, out
+    assert out.count("command-to-telemetry: median") == 2, out
+
+
+@pytest.mark.slow
 def test_bench_loop_prints_the_read_flood_phase(capsys: pytest.CaptureFixture[str]) -> None:
     """``--flood`` (issue 18 item 9, docs/load.md): the read and ping flood of
     tests/server/read_flood.py, with the stream's largest gap between acknowledgements; over
