@@ -60,7 +60,7 @@ def emulator_for(settings: Settings) -> DxlBusEmulator:
     collection of this process's heap holds the GIL for 20–86 ms (measured with a
     ``gc.callbacks`` probe, the file ``tests/server/test_control_process.py`` run alone), past
     the bus's timeout of 2 × 25 ms: the servo "did not answer", its joint faulted, and a
-    command right after got 503 (two runs in five). So what the process holds now is
+    command right after got 503 (three runs in seven). So what the process holds now is
     collected once and frozen (:func:`gc.freeze`): later collections scan only what came
     since."""
     gc.collect()
