@@ -1,8 +1,8 @@
 """The kernel's tty workers at a real-time priority (issue 17, robot mode on a loaded machine).
 
-The bytes a serial port receives — a USB adapter's (FTDI, U2D2, USB2AX) as the servo
-emulator's pseudo-terminal — reach the process that reads them through the kernel's tty layer:
-the driver pushes them into a buffer, and a kernel worker (``flush_to_ldisc``, on the unbound
+The bytes a serial port receives (a USB adapter's: FTDI, U2D2, USB2AX; and the servo
+emulator's pseudo-terminal's alike) reach the process that reads them through the kernel's tty
+layer: the driver pushes them into a buffer, and a kernel worker (``flush_to_ldisc``, on the unbound
 workqueue: the threads named ``kworker/uN:M``) moves them on to the reader. Those workers run
 at the ordinary priority. With the web side saturated both cores are busy, the worker waits
 for one (``perf sched`` saw up to 9.3 ms), and the control loop, waiting for its servos'
@@ -10,7 +10,7 @@ status packets at ``SCHED_FIFO``, waits for the worker: the period's p99 missed 
 and some ticks took 100–350 ms (docs/controller.md).
 
 :class:`RealtimeTtyWorkers` raises those workers to ``SCHED_FIFO`` (default priority 12: above
-the control loop's 10, so the loop never waits for the bytes it asked for) while it is
+the control loop's 10, so the bytes the loop waits for do not wait behind ordinary work) while it is
 entered, and puts back the policy each one had when it leaves. The pool makes and retires
 workers as it likes, so a thread rescans it every :data:`RESCAN_S`. Everything on that
 workqueue runs at the priority, not only the tty's work: that is why it is opt-in, and off
@@ -181,8 +181,9 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(sig, lambda *_: stop.set())
     try:
         with RealtimeTtyWorkers(args.priority) as workers:
+            until = "until stopped" if args.seconds is None else f"for {args.seconds:g} s"
             print(f"{workers.granted}: {workers.raised} now; rescanned every {RESCAN_S} s "
-                  "until stopped", flush=True)
+                  f"{until}", flush=True)
             stop.wait(args.seconds)
     except (PermissionError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)

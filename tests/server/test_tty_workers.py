@@ -59,6 +59,7 @@ def test_the_workers_are_raised_while_entered_and_put_back_after() -> None:
 def test_without_the_privilege_the_command_says_so_and_exits_non_zero() -> None:
     """In a forked child that has dropped root (no exec: this interpreter lives under /root,
     which the user ``nobody`` cannot open)."""
+    before = {pid: _policy(pid) for pid in unbound_workers()}
     read, write = os.pipe()
     pid = os.fork()
     if pid == 0:  # the child: nobody, its stderr into the pipe
@@ -79,7 +80,8 @@ def test_without_the_privilege_the_command_says_so_and_exits_non_zero() -> None:
     assert os.waitstatus_to_exitcode(status) == 2, said
     assert "cannot be given SCHED_FIFO here" in said and "root" in said, said
     assert "Traceback" not in said
-    assert all(_policy(pid) != (os.SCHED_FIFO, 12) for pid in unbound_workers())
+    after = {pid: _policy(pid) for pid in before}
+    assert all(after[pid] == before[pid] for pid in before if after[pid] is not None)
 
 
 def test_the_command_refuses_a_bad_priority() -> None:
