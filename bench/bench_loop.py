@@ -471,6 +471,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--emulator", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--stream", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv if argv is not None else [])
+    unknown = sorted({t.strip() for t in args.tty_workers.split(",")} - {"default", "fifo"})
+    if unknown:
+        p.error(f"--tty-workers: {', '.join(unknown)} is none of default, fifo")
     if args.emulator:
         _serve_emulator()
         return

@@ -97,6 +97,14 @@ def test_bench_loop_prints_its_figures(capsys: pytest.CaptureFixture[str]) -> No
     assert "client failures" not in out
 
 
+def test_bench_loop_refuses_an_unknown_tty_workers_value(capsys: pytest.CaptureFixture[str]
+                                                         ) -> None:
+    with pytest.raises(SystemExit) as exit_:
+        bench_loop.main(["--modes", "robot", "--tty-workers", "default,fif"])
+    assert exit_.value.code == 2
+    assert "--tty-workers: fif is none of default, fifo" in capsys.readouterr().err
+
+
 @pytest.mark.slow
 def test_bench_robot_mode_prints_its_figures(capsys: pytest.CaptureFixture[str],
                                              monkeypatch: pytest.MonkeyPatch) -> None:
