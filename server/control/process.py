@@ -43,6 +43,7 @@ import multiprocessing
 import multiprocessing.connection
 import os
 import pickle
+import select
 import socket
 import struct
 import sys
@@ -154,6 +155,68 @@ def _picklable(value: object) -> bool:
     return True
 
 
+# A goal awaited by the web side's event loop, and its answer, cross in fixed-size records on
+# two pipes of their own, not as pickled ``Connection`` messages: a Connection's ``poll`` builds
+# a selector each call, its ``recv`` reads twice, and pickling a ``JointMove`` and a frozenset
+# costs more than the goal itself. Measured on the 2-core bench machine, both ends in one
+# process: a request sent, polled, received and unpickled 38.9 us, as a record 4.3 us; an
+# answer 73.9 against 10.3 us. Each record is far under PIPE_BUF (4096 bytes), so each write is
+# atomic and a pipe holds whole records only. A refusal still comes back as any command's (a
+# pickled ``_Refusal`` on the main pipe): the same exception, so the same 4xx.
+#   a goal: request id, joint index, which of duration and speed are given, position,
+#           duration, speed;
+#   its answer: request id, sequence number among the views, the move's joint index, the
+#           joints moving (a bit per joint), the move's start, target, duration and t0.
+GOAL_RECORD = struct.Struct("<QBBddd")
+MOVED_RECORD = struct.Struct("<QQBBdddd")
+_HAS_DURATION, _HAS_SPEED = 1, 2
+_RECORDS_PER_READ = 256
+
+
+def pack_goal(req_id: int, index: int, position: float, duration: float | None,
+              speed: float | None) -> bytes:
+    flags = (_HAS_DURATION if duration is not None else 0) | (_HAS_SPEED if speed is not None
+                                                               else 0)
+    return GOAL_RECORD.pack(req_id, index, flags, position,
+                            duration if duration is not None else 0.0,
+                            speed if speed is not None else 0.0)
+
+
+def unpack_goal(record: tuple[Any, ...]) -> tuple[int, int, float, float | None, float | None]:
+    """``(req_id, joint index, position, duration, speed)`` of an unpacked goal record."""
+    req_id, index, flags, position, duration, speed = record
+    return (req_id, index, position, duration if flags & _HAS_DURATION else None,
+            speed if flags & _HAS_SPEED else None)
+
+
+def pack_moved(req_id: int, seq: int, move: JointMove, moving: frozenset[str]) -> bytes:
+    mask = sum(1 << JOINT_INDEX[name] for name in moving)
+    return MOVED_RECORD.pack(req_id, seq, move.index, mask, move.start_rad, move.target_rad,
+                             move.duration_s, move.t0_s)
+
+
+def unpack_moved(record: tuple[Any, ...]) -> tuple[Any, ...]:
+    """The ``("moved", req_id, move, moving, seq)`` message of an unpacked answer record."""
+    req_id, seq, index, mask, start, target, duration, t0 = record
+    moving = frozenset(name for i, name in enumerate(JOINT_NAMES) if mask >> i & 1)
+    return ("moved", req_id, JointMove(index, start, target, duration, t0), moving, seq)
+
+
+class RecordReader:
+    """Whole records out of the bytes read from a pipe (a read may end inside one)."""
+
+    def __init__(self, record: struct.Struct) -> None:
+        self.record = record
+        self.chunk = record.size * _RECORDS_PER_READ
+        self._rest = b""
+
+    def feed(self, data: bytes) -> list[tuple[Any, ...]]:
+        data = self._rest + data if self._rest else data
+        whole = len(data) - len(data) % self.record.size
+        self._rest = data[whole:]
+        return list(self.record.iter_unpack(data[:whole])) if whole else []
+
+
 # ------------------------------------------------------------------ the child
 
 # The control process's scheduling, where the system allows it (root, CAP_SYS_NICE): with a
@@ -209,9 +272,12 @@ class _ChildServer:
 
     def __init__(self, conn: multiprocessing.connection.Connection,
                  controller: Controller,
-                 fast: multiprocessing.connection.Connection | None = None) -> None:
+                 fast: multiprocessing.connection.Connection | None = None,
+                 goals: multiprocessing.connection.Connection | None = None) -> None:
         self.conn = conn
-        self.fast = fast  # the goals' answers awaited by the web side's event loop
+        self.fast = fast  # the goals' answers awaited by the web side's event loop (records)
+        self.goals = goals  # those goals (records)
+        self._goal_records = RecordReader(GOAL_RECORD)
         self.seq = 0  # under the send lock: the order of views and goals' answers
         self.c = controller
         self.send_lock = threading.Lock()
@@ -284,23 +350,18 @@ class _ChildServer:
         (the web side patches its last view with it, so a read after the answer sees the
         joint moving). No whole view: its build, pickling and unpickling were about a third of
         a goal's round trip (0.15 of 0.43 ms measured), and the next tick's view follows
-        within 10 ms. ``fast``: on the pipe the web side's event loop reads (a goal it
-        awaits); its place among the views is its sequence number."""
+        within 10 ms. ``fast``: a record on the pipe the web side's event loop reads (a goal
+        it awaits); its place among the views is its sequence number."""
         with self.send_lock:
             with self.c.loop.api():
                 moving = frozenset(self.c.motion.moving_joints())
             self.seq += 1
-            message = ("moved", req_id, move, moving, self.seq)
             if fast and self.fast is not None:
-                self._send_fast(message)
+                # the ends of streams stay on the other pipe, ahead of the next message there
+                with contextlib.suppress(OSError, ValueError):
+                    os.write(self.fast.fileno(), pack_moved(req_id, self.seq, move, moving))
             else:
-                self._send(message)
-
-    def _send_fast(self, message: tuple[Any, ...]) -> None:
-        """Down the fast pipe (send lock held; the ends of streams stay on the other)."""
-        assert self.fast is not None
-        with contextlib.suppress(OSError, EOFError, ValueError):
-            self.fast.send(message)
+                self._send(("moved", req_id, move, moving, self.seq))
 
     # -- in
 
@@ -343,47 +404,80 @@ class _ChildServer:
             return getattr(c, method)(held, *args[1:])
         if method == "call":
             return c.call(args[0])
-        if method == "move_joint_fast":  # answered on the fast pipe (serve)
-            return c.move_joint(*args)
         if method not in _COMMANDS:
             raise RuntimeError(f"no such command: {method}")
         return getattr(c, method)(*args)
 
     def serve(self) -> None:
         """Answer until the web side says stop or goes away."""
+        waited = [self.conn] if self.goals is None else [self.conn, self.goals]
         while True:
             try:
-                if not self.conn.poll(IDLE_VIEW_S):
-                    if time.monotonic() - self.last_view >= IDLE_VIEW_S:
-                        self.publish()  # the loop has stopped (a fault): still say so
-                    continue
-                data = self.conn.recv_bytes()
-            except (EOFError, OSError):
+                ready = select.select(waited, [], [], IDLE_VIEW_S)[0]
+            except (OSError, ValueError):
                 return
-            try:
-                # a socket in the message is fetched from the web side as it unpickles
-                message = ForkingPickler.loads(data)
-            except Exception:  # noqa: BLE001 - one bad message is no reason to stop the arm
-                log.exception("a message from the web side could not be read: dropped")
+            if not ready:
+                if time.monotonic() - self.last_view >= IDLE_VIEW_S:
+                    self.publish()  # the loop has stopped (a fault): still say so
                 continue
-            kind = message[0]
-            if kind == "stop":
+            if self.goals in ready and not self._take_goals():
                 return
-            _, req_id, method, args = message
+            if self.conn in ready and not self._take_message():
+                return
+
+    def _take_message(self) -> bool:
+        """Answer one message of the main pipe; False: stop serving."""
+        try:
+            data = self.conn.recv_bytes()
+        except (EOFError, OSError):
+            return False
+        try:
+            # a socket in the message is fetched from the web side as it unpickles
+            message = ForkingPickler.loads(data)
+        except Exception:  # noqa: BLE001 - one bad message is no reason to stop the arm
+            log.exception("a message from the web side could not be read: dropped")
+            return True
+        kind = message[0]
+        if kind == "stop":
+            return False
+        _, req_id, method, args = message
+        try:
+            result = self._dispatch(method, args)
+        except Exception as err:  # noqa: BLE001 - every refusal goes back as itself
+            if req_id is not None:
+                self.answer(req_id, False, err)
+            return True
+        if req_id is None:
+            return True
+        if isinstance(result, concurrent.futures.Future):
+            result.add_done_callback(functools.partial(self._answer_future, req_id))
+        elif method == "move_joint":
+            self.answer_move(req_id, result)
+        else:
+            self.answer(req_id, True, result)
+        return True
+
+    def _take_goals(self) -> bool:
+        """Answer the goal records waiting (every one a single read brings); False: the web
+        side has gone."""
+        assert self.goals is not None
+        try:
+            data = os.read(self.goals.fileno(), self._goal_records.chunk)
+        except OSError:
+            return False
+        if not data:
+            return False
+        for record in self._goal_records.feed(data):
+            req_id, index, position, duration, speed = unpack_goal(record)
             try:
-                result = self._dispatch(method, args)
+                if not 0 <= index < len(JOINT_NAMES):
+                    raise RuntimeError(f"a goal for joint index {index}: there is none")
+                move = self.c.move_joint(JOINT_NAMES[index], position, duration, speed)
             except Exception as err:  # noqa: BLE001 - every refusal goes back as itself
-                if req_id is not None:
-                    self.answer(req_id, False, err)
+                self.answer(req_id, False, err)
                 continue
-            if req_id is None:
-                continue
-            if isinstance(result, concurrent.futures.Future):
-                result.add_done_callback(functools.partial(self._answer_future, req_id))
-            elif method in ("move_joint", "move_joint_fast"):
-                self.answer_move(req_id, result, fast=method == "move_joint_fast")
-            else:
-                self.answer(req_id, True, result)
+            self.answer_move(req_id, move, fast=True)
+        return True
 
     def _answer_future(self, req_id: int, future: concurrent.futures.Future[Any]) -> None:
         err = future.exception()
@@ -403,7 +497,8 @@ _COMMANDS = frozenset({
 
 def _child(conn: multiprocessing.connection.Connection, settings: Settings,
            backend_factory: Callable[[Settings], Backend],
-           fast: multiprocessing.connection.Connection | None = None) -> None:
+           fast: multiprocessing.connection.Connection | None = None,
+           goals: multiprocessing.connection.Connection | None = None) -> None:
     """The control process: the loop (a thread), and this thread answering the web side."""
     sys.setswitchinterval(CHILD_SWITCH_INTERVAL_S)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
@@ -421,7 +516,7 @@ def _child(conn: multiprocessing.connection.Connection, settings: Settings,
     # what start-up made (modules, PyBullet's world, the settings) is never garbage: out of the
     # collector's sight, a full collection scans only what came since, not the whole heap
     gc.freeze()
-    server = _ChildServer(conn, controller, fast)
+    server = _ChildServer(conn, controller, fast, goals)
     controller.loop.on_tick = server.on_tick
     try:
         server.publish()  # the first view before "ready": reads work from the start
@@ -434,8 +529,9 @@ def _child(conn: multiprocessing.connection.Connection, settings: Settings,
         for probe in server.arrivals.values():
             probe.close()
         conn.close()
-        if fast is not None:
-            fast.close()
+        for end in (fast, goals):
+            if end is not None:
+                end.close()
 
 
 # ------------------------------------------------------------------ the web side
@@ -449,6 +545,12 @@ def _settle(future: asyncio.Future[Any], value: Any, error: BaseException | None
         future.set_result(value)
     else:
         future.set_exception(error)
+
+
+def _expire(future: asyncio.Future[Any]) -> None:
+    """An awaited goal the child did not answer in time."""
+    _settle(future, None, LoopStopped(f"the control process did not answer within "
+                                      f"{ANSWER_TIMEOUT_S:g} s"))
 
 
 class _SceneView:
@@ -505,8 +607,10 @@ class ProcessController:
         self._waiting: dict[int, concurrent.futures.Future[Any]] = {}
         # goals awaited on the event loop, answered down the fast pipe that it reads itself
         self._awaiting: dict[int, asyncio.Future[Any]] = {}
-        self._fast: multiprocessing.connection.Connection | None = None
+        self._fast: multiprocessing.connection.Connection | None = None  # their answers
         self._fast_loop: asyncio.AbstractEventLoop | None = None
+        self._moved_records = RecordReader(MOVED_RECORD)
+        self._goals: multiprocessing.connection.Connection | None = None  # those goals
         self._patch: tuple[int, frozenset[str]] | None = None  # (seq, moving) of a goal
         self._ids = itertools.count(1)
         self._streams: dict[str, StreamHandle] = {}
@@ -530,13 +634,15 @@ class ProcessController:
         ctx = multiprocessing.get_context("spawn")  # no fork of a threaded server
         parent, child = ctx.Pipe()
         fast_in, fast_out = ctx.Pipe(duplex=False)
+        goals_in, goals_out = ctx.Pipe(duplex=False)
         self._proc = ctx.Process(target=_child,
-                                 args=(child, self.settings, self._factory, fast_out),
+                                 args=(child, self.settings, self._factory, fast_out, goals_in),
                                  name="avatar-control", daemon=True)
         self._proc.start()
-        child.close()
-        fast_out.close()
-        self._conn, self._fast = parent, fast_in
+        for end in (child, fast_out, goals_in):
+            end.close()
+        os.set_blocking(fast_in.fileno(), False)  # read by an event loop (_read_fast)
+        self._conn, self._fast, self._goals = parent, fast_in, goals_out
         self._reader = threading.Thread(target=self._read, name="avatar-control-pipe",
                                         daemon=True)
         self._reader.start()
@@ -567,6 +673,8 @@ class ProcessController:
                 proc.join(timeout=5)
         if self._conn is not None:
             self._conn.close()
+        if self._goals is not None:
+            self._goals.close()
         self._unlisten_fast()
         if self._reader is not None:
             self._reader.join(timeout=5)
@@ -635,8 +743,9 @@ class ProcessController:
         among the views (a view made before it, read after it, keeps its ``moving``)."""
         _, req_id, move, moving, seq = message
         with self._lock:
-            if self._view is not None and self._view.seq < seq:
-                self._view = dataclasses.replace(self._view, moving=moving)
+            view = self._view
+            if view is not None and view.seq < seq and view.moving != moving:
+                self._view = dataclasses.replace(view, moving=moving)
             if self._patch is None or self._patch[0] < seq:
                 self._patch = (seq, moving)
         self._resolve(req_id, move, on_loop=on_loop)
@@ -673,12 +782,23 @@ class ProcessController:
 
     def _read_fast(self) -> None:
         """The event loop's reader of the fast pipe: every goal's answer waiting in it."""
-        conn = self._fast
-        try:
-            while conn is not None and conn.poll():
-                self._moved(conn.recv(), on_loop=True)
-        except (EOFError, OSError):  # the child has gone: the reader thread says why
-            self._unlisten_fast()
+        conn, reader = self._fast, self._moved_records
+        if conn is None:
+            return
+        while True:
+            try:
+                data = os.read(conn.fileno(), reader.chunk)
+            except BlockingIOError:
+                return
+            except OSError:  # the child has gone: the reader thread says why
+                data = b""
+            if not data:
+                self._unlisten_fast()
+                return
+            for record in reader.feed(data):
+                self._moved(unpack_moved(record), on_loop=True)
+            if len(data) < reader.chunk:
+                return  # all there was (no second read only to hear EAGAIN)
 
     def _unlisten_fast(self) -> None:
         """Stop reading the fast pipe and close it, on its loop's thread."""
@@ -882,9 +1002,9 @@ class ProcessController:
         instead of every request and telemetry frame queueing behind each goal (saturated
         goals: 220-820 /s with the loop blocked, docs/benchmarks.md). The same answer, the
         same refusals, the same timeout as :meth:`move_joint`."""
-        joint_index(name)
+        index = joint_index(name)
         loop = asyncio.get_running_loop()
-        if not self._listen_fast(loop):
+        if not self._listen_fast(loop) or self._goals is None:
             future = self._request("move_joint", name, position, duration, speed)
             try:
                 move: JointMove = await asyncio.wait_for(asyncio.wrap_future(future),
@@ -893,26 +1013,28 @@ class ProcessController:
                 raise LoopStopped(f"the control process did not answer within "
                                   f"{ANSWER_TIMEOUT_S:g} s") from None
             return move
-        # the answer comes down the fast pipe, read by this loop itself (_read_fast): no
-        # thread in between to wake (a refusal comes down the other, as any command's)
+        # a record down the goals' pipe; the answer comes down the fast pipe, read by this
+        # loop itself (_read_fast): no thread in between to wake (a refusal comes down the
+        # main pipe, as any command's)
         awaited: asyncio.Future[JointMove] = loop.create_future()
         req_id = next(self._ids)
         with self._lock:
             if self._dead is not None:
                 raise LoopStopped(self._dead)
             self._awaiting[req_id] = awaited
+        # a timer, not asyncio.wait_for: that wraps the future in a task of its own, two more
+        # turns of the loop for every goal
+        timer = loop.call_later(ANSWER_TIMEOUT_S, _expire, awaited)
         try:
             try:
-                self._post(("call", req_id, "move_joint_fast",
-                            (name, position, duration, speed)))
+                os.write(self._goals.fileno(),
+                         pack_goal(req_id, index, position, duration, speed))
             except (OSError, ValueError) as err:
                 raise LoopStopped(f"the control process cannot be reached: {err}") from None
-            try:  # the goal's refusals (a limit, a stop, a fault) come out of here as they are
-                return await asyncio.wait_for(awaited, ANSWER_TIMEOUT_S)
-            except TimeoutError:
-                raise LoopStopped(f"the control process did not answer within "
-                                  f"{ANSWER_TIMEOUT_S:g} s") from None
+            # the goal's refusals (a limit, a stop, a fault) come out of here as they are
+            return await awaited
         finally:
+            timer.cancel()
             with self._lock:
                 self._awaiting.pop(req_id, None)
 

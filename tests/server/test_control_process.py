@@ -11,6 +11,7 @@ Cost: 14 servers started, each spawning its control process: ~75 s on 2 cores at
 
 from __future__ import annotations
 
+import asyncio
 import json
 import os
 import signal
@@ -143,6 +144,37 @@ def test_a_read_after_a_goals_answer_sees_the_joint_moving(virtual_settings: Set
         time.sleep(0.3)  # the simulated joint settles behind its setpoint
         final = c.get("/joints/wrist").json()
         assert not final["moving"] and final["position_rad"] == pytest.approx(0.0, abs=0.02)
+
+
+def test_concurrent_goals_each_get_their_own_answer(virtual_settings: Settings) -> None:
+    """Goals from many connections at once, in the goals' records (several of them in one
+    read, on both sides): each answer is its own goal's, and a refused one among them gets its
+    422 naming the field while the others go on."""
+    async def bout(url: str) -> None:
+        limits = httpx.Limits(max_connections=16)
+        async with httpx.AsyncClient(base_url=url + "/v1", limits=limits, timeout=30) as c:
+            async def goal(i: int) -> None:
+                if i % 10 == 7:  # past the wrist's limit
+                    r = await c.put("/joints/wrist", json={"position_rad": 10.0 + i})
+                    assert r.status_code == 422, r.text
+                    assert r.json()["detail"][0]["field"] == "position_rad", r.text
+                    return
+                target, duration = (i % 50) / 200 - 0.125, 0.5 + (i % 7) / 10
+                name = ("shoulder", "elbow", "wrist")[i % 3] if i % 3 != 1 else "wrist"
+                r = await c.put(f"/joints/{name}", json={"position_rad": target + 2.2 * (
+                    name == "elbow"), "duration_s": duration})
+                assert r.status_code == 202, r.text
+                got = r.json()
+                assert got["name"] == name
+                assert got["target_rad"] == pytest.approx(target + 2.2 * (name == "elbow"))
+                assert got["duration_s"] == pytest.approx(duration)
+
+            for start in range(0, 600, 100):
+                await asyncio.gather(*(goal(i) for i in range(start, start + 100)))
+
+    with process_avatar("virtual", virtual_settings) as url:
+        asyncio.run(bout(url))
+        assert httpx.get(url + "/v1/health").json()["status"] == "ok"
 
 
 def test_bad_input_is_refused_with_4xx(virtual_settings: Settings) -> None:
