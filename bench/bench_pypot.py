@@ -1,9 +1,11 @@
 """The Avatar's REST beside pypot's, side by side in the same run (issue 17).
 
-Starts ``avatar-server --settings config/virtual.toml`` and pypot's dummy Poppy Torso (what
-``poppy-services --dummy --http poppy-torso`` starts, by a three-line launcher that binds its
-HTTP server to 127.0.0.1: pypot's own ``HTTPRobotServer.run`` listens on every interface) as
-two processes on loopback, both up for the whole run, and measures the same things on both:
+Starts ``avatar-server --settings config/virtual.toml`` (the loop in a process of its own, as
+the file ships it, then a thread of the web server: ``--designs``) and pypot's dummy Poppy
+Torso (what ``poppy-services --dummy --http poppy-torso`` starts, by a three-line launcher that
+binds its HTTP server to 127.0.0.1: pypot's own ``HTTPRobotServer.run`` listens on every
+interface) as two processes on loopback, both up for the whole run, and measures the same
+things on both:
 
 * one client, sequential (one keep-alive connection, back to back): read one joint
   (Avatar ``GET /v1/joints/shoulder``; pypot ``GET /motors/<m>/registers/present_position/
@@ -27,6 +29,7 @@ import contextlib
 import http.client
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -209,17 +212,16 @@ def _sat_row(name: str, a: _load.Load, p: _load.Load | None) -> None:
 
 
 def _avatar_settings(design: str, folder: Path) -> Path:
-    """``config/virtual.toml``, with ``avatar.control_process = true`` for ``process``."""
-    source = REPO / "config" / "virtual.toml"
-    if design == "thread":
-        return source
-    if design != "process":
+    """``config/virtual.toml`` with ``avatar.control_process`` as the design asks, whatever
+    the file says (it ships the process)."""
+    if design not in ("thread", "process"):
         raise SystemExit(f"bench_pypot: --designs: {design!r} is neither thread nor process")
-    text = source.read_text(encoding="utf-8")
+    text = (REPO / "config" / "virtual.toml").read_text(encoding="utf-8")
+    text = re.sub(r"(?m)^control_process = .*\n", "", text)
     assert "\n[avatar]\n" in text
-    path = folder / "virtual-process.toml"
-    path.write_text(text.replace("\n[avatar]\n", "\n[avatar]\ncontrol_process = true\n", 1),
-                    encoding="utf-8")
+    path = folder / f"virtual-{design}.toml"
+    path.write_text(text.replace("\n[avatar]\n", f"\n[avatar]\ncontrol_process = "
+                                 f"{str(design == 'process').lower()}\n", 1), encoding="utf-8")
     return path
 
 
@@ -284,9 +286,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--install", action="store_true",
                    help=f"install pypot into its own venv ({VENV}) when it is missing")
     p.add_argument("--seconds", type=float, default=SATURATE_S, help="each saturated run, s")
-    p.add_argument("--designs", default="thread",
-                   help="comma-separated: thread (the loop a thread of the web server, "
-                   "config/virtual.toml as it is), process (avatar.control_process = true); "
+    p.add_argument("--designs", default="process,thread",
+                   help="comma-separated: process (avatar.control_process = true, what "
+                   "config/virtual.toml ships), thread (the loop a thread of the web server); "
                    "each a run of its own, pypot beside it")
     args = p.parse_args(argv if argv is not None else [])
     for design in args.designs.split(","):

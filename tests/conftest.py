@@ -21,7 +21,15 @@ settings.load_profile("default")
 
 @pytest.fixture(scope="session")
 def virtual_settings() -> Settings:
-    return load_settings(CONFIG / "virtual.toml")
+    """config/virtual.toml, with the control loop a thread of the server
+    (``avatar.control_process = false``): the tests' in-process servers look into their
+    controller (``Avatar.controller()``), and a thread starts in half the time. The process
+    that the file ships has tests of its own (tests/server/test_control_process.py runs the
+    threaded tests' bodies over it), and every test that starts ``avatar-server`` on the file
+    runs it."""
+    shipped = load_settings(CONFIG / "virtual.toml")
+    return shipped.model_copy(update={
+        "avatar": shipped.avatar.model_copy(update={"control_process": False})})
 
 
 @pytest.fixture(scope="session")

@@ -76,7 +76,7 @@ def test_bench_pypot_skips_without_its_venv(tmp_path: Path, monkeypatch: pytest.
     out = capsys.readouterr().out
     assert "pypot skipped: pypot is not installed in" in out
     assert "one client, sequential, read one joint: p50 / p99 |" in out
-    assert out.count("| skipped |") == 4
+    assert out.count("| skipped |") == 8  # four figures, each design (process, thread)
     assert not (tmp_path / "no-venv").exists()  # nothing installed unless asked
 
 

@@ -62,9 +62,11 @@ from numpy.typing import NDArray
 from protocol.kinematics import JOINT_NAMES
 from protocol.messages import (
     BaseState,
+    BoutAnnotation,
     ContactEvent,
     JointState,
     OpponentObservation,
+    PuppetStatus,
     SceneStatus,
     Telemetry,
     TelemetryJoint,
@@ -491,7 +493,7 @@ class _ChildServer:
 _COMMANDS = frozenset({
     "move_joint", "set_torque", "start_trajectory", "start_pose", "abort", "emergency_stop",
     "release_stop", "trajectory_status", "trajectory_list", "load_scene", "start_scene",
-    "scene_status", "render_request", "base_velocity", "base_move", "base_stop",
+    "scene_status", "render_request", "base_velocity", "base_move", "base_stop", "pose_puppet",
 })
 
 
@@ -596,6 +598,7 @@ class ProcessController:
         self.start_wall_s = time.time()
         self.renderer = Renderer(settings)
         self.opponent = OpponentFeed()
+        self.bout: BoutAnnotation | None = None  # the brain's account of its bout (/v1/bout)
         self._factory = backend_factory
         self._proc: multiprocessing.process.BaseProcess | None = None
         self._conn: multiprocessing.connection.Connection | None = None
@@ -1076,9 +1079,14 @@ class ProcessController:
 
     # -- the scene
 
-    def load_scene(self, scenario: Scenario | None, observe_only: bool = False
-                   ) -> concurrent.futures.Future[SceneStatus]:
-        return self._request("load_scene", scenario, observe_only)
+    def load_scene(self, scenario: Scenario | None, observe_only: bool = False,
+                   puppet: bool = False) -> concurrent.futures.Future[SceneStatus]:
+        return self._request("load_scene", scenario, observe_only, puppet)
+
+    def pose_puppet(self, blade_m: list[tuple[float, float]] | None,
+                    stamp_s: float | None = None) -> PuppetStatus:
+        status: PuppetStatus = self._ask("pose_puppet", blade_m, stamp_s)
+        return status
 
     def start_scene(self) -> SceneStatus:
         status: SceneStatus = self._ask("start_scene")

@@ -22,7 +22,9 @@ def fake() -> Iterator[tuple[Avatar, list[FakeBackend]]]:
     from protocol.settings import load_settings
     from tests.conftest import CONFIG
 
-    settings = with_avatar(load_settings(CONFIG / "virtual.toml"), realtime=False)
+    # a thread: the fake backend's factory, a closure, could not cross to a control process
+    settings = with_avatar(load_settings(CONFIG / "virtual.toml"), realtime=False,
+                           control_process=False)
     made: list[FakeBackend] = []
 
     def factory(s: Settings) -> FakeBackend:

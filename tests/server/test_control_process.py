@@ -244,13 +244,11 @@ def _cmdline(pid: int) -> str:
         return f.read().replace(b"\0", b" ").decode(errors="replace")
 
 
-def test_a_killed_web_server_leaves_no_control_process(tmp_path: Path) -> None:
+def test_a_killed_web_server_leaves_no_control_process() -> None:
     """SIGKILL the server (no shutdown of its own): the control process sees its pipe close,
     halts the arm and leaves."""
-    text = (REPO / "config" / "virtual.toml").read_text(encoding="utf-8")
-    text = text.replace("\n[avatar]\n", "\n[avatar]\ncontrol_process = true\n", 1)
-    path = tmp_path / "virtual.toml"
-    path.write_text(text, encoding="utf-8")
+    path = REPO / "config" / "virtual.toml"  # it ships the process
+    assert "\ncontrol_process = true " in path.read_text(encoding="utf-8")
     port = _free_port()
     server = subprocess.Popen([str(Path(sys.executable).parent / "avatar-server"),
                                "--settings", str(path), "--port", str(port),
