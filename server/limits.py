@@ -19,6 +19,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 import os
 import socket
@@ -48,6 +49,8 @@ CLOSE_POLICY = 1008
 # the parser (websockets) answers every ping of a slice as it parses it, so a flood gets the
 # burst's pongs plus at most one slice's worth (1 KiB: 170 pings) before it is closed.
 FEED_BYTES = 1024
+# How long a connection refused for its frames' rate waits for its peer to close, s.
+REFUSED_CLOSE_S = 1.0
 # The scope extensions under which the protocol hands the app its connection's FrameLimiter and
 # its SocketArrivals.
 LIMITER_EXTENSION = "avatar.frame_limiter"
@@ -277,8 +280,26 @@ class LimitedWebSocketProtocol(WebSocketsSansIOProtocol):
         self.conn.send_close(code, reason)
         self.transport.write(b"".join(self.conn.data_to_send()))
         self.close_sent = True
-        self.transport.close()
+        self._close_after_peer()
         return False
+
+    def _close_after_peer(self) -> None:
+        """After the refusal's close frame: nothing more written (a FIN), what the peer still
+        sends read and dropped (:meth:`data_received`, refused) until it closes its end, at
+        most :data:`REFUSED_CLOSE_S`. Closed at once, the socket answered the frames still
+        arriving with a reset, and a client that was sending then could lose the close frame
+        it had not read yet: it saw the connection lost, not 1008 and the reason (1 run in 20
+        of tests/server/test_limits.py's ping test)."""
+        self.stop_keepalive()  # no ping after the FIN
+        transport = self.transport
+        if not transport.can_write_eof():
+            transport.close()
+            return
+        transport.write_eof()
+        # uvicorn's own close handshake keeps its timer here: with one set, the end of the
+        # app (which the disconnect above ends) leaves the transport open
+        self.close_timer = asyncio.get_running_loop().call_later(REFUSED_CLOSE_S,
+                                                                 transport.close)
 
 
 def websocket_protocol(max_bytes: int, max_per_s: float) -> type[LimitedWebSocketProtocol]:

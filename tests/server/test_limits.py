@@ -229,3 +229,21 @@ def test_socket_arrivals_counts_bytes_read_or_waiting_and_nothing_else() -> None
         client.sendall(b"z")
         time.sleep(0.01)
         assert arrivals.arrived() is False  # its socket number is not ours any more
+
+
+def test_a_refused_flood_is_closed_without_a_reset(slow_limit: Avatar) -> None:
+    """After the 1008 close frame the server writes nothing more (a FIN) but reads and drops
+    what the client still sends, until the client closes (at most a second). It used to close
+    the socket at once: the frames still arriving drew a reset, and a client still sending
+    (the websockets client, pinging) could lose the close frame it had not read yet and see
+    the connection lost instead of 1008 (test_pings_and_points_share_one_budget, 1 run in
+    20)."""
+    sock = _ws_handshake(slow_limit, "/v1/ws/trajectory")
+    with sock:
+        sock.sendall(PING_FRAME * 100)
+        closes = [payload for opcode, payload in _frames_until_eof(sock) if opcode == 0x8]
+        assert closes and struct.unpack("!H", closes[0][:2])[0] == 1008
+        for _ in range(4):  # the client's frames in flight, read and dropped: no reset
+            sock.sendall(PING_FRAME * 10)
+            time.sleep(0.05)
+        assert sock.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR) == 0
