@@ -29,12 +29,13 @@ them as they are.
 
 Figures: the control period's p50 / p99 / max over the phase's ticks (``GET /v1/health?ticks=N``,
 the server's own wall-clock tick periods, over the ticks from the clients' start to the
-load's end), and per telemetry client the frames dropped (expected at 100 Hz over the time it
-listened, minus received) and the largest gap between arrivals; beside it the largest gap
-between consecutive frames' ``wall_time_s`` (the server's clock), which tells a server that
-sent late from a client that read late. The WebSocket clients run in a child process
-(``--clients``). Targets (issue 17)
-are printed beside each figure with pass / miss; nothing is asserted.
+load's end), and per telemetry client the frames dropped (the jumps in the frames' numbers:
+frames the server numbered and did not send it; beside it, the frames short of 100 Hz over the
+time it listened, which a late last frame inflates) and the largest gap between arrivals;
+beside it the largest gap between consecutive frames' ``wall_time_s`` (the server's clock),
+which tells a server that sent late from a client that read late. The WebSocket clients run in
+a child process (``--clients``). Targets (issue 17) are printed beside each figure with pass /
+miss; nothing is asserted.
 """
 
 from __future__ import annotations
@@ -88,6 +89,7 @@ def _mark(ok: bool) -> str:
 async def _telemetry_client(ws_url: str, seconds: float) -> dict[str, float]:
     gaps_max, n, t_first, t_last = 0.0, 0, math.nan, math.nan
     state_gap, wall_last = 0.0, math.nan
+    skipped, frame_last = 0, -1
     async with connect(ws_url + f"/v1/ws/telemetry?rate_hz={TELEMETRY_HZ}",
                        max_size=2**20) as ws:
         end = time.perf_counter() + seconds
@@ -97,7 +99,11 @@ async def _telemetry_client(ws_url: str, seconds: float) -> dict[str, float]:
             except TimeoutError:
                 break
             now = time.perf_counter()
-            wall = float(json.loads(raw)["wall_time_s"])
+            got = json.loads(raw)
+            wall, frame = float(got["wall_time_s"]), int(got.get("frame", 0))
+            if frame_last >= 0:
+                skipped += max(0, frame - frame_last - 1)  # frames the hub numbered, not sent
+            frame_last = frame
             if n:
                 gaps_max = max(gaps_max, now - t_last)
                 state_gap = max(state_gap, wall - wall_last)
@@ -107,8 +113,8 @@ async def _telemetry_client(ws_url: str, seconds: float) -> dict[str, float]:
             t_last, n = now, n + 1
     span = (t_last - t_first) if n > 1 else 0.0
     expected = span * TELEMETRY_HZ + 1 if n else seconds * TELEMETRY_HZ
-    return {"frames": n, "dropped": max(0.0, round(expected) - n), "max_gap_s": gaps_max,
-            "max_state_gap_s": state_gap, "span_s": span}
+    return {"frames": n, "dropped": skipped, "short": max(0.0, round(expected) - n),
+            "max_gap_s": gaps_max, "max_state_gap_s": state_gap, "span_s": span}
 
 
 async def _stream_client(ws_url: str, seconds: float) -> dict[str, object]:
@@ -259,12 +265,14 @@ def _phase(url: str, seconds: float, name: str, reads: int, goals: int,
     tele = ws["telemetry"]
     if tele:
         dropped = sum(int(t["dropped"]) for t in tele)
+        short = sum(int(t["short"]) for t in tele)
         gap = max(float(t["max_gap_s"]) for t in tele)
         frames = sum(int(t["frames"]) for t in tele)
         span = max(float(t["span_s"]) for t in tele)
         state = max(float(t["max_state_gap_s"]) for t in tele)
         print(f"    telemetry, {len(tele)} clients at {TELEMETRY_HZ} Hz: {frames} frames in "
-              f"{span:.1f} s, dropped {dropped} [{_mark(dropped == 0)}: 0], largest gap "
+              f"{span:.1f} s, dropped {dropped} [{_mark(dropped == 0)}: 0] ({short} short of "
+              f"{TELEMETRY_HZ} Hz over the time each listened), largest gap "
               f"{gap * 1e3:6.1f} ms [{_mark(gap <= TARGET_GAP_S)}: <= 30 ms]; largest gap "
               f"between the frames' server times {state * 1e3:.1f} ms")
     if ws["failed"]:

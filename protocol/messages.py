@@ -378,6 +378,9 @@ class Telemetry(_Output):
     t_s: float = Field(description="control clock, s")
     wall_time_s: float = Field(description="server's Unix time when the state was read, s")
     step: int
+    frame: int = Field(default=0, description="the frame's number at its rate, one more each "
+                       "period: a jump of more than one is a frame this client was not sent "
+                       "(it read too slowly, or the server stalled)")
     joints: list[TelemetryJoint]
     hand_m: tuple[float, float]
     tip_m: tuple[float, float]

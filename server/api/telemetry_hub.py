@@ -32,6 +32,10 @@ receives is what it received before:
   reset its pacing when more than one period late: a third of the frames were lost that
   way under load.)
 
+Each frame carries its number (``frame``): one more per period of the grid, and the periods a
+new grid skipped, so a client counts the frames it was not sent from the jumps (bench/
+bench_loop.py does).
+
 The hub runs while it has clients: it starts with the first (whose first frame is built at
 once) and stops after the last has gone.
 """
@@ -107,6 +111,7 @@ class TelemetryHub:
         self.period_s = period_s
         self.subscribers: set[Subscriber] = set()
         self.cursor = 0
+        self.frame = 0  # the number of the next frame: its period's on the grid
         self._task: asyncio.Task[None] | None = None
 
     def subscribe(self, cursor: int) -> Subscriber:
@@ -130,6 +135,7 @@ class TelemetryHub:
 
     def _publish(self) -> None:
         frame, cursor = self.controller.telemetry(self.cursor)
+        frame = frame.model_copy(update={"frame": self.frame})
         text = frame.model_dump_json()
         for sub in list(self.subscribers):
             sub.offer(frame, text, cursor)
@@ -145,7 +151,10 @@ class TelemetryHub:
                 for sub in list(self.subscribers):
                     sub.fail(err)
                 return
+            on_grid = deadline + self.period_s
             deadline, delay = next_deadline(deadline, loop.time(), self.period_s)
+            # a new grid after a stall: the periods it skipped are frames no client was sent
+            self.frame += 1 + max(0, int((deadline - on_grid) // self.period_s))
             await asyncio.sleep(delay)  # 0: a frame owed, at once (after the clients' sends)
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import time
 from typing import Any
 
 import pytest
@@ -124,6 +125,35 @@ def test_a_slow_client_skips_frames_never_events() -> None:
         expected = [e.seq for e in c.events if e.seq <= max(slow_seqs, default=0)]
         assert slow_seqs == expected and len(slow_seqs) >= last_step // 3 - 1
         assert _seqs(fast_frames)[: len(expected)] == expected
+
+    asyncio.run(go())
+
+
+def test_frames_are_numbered_so_a_client_can_count_what_it_missed() -> None:
+    """One number per period of the rate: a client that read every frame sees them one apart;
+    a slow one sees each frame it was not sent as a jump; a stall past the catch-up counts
+    the periods it skipped."""
+    period = 0.02  # a hold-up of the test's own process (a collection) is not a stall
+
+    async def go() -> None:
+        c = FakeController()
+        hub = TelemetryHub(c, period)
+        fast, slow = hub.subscribe(0), hub.subscribe(0)
+        fast_frames, slow_frames = [], []
+        for k in range(40):
+            fast_frames.append(json.loads(await fast.next_text())["frame"])
+            if k % 10 == 9:
+                slow_frames.append(json.loads(await slow.next_text())["frame"])
+        assert fast_frames == list(range(fast_frames[0], fast_frames[0] + 40))
+        assert slow_frames == sorted(set(slow_frames)) and slow_frames[-1] >= fast_frames[-1]
+        before = json.loads(await fast.next_text())["frame"]
+        time.sleep((MAX_CATCH_UP_PERIODS + 10) * period)  # the event loop held: a stall
+        after = json.loads(await fast.next_text())["frame"]
+        while after == before + 1:  # the frame built as the stall began, if any
+            before, after = after, json.loads(await fast.next_text())["frame"]
+        assert after - before - 1 >= 9, (before, after)
+        hub.unsubscribe(fast)
+        hub.unsubscribe(slow)
 
     asyncio.run(go())
 
