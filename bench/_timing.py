@@ -1,8 +1,9 @@
-"""Timing helpers shared by the benchmarks."""
+"""Helpers shared by the benchmarks: timing, and the settings files they start servers on."""
 
 from __future__ import annotations
 
 import math
+import re
 import time
 from collections.abc import Callable
 
@@ -26,3 +27,12 @@ def without_base(settings_text: str) -> str:
         return settings_text
     end = settings_text.find("\n[", start + 1)
     return settings_text[:start] + (settings_text[end:] if end >= 0 else "\n")
+
+
+def with_control_process(settings_text: str, process: bool) -> str:
+    """A settings file's text with ``avatar.control_process`` as asked, whatever the file says
+    (both shipped files set it to true)."""
+    text = re.sub(r"(?m)^control_process = .*\n", "", settings_text)
+    assert "\n[avatar]\n" in text
+    return text.replace("\n[avatar]\n",
+                        f"\n[avatar]\ncontrol_process = {str(process).lower()}\n", 1)

@@ -46,7 +46,6 @@ import contextlib
 import json
 import math
 import os
-import re
 import subprocess
 import sys
 import tempfile
@@ -59,7 +58,7 @@ import httpx
 from websockets.asyncio.client import connect
 
 from bench import _load
-from bench._timing import without_base
+from bench._timing import with_control_process, without_base
 from bench.bench_server import _serve
 from server.control.loop import SCHED_ENV
 from server.control.tty_workers import DEFAULT_PRIORITY, realtime_tty_workers
@@ -291,11 +290,7 @@ def _phase(url: str, seconds: float, name: str, reads: int, goals: int,
 def _settings(folder: Path, source: Path, port: str | None, design: str = "thread") -> Path:
     text = source.read_text(encoding="utf-8")
     text = text.replace("telemetry_rate_hz = 50", f"telemetry_rate_hz = {TELEMETRY_HZ}")
-    # the design asked for, whatever the file says (config/poppy-torso.toml ships the process)
-    text = re.sub(r"(?m)^control_process = .*\n", "", text)
-    assert "\n[avatar]\n" in text
-    process = "true" if design.split("+")[0] == "process" else "false"
-    text = text.replace("\n[avatar]\n", f"\n[avatar]\ncontrol_process = {process}\n", 1)
+    text = with_control_process(text, design.split("+")[0] == "process")
     if port is not None:
         text = text.replace('port = "/dev/ttyUSB0"', f'port = "{port}"')
         text = without_base(text)  # the arm's loop alone

@@ -29,7 +29,6 @@ import contextlib
 import http.client
 import json
 import os
-import re
 import subprocess
 import sys
 import tempfile
@@ -42,6 +41,7 @@ import httpx
 import numpy as np
 
 from bench import _load
+from bench._timing import with_control_process
 from bench.bench_server import _free_port, _serve
 
 REPO = Path(__file__).resolve().parents[1]
@@ -217,11 +217,8 @@ def _avatar_settings(design: str, folder: Path) -> Path:
     if design not in ("thread", "process"):
         raise SystemExit(f"bench_pypot: --designs: {design!r} is neither thread nor process")
     text = (REPO / "config" / "virtual.toml").read_text(encoding="utf-8")
-    text = re.sub(r"(?m)^control_process = .*\n", "", text)
-    assert "\n[avatar]\n" in text
     path = folder / f"virtual-{design}.toml"
-    path.write_text(text.replace("\n[avatar]\n", f"\n[avatar]\ncontrol_process = "
-                                 f"{str(design == 'process').lower()}\n", 1), encoding="utf-8")
+    path.write_text(with_control_process(text, design == "process"), encoding="utf-8")
     return path
 
 

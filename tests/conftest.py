@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 from hypothesis import HealthCheck, settings
@@ -27,9 +28,12 @@ def virtual_settings() -> Settings:
     that the file ships has tests of its own (tests/server/test_control_process.py runs the
     threaded tests' bodies over it), and every test that starts ``avatar-server`` on the file
     runs it."""
-    shipped = load_settings(CONFIG / "virtual.toml")
-    return shipped.model_copy(update={
-        "avatar": shipped.avatar.model_copy(update={"control_process": False})})
+    return with_avatar(load_settings(CONFIG / "virtual.toml"), control_process=False)
+
+
+def with_avatar(settings: Settings, **avatar: Any) -> Settings:
+    """The settings with some ``[avatar]`` keys replaced (e.g. ``realtime=False``)."""
+    return settings.model_copy(update={"avatar": settings.avatar.model_copy(update=avatar)})
 
 
 @pytest.fixture(scope="session")

@@ -18,9 +18,10 @@ no fork of a threaded server) with a GIL of their own, and the web side holds a
 * **commands in** — a command (goal, trajectory, stream point, stop, torque, scene) is a
   request on the pipe, answered by the child's server thread under the loop's lock, as the
   threaded controller answers it; a refusal comes back as the same domain exception, so the
-  same 4xx. A goal awaited by a route is answered down a second pipe that the event loop
-  reads itself (``loop.add_reader``): no thread to wake between the answer and the route; its
-  sequence number among the views keeps a read after it seeing the joint moving;
+  same 4xx. A goal awaited by a route crosses as a fixed-size record on a pipe of its own and
+  is answered, as another record, down a pipe that the event loop reads itself
+  (``loop.add_reader``): no pickling, and no thread to wake between the answer and the route;
+  its sequence number among the views keeps a read after it seeing the joint moving;
 * **faults** — a child that dies (killed, crashed) closes the pipe: the web side marks the loop
   stopped, every command and stream gets 503 with the reason, health says ``fault``; a web side
   that dies closes it too, and the child halts the arm (the backend's close: goals := present

@@ -29,7 +29,7 @@ from server.backends.dynamixel.bus import DynamixelBus
 from server.backends.dynamixel.control_tables import control_table, rad_to_ticks
 from server.controller import Controller
 from server.main import create_app, uvicorn_options
-from tests.conftest import CONFIG
+from tests.conftest import CONFIG, with_avatar
 from tests.server.dxl_emulator import DxlBusEmulator
 
 # Short enough for quick fault tests, long enough for a loaded two-core machine.
@@ -101,11 +101,6 @@ def dxl_bus(dxl_settings: Settings) -> Iterator[DynamixelBus]:
     bus.open()
     yield bus
     bus.close()
-
-
-def with_avatar(settings: Settings, **avatar: Any) -> Settings:
-    """The settings with some ``[avatar]`` keys replaced (e.g. ``realtime=False``)."""
-    return settings.model_copy(update={"avatar": settings.avatar.model_copy(update=avatar)})
 
 
 class Avatar(str):

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import ast
 import inspect
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from protocol.settings import Settings
 from server.backends import create_backend
@@ -33,25 +35,33 @@ def _route_uses() -> set[str]:
     return used
 
 
+def _parameters(fn: Callable[..., Any]) -> list[tuple[str, object, object]]:
+    """Each parameter's name, kind and default."""
+    return [(p.name, p.kind, p.default) for p in inspect.signature(fn).parameters.values()]
+
+
 def test_every_public_method_has_the_same_parameters() -> None:
     for name, member in inspect.getmembers(Controller, callable):
         if name.startswith("_") or name in NOT_THE_ROUTES:
             continue
         twin = getattr(ProcessController, name, None)
         assert twin is not None, f"ProcessController has no {name}"
-        assert (list(inspect.signature(member).parameters)
-                == list(inspect.signature(twin).parameters)), name
+        assert _parameters(member) == _parameters(twin), name
 
 
 def test_what_the_routes_use_is_there(virtual_settings: Settings) -> None:
+    """On both controllers: a name the routes use that only one of them has fails there."""
     used = _route_uses()
     assert {"move_joint", "pose_puppet", "bout", "load_scene"} <= used  # the walk finds them
-    process = ProcessController(virtual_settings, create_backend)  # not started
+    process = ProcessController(virtual_settings, create_backend)  # neither is started
+    thread = Controller(virtual_settings, create_backend)
     try:
-        # on the class (a method, a property: not read, the process has no view yet) or set
-        # by __init__
-        missing = sorted(n for n in used
-                         if not hasattr(ProcessController, n) and n not in vars(process))
+        for controller in (process, thread):
+            # on the class (a method, a property: not read, nothing has run) or set by
+            # __init__
+            missing = sorted(n for n in used
+                             if not hasattr(type(controller), n) and n not in vars(controller))
+            assert not missing, f"the routes use {missing}, which {type(controller).__name__} lacks"
     finally:
         process.renderer.close()
-    assert not missing, f"the routes use {missing}, which ProcessController lacks"
+        thread.renderer.close()
